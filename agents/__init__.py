@@ -1,0 +1,1 @@
+"""Team policies: the scripted baseline, rollouts with action noise, and the learners."""

@@ -1,0 +1,1 @@
+"""Headless drawing of recorded trajectories."""

@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# Create or reuse .venv at the repo root and install boxpush into it.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+if [[ ! -x .venv/bin/python ]]; then
+  python3 -m venv .venv
+fi
+# The CPU wheel of torch 2.13.0 first: an unpinned torch would pull a CUDA build of several GB.
+if ! .venv/bin/python -c "import torch" 2>/dev/null; then
+  .venv/bin/pip install --quiet "torch==2.13.0"
+fi
+.venv/bin/pip install --quiet -e ".[dev]"

@@ -1,0 +1,159 @@
+"""B independent box-pushing envs x n agents, stepped as arrays.
+
+This is the one place that orders a step: validate actions, count agents
+per region, advance the dynamics, then derive contact, success, reward and
+observation from the poses (the adapter of sim.sensors and sim.rewards).
+`BoxPushingEnv`, the Gymnasium view, the trainer and the evaluator all run
+on it, so they agree step for step.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from sim.dynamics import ON_CONTACT, make_dynamics
+from sim.geometry import reached_goal
+from sim.layout import Layout
+from sim.regions import N_ACTIONS, action_counts
+from sim.rewards import reward_terms, total_reward
+from sim.sensors import observation_size, observe
+
+
+class BatchStep(NamedTuple):
+    obs: np.ndarray  # (B, D) float32; the reset observation where an env auto-reset
+    reward: np.ndarray  # (B,) shared reward, eq. (10)
+    terminated: np.ndarray  # (B,) bool: success, or contact when on_contact="terminate"
+    truncated: np.ndarray  # (B,) bool: max_steps reached without termination
+    final_obs: np.ndarray  # (B, D) observation of the pose the step reached
+    poses: np.ndarray  # (B, 3) pose the step reached
+    contact: np.ndarray  # (B,) bool: obstacle or wall touched during the step
+    obstacle_contact: np.ndarray  # (B,) bool
+    wall_contact: np.ndarray  # (B,) bool
+    success: np.ndarray  # (B,) bool
+    reward_terms: np.ndarray  # (B, 4) unweighted R_dis, R_rot, R_col, R_goal
+    steps: np.ndarray  # (B,) steps taken in the episode, this one included
+
+
+def validate_team_size(n_agents: object) -> int:
+    """Team sizes are integers >= 1."""
+    if isinstance(n_agents, bool) or not isinstance(n_agents, (int, np.integer)) or n_agents < 1:
+        raise ValueError(f"n_agents: expected an integer >= 1, got {n_agents!r}")
+    return int(n_agents)
+
+
+class BatchedBoxPushing:
+    """B envs of one team size; actions (B, n) ints 0..5 meaning a1..a6.
+
+    With `autoreset`, an env that terminates or truncates is put back at the
+    layout's start pose within the same step: `obs` holds its new first
+    observation and `final_obs` the one its episode ended on.
+    """
+
+    def __init__(
+        self,
+        n_envs: int,
+        n_agents: int,
+        physics: str = "kinematic",
+        on_contact: str = "terminate",
+        angle_encoding: str = "paper",
+        autoreset: bool = True,
+        layout: Layout | None = None,
+        **layout_overrides: object,
+    ) -> None:
+        if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
+            raise ValueError(f"n_envs: expected an integer >= 1, got {n_envs!r}")
+        if on_contact not in ON_CONTACT:
+            raise ValueError(f"on_contact: expected one of {ON_CONTACT}, got {on_contact!r}")
+        self.n_envs = int(n_envs)
+        self.n_agents = validate_team_size(n_agents)
+        self.layout = (layout or Layout()).replace(**layout_overrides)
+        self.physics = physics
+        self.on_contact = on_contact
+        self.angle_encoding = angle_encoding
+        self.obs_size = observation_size(angle_encoding)
+        self.autoreset = autoreset
+        self.dynamics = make_dynamics(physics, self.layout, self.n_envs)
+        self._start = np.asarray(self.layout.start_pose, dtype=np.float64)
+        self._start_obs = observe(self.layout, self._start[None], angle_encoding)[0]
+        self.steps = np.zeros(self.n_envs, dtype=np.int64)
+        self.done = np.zeros(self.n_envs, dtype=bool)
+        self._started = False
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(B, 3) current poses."""
+        return self.dynamics.poses
+
+    def observe(self) -> np.ndarray:
+        """(B, D) observation of the current poses."""
+        return observe(self.layout, self.dynamics.poses, self.angle_encoding)
+
+    def reset(self, poses: np.ndarray | None = None) -> np.ndarray:
+        """Start every env, at the layout's start pose or at `poses` ((3,) or (B, 3))."""
+        if poses is None:
+            poses = np.tile(self._start, (self.n_envs, 1))
+        else:
+            poses = np.array(poses, dtype=np.float64)
+            if poses.shape == (3,):
+                poses = np.tile(poses, (self.n_envs, 1))
+            if poses.shape != (self.n_envs, 3) or not np.isfinite(poses).all():
+                raise ValueError(f"box_pose: expected finite (x, y, theta_deg) for each of "
+                                 f"{self.n_envs} envs, got {poses.tolist()}")
+            poses[:, 2] %= 360.0
+        self.dynamics.reset(poses)
+        self.steps[:] = 0
+        self.done[:] = False
+        self._started = True
+        return self.observe()
+
+    def _check_actions(self, actions: object) -> np.ndarray:
+        actions = np.asarray(actions)
+        shape = (self.n_envs, self.n_agents)
+        if actions.shape != shape:
+            raise ValueError(f"actions: expected shape {shape} (envs, agents), got {actions.shape}")
+        if not np.issubdtype(actions.dtype, np.integer):
+            raise ValueError(f"actions: expected integers 0..{N_ACTIONS - 1} (a1..a6), "
+                             f"got dtype {actions.dtype}")
+        bad = (actions < 0) | (actions >= N_ACTIONS)
+        if bad.any():
+            env, agent = np.argwhere(bad)[0]
+            raise ValueError(f"actions[env {env}, agent_{agent}]: expected an integer in "
+                             f"0..{N_ACTIONS - 1} (a1..a6), got {actions[env, agent]}")
+        return actions
+
+    def step(self, actions: object) -> BatchStep:
+        if not self._started:
+            raise RuntimeError("step() before reset(): call reset() first")
+        actions = self._check_actions(actions)
+        if self.done.any():
+            env = int(np.flatnonzero(self.done)[0])
+            raise RuntimeError(f"step() on env {env} after its episode ended: call reset() first")
+        layout = self.layout
+        prev = self.dynamics.poses
+        moved = self.dynamics.step(action_counts(actions))
+        contact = moved.obstacle_contact | moved.wall_contact
+        # Success needs the goal line reached with no collision in the step;
+        # with on_contact="terminate" an earlier collision already ended it.
+        success = reached_goal(layout, moved.poses) & ~contact
+        self.steps += 1
+        terminated = success | (contact & (self.on_contact == "terminate"))
+        truncated = ~terminated & (self.steps >= layout.max_steps)
+        terms = reward_terms(layout, prev, moved.poses, contact, success)
+        final_obs = observe(layout, moved.poses, self.angle_encoding)
+        steps = self.steps.copy()
+        ended = terminated | truncated
+        obs = final_obs
+        if self.autoreset:
+            if ended.any():
+                envs = np.flatnonzero(ended)
+                self.dynamics.reset(np.tile(self._start, (envs.size, 1)), envs)
+                self.steps[envs] = 0
+                obs = final_obs.copy()
+                obs[envs] = self._start_obs
+        else:
+            self.done |= ended
+        return BatchStep(obs, total_reward(layout, terms), terminated, truncated, final_obs,
+                         moved.poses, contact, moved.obstacle_contact, moved.wall_contact,
+                         success, terms, steps)

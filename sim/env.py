@@ -1,0 +1,163 @@
+"""BoxPushingEnv: the paper's box-pushing task as a PettingZoo ParallelEnv.
+
+## Description
+n agents push a 60 x 150 px box past a circular obstacle to a goal line
+(Ji & Jin, IDETC 2019, Sec. 4). Every agent picks one of six push regions
+each step; the box moves by the summed pushes.
+
+## Action space
+`Discrete(6)` per agent: 0..5 mean a1..a6 (sim.regions.PUSH_REGIONS).
+
+## Observation space
+`Box(9,)` float32, the same for every agent: s1..s8 sector bits of the
+150 px box sensor and s9 = theta / 180 - 1 (eq. 5). With
+`angle_encoding="sincos"`, s9 is replaced by (sin theta, cos theta): `Box(10,)`.
+
+## Reward
+Shared by all agents, eq. (10): 0.6 R_dis + 0.1 R_rot + 0.1 R_col + 0.2 R_goal.
+
+## Episode end
+Terminated on success (a corner reaches the goal line with no collision in
+the step) or on contact with the obstacle or a wall (unless
+`on_contact="continue"`); truncated after `max_steps` (500) steps.
+
+## Info (per agent)
+`box_pose` (x, y, theta_deg), `contact`, `success`, `reward_terms`
+(distance, rotation, collision, goal; unweighted) and `region` (1..6, the
+region the agent pushed from; None after reset).
+
+## Version history
+v0: first release.
+"""
+
+from __future__ import annotations
+
+import functools
+import warnings
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from sim.batched import BatchedBoxPushing, validate_team_size
+from sim.regions import N_ACTIONS
+from sim.rewards import REWARD_TERMS
+
+
+def observation_space_for(obs_size: int) -> spaces.Box:
+    """Sector bits in {0, 1}, the angle terms in [-1, 1]."""
+    low = np.zeros(obs_size, dtype=np.float32)
+    low[8:] = -1.0
+    return spaces.Box(low=low, high=np.ones(obs_size, dtype=np.float32), dtype=np.float32)
+
+
+def parse_action(agent: str, action: object) -> int:
+    """One agent's action as an int in 0..5, or a ValueError naming the agent."""
+    if isinstance(action, np.ndarray) and action.shape == ():
+        action = action.item()
+    if isinstance(action, bool) or not isinstance(action, (int, np.integer)):
+        raise ValueError(f"actions[{agent!r}]: expected an integer in 0..{N_ACTIONS - 1} "
+                         f"(a1..a6), got {action!r}")
+    if not 0 <= action < N_ACTIONS:
+        raise ValueError(f"actions[{agent!r}]: expected an integer in 0..{N_ACTIONS - 1} "
+                         f"(a1..a6), got {action}")
+    return int(action)
+
+
+class BoxPushingEnv(ParallelEnv):
+    metadata = {"name": "boxpush_v0", "render_modes": []}
+
+    def __init__(
+        self,
+        n_agents: int = 4,
+        physics: str = "kinematic",
+        on_contact: str = "terminate",
+        render_mode: str | None = None,
+        angle_encoding: str = "paper",
+        **layout_overrides: object,
+    ) -> None:
+        n_agents = validate_team_size(n_agents)
+        if render_mode is not None:
+            raise ValueError(f"render_mode: expected None, got {render_mode!r} "
+                             "(rendering is not available yet)")
+        self.render_mode = render_mode
+        self.core = BatchedBoxPushing(1, n_agents, physics=physics, on_contact=on_contact,
+                                      angle_encoding=angle_encoding, autoreset=False,
+                                      **layout_overrides)
+        self.layout = self.core.layout
+        self.possible_agents = [f"agent_{i}" for i in range(n_agents)]
+        self.agents: list[str] = []
+        self._obs_space = observation_space_for(self.core.obs_size)
+        self._started = False
+
+    @functools.cache  # noqa: B019 - one space object per agent, as PettingZoo expects
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._obs_space
+
+    @functools.cache  # noqa: B019
+    def action_space(self, agent: str) -> spaces.Discrete:
+        return spaces.Discrete(N_ACTIONS)
+
+    def _per_agent(self, value: object) -> dict:
+        return {agent: value for agent in self.possible_agents}
+
+    def _info(self, pose: np.ndarray, contact: bool, success: bool, terms: np.ndarray,
+              regions: list[int | None]) -> dict:
+        box_pose = tuple(float(v) for v in pose)
+        named_terms = {name: float(v) for name, v in zip(REWARD_TERMS, terms)}
+        return {agent: {"box_pose": box_pose, "contact": contact, "success": success,
+                        "reward_terms": dict(named_terms), "region": region}
+                for agent, region in zip(self.possible_agents, regions)}
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        # The task has no randomness of its own; the seed is accepted for the API.
+        options = options or {}
+        unknown = sorted(set(options) - {"box_pose"})
+        if unknown:
+            # PettingZoo's API test passes made-up options and expects them ignored.
+            warnings.warn(f"options: ignoring unknown key(s) {unknown}; the only option is "
+                          "'box_pose'", stacklevel=2)
+        pose = options.get("box_pose")
+        if pose is not None and np.shape(pose) != (3,):
+            raise ValueError(f"options['box_pose']: expected (x, y, theta_deg), got {pose!r}")
+        obs = self.core.reset(None if pose is None else np.asarray(pose, dtype=np.float64))[0]
+        self.agents = list(self.possible_agents)
+        self._started = True
+        infos = self._info(self.core.poses[0], False, False, np.zeros(len(REWARD_TERMS)),
+                           [None] * len(self.possible_agents))
+        return {agent: obs.copy() for agent in self.agents}, infos
+
+    def step(self, actions: dict):
+        if not self._started:
+            raise RuntimeError("step() before reset(): call reset() first")
+        if not self.agents:
+            raise RuntimeError("step() after the episode ended: call reset() first")
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions: expected a dict agent -> action, got {type(actions).__name__}")
+        unknown = sorted(set(actions) - set(self.agents), key=str)
+        if unknown:
+            raise ValueError(f"actions: unknown agent(s) {unknown}; expected {self.agents}")
+        missing = [agent for agent in self.agents if agent not in actions]
+        if missing:
+            raise ValueError(f"actions: missing agent(s) {missing}; every agent acts each step")
+        joint = [parse_action(agent, actions[agent]) for agent in self.possible_agents]
+        out = self.core.step(np.array([joint], dtype=np.int64))
+        obs = out.obs[0]
+        reward = float(out.reward[0])
+        terminated, truncated = bool(out.terminated[0]), bool(out.truncated[0])
+        infos = self._info(out.poses[0], bool(out.contact[0]), bool(out.success[0]),
+                           out.reward_terms[0], [a + 1 for a in joint])
+        observations = {agent: obs.copy() for agent in self.agents}
+        rewards = self._per_agent(reward)
+        terminations = self._per_agent(terminated)
+        truncations = self._per_agent(truncated)
+        if terminated or truncated:
+            self.agents = []
+        return observations, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """The box pose (x, y, theta_deg): the whole state of the task."""
+        return self.core.poses[0].copy()
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,124 @@
+"""The box-pushing scene and its scoring constants, as one frozen config.
+
+Every number the simulator uses lives here, with the paper's value or the
+SPEC.md reading as its default. Units: pixels [px] in the math frame (x right,
+y up), angles in degrees [deg] counter-clockwise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+WALL_NAMES = ("top", "bottom", "left")
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Arena, bodies, sensor, episode length and reward constants."""
+
+    arena_width: float = 600.0  # [px] [paper]
+    arena_height: float = 480.0  # [px] [paper]
+    # Static wall segments on the arena edges; the right side is open past
+    # the goal line [assumed].
+    walls: tuple[str, ...] = WALL_NAMES
+    box_width: float = 60.0  # [px] along the box x axis [paper]
+    box_length: float = 150.0  # [px] along the box y axis [paper]
+    obstacle_x: float = 300.0  # [px] [assumed]
+    obstacle_y: float = 240.0  # [px] [assumed]
+    obstacle_radius: float = 15.0  # [px] "rather small" [paper], 15 [assumed]
+    goal_x: float = 500.0  # [px] goal point and vertical goal line [assumed]
+    goal_y: float = 240.0  # [px] [assumed]
+    start_x: float = 120.0  # [px] [assumed]
+    start_y: float = 240.0  # [px] [assumed]
+    start_theta: float = 0.0  # [deg] box x axis points at the goal [assumed]
+    sensor_range: float = 150.0  # [px] radius of the 8-sector sensor [paper]
+    max_steps: int = 500  # steps before truncation [paper]
+    push_distance: float = 5.0  # [px] one push; two pushes move 10 px [paper]
+    # [deg] one push with a 75 px moment arm; two rotate 20 deg [paper].
+    push_rotation: float = 10.0
+    # [px] largest motion of any box point between two samples of the swept
+    # contact test; a graze shallower than about resolution^2 / (8 r) can be
+    # missed, 0.002 px for the obstacle at the default.
+    contact_resolution: float = 0.5
+    distance_coef: float = 2.5  # C_d of eq. (6) [paper]
+    rotation_offset: float = 0.98  # the constant of eq. (7) [paper]
+    collision_reward: float = -900.0  # eq. (8) [paper]
+    goal_reward: float = 900.0  # eq. (9) [paper]
+    weight_distance: float = 0.6  # w1 of eq. (10) [paper]
+    weight_rotation: float = 0.1  # w2 [paper]
+    weight_collision: float = 0.1  # w3 [paper]
+    weight_goal: float = 0.2  # w4 [paper]
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "walls":
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"layout.{f.name}: expected a number, got {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"layout.{f.name}: expected a finite number, got {value!r}")
+        positive = (
+            "arena_width", "arena_height", "box_width", "box_length", "obstacle_radius",
+            "sensor_range", "push_distance", "contact_resolution", "distance_coef",
+        )
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ValueError(f"layout.{name}: expected > 0, got {getattr(self, name)!r}")
+        if not isinstance(self.max_steps, int) or self.max_steps < 1:
+            raise ValueError(f"layout.max_steps: expected an integer >= 1, got {self.max_steps!r}")
+        if self.push_rotation < 0:
+            raise ValueError(f"layout.push_rotation: expected >= 0, got {self.push_rotation!r}")
+        if not isinstance(self.walls, tuple) or not set(self.walls) <= set(WALL_NAMES):
+            raise ValueError(
+                f"layout.walls: expected a tuple drawn from {WALL_NAMES}, got {self.walls!r}"
+            )
+        if len(set(self.walls)) != len(self.walls):
+            raise ValueError(f"layout.walls: names repeat in {self.walls!r}")
+        for name, lo, hi in (
+            ("goal_x", 0.0, self.arena_width), ("goal_y", 0.0, self.arena_height),
+            ("obstacle_x", 0.0, self.arena_width), ("obstacle_y", 0.0, self.arena_height),
+            ("start_x", 0.0, self.arena_width), ("start_y", 0.0, self.arena_height),
+        ):
+            value = getattr(self, name)
+            if not lo < value < hi:
+                raise ValueError(f"layout.{name}: expected inside the arena ({lo}, {hi}), got {value}")
+        # Geometry checks of the start pose reuse the contact code, imported
+        # here because that module depends on this one.
+        from sim.geometry import static_contact, vertex_xy
+
+        pose = (self.start_x, self.start_y, self.start_theta)
+        hits = static_contact(self, pose)
+        if hits["obstacle"]:
+            raise ValueError(f"layout.start_x/start_y: the start pose {pose} overlaps the obstacle")
+        for wall in self.walls:
+            if hits[wall]:
+                raise ValueError(f"layout.start_x/start_y: the start pose {pose} touches the {wall} wall")
+        if vertex_xy(self, pose)[:, 0].max() >= self.goal_x:
+            raise ValueError(f"layout.goal_x: the start pose {pose} already reaches the goal line")
+
+    @property
+    def half_width(self) -> float:
+        """Half the box extent along its x axis [px]."""
+        return self.box_width / 2
+
+    @property
+    def half_length(self) -> float:
+        """Half the box extent along its y axis [px]; the moment arm of a corner push."""
+        return self.box_length / 2
+
+    @property
+    def start_pose(self) -> tuple[float, float, float]:
+        """(x [px], y [px], theta [deg]) of the box at reset."""
+        return (self.start_x, self.start_y, self.start_theta)
+
+    def replace(self, **overrides: object) -> Layout:
+        """A copy with some fields changed; unknown names raise ValueError."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ValueError(f"layout: unknown field(s) {unknown}; expected some of {sorted(known)}")
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values.update(overrides)
+        return Layout(**values)

@@ -1,0 +1,65 @@
+"""The six push regions around the box (Fig. 4) and the hierarchical distance (Fig. 11).
+
+Action a_k (index k-1) puts the agent in region k, which pushes at a contact
+point in a direction, both in the box frame. Contact points are given in
+units of the box half extents, so the table holds for any box size.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim.layout import Layout
+
+N_ACTIONS = 6
+
+# Rows a1..a6, numbered counter-clockwise around the perimeter [assumed]:
+# (contact x / half_width, contact y / half_length, push dir x, push dir y).
+PUSH_REGIONS = np.array(
+    [
+        [0.0, +1.0, 0.0, -1.0],  # a1: top end, pushes along -y [paper]
+        [-1.0, +1.0, +1.0, 0.0],  # a2: back face, upper corner
+        [-1.0, -1.0, +1.0, 0.0],  # a3: back face, lower corner
+        [0.0, -1.0, 0.0, +1.0],  # a4: bottom end, pushes along +y
+        [+1.0, -1.0, -1.0, 0.0],  # a5: front face, lower corner
+        [+1.0, +1.0, -1.0, 0.0],  # a6: front face, upper corner
+    ]
+)
+
+
+def contact_points(layout: Layout) -> np.ndarray:
+    """(6, 2) contact point of each region in the box frame [px]."""
+    return PUSH_REGIONS[:, :2] * np.array([layout.half_width, layout.half_length])
+
+
+def push_directions() -> np.ndarray:
+    """(6, 2) unit push direction of each region in the box frame."""
+    return PUSH_REGIONS[:, 2:].copy()
+
+
+def push_effects(layout: Layout) -> np.ndarray:
+    """(6, 3) effect of one push per action: (dx, dy) [px] in the box frame, dtheta [deg].
+
+    One push moves the box `push_distance` along its direction; its torque
+    about the centre, r x F, turns the box `push_rotation` per moment arm of
+    half the box length (two pushes with 75 px arms turn 20 deg [paper]).
+    """
+    r = contact_points(layout)
+    d = push_directions()
+    torque_arm = r[:, 0] * d[:, 1] - r[:, 1] * d[:, 0]  # z of r x d [px]
+    rotation = torque_arm / layout.half_length * layout.push_rotation
+    return np.column_stack([d * layout.push_distance, rotation])
+
+
+def region_distance(a: np.ndarray | int, b: np.ndarray | int) -> np.ndarray:
+    """Hierarchical distance between regions: steps around the perimeter, 0..3 [paper]."""
+    diff = np.abs(np.asarray(a) - np.asarray(b))
+    return np.minimum(diff, N_ACTIONS - diff)
+
+
+def action_counts(actions: np.ndarray) -> np.ndarray:
+    """(B, n) action indices 0..5 -> (B, 6) number of agents on each region."""
+    actions = np.asarray(actions)
+    n_envs = actions.shape[0]
+    flat = (actions + N_ACTIONS * np.arange(n_envs)[:, None]).ravel()
+    return np.bincount(flat, minlength=n_envs * N_ACTIONS).reshape(n_envs, N_ACTIONS)

@@ -1,0 +1,65 @@
+"""The batched env equals B separate BoxPushingEnvs, step for step."""
+
+import numpy as np
+import pytest
+
+from sim import BatchedBoxPushing, BoxPushingEnv
+
+
+def test_batched_equals_separate_envs(backend):
+    n_envs, n_agents, n_steps = 6, 4, 300
+    rng = np.random.default_rng(11)
+    actions = rng.integers(0, 6, size=(n_steps, n_envs, n_agents))
+    batched = BatchedBoxPushing(n_envs, n_agents, physics=backend[0])
+    batched_obs = [batched.reset()]
+    singles = [BoxPushingEnv(n_agents=n_agents, physics=backend[0]) for _ in range(n_envs)]
+    single_obs = [[env.reset()[0]["agent_0"] for env in singles]]
+    ended = 0
+    for t in range(n_steps):
+        out = batched.step(actions[t])
+        batched_obs.append(out.obs)
+        row = []
+        for b, env in enumerate(singles):
+            obs, rew, term, trunc, info = env.step(
+                {f"agent_{i}": int(actions[t, b, i]) for i in range(n_agents)})
+            assert rew["agent_0"] == out.reward[b]
+            assert term["agent_0"] == out.terminated[b] and trunc["agent_0"] == out.truncated[b]
+            assert info["agent_0"]["contact"] == out.contact[b]
+            assert info["agent_0"]["box_pose"] == tuple(out.poses[b])
+            np.testing.assert_array_equal(obs["agent_0"], out.final_obs[b])
+            if not env.agents:  # auto-reset, as the batched env does
+                obs, _ = env.reset()
+                ended += 1
+            row.append(obs["agent_0"])
+        single_obs.append(row)
+    np.testing.assert_array_equal(np.array(batched_obs), np.array(single_obs))
+    assert ended > 10  # the comparison crossed many episode ends
+
+
+def test_autoreset_returns_first_observation_and_counts_steps():
+    env = BatchedBoxPushing(2, 4)
+    env.reset(np.array([[250.0, 240.0, 0.0], [120.0, 240.0, 0.0]]))
+    out = env.step(np.array([[1, 2, 1, 2], [1, 2, 1, 2]]))
+    assert out.terminated.tolist() == [True, False]
+    np.testing.assert_array_equal(out.obs[0], [0, 0, 0, 1, 1, 0, 0, 0, -1])  # back at the start
+    assert out.steps.tolist() == [1, 1]
+    np.testing.assert_array_equal(env.poses[0], [120.0, 240.0, 0.0])
+    assert env.poses[1].tolist() == [140.0, 240.0, 0.0]
+
+
+@pytest.mark.parametrize(
+    ("actions", "match"),
+    [(np.zeros((2, 3), dtype=int), r"shape \(2, 4\)"),
+     (np.zeros((2, 4)), "integers"),
+     (np.array([[0, 0, 0, 0], [0, 7, 0, 0]]), r"env 1, agent_1.*got 7")],
+)
+def test_bad_batched_actions(actions, match):
+    env = BatchedBoxPushing(2, 4)
+    env.reset()
+    with pytest.raises(ValueError, match=match):
+        env.step(actions)
+
+
+def test_step_before_reset():
+    with pytest.raises(RuntimeError, match="reset"):
+        BatchedBoxPushing(2, 4).step(np.zeros((2, 4), dtype=int))

@@ -1,0 +1,1 @@
+"""Learning: independent dueling-DQN trainers over many seeds and agents."""

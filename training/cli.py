@@ -1,0 +1,57 @@
+"""The `boxpush` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from agents.rollout import run_episodes
+from agents.scripted import ScriptedTeam
+from sim.batched import BatchedBoxPushing
+
+
+def scripted_main(args: argparse.Namespace) -> int:
+    """Run the scripted team policy and print what it achieves."""
+    env = BatchedBoxPushing(args.episodes, args.agents, physics=args.physics)
+    policy = ScriptedTeam(env.layout, args.agents)
+    started = time.perf_counter()
+    stats = run_episodes(env, lambda obs, poses: policy(poses), noise=args.noise,
+                         rng=np.random.default_rng(args.seed))
+    wall = time.perf_counter() - started
+    won = stats.success
+    mean_won = f"{stats.returns[won].mean():.1f}" if won.any() else "n/a"
+    print(f"scripted policy, {args.agents} agents, {args.physics}, noise {args.noise:.0%}, "
+          f"{args.episodes} episodes: success {won.mean():.1%}, contact {stats.contact.mean():.1%}, "
+          f"mean return {stats.returns.mean():.1f} (successful: {mean_won}), "
+          f"mean steps {stats.steps.mean():.1f} [{wall:.2f} s]")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="boxpush", description=__doc__)
+    commands = parser.add_subparsers(dest="command", required=True)
+    scripted = commands.add_parser("scripted", help="run the scripted baseline team policy")
+    scripted.add_argument("--agents", type=int, default=4, help="team size (default 4)")
+    scripted.add_argument("--episodes", type=int, default=1000, help="episodes (default 1000)")
+    scripted.add_argument("--noise", type=float, default=0.0,
+                          help="probability that an agent acts at random (default 0)")
+    scripted.add_argument("--seed", type=int, default=0, help="seed of the action noise")
+    scripted.add_argument("--physics", default="kinematic", choices=["kinematic", "pymunk"])
+    scripted.set_defaults(run=scripted_main)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except ValueError as err:
+        print(f"boxpush {args.command}: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
