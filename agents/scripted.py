@@ -85,14 +85,15 @@ class ScriptedTeam:
         n_boxes, n_moves = poses.shape[0], self.motion.shape[0]
         rad = np.deg2rad(poses[:, 2])[:, None]
         cos, sin = np.cos(rad), np.sin(rad)
-        shift = np.stack([cos * self.motion[:, 0] - sin * self.motion[:, 1],
-                          sin * self.motion[:, 0] + cos * self.motion[:, 1]], axis=-1)
-        turn = np.broadcast_to(self.motion[:, 2], (n_boxes, n_moves))
+        motion = np.empty((n_boxes, n_moves, 3))  # world translation and turn of each move
+        motion[..., 0] = cos * self.motion[:, 0] - sin * self.motion[:, 1]
+        motion[..., 1] = sin * self.motion[:, 0] + cos * self.motion[:, 1]
+        motion[..., 2] = self.motion[:, 2]
         start = np.repeat(poses, n_moves, axis=0)
-        obstacle, wall = swept_contact(self.layout, start, shift.reshape(-1, 2), turn.reshape(-1))
+        obstacle, wall = swept_contact(self.layout, start, motion.reshape(-1, 3))
         safe = ~(obstacle | wall).reshape(n_boxes, n_moves)
-        centre = poses[:, None, :2] + shift
-        angle = (poses[:, None, 2] + turn + 180.0) % 360.0 - 180.0
+        centre = poses[:, None, :2] + motion[..., :2]
+        angle = (poses[:, None, 2] + motion[..., 2] + 180.0) % 360.0 - 180.0
         field = self.route_length(poses, centre) + ANGLE_COST * np.abs(angle)
         best = np.argmin(np.where(safe, field, np.inf), axis=1)
         return self._actions[best]

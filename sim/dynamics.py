@@ -61,13 +61,13 @@ class KinematicDynamics:
         motion = (push_counts[:, :, None] * self.effects).sum(axis=1)
         rad = np.deg2rad(self.poses[:, 2])
         cos, sin = np.cos(rad), np.sin(rad)
-        shift = np.stack([cos * motion[:, 0] - sin * motion[:, 1],
-                          sin * motion[:, 0] + cos * motion[:, 1]], axis=1)
-        turn = motion[:, 2]
-        obstacle, wall = swept_contact(self.layout, self.poses, shift, turn)
-        poses = np.empty_like(self.poses)
-        poses[:, :2] = self.poses[:, :2] + shift
-        poses[:, 2] = (self.poses[:, 2] + turn) % 360.0
+        world = np.empty_like(motion)  # translation rotated to the world, turn unchanged
+        world[:, 0] = cos * motion[:, 0] - sin * motion[:, 1]
+        world[:, 1] = sin * motion[:, 0] + cos * motion[:, 1]
+        world[:, 2] = motion[:, 2]
+        obstacle, wall = swept_contact(self.layout, self.poses, world)
+        poses = self.poses + world
+        poses[:, 2] %= 360.0
         self.poses = poses
         return DynamicsStep(poses, obstacle, wall)
 

@@ -6,6 +6,7 @@ angle of the box x axis, counter-clockwise from world +x.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -119,18 +120,17 @@ def _segment_rect_distance(layout: Layout, q0: np.ndarray, q1: np.ndarray) -> np
     corners = _CORNER_SIGNS * half  # (4, 2)
     rel = corners[None] - q0[:, None, :]  # (C, 4, 2)
     len2 = np.maximum((d * d).sum(-1), 1e-300)[:, None]
-    t = np.clip((rel * d[:, None, :]).sum(-1) / len2, 0.0, 1.0)
+    t = np.minimum(np.maximum((rel * d[:, None, :]).sum(-1) / len2, 0.0), 1.0)
     to_corner = np.linalg.norm(rel - t[..., None] * d[:, None, :], axis=-1).min(axis=-1)
     return np.where(enters, 0.0, np.minimum(ends, to_corner))
 
 
-def swept_contact(
-    layout: Layout, start: np.ndarray, shift: np.ndarray, turn: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def swept_contact(layout: Layout, start: np.ndarray, motion: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Contact anywhere along a step's motion, per box.
 
-    The box moves from `start` (B, 3) by the world translation `shift`
-    (B, 2) [px] while turning `turn` (B,) [deg], both linear in time.
+    The box moves from `start` (B, 3) by `motion` (B, 3): a world
+    translation (dx, dy) [px] and a turn dtheta [deg], both linear in time.
     Returns (obstacle (B,) bool, wall (B,) bool).
 
     Each test is exact at the two end poses and bounded in between by the
@@ -145,33 +145,38 @@ def swept_contact(
     `layout.contact_resolution` between two samples, each tested exactly,
     so a fast box cannot jump over the obstacle.
     """
-    reach = np.hypot(layout.half_width, layout.half_length)  # centre to corner [px]
-    phi = np.deg2rad(turn)
-    end = np.concatenate([start[:, :2] + shift, (start[:, 2] + turn)[:, None]], axis=1)
+    reach = math.hypot(layout.half_width, layout.half_length)  # centre to corner [px]
+    end = start + motion
+    dx, dy = motion[:, 0], motion[:, 1]
+    phi = np.deg2rad(motion[:, 2])
+    travel2 = dx * dx + dy * dy
 
     # Walls: between the ends a corner comes no nearer than its chord, less the bulge.
-    bulge = reach * np.minimum(phi**2 / 8.0, 2.0)
-    wall = np.zeros(start.shape[0], dtype=bool)
-    wall_maybe = np.zeros_like(wall)
+    bulge = reach * np.minimum(phi * phi / 8.0, 2.0)
+    nearest = None
     for gaps in wall_clearance(layout, np.stack([start, end])).values():
-        nearest = gaps.min(axis=0)
-        wall |= nearest <= 0.0
-        wall_maybe |= nearest <= bulge
-    wall_maybe &= ~wall
+        gap = np.minimum(gaps[0], gaps[1])
+        nearest = gap if nearest is None else np.minimum(nearest, gap)
+    if nearest is None:  # a layout without walls
+        nearest = np.full(start.shape[0], np.inf)
+    wall = nearest <= 0.0
+    wall_maybe = ~wall & (nearest <= bulge)
+
     # Obstacle, broad phase: its distance to the path of the box centre.
-    seg_len2 = (shift * shift).sum(axis=1)
-    to_obstacle = np.array([layout.obstacle_x, layout.obstacle_y]) - start[:, :2]
-    t = np.clip((to_obstacle * shift).sum(axis=1) / np.maximum(seg_len2, 1e-12), 0.0, 1.0)
-    gap = to_obstacle - t[:, None] * shift
-    near = np.flatnonzero((gap * gap).sum(axis=1) <= (layout.obstacle_radius + reach) ** 2)
+    ox = layout.obstacle_x - start[:, 0]
+    oy = layout.obstacle_y - start[:, 1]
+    t = np.minimum(np.maximum((ox * dx + oy * dy) / np.maximum(travel2, 1e-12), 0.0), 1.0)
+    gx, gy = ox - t * dx, oy - t * dy
+    near_mask = gx * gx + gy * gy <= (layout.obstacle_radius + reach) ** 2
     obstacle = np.zeros_like(wall)
     obstacle_maybe = np.zeros_like(wall)
-    if near.size:
+    if near_mask.any():
+        near = np.flatnonzero(near_mask)
         q0 = _obstacle_in_box_frame(layout, start[near])
         q1 = _obstacle_in_box_frame(layout, end[near])
-        far = np.maximum(np.linalg.norm(to_obstacle[near], axis=1),
-                         np.linalg.norm(to_obstacle[near] - shift[near], axis=1))
-        stray = (phi[near] ** 2 * far + 2 * np.abs(phi[near]) * np.sqrt(seg_len2[near])) / 8.0
+        far = np.sqrt(np.maximum(ox[near] ** 2 + oy[near] ** 2,
+                                 (ox[near] - dx[near]) ** 2 + (oy[near] - dy[near]) ** 2))
+        stray = (phi[near] ** 2 * far + 2 * np.abs(phi[near]) * np.sqrt(travel2[near])) / 8.0
         chord = _segment_rect_distance(layout, q0, q1)
         at_ends = np.minimum(_rect_distance(layout, q0), _rect_distance(layout, q1))
         obstacle[near] = (at_ends <= layout.obstacle_radius) | (
@@ -179,15 +184,14 @@ def swept_contact(
         obstacle_maybe[near] = ~obstacle[near] & (chord - stray <= layout.obstacle_radius)
 
     for maybe, hits in ((obstacle_maybe, obstacle), (wall_maybe, wall)):
-        boxes = np.flatnonzero(maybe)
-        if boxes.size == 0:
+        if not maybe.any():
             continue
+        boxes = np.flatnonzero(maybe)
         # Samples s in [0, 1], shared by these boxes, spaced for the fastest.
-        travel = np.sqrt(seg_len2[boxes]) + np.abs(phi[boxes]) * reach
-        n_samples = max(1, int(np.ceil(travel.max() / layout.contact_resolution)))
-        s = np.linspace(0.0, 1.0, n_samples + 1)
-        motion = np.concatenate([shift[boxes], turn[boxes, None]], axis=1)
-        samples = start[boxes, None, :] + s[None, :, None] * motion[:, None, :]
+        longest = (np.sqrt(travel2[boxes]) + np.abs(phi[boxes]) * reach).max()
+        n_samples = max(1, math.ceil(longest / layout.contact_resolution))
+        s = np.linspace(0.0, 1.0, n_samples + 1)[None, :, None]
+        samples = start[boxes, None, :] + s * motion[boxes, None, :]
         if hits is obstacle:
             hits[boxes] = obstacle_contact_at(layout, samples).any(axis=1)
         else:

@@ -39,7 +39,7 @@ def _obstacle_interval(layout: Layout, poses: np.ndarray):
     tangent_in_range = big_r**2 >= safe_d**2 - r**2
     half_tangent = np.arcsin(np.minimum(r / safe_d, 1.0))
     cos_cut = (safe_d**2 + big_r**2 - r**2) / (2 * safe_d * big_r)
-    half_cut = np.arccos(np.clip(cos_cut, -1.0, 1.0))
+    half_cut = np.arccos(np.minimum(np.maximum(cos_cut, -1.0), 1.0))
     half = np.rad2deg(np.where(tangent_in_range, half_tangent, half_cut))
     bearing = np.rad2deg(np.arctan2(dy, dx)) - poses[:, 2]
     width = np.where(d <= r, 360.0, 2 * half)  # centre inside the obstacle: every bearing
@@ -58,8 +58,8 @@ def _wall_intervals(layout: Layout, poses: np.ndarray):
     qc = ax * ax + ay * ay - layout.sensor_range**2
     disc = qb * qb - qa * qc
     root = np.sqrt(np.maximum(disc, 0.0))
-    t_lo = np.clip((-qb - root) / qa, 0.0, 1.0)
-    t_hi = np.clip((-qb + root) / qa, 0.0, 1.0)
+    t_lo = np.minimum(np.maximum((-qb - root) / qa, 0.0), 1.0)
+    t_hi = np.minimum(np.maximum((-qb + root) / qa, 0.0), 1.0)
     visible = (disc > 0) & (t_lo < t_hi)
     lo_x, lo_y = ax + t_lo * dx, ay + t_lo * dy
     hi_x, hi_y = ax + t_hi * dx, ay + t_hi * dy
@@ -118,6 +118,8 @@ def observation_size(encoding: str) -> int:
 
 def observe(layout: Layout, poses: np.ndarray, encoding: str = "paper") -> np.ndarray:
     """(B, 3) poses -> (B, 9) float32 state shared by every agent (Sec. 4.2)."""
-    bits = sector_bits(layout, poses)
     angle = encode_angle(goal_angle(layout, poses), encoding)
-    return np.concatenate([bits, angle], axis=1).astype(np.float32)
+    obs = np.empty((angle.shape[0], N_SECTORS + angle.shape[1]), dtype=np.float32)
+    obs[:, :N_SECTORS] = sector_bits(layout, poses)
+    obs[:, N_SECTORS:] = angle
+    return obs

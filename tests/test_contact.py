@@ -40,8 +40,8 @@ def test_swept_contact_matches_dense_sampling(x, y, theta, counts):
     th = np.deg2rad(theta)
     shift = np.array([np.cos(th) * motion[0] - np.sin(th) * motion[1],
                       np.sin(th) * motion[0] + np.cos(th) * motion[1]])
-    obstacle, wall = swept_contact(LAYOUT, np.array([[x, y, theta]]), shift[None],
-                                   np.array([motion[2]]))
+    world = np.array([[shift[0], shift[1], motion[2]]])
+    obstacle, wall = swept_contact(LAYOUT, np.array([[x, y, theta]]), world)
     obstacle_gap, wall_gap = dense_gaps(LAYOUT, (x, y, theta), shift, motion[2])
     # No contact is missed; a reported one is real to within the sampling tolerance.
     if obstacle_gap <= 0:
@@ -59,7 +59,7 @@ def test_turning_corner_sweeps_through_the_obstacle():
     # through it although both end poses are clear of it.
     start = np.array([[300.0, 240.0 - 15 - 75 - 5, 0.0]])  # top end 5 px below the obstacle
     assert not static_contact(LAYOUT, tuple(start[0]))["obstacle"]
-    obstacle, wall = swept_contact(LAYOUT, start, np.zeros((1, 2)), np.array([180.0]))
+    obstacle, wall = swept_contact(LAYOUT, start, np.array([[0.0, 0.0, 180.0]]))
     assert obstacle[0] and not wall[0]
     end = start.copy()
     end[0, 2] = 180.0
@@ -78,6 +78,5 @@ def test_each_wall_is_a_contact(pose, wall):
 def test_missing_wall_is_never_touched():
     lay = Layout(walls=("top", "bottom"))
     assert "left" not in static_contact(lay, (20.0, 240.0, 0.0))
-    _, wall = swept_contact(lay, np.array([[40.0, 240.0, 0.0]]), np.array([[-30.0, 0.0]]),
-                            np.array([0.0]))
+    _, wall = swept_contact(lay, np.array([[40.0, 240.0, 0.0]]), np.array([[-30.0, 0.0, 0.0]]))
     assert not wall[0]
