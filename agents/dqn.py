@@ -1,0 +1,324 @@
+"""G independent dueling DQNs (Sec. 3.1, Fig. 5) with stacked parameters, one update for all.
+
+Learner g owns row g of every tensor here: its online and target
+parameters, its Adam moments and step count. Nothing mixes rows, so one
+update over G learners equals G separate updates (tests/test_dqn.py), and a
+learner's bits do not depend on which other learners share the batch.
+
+The network, per learner: 9 -> 16 ReLU -> 7 outputs, column 0 is V(s) and
+columns 1..6 are A(s, a); Q = V + A - mean(A) [paper: dueling DQN]. The
+parameters of one learner live in one flat row of P numbers,
+[W1 (D x H), b1 (H), W2 (H x 7), b2 (7)], so Adam, target copies,
+gathers and checkpoints are single tensor operations. W is stored
+(in, out): `x @ W1`, the transpose of `nn.Linear.weight`.
+
+The forward and backward passes are written by hand (no autograd): for a
+two-layer net they are six batched matmuls, and skipping the autograd
+graph is most of the speed-up over one `nn.Module` per agent.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
+import torch
+
+from sim.regions import N_ACTIONS
+
+
+def _help(default: object, text: str) -> object:
+    """A dataclass field whose `--help` text is `text`."""
+    return field(default=default, metadata={"help": text})
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """The learner of SPEC.md; every default is the paper's Table 1 unless marked [assumed]."""
+
+    hidden: int = _help(16, "hidden ReLU units of each Q-network [paper]")
+    buffer_size: int = _help(2000, "replay memory per agent, transitions [paper]")
+    batch_size: int = _help(32, "minibatch per agent and update [paper]")
+    gamma: float = _help(0.99, "discount factor [paper]")
+    learning_rate: float = _help(1e-3, "Adam learning rate [paper]")
+    adam_beta1: float = _help(0.9, "Adam beta1 [assumed: torch default]")
+    adam_beta2: float = _help(0.999, "Adam beta2 [assumed: torch default]")
+    adam_eps: float = _help(1e-8, "Adam epsilon [assumed: torch default]")
+    eps_start: float = _help(1.0, "epsilon-greedy start value [paper]")
+    eps_end: float = _help(0.005, "epsilon-greedy final value [paper]")
+    eps_decay_steps: int = _help(100_000, "env steps of one run over which epsilon falls linearly [paper]")
+    target_update_every: int = _help(5, "env steps between copies of online to target net [paper]")
+    learning_starts: int = _help(
+        32, "env steps of a run before its agents start updating, so a minibatch can be drawn [assumed]")
+    train_every: int = _help(1, "env steps between updates (one minibatch per agent each) [assumed]")
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"dqn.{f.name}: expected a finite number, got {value!r}")
+            if f.type in ("int", int) and not isinstance(value, int):
+                raise ValueError(f"dqn.{f.name}: expected an integer, got {value!r}")
+        for name in ("hidden", "buffer_size", "batch_size", "eps_decay_steps", "target_update_every",
+                     "train_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"dqn.{name}: expected an integer >= 1, got {getattr(self, name)!r}")
+        if self.learning_starts < 1:
+            raise ValueError(f"dqn.learning_starts: expected >= 1, got {self.learning_starts!r}")
+        for name in ("gamma", "eps_start", "eps_end", "adam_beta1", "adam_beta2"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"dqn.{name}: expected a value in [0, 1], got {getattr(self, name)!r}")
+        if self.learning_rate <= 0 or self.adam_eps <= 0:
+            bad = "learning_rate" if self.learning_rate <= 0 else "adam_eps"
+            raise ValueError(f"dqn.{bad}: expected > 0, got {getattr(self, bad)!r}")
+        if self.eps_end > self.eps_start:
+            raise ValueError(f"dqn.eps_end: expected <= eps_start ({self.eps_start}), got {self.eps_end}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def epsilon(config: DQNConfig, step: np.ndarray | int) -> np.ndarray:
+    """Linear annealing from eps_start to eps_end over eps_decay_steps env steps [paper]."""
+    frac = np.minimum(np.asarray(step, dtype=np.float64) / config.eps_decay_steps, 1.0)
+    return config.eps_start + frac * (config.eps_end - config.eps_start)
+
+
+@dataclass(frozen=True)
+class NetShape:
+    """Sizes of one Q-network and where each tensor sits in its flat parameter row."""
+
+    obs_size: int = 9
+    hidden: int = 16
+    n_actions: int = N_ACTIONS
+
+    @property
+    def n_out(self) -> int:
+        return 1 + self.n_actions  # V and the advantages
+
+    @property
+    def offsets(self) -> dict[str, tuple[int, tuple[int, ...]]]:
+        d, h, o = self.obs_size, self.hidden, self.n_out
+        out, start = {}, 0
+        for name, shape in (("w1", (d, h)), ("b1", (h,)), ("w2", (h, o)), ("b2", (o,))):
+            out[name] = (start, shape)
+            start += math.prod(shape)
+        return out
+
+    @property
+    def n_params(self) -> int:
+        start, shape = self.offsets["b2"]
+        return start + math.prod(shape)
+
+    def views(self, flat: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Views [G, *shape] of each tensor inside flat [G, P] parameters (no copy)."""
+        g = flat.shape[0]
+        return {name: flat[:, s:s + math.prod(shape)].view(g, *shape)
+                for name, (s, shape) in self.offsets.items()}
+
+
+def init_params(shape: NetShape, generator: torch.Generator, n: int) -> torch.Tensor:
+    """[n, P] parameters drawn as `nn.Linear` does: U(-1/sqrt(fan_in), 1/sqrt(fan_in))."""
+    flat = torch.empty(n, shape.n_params)
+    for name, view in shape.views(flat).items():
+        fan_in = shape.obs_size if name in ("w1", "b1") else shape.hidden
+        bound = 1.0 / math.sqrt(fan_in)
+        view.uniform_(-bound, bound, generator=generator)
+    return flat
+
+
+def q_values(shape: NetShape, params: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+    """Q [G, B, A] of obs [G, B, D] under params [G, P]: the dueling head, Q = V + A - mean(A)."""
+    p = shape.views(params)
+    hidden = torch.baddbmm(p["b1"].unsqueeze(1), obs, p["w1"]).clamp_(min=0.0)
+    out = torch.baddbmm(p["b2"].unsqueeze(1), hidden, p["w2"])
+    adv = out[..., 1:]
+    return adv - adv.mean(-1, keepdim=True) + out[..., :1]
+
+
+class StackedDQN:
+    """Online nets, target nets and Adam state of G learners, as [G, P] tensors."""
+
+    def __init__(self, config: DQNConfig, shape: NetShape, params: torch.Tensor) -> None:
+        self.config = config
+        self.shape = shape
+        self.params = params.contiguous().clone()
+        self.target = self.params.clone()
+        self.exp_avg = torch.zeros_like(self.params)
+        self.exp_avg_sq = torch.zeros_like(self.params)
+        self.adam_steps = torch.zeros(self.params.shape[0], dtype=torch.int64)
+        self._ops = torch.arange(shape.n_actions)
+
+    @property
+    def n_learners(self) -> int:
+        return self.params.shape[0]
+
+    # --- state, for checkpoints and for dropping learners whose run has finished ---
+    def state(self, rows: slice | torch.Tensor = slice(None)) -> dict[str, torch.Tensor]:
+        return {name: getattr(self, name)[rows].clone()
+                for name in ("params", "target", "exp_avg", "exp_avg_sq", "adam_steps")}
+
+    @classmethod
+    def from_state(cls, config: DQNConfig, shape: NetShape, state: dict[str, torch.Tensor]) -> StackedDQN:
+        net = cls(config, shape, state["params"])
+        for name in ("target", "exp_avg", "exp_avg_sq", "adam_steps"):
+            value = state[name]
+            expected = getattr(net, name)
+            if value.shape != expected.shape or value.dtype != expected.dtype:
+                raise ValueError(f"checkpoint {name}: expected {tuple(expected.shape)} {expected.dtype}, "
+                                 f"got {tuple(value.shape)} {value.dtype}")
+            setattr(net, name, value.contiguous().clone())
+        return net
+
+    def keep(self, rows: torch.Tensor) -> None:
+        """Keep only learners `rows` (an index tensor), in that order."""
+        for name in ("params", "target", "exp_avg", "exp_avg_sq", "adam_steps"):
+            setattr(self, name, getattr(self, name)[rows].contiguous())
+
+    # --- acting ---
+    def greedy(self, obs: torch.Tensor) -> torch.Tensor:
+        """Greedy actions [G, B] of each learner for its obs [G, B, D] (ties: lowest index)."""
+        return q_values(self.shape, self.params, obs).argmax(-1)
+
+    # --- learning ---
+    def update(self, obs: torch.Tensor, actions: torch.Tensor, rewards: torch.Tensor,
+               next_obs: torch.Tensor, terminal: torch.Tensor,
+               rows: torch.Tensor | None = None) -> torch.Tensor:
+        """One TD step per learner on its own minibatch; returns the loss [G'] before the step.
+
+        obs, next_obs [G', B, D]; actions [G', B] int64; rewards, terminal [G', B]
+        float32. `rows` picks the learners updated (all when None); the others
+        are left exactly as they were.
+        """
+        cfg, shape = self.config, self.shape
+        full = rows is None
+        params = self.params if full else self.params[rows]
+        target = self.target if full else self.target[rows]
+        # TD target, eq. (3): r + gamma * max_a' Q_target(s', a'); a terminal s'
+        # (contact or success) has no future. Truncated transitions are stored
+        # with terminal = 0, so they bootstrap (SPEC.md).
+        next_q = q_values(shape, target, next_obs).amax(-1)
+        td_target = rewards + cfg.gamma * (1.0 - terminal) * next_q
+
+        # Forward pass of the online net, keeping what the backward pass needs.
+        p = shape.views(params)
+        pre = torch.baddbmm(p["b1"].unsqueeze(1), obs, p["w1"])  # [G, B, H]
+        hidden = pre.clamp(min=0.0)
+        out = torch.baddbmm(p["b2"].unsqueeze(1), hidden, p["w2"])  # [G, B, 1 + A]
+        adv = out[..., 1:]
+        q = adv - adv.mean(-1, keepdim=True) + out[..., :1]
+        chosen = actions.unsqueeze(-1) == self._ops  # [G, B, A] one-hot of the taken action
+        q_taken = (q * chosen).sum(-1)
+        td_error = td_target - q_taken
+        loss = td_error.square().mean(-1)  # eq. (2), per learner
+
+        # Backward pass. dL/dQ(s, a) = -2 (y - Q) / B on the taken action only.
+        d_q_taken = td_error * (-2.0 / obs.shape[1])  # [G, B]
+        d_q = chosen * d_q_taken.unsqueeze(-1)
+        # Q = V + A - mean(A): dV = sum_a dQ_a, dA_j = dQ_j - mean_a dQ_a.
+        d_out = torch.cat([d_q_taken.unsqueeze(-1), d_q - d_q.mean(-1, keepdim=True)], dim=-1)
+        grad = torch.empty_like(params)
+        g = shape.views(grad)
+        torch.bmm(hidden.transpose(1, 2), d_out, out=g["w2"])
+        torch.sum(d_out, dim=1, out=g["b2"])
+        d_pre = torch.bmm(d_out, p["w2"].transpose(1, 2)).mul_(pre > 0)  # through the ReLU
+        torch.bmm(obs.transpose(1, 2), d_pre, out=g["w1"])
+        torch.sum(d_pre, dim=1, out=g["b1"])
+
+        # Adam, elementwise, as torch.optim.Adam (no weight decay, no amsgrad),
+        # with a step count per learner.
+        exp_avg = self.exp_avg if full else self.exp_avg[rows]
+        exp_avg_sq = self.exp_avg_sq if full else self.exp_avg_sq[rows]
+        steps = (self.adam_steps if full else self.adam_steps[rows]) + 1
+        exp_avg.lerp_(grad, 1.0 - cfg.adam_beta1)
+        exp_avg_sq.mul_(cfg.adam_beta2).addcmul_(grad, grad, value=1.0 - cfg.adam_beta2)
+        steps64 = steps.to(torch.float64)
+        step_size = (cfg.learning_rate / (1.0 - cfg.adam_beta1 ** steps64)).to(params.dtype)
+        bias2_sqrt = (1.0 - cfg.adam_beta2 ** steps64).sqrt().to(params.dtype)
+        denom = (exp_avg_sq.sqrt() / bias2_sqrt.unsqueeze(1)).add_(cfg.adam_eps)
+        params.addcdiv_(exp_avg * step_size.unsqueeze(1), denom, value=-1.0)
+        if full:
+            self.adam_steps = steps
+        else:
+            self.params[rows] = params
+            self.exp_avg[rows] = exp_avg
+            self.exp_avg_sq[rows] = exp_avg_sq
+            self.adam_steps[rows] = steps
+        return loss
+
+    def sync_target(self, rows: torch.Tensor | None = None) -> None:
+        """Copy the online nets of `rows` (all when None) to their target nets [paper: every 5 steps]."""
+        if rows is None:
+            self.target.copy_(self.params)
+        else:
+            self.target[rows] = self.params[rows]
+
+
+class RunReplay:
+    """Replay memories of the N agents of R runs: a ring buffer of `capacity` per agent.
+
+    The agents of one run see the same state, reward and next state, so
+    those are stored once per run; each agent's memory is that sequence with
+    its own action. Every agent samples its own minibatch indices.
+    """
+
+    def __init__(self, n_runs: int, n_agents: int, capacity: int, obs_size: int) -> None:
+        self.n_agents = n_agents
+        self.capacity = capacity
+        self.obs = torch.zeros(n_runs, capacity, obs_size)
+        self.next_obs = torch.zeros(n_runs, capacity, obs_size)
+        self.actions = torch.zeros(n_runs, capacity, n_agents, dtype=torch.int64)
+        self.rewards = torch.zeros(n_runs, capacity)
+        self.terminal = torch.zeros(n_runs, capacity)
+        self.cursor = np.zeros(n_runs, dtype=np.int64)  # next slot to write
+        self.size = np.zeros(n_runs, dtype=np.int64)  # transitions held
+
+    FIELDS = ("obs", "next_obs", "actions", "rewards", "terminal")
+
+    def add(self, runs: np.ndarray, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
+            next_obs: np.ndarray, terminal: np.ndarray) -> None:
+        """One transition for each of `runs` (row indices into this replay)."""
+        slot = self.cursor[runs]
+        r, s = torch.from_numpy(runs), torch.from_numpy(slot)
+        self.obs[r, s] = torch.from_numpy(obs)
+        self.next_obs[r, s] = torch.from_numpy(next_obs)
+        self.actions[r, s] = torch.from_numpy(actions)
+        self.rewards[r, s] = torch.from_numpy(rewards.astype(np.float32))
+        self.terminal[r, s] = torch.from_numpy(terminal.astype(np.float32))
+        self.cursor[runs] = (slot + 1) % self.capacity
+        self.size[runs] = np.minimum(self.size[runs] + 1, self.capacity)
+
+    def sample(self, runs: np.ndarray, indices: np.ndarray) -> tuple[torch.Tensor, ...]:
+        """Minibatches for the agents of `runs`; indices [len(runs), N, B] into each run's memory.
+
+        Returns obs, actions, rewards, next_obs, terminal with learners
+        flattened run-major: learner (k, i) is row k * N + i.
+        """
+        k, n, b = indices.shape
+        r = torch.from_numpy(runs).view(k, 1, 1).expand(k, n, b)
+        i = torch.from_numpy(indices)
+        agent = torch.arange(n).view(1, n, 1).expand(k, n, b)
+        return (self.obs[r, i].view(k * n, b, -1), self.actions[r, i, agent].view(k * n, b),
+                self.rewards[r, i].view(k * n, b), self.next_obs[r, i].view(k * n, b, -1),
+                self.terminal[r, i].view(k * n, b))
+
+    def state(self, run: int) -> dict:
+        out = {name: getattr(self, name)[run].clone() for name in self.FIELDS}
+        out["cursor"], out["size"] = int(self.cursor[run]), int(self.size[run])
+        return out
+
+    def load(self, run: int, state: dict) -> None:
+        for name in self.FIELDS:
+            value, expected = state[name], getattr(self, name)[run]
+            if value.shape != expected.shape or value.dtype != expected.dtype:
+                raise ValueError(f"checkpoint replay.{name}: expected {tuple(expected.shape)} "
+                                 f"{expected.dtype}, got {tuple(value.shape)} {value.dtype}")
+            expected.copy_(value)
+        self.cursor[run], self.size[run] = state["cursor"], state["size"]
+
+    def keep(self, runs: np.ndarray) -> None:
+        idx = torch.from_numpy(runs)
+        for name in self.FIELDS:
+            setattr(self, name, getattr(self, name)[idx].contiguous())
+        self.cursor, self.size = self.cursor[runs], self.size[runs]
