@@ -1,0 +1,62 @@
+import numpy as np
+import pytest
+
+from training.stats import (
+    bootstrap_interval,
+    episodes_to_convergence,
+    read_metrics,
+    successful_return_curve,
+    windowed,
+)
+
+
+def test_windowed_means_and_masks():
+    values = np.arange(10.0)
+    np.testing.assert_allclose(windowed(values, 5), [2.0, 7.0])
+    mask = values >= 7
+    out = windowed(values, 5, mask)
+    assert np.isnan(out[0]) and out[1] == pytest.approx(8.0)
+
+
+def test_successful_return_curve_ignores_failures():
+    metrics = {"return": np.array([700.0, -900.0, 680.0, -50.0]),
+               "success": np.array([1.0, 0.0, 1.0, 0.0])}
+    np.testing.assert_allclose(successful_return_curve(metrics, window=2), [700.0, 680.0])
+
+
+def test_convergence_is_where_the_curve_settles():
+    curve = np.concatenate([np.linspace(0, 690, 20), np.full(30, 700.0)])
+    # Window 19 (0-based) reaches 690, within 5 % of 700; all later ones stay.
+    assert episodes_to_convergence(curve) == episodes_to_convergence(curve, window=100)
+    first = int(np.flatnonzero(np.abs(curve - 700) <= 35)[0])
+    assert episodes_to_convergence(curve) == (first + 1) * 100
+    dip = curve.copy()
+    dip[40] = 300.0  # a late relapse moves convergence past it
+    assert episodes_to_convergence(dip) == 42 * 100
+    assert episodes_to_convergence(np.full(10, np.nan)) is None
+
+
+def test_bootstrap_interval_brackets_the_mean():
+    values = np.array([0.9, 0.95, 0.8, 1.0, 0.85, 0.9, 0.7, 0.95, 1.0, 0.92])
+    mean, low, high = bootstrap_interval(values)
+    assert mean == pytest.approx(values.mean())
+    assert low < mean < high
+    assert 0.0 <= low and high <= 1.0
+    # The bootstrap SE of a mean of 10 is about sd / sqrt(10): a 95 % width of ~4 SE.
+    se = values.std() / np.sqrt(values.size)
+    assert high - low == pytest.approx(3.92 * se, rel=0.2)
+    assert bootstrap_interval(np.array([0.4])) == (0.4, 0.4, 0.4)
+    with pytest.raises(ValueError, match="values"):
+        bootstrap_interval(np.array([]))
+
+
+def test_read_metrics_errors(tmp_path):
+    with pytest.raises(ValueError, match="no file"):
+        read_metrics(tmp_path / "missing.csv")
+    path = tmp_path / "metrics.csv"
+    path.write_text("episode,return,success\n")
+    with pytest.raises(ValueError, match="no episodes"):
+        read_metrics(path)
+    path.write_text("episode,return,success\n0,12.5,1\n1,-3,0\n")
+    m = read_metrics(path)
+    np.testing.assert_allclose(m["return"], [12.5, -3.0])
