@@ -77,6 +77,7 @@ def make_dynamics(physics: str, layout: Layout, n_envs: int) -> Dynamics:
     if physics == "kinematic":
         return KinematicDynamics(layout, n_envs)
     if physics == "pymunk":
-        raise ValueError("physics: 'pymunk' is not available yet (the rigid-body backend "
-                         "is its own issue); expected 'kinematic'")
+        from sim.pymunk_dynamics import PymunkDynamics  # imports this module
+
+        return PymunkDynamics(layout, n_envs)
     raise ValueError(f"physics: expected 'kinematic' or 'pymunk', got {physics!r}")

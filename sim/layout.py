@@ -49,6 +49,14 @@ class Layout:
     weight_rotation: float = 0.1  # w2 [paper]
     weight_collision: float = 0.1  # w3 [paper]
     weight_goal: float = 0.2  # w4 [paper]
+    # Pymunk backend (physics="pymunk"; the kinematic backend ignores these).
+    # See sim/pymunk_dynamics.py for how they give the calibrated pushes.
+    pymunk_dt: float = 1.0 / 60.0  # [s] one substep; a step lasts pymunk_dt * pymunk_substeps
+    pymunk_substeps: int = 60  # substeps per step, fixed [assumed]
+    # Fraction of a push's velocity that the viscous ground friction leaves
+    # at the end of the step; static friction then holds the box at rest.
+    pymunk_rest_fraction: float = 0.2
+    pymunk_friction: float = 0.3  # Coulomb friction of the box on the obstacle and walls
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -68,6 +76,16 @@ class Layout:
                 raise ValueError(f"layout.{name}: expected > 0, got {getattr(self, name)!r}")
         if not isinstance(self.max_steps, int) or self.max_steps < 1:
             raise ValueError(f"layout.max_steps: expected an integer >= 1, got {self.max_steps!r}")
+        if not isinstance(self.pymunk_substeps, int) or self.pymunk_substeps < 1:
+            raise ValueError(f"layout.pymunk_substeps: expected an integer >= 1, "
+                             f"got {self.pymunk_substeps!r}")
+        if self.pymunk_dt <= 0:
+            raise ValueError(f"layout.pymunk_dt: expected > 0, got {self.pymunk_dt!r}")
+        if not 0 < self.pymunk_rest_fraction < 1:
+            raise ValueError(f"layout.pymunk_rest_fraction: expected in (0, 1), "
+                             f"got {self.pymunk_rest_fraction!r}")
+        if self.pymunk_friction < 0:
+            raise ValueError(f"layout.pymunk_friction: expected >= 0, got {self.pymunk_friction!r}")
         if self.push_rotation < 0:
             raise ValueError(f"layout.push_rotation: expected >= 0, got {self.push_rotation!r}")
         if not isinstance(self.walls, tuple) or not set(self.walls) <= set(WALL_NAMES):

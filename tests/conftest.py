@@ -9,7 +9,8 @@ import pytest
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 # (physics, position tolerance [px], angle tolerance [deg]) of the action table.
-BACKENDS = [pytest.param(("kinematic", 1e-9, 1e-9), id="kinematic")]
+BACKENDS = [pytest.param(("kinematic", 1e-9, 1e-9), id="kinematic"),
+            pytest.param(("pymunk", 0.5, 1.0), id="pymunk")]
 
 
 @pytest.fixture(params=BACKENDS, scope="session")
