@@ -1,0 +1,123 @@
+"""The paper's figures from a sweep directory: Fig. 10, Fig. 11, training success, Tables 2-4 as heatmaps.
+
+A sweep directory holds one run per team size and seed, `n{N}_s{seed}/`,
+each with a `metrics.csv` (training.trainer). Every figure is a PNG.
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from training.stats import WINDOW, read_metrics, successful_return_curve, windowed  # noqa: E402
+
+RUN_NAME = re.compile(r"^n(\d+)_s(\d+)$")
+
+
+def discover_runs(sweep_dir: str | Path) -> dict[int, list[Path]]:
+    """{team size: run dirs sorted by seed} for every `n{N}_s{seed}` with a metrics.csv."""
+    found: dict[int, list[tuple[int, Path]]] = {}
+    for path in sorted(Path(sweep_dir).iterdir()):
+        match = RUN_NAME.match(path.name)
+        if match and (path / "metrics.csv").is_file():
+            found.setdefault(int(match[1]), []).append((int(match[2]), path))
+    return {n: [p for _, p in sorted(runs)] for n, runs in sorted(found.items())}
+
+
+def _curves(runs: list[Path], extract) -> np.ndarray:
+    """(seeds, windows) array of one windowed curve per run, cut to the shortest run."""
+    curves = [extract(read_metrics(run / "metrics.csv")) for run in runs]
+    length = min(len(c) for c in curves)
+    return np.array([c[:length] for c in curves])
+
+
+def _band(ax, curves: np.ndarray, label: str, color) -> None:
+    x = (np.arange(curves.shape[1]) + 1) * WINDOW
+    with warnings.catch_warnings():  # windows where no seed succeeded stay NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mean, sd = np.nanmean(curves, axis=0), np.nanstd(curves, axis=0)
+    ax.plot(x, mean, color=color, label=label)
+    ax.fill_between(x, mean - sd, mean + sd, color=color, alpha=0.2, linewidth=0)
+
+
+def plot_learning_curves(runs_by_size: dict[int, list[Path]], out: str | Path) -> Path:
+    """Fig. 10: cumulative reward of successful episodes per 100 episodes, mean +- sd over seeds."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i, (n, runs) in enumerate(runs_by_size.items()):
+        _band(ax, _curves(runs, successful_return_curve), f"{n} agents ({len(runs)} seeds)", f"C{i}")
+    ax.axhline(700, color="grey", linestyle=":", label="paper: ~700")
+    ax.set(xlabel="episode", ylabel="cumulative reward of successful episodes",
+           title="Fig. 10: learning curves (band: +- 1 sd over seeds)")
+    ax.legend(fontsize=8)
+    return _save(fig, out)
+
+
+def plot_success_rates(runs_by_size: dict[int, list[Path]], out: str | Path) -> Path:
+    """Training success per 100 episodes, mean +- sd over seeds (not in the paper)."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i, (n, runs) in enumerate(runs_by_size.items()):
+        _band(ax, _curves(runs, lambda m: windowed(m["success"])), f"{n} agents", f"C{i}")
+    ax.set(xlabel="episode", ylabel="success rate", ylim=(-0.02, 1.02),
+           title="Success rate during training (epsilon-greedy)")
+    ax.legend(fontsize=8)
+    return _save(fig, out)
+
+
+def plot_agent_distances(runs_by_size: dict[int, list[Path]], out: str | Path) -> Path:
+    """Fig. 11: each agent's hierarchical distance per episode, averaged over 100 episodes."""
+    sizes = list(runs_by_size)
+    fig, axes = plt.subplots(1, len(sizes), figsize=(3.2 * len(sizes), 3.2), sharey=True,
+                             squeeze=False)
+    for ax, n in zip(axes[0], sizes):
+        for agent in range(n):
+            curves = _curves(runs_by_size[n], lambda m, a=agent: windowed(m[f"distance_{a}"]))
+            x = (np.arange(curves.shape[1]) + 1) * WINDOW
+            ax.plot(x, curves.mean(axis=0), label=f"agent {agent}", linewidth=1)
+        ax.set(title=f"{n} agents", xlabel="episode")
+        ax.legend(fontsize=6)
+    axes[0, 0].set_ylabel("hierarchical distance per episode")
+    fig.suptitle("Fig. 11: per-agent hierarchical distance (mean over seeds)", fontsize=10)
+    return _save(fig, out)
+
+
+def plot_transfer_heatmaps(ours: dict[float, np.ndarray], paper: dict[float, np.ndarray],
+                           sizes: list[int], out: str | Path) -> Path:
+    """Tables 2-4 as heatmaps, ours beside the paper's; success in percent."""
+    noises = sorted(ours)
+    fig, axes = plt.subplots(len(noises), 2, figsize=(7, 3.1 * len(noises)), squeeze=False)
+    for row, noise in enumerate(noises):
+        for col, (name, table) in enumerate((("ours", ours[noise]), ("paper", paper.get(noise)))):
+            ax = axes[row, col]
+            if table is None:
+                ax.axis("off")
+                ax.set_title(f"{name}, noise {noise:.0%}: no value")
+                continue
+            ax.imshow(table, vmin=0, vmax=100, cmap="viridis")
+            for i in range(len(sizes)):
+                for j in range(len(sizes)):
+                    value = table[i, j]
+                    text = "-" if np.isnan(value) else f"{value:.1f}"
+                    ax.text(j, i, text, ha="center", va="center", fontsize=8,
+                            color="white" if np.isnan(value) or value < 60 else "black")
+            ax.set(xticks=range(len(sizes)), yticks=range(len(sizes)), xticklabels=sizes,
+                   yticklabels=sizes, xlabel="running team size", ylabel="trained team size",
+                   title=f"{name}, noise {noise:.0%}")
+    return _save(fig, out)
+
+
+def _save(fig, out: str | Path) -> Path:
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    tmp = out.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(out)  # atomic: a half-written figure never replaces a finished one
+    return out
