@@ -1,0 +1,102 @@
+"""A recording as frames, and frames as a GIF (or an MP4 where imageio-ffmpeg is installed)."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from render.recording import Recording
+from render.scene import SceneRenderer, status_text
+
+DEFAULT_FPS = 20.0  # frames per second of a written animation: 20 steps a second
+
+
+def recording_frames(recording: Recording, scale: float = 1.0) -> list[np.ndarray]:
+    """T + 1 frames (H, W, 3) uint8: the start pose, then the pose after each step.
+
+    Frame t > 0 shows the agents where they pushed from in step t; frame 0
+    shows them where they push first. The status line (step, team size,
+    reward so far, and the outcome on the last frame) is always on: its
+    step counter keeps consecutive frames distinct, which a GIF needs.
+    """
+    renderer = SceneRenderer(recording.layout, scale, status=True)
+    so_far = np.concatenate([[0.0], np.cumsum(recording.rewards)])
+    frames = []
+    for t in range(recording.steps + 1):
+        regions = recording.regions[max(t - 1, 0)] if recording.steps else None
+        extra = recording.outcome if t == recording.steps else ""
+        status = status_text(t, recording.n_agents, so_far[t], extra)
+        frames.append(renderer.frame(recording.poses[t], regions, status))
+    return frames
+
+
+def check_animation_path(path: str | os.PathLike) -> Path:
+    """`path` if an animation can be written there: .gif, or .mp4 with imageio-ffmpeg installed."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".mp4" and importlib.util.find_spec("imageio_ffmpeg") is None:
+        raise ValueError(f"{path}: writing MP4 needs imageio-ffmpeg "
+                         "(pip install imageio-ffmpeg); write a .gif instead")
+    if suffix not in (".gif", ".mp4"):
+        raise ValueError(f"{path}: expected a .gif or .mp4 file name, got {suffix or 'no suffix'!r}")
+    return path
+
+
+def write_animation(path: str | os.PathLike, frames: list[np.ndarray], fps: float = DEFAULT_FPS) -> Path:
+    """Write frames to `path`: `.gif` (looping forever) or `.mp4` (needs imageio-ffmpeg).
+
+    The file appears atomically (temp file + os.replace). A GIF holds every
+    frame only if no two consecutive frames are identical, since Pillow's
+    encoder merges those; this raises rather than write fewer frames.
+    """
+    import imageio.v3 as iio
+
+    path = check_animation_path(path)
+    suffix = path.suffix.lower()
+    if not fps > 0:
+        raise ValueError(f"fps: expected > 0, got {fps!r}")
+    if not frames:
+        raise ValueError("frames: expected at least one frame, got none")
+    if suffix == ".gif":
+        for i in range(1, len(frames)):
+            if np.array_equal(frames[i - 1], frames[i]):
+                raise ValueError(f"frames {i - 1} and {i} are identical; a GIF would merge them")
+        # imageio's Pillow plugin takes the frame duration in milliseconds.
+        options = {"duration": 1000.0 / fps, "loop": 0}
+    else:
+        options = {"fps": fps, "plugin": "FFMPEG"}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=suffix)
+    os.close(fd)
+    try:
+        iio.imwrite(tmp, np.stack(frames), extension=suffix, **options)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; results are for everyone to read
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_image(path: str | os.PathLike, image: np.ndarray) -> Path:
+    """Write one (H, W, 3) uint8 image as PNG, atomically."""
+    import imageio.v3 as iio
+
+    path = Path(path)
+    if path.suffix.lower() != ".png":
+        raise ValueError(f"{path}: expected a .png file name")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
+    os.close(fd)
+    try:
+        iio.imwrite(tmp, image, extension=".png")
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; results are for everyone to read
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

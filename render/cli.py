@@ -1,0 +1,133 @@
+"""`boxpush render`: roll out a team (trained or scripted), then write a GIF, a trace still, a gallery.
+
+Rendering only reads recordings: the rollout runs first (or recordings are
+loaded from files), then the pictures are drawn from what was recorded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_AGENTS = 4
+
+
+def add_render_parser(commands: argparse._SubParsersAction) -> None:
+    """Register `render` on the `boxpush` subcommands."""
+    p = commands.add_parser(
+        "render", help="render a rollout as a GIF, a motion-trace still and a failure gallery",
+        description=__doc__)
+    p.add_argument("run_dir", nargs="?", default=None,
+                   help="a training run whose final networks act (greedy unless --noise)")
+    p.add_argument("--policy", choices=["scripted"], default=None,
+                   help="render the scripted team policy instead of a run")
+    p.add_argument("--out", default=None, help="animation file, .gif (or .mp4 with imageio-ffmpeg)")
+    p.add_argument("--trace", default=None, help="motion-trace still (Fig. 9), .png")
+    p.add_argument("--failures", default=None,
+                   help="failure gallery (Fig. 8), .png: one trace per failure class")
+    p.add_argument("--agents", type=int, default=None,
+                   help=f"team size (default: the run's, or {DEFAULT_AGENTS} for --policy scripted)")
+    p.add_argument("--noise", type=float, default=0.0,
+                   help="probability that an agent acts at random (default 0: greedy)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the action noise (default 0)")
+    p.add_argument("--physics", default="kinematic", choices=["kinematic", "pymunk"])
+    p.add_argument("--episodes", type=int, default=200,
+                   help="rollouts classified for --failures (default 200)")
+    p.add_argument("--recordings", default=None,
+                   help="classify the .npz recordings in this folder for --failures instead of rolling out")
+    p.add_argument("--save-recording", default=None,
+                   help="also save the rendered episode as a recording (.npz)")
+    p.add_argument("--every", type=int, default=5, help="trace: a box outline every N steps (default 5)")
+    p.add_argument("--fps", type=float, default=20.0, help="animation frames per second (default 20)")
+    p.add_argument("--scale", type=float, default=1.0, help="screen pixels per world px (default 1)")
+    p.set_defaults(run=render_main)
+
+
+def load_team_policy(args: argparse.Namespace, layout):
+    """(policy, team size) from the run directory or the scripted team."""
+    if args.policy == "scripted":
+        if args.run_dir is not None:
+            raise ValueError(f"run_dir: give either a run directory ({args.run_dir!r}) "
+                             "or --policy scripted, not both")
+        from agents.scripted import ScriptedTeam
+
+        n_agents = args.agents or DEFAULT_AGENTS
+        team = ScriptedTeam(layout, n_agents)
+        return (lambda obs, poses: team(poses)), n_agents
+    if args.run_dir is None:
+        raise ValueError("expected a run directory, or --policy scripted")
+    if not Path(args.run_dir).is_dir():
+        raise ValueError(f"run_dir: {args.run_dir!r} is not a directory")
+    try:
+        from agents.policy import load_policy
+    except ImportError as err:
+        raise ValueError("rendering a trained run needs agents.policy.load_policy, which this "
+                         "checkout does not have yet; use --policy scripted") from err
+    policy = load_policy(args.run_dir)
+    n_agents = args.agents or getattr(policy, "n_agents", None)
+    if n_agents is None:
+        raise ValueError(f"--agents: the policy of {args.run_dir} does not say its team size; give --agents")
+    return policy, n_agents
+
+
+def render_main(args: argparse.Namespace) -> int:
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    from render.recording import Recording, record_episodes
+    from sim.batched import BatchedBoxPushing
+    from sim.layout import Layout
+
+    if not (args.out or args.trace or args.failures):
+        raise ValueError("nothing to write: give --out, --trace and/or --failures")
+    for name in ("episodes", "every"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name}: expected an integer >= 1, got {getattr(args, name)}")
+    if args.out:
+        from render.animation import check_animation_path
+
+        check_animation_path(args.out)
+    policy, n_agents = load_team_policy(args, Layout())
+    meta = {"policy": args.policy or str(args.run_dir), "noise": args.noise, "seed": args.seed,
+            "physics": args.physics}
+
+    if args.out or args.trace:
+        env = BatchedBoxPushing(1, n_agents, physics=args.physics)
+        recording = record_episodes(env, policy, args.noise, np.random.default_rng(args.seed),
+                                    meta=meta)[0]
+        print(f"episode: {recording.n_agents} agents, {recording.steps} steps, {recording.outcome}, "
+              f"return {recording.episode_return:.1f}")
+        if args.save_recording:
+            print(f"wrote {recording.save(args.save_recording)}")
+        if args.out:
+            from render.animation import recording_frames, write_animation
+
+            path = write_animation(args.out, recording_frames(recording, args.scale), args.fps)
+            print(f"wrote {path} ({recording.steps + 1} frames at {args.fps:g} fps)")
+        if args.trace:
+            from render.animation import write_image
+            from render.trace import trace_image
+
+            print(f"wrote {write_image(args.trace, trace_image(recording, args.every, args.scale))}")
+    if args.failures:
+        from render.animation import write_image
+        from render.failures import classify_all
+        from render.gallery import gallery_image
+
+        if args.recordings:
+            files = sorted(Path(args.recordings).glob("*.npz"))
+            if not files:
+                raise ValueError(f"--recordings: no .npz recordings in {args.recordings!r}")
+            recordings = [Recording.load(f) for f in files]
+        else:
+            env = BatchedBoxPushing(args.episodes, n_agents, physics=args.physics)
+            recordings = record_episodes(env, policy, args.noise, np.random.default_rng(args.seed),
+                                         meta=meta)
+        groups = classify_all(recordings)
+        counts = ", ".join(f"{name} {len(group)}" for name, group in groups.items())
+        print(f"failures of {len(recordings)} episodes: {counts}")
+        path = write_image(args.failures, gallery_image(recordings, scale=0.5 * args.scale,
+                                                        every=args.every))
+        print(f"wrote {path}")
+    return 0

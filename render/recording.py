@@ -1,0 +1,267 @@
+"""Recorded episodes: what the renderer reads, and how a rollout records them.
+
+A `Recording` is one episode as arrays: the box poses before and after each
+step, each agent's region (action + 1), the shared reward, the reward terms
+and what the box touched. It is saved as one small `.npz` file (arrays plus
+the layout and free-form metadata as JSON) and loaded back unchanged.
+
+Two ways to record:
+- `record_episodes(env, policy, noise, rng)`: one episode per env of a
+  `BatchedBoxPushing`, the same loop as `agents.rollout.run_episodes`.
+- `Recorder`: fed the actions and the `BatchStep` of every step of a
+  batched rollout someone else drives (the trainer); it hands back each
+  episode of the envs it watches as it ends, auto-reset included.
+
+Nothing here imports pygame, so the trainer can record without a display.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from sim.layout import Layout
+from sim.regions import N_ACTIONS
+from sim.rewards import REWARD_TERMS
+
+if TYPE_CHECKING:
+    from agents.rollout import TeamPolicy
+    from sim.batched import BatchedBoxPushing, BatchStep
+
+FORMAT_VERSION = 1
+OUTCOMES = ("success", "obstacle", "wall", "timeout", "unfinished")
+
+
+def layout_to_dict(layout: Layout) -> dict:
+    return {f.name: getattr(layout, f.name) for f in fields(layout)}
+
+
+def layout_from_dict(values: dict) -> Layout:
+    values = dict(values)
+    if "walls" in values:
+        values["walls"] = tuple(values["walls"])
+    return Layout().replace(**values)
+
+
+@dataclass(frozen=True)
+class Recording:
+    """One episode of T steps, in the simulator's math frame (x right, y up)."""
+
+    layout: Layout
+    poses: np.ndarray  # (T + 1, 3) x [px], y [px], theta [deg]; row 0 is the start pose
+    regions: np.ndarray  # (T, n) int, region 1..6 each agent pushed from in step t
+    rewards: np.ndarray  # (T,) shared reward of each step, eq. (10)
+    obstacle_contact: np.ndarray  # (T,) bool, the step touched the obstacle
+    wall_contact: np.ndarray  # (T,) bool, the step touched a wall
+    success: bool  # the episode ended on the goal line
+    truncated: bool  # the episode ran out of steps (max_steps)
+    reward_terms: np.ndarray | None = None  # (T, 4) unweighted R_dis, R_rot, R_col, R_goal
+    meta: dict = field(default_factory=dict)  # JSON-safe notes: policy, noise, seed, episode
+
+    def __post_init__(self) -> None:
+        poses = np.asarray(self.poses, dtype=np.float64)
+        if poses.ndim != 2 or poses.shape[1] != 3 or poses.shape[0] < 1:
+            raise ValueError(f"recording.poses: expected (T + 1, 3), got shape {poses.shape}")
+        steps = poses.shape[0] - 1
+        regions = np.asarray(self.regions, dtype=np.int64).reshape(steps, -1)
+        if regions.size and (regions.min() < 1 or regions.max() > N_ACTIONS):
+            raise ValueError(f"recording.regions: expected regions 1..{N_ACTIONS}, got values "
+                             f"{regions.min()}..{regions.max()}")
+        arrays = {"rewards": (np.float64, (steps,)), "obstacle_contact": (bool, (steps,)),
+                  "wall_contact": (bool, (steps,))}
+        if self.reward_terms is not None:
+            arrays["reward_terms"] = (np.float64, (steps, len(REWARD_TERMS)))
+        for name, (dtype, shape) in arrays.items():
+            value = np.asarray(getattr(self, name), dtype=dtype)
+            if value.shape != shape:
+                raise ValueError(f"recording.{name}: expected shape {shape} for {steps} steps, "
+                                 f"got {value.shape}")
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "poses", poses)
+        object.__setattr__(self, "regions", regions)
+        object.__setattr__(self, "success", bool(self.success))
+        object.__setattr__(self, "truncated", bool(self.truncated))
+        json.dumps(self.meta)  # fails early, naming the culprit, if meta is not JSON-safe
+
+    @property
+    def steps(self) -> int:
+        return self.poses.shape[0] - 1
+
+    @property
+    def n_agents(self) -> int:
+        return self.regions.shape[1]
+
+    @property
+    def contact(self) -> np.ndarray:
+        """(T,) bool, the step touched the obstacle or a wall."""
+        return self.obstacle_contact | self.wall_contact
+
+    @property
+    def episode_return(self) -> float:
+        return float(self.rewards.sum())
+
+    @property
+    def outcome(self) -> str:
+        """How the episode ended, one of OUTCOMES; the obstacle wins a step that hit both."""
+        if self.success:
+            return "success"
+        if self.steps and self.obstacle_contact[-1]:
+            return "obstacle"
+        if self.steps and self.wall_contact[-1]:
+            return "wall"
+        if self.truncated:
+            return "timeout"
+        return "unfinished"
+
+    @classmethod
+    def from_steps(cls, layout: Layout, start_pose: np.ndarray, actions: list[np.ndarray],
+                   steps: list[BatchStep], env: int = 0, meta: dict | None = None) -> Recording:
+        """One env's episode from the actions (B, n) and `BatchStep`s of its steps, in order."""
+        poses = [np.asarray(start_pose, dtype=np.float64)] + [s.poses[env] for s in steps]
+        last = steps[-1] if steps else None
+        return cls(
+            layout=layout, poses=np.array(poses),
+            regions=np.array([a[env] + 1 for a in actions]).reshape(len(steps), -1),
+            rewards=np.array([s.reward[env] for s in steps]),
+            obstacle_contact=np.array([s.obstacle_contact[env] for s in steps], dtype=bool),
+            wall_contact=np.array([s.wall_contact[env] for s in steps], dtype=bool),
+            success=bool(last is not None and last.success[env]),
+            truncated=bool(last is not None and last.truncated[env]),
+            reward_terms=np.array([s.reward_terms[env] for s in steps]).reshape(-1, len(REWARD_TERMS)),
+            meta=dict(meta or {}))
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write as `.npz`, atomically (a temp file, then os.replace)."""
+        path = Path(path)
+        header = {"version": FORMAT_VERSION, "layout": layout_to_dict(self.layout),
+                  "success": self.success, "truncated": self.truncated, "meta": self.meta}
+        arrays = {"poses": self.poses, "regions": self.regions.astype(np.int8),
+                  "rewards": self.rewards, "obstacle_contact": self.obstacle_contact,
+                  "wall_contact": self.wall_contact, "header": np.array(json.dumps(header))}
+        if self.reward_terms is not None:
+            arrays["reward_terms"] = self.reward_terms
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez_compressed(fh, **arrays)
+            os.chmod(tmp, 0o644)  # mkstemp makes 0600; results are for everyone to read
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Recording:
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                header = json.loads(str(data["header"]))
+                arrays = {name: data[name] for name in data.files if name != "header"}
+        except (OSError, ValueError, KeyError) as err:
+            raise ValueError(f"{path}: not a boxpush recording ({err})") from err
+        if header.get("version") != FORMAT_VERSION:
+            raise ValueError(f"{path}: recording format version {header.get('version')!r}, "
+                             f"expected {FORMAT_VERSION}")
+        return cls(layout=layout_from_dict(header["layout"]), poses=arrays["poses"],
+                   regions=arrays["regions"], rewards=arrays["rewards"],
+                   obstacle_contact=arrays["obstacle_contact"], wall_contact=arrays["wall_contact"],
+                   success=header["success"], truncated=header["truncated"],
+                   reward_terms=arrays.get("reward_terms"), meta=header.get("meta", {}))
+
+
+class Recorder:
+    """Records the episodes of some envs of a batched rollout, step by step.
+
+    Call `start(poses)` after `env.reset()`, then `add(actions, out)` after
+    every `out = env.step(actions)`; `add` returns the episodes that ended in
+    that step. With auto-reset a new episode starts at once from the layout's
+    start pose; without it an env that ended is no longer recorded.
+    """
+
+    def __init__(self, env: BatchedBoxPushing, envs: list[int] | None = None,
+                 meta: dict | None = None) -> None:
+        self.env = env
+        self.envs = list(range(env.n_envs)) if envs is None else [int(e) for e in envs]
+        self.meta = dict(meta or {})
+        self._start: dict[int, np.ndarray] = {}
+        self._actions: dict[int, list[np.ndarray]] = {}
+        self._steps: dict[int, list[tuple]] = {}
+        self._episodes = 0
+
+    def start(self, poses: np.ndarray | None = None) -> None:
+        poses = self.env.poses if poses is None else np.asarray(poses)
+        for e in self.envs:
+            self._begin(e, poses[e])
+
+    def _begin(self, env: int, pose: np.ndarray) -> None:
+        self._start[env] = np.array(pose, dtype=np.float64)
+        self._actions[env] = []
+        self._steps[env] = []
+
+    def stop(self, env: int) -> None:
+        """Stop recording `env`; its unfinished episode is dropped."""
+        for table in (self._start, self._actions, self._steps):
+            table.pop(env, None)
+
+    def add(self, actions: np.ndarray, out: BatchStep) -> list[Recording]:
+        finished = []
+        ended = out.terminated | out.truncated
+        for e in list(self._start):
+            self._actions[e].append(np.array(actions[e]))
+            self._steps[e].append((out.poses[e].copy(), out.reward[e], out.obstacle_contact[e],
+                                   out.wall_contact[e], out.success[e], out.truncated[e],
+                                   out.reward_terms[e].copy()))
+            if ended[e]:
+                finished.append(self._finish(e))
+                if self.env.autoreset:
+                    self._begin(e, self.env.layout.start_pose)
+                else:
+                    self.stop(e)
+        return finished
+
+    def _finish(self, env: int) -> Recording:
+        rows = self._steps[env]
+        poses, rewards, obstacle, wall, success, truncated, terms = zip(*rows)
+        meta = self.meta | {"env": env, "episode": self._episodes}
+        self._episodes += 1
+        return Recording(layout=self.env.layout, poses=np.vstack([self._start[env], *poses]),
+                         regions=np.array(self._actions[env]) + 1, rewards=np.array(rewards),
+                         obstacle_contact=np.array(obstacle), wall_contact=np.array(wall),
+                         success=success[-1], truncated=truncated[-1], reward_terms=np.array(terms),
+                         meta=meta)
+
+
+def record_episodes(env: BatchedBoxPushing, policy: TeamPolicy, noise: float = 0.0,
+                    rng: np.random.Generator | None = None, meta: dict | None = None
+                    ) -> list[Recording]:
+    """One recorded episode per env of `env` (auto-reset), from its start pose, in env order.
+
+    The loop of `agents.rollout.run_episodes`: the same policy, noise and
+    rng calls, so the same seed gives the same episodes.
+    """
+    from agents.rollout import noisy_actions
+
+    if not env.autoreset:
+        raise ValueError("env: record_episodes needs an env built with autoreset=True")
+    rng = rng if rng is not None else np.random.default_rng(0)
+    obs = env.reset()
+    recorder = Recorder(env, meta=meta)
+    recorder.start()
+    done: dict[int, Recording] = {}
+    while len(done) < env.n_envs:
+        actions = noisy_actions(policy(obs, env.poses), noise, rng)
+        out = env.step(actions)
+        for rec in recorder.add(actions, out):
+            env_index = rec.meta["env"]
+            done.setdefault(env_index, rec)
+            # The env keeps running (auto-reset); its next episode is not wanted.
+            recorder.stop(env_index)
+        obs = out.obs
+    return [done[e] for e in range(env.n_envs)]
