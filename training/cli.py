@@ -11,6 +11,7 @@ import numpy as np
 from agents.rollout import run_episodes
 from agents.scripted import ScriptedTeam
 from sim.batched import BatchedBoxPushing
+from training.train_command import add_train_parser
 
 
 def scripted_main(args: argparse.Namespace) -> int:
@@ -41,6 +42,10 @@ def build_parser() -> argparse.ArgumentParser:
     scripted.add_argument("--seed", type=int, default=0, help="seed of the action noise")
     scripted.add_argument("--physics", default="kinematic", choices=["kinematic", "pymunk"])
     scripted.set_defaults(run=scripted_main)
+    add_train_parser(commands)
+    from render.cli import add_render_parser  # the subcommand's logic lives in render/
+
+    add_render_parser(commands)
     return parser
 
 

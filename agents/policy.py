@@ -1,0 +1,95 @@
+"""Greedy team policies from trained networks.
+
+- `load_policy(run_dir) -> TeamPolicy`: the team of one run
+  (`OUT/n{N}_s{seed}`), agent i acting greedily on its own network i.
+- `load_networks(run_dir) -> Networks`: the N trained networks of a run as
+  stacked parameters [N, P], for assembling teams of another size M:
+  `GreedyTeam(networks, members)` with `members` a sequence of M indices
+  into 0..N-1 (repeats allowed: M > N gives some networks to two agents).
+
+    nets = load_networks("runs/x/n4_s0")
+    team = GreedyTeam(nets, [0, 1, 2, 3, 1])      # a team of 5 from 4 networks
+    actions = team(obs, poses)                     # (B, 5) ints 0..5
+
+A `TeamPolicy` is `(obs (B, D), poses (B, 3)) -> actions (B, M)`
+(`agents.rollout`); these policies read only `obs`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from agents.dqn import NetShape, q_values
+from agents.rollout import TeamPolicy
+
+NETWORKS_FILE = "networks.pt"
+NETWORKS_KIND = "boxpush-networks"
+
+
+@dataclass(frozen=True)
+class Networks:
+    """The N online networks of one trained run."""
+
+    params: torch.Tensor  # [N, P] flat parameters, the layout of agents.dqn.NetShape
+    shape: NetShape
+    angle_encoding: str  # the observation the networks were trained on
+    seed: int
+
+    @property
+    def n_agents(self) -> int:
+        return self.params.shape[0]
+
+
+def load_networks(run_dir: Path | str) -> Networks:
+    """The final networks of `run_dir` (a directory holding networks.pt, or the file itself)."""
+    path = Path(run_dir)
+    path = path / NETWORKS_FILE if path.is_dir() else path
+    if not path.exists():
+        raise ValueError(f"run_dir: {path} does not exist; is the run finished?")
+    try:
+        data = torch.load(path, weights_only=True)
+    except Exception as err:  # truncated or foreign file
+        raise ValueError(f"networks {path}: cannot be read ({type(err).__name__}: {err})") from None
+    if not isinstance(data, dict) or data.get("kind") != NETWORKS_KIND:
+        raise ValueError(f"networks {path}: not a boxpush networks file")
+    shape = NetShape(obs_size=data["obs_size"], hidden=data["hidden"], n_actions=data["n_actions"])
+    params = data["params"]
+    if params.shape != (data["n_agents"], shape.n_params):
+        raise ValueError(f"networks {path}: params {tuple(params.shape)}, expected "
+                         f"({data['n_agents']}, {shape.n_params})")
+    return Networks(params, shape, data["angle_encoding"], data["seed"])
+
+
+class GreedyTeam:
+    """M agents, member j acting greedily on network members[j] (ties: lowest action)."""
+
+    def __init__(self, networks: Networks, members: Sequence[int] | None = None) -> None:
+        members = list(range(networks.n_agents)) if members is None else [int(m) for m in members]
+        if not members or any(not 0 <= m < networks.n_agents for m in members):
+            raise ValueError(f"members: expected indices in 0..{networks.n_agents - 1}, got {members}")
+        self.networks = networks
+        self.members = members
+        self._params = networks.params[torch.tensor(members)].contiguous()
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.members)
+
+    def __call__(self, obs: np.ndarray, poses: np.ndarray | None = None) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float32)
+        if obs.ndim != 2 or obs.shape[1] != self.networks.shape.obs_size:
+            raise ValueError(f"obs: expected (B, {self.networks.shape.obs_size}), got {obs.shape}")
+        x = torch.from_numpy(obs).unsqueeze(0).expand(self.n_agents, -1, -1).contiguous()
+        with torch.no_grad():
+            q = q_values(self.networks.shape, self._params, x)  # [M, B, A]
+        return q.argmax(-1).T.numpy().astype(np.int64)
+
+
+def load_policy(run_dir: Path | str) -> TeamPolicy:
+    """The greedy team of one run, each agent on its own trained network."""
+    return GreedyTeam(load_networks(run_dir))

@@ -1,0 +1,109 @@
+"""The training config, and the command-line flags generated from it.
+
+Every field of `TrainConfig` and of its `DQNConfig` becomes one flag
+(`learning_rate` -> `--learning-rate`) with the field's default and help
+text, so `train.py --help` documents every setting and there is one source
+of truth for each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
+
+from agents.dqn import DQNConfig, _help
+from sim.dynamics import ON_CONTACT
+from sim.sensors import ANGLE_ENCODINGS
+
+PHYSICS = ("kinematic", "pymunk")
+CONFIG_VERSION = 1
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training job: R seeds of one team size, all with these settings."""
+
+    physics: str = _help("kinematic", "box dynamics: kinematic (the paper's) or pymunk (rigid body)")
+    agents: int = _help(4, "team size N, each agent with its own DQN")
+    episodes: int = _help(5000, "episodes per run (seed) [paper]")
+    on_contact: str = _help("terminate", "what a contact does: terminate the episode [paper] or continue")
+    angle_encoding: str = _help("paper", "s9 as the paper's theta/180 - 1, or sincos (10 numbers)")
+    checkpoint_every: int = _help(100, "episodes of a run between its checkpoints (and one at the end)")
+    dqn: DQNConfig = field(default_factory=DQNConfig)
+
+    def __post_init__(self) -> None:
+        if self.physics not in PHYSICS:
+            raise ValueError(f"physics: expected one of {PHYSICS}, got {self.physics!r}")
+        if self.on_contact not in ON_CONTACT:
+            raise ValueError(f"on_contact: expected one of {ON_CONTACT}, got {self.on_contact!r}")
+        if self.angle_encoding not in ANGLE_ENCODINGS:
+            raise ValueError(f"angle_encoding: expected one of {ANGLE_ENCODINGS}, "
+                             f"got {self.angle_encoding!r}")
+        for name in ("agents", "episodes", "checkpoint_every"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
+        if not isinstance(self.dqn, DQNConfig):
+            raise ValueError(f"dqn: expected a DQNConfig, got {self.dqn!r}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> TrainConfig:
+        data = dict(data)
+        dqn = DQNConfig(**data.pop("dqn", {}))
+        return cls(**data, dqn=dqn)
+
+    def learning_dict(self) -> dict:
+        """The settings a run's results depend on (not how often it checkpoints)."""
+        data = self.to_dict()
+        data.pop("checkpoint_every")
+        return data
+
+
+_TYPES = {"int": int, "float": float, "str": str}
+_CHOICES = {"physics": PHYSICS, "on_contact": ON_CONTACT, "angle_encoding": ANGLE_ENCODINGS}
+
+
+def add_config_flags(parser: argparse.ArgumentParser, cls: type = TrainConfig) -> None:
+    """One flag per config field, nested dataclasses flattened (their names do not clash)."""
+    defaults = cls()
+    for f in fields(cls):
+        value = getattr(defaults, f.name)
+        if is_dataclass(value):
+            group = parser.add_argument_group(f"{f.name} ({type(value).__name__})")
+            add_config_flags(group, type(value))
+            continue
+        kind = _TYPES[f.type if isinstance(f.type, str) else f.type.__name__]
+        shown = f"{value:g}" if isinstance(value, float) and not math.isclose(value, 0.0) else value
+        parser.add_argument(f"--{f.name.replace('_', '-')}", dest=f.name, type=kind, default=value,
+                            choices=_CHOICES.get(f.name), metavar=None if f.name in _CHOICES else kind.__name__.upper(),
+                            help=f"{f.metadata.get('help', '')} (default {shown})")
+
+
+def config_from_args(args: argparse.Namespace, cls: type = TrainConfig) -> object:
+    """The config whose fields are the parsed flags of `add_config_flags`."""
+    values = {}
+    for f in fields(cls):
+        default = getattr(cls(), f.name)
+        values[f.name] = config_from_args(args, type(default)) if is_dataclass(default) else getattr(args, f.name)
+    return cls(**values)
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'3' -> [3]; '0-9' -> [0..9]; '0,2,5-7' -> [0, 2, 5, 6, 7]."""
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            lo, sep, hi = part.strip().partition("-")
+            first, last = int(lo), int(hi) if sep else int(lo)
+            if first < 0 or last < first:
+                raise ValueError
+            seeds.extend(range(first, last + 1))
+    except ValueError:
+        raise ValueError(f"seeds: expected seeds >= 0 like '3', '0-9' or '0,2,5-7', got {text!r}") from None
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds: a seed repeats in {text!r}")
+    return seeds
