@@ -65,7 +65,7 @@ def parse_action(agent: str, action: object) -> int:
 
 
 class BoxPushingEnv(ParallelEnv):
-    metadata = {"name": "boxpush_v0", "render_modes": []}
+    metadata = {"name": "boxpush_v0", "render_modes": ["rgb_array", "human"], "render_fps": 20}
 
     def __init__(
         self,
@@ -77,10 +77,12 @@ class BoxPushingEnv(ParallelEnv):
         **layout_overrides: object,
     ) -> None:
         n_agents = validate_team_size(n_agents)
-        if render_mode is not None:
-            raise ValueError(f"render_mode: expected None, got {render_mode!r} "
-                             "(rendering is not available yet)")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode: expected None or one of {self.metadata['render_modes']}, "
+                             f"got {render_mode!r}")
         self.render_mode = render_mode
+        self._renderer = None  # render.scene.SceneRenderer, made by the first render()
+        self._window = None  # render.window.Window, opened by the first render() in "human" mode
         self.core = BatchedBoxPushing(1, n_agents, physics=physics, on_contact=on_contact,
                                       angle_encoding=angle_encoding, autoreset=False,
                                       **layout_overrides)
@@ -159,5 +161,34 @@ class BoxPushingEnv(ParallelEnv):
         """The box pose (x, y, theta_deg): the whole state of the task."""
         return self.core.poses[0].copy()
 
+    def render(self) -> np.ndarray | None:
+        """The scene at the current pose: an (H, W, 3) uint8 frame, or shown in a window.
+
+        Reads the state and never writes it. The status strip gives the step
+        and the team size. Agent squares need the regions of the last step,
+        which the env does not keep, so env frames show the box alone; the
+        recordings of render.recording draw the agents.
+        """
+        if self.render_mode is None:
+            warnings.warn("render() with render_mode=None draws nothing; pass "
+                          "render_mode='rgb_array' or 'human'", stacklevel=2)
+            return None
+        from render.scene import SceneRenderer  # pygame only when rendering
+
+        if self._renderer is None:
+            self._renderer = SceneRenderer(self.layout)
+        status = f"step {int(self.core.steps[0])}   agents {len(self.possible_agents)}"
+        frame = self._renderer.frame(self.core.poses[0], None, status)
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._window is None:
+            from render.window import Window
+
+            self._window = Window("boxpush", fps=self.metadata["render_fps"])
+        self._window.show(frame)
+        return None
+
     def close(self) -> None:
-        pass
+        if self._window is not None:
+            self._window.close()
+            self._window = None
