@@ -65,6 +65,9 @@ def calibrate(layout: Layout) -> PushCalibration:
     rotation = math.radians(layout.push_rotation)
     moment = (BOX_MASS * layout.half_length * layout.push_distance / rotation
               if rotation > 0 else math.inf)
+    if not (math.isfinite(impulse) and impulse * layout.half_length / moment < math.inf):
+        raise ValueError(f"layout.push_distance: the pymunk impulse of a push, {impulse!r}, "
+                         f"overflows; expected a push_distance far below {layout.push_distance!r}")
     return PushCalibration(impulse, moment, damping, travel)
 
 
@@ -132,12 +135,13 @@ class _Scene:
     def _separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, other: int) -> None:
         self.touching[other] -= 1
 
-    def advance(self, velocity: tuple[float, float], spin: float, dt: float, substeps: int
-                ) -> tuple[float, float, float, bool, bool, bool]:
+    def advance(self, velocity: tuple[float, float], spin: float, dt: float, substeps: int,
+                trace: list | None = None) -> tuple[float, float, float, bool, bool, bool]:
         """Push the resting box, integrate one step, bring it to rest.
 
         Returns x, y [px], angle [rad], whether the velocity stayed finite,
-        and whether the box touched the obstacle and a wall.
+        and whether the box touched the obstacle and a wall. With `trace`,
+        appends (x, y, angle [rad]) after every substep (diagnostics).
         """
         body = self.body
         for other, n in self.touching.items():
@@ -145,8 +149,13 @@ class _Scene:
         body.velocity = velocity
         body.angular_velocity = spin
         step = self.space.step
-        for _ in range(substeps):
-            step(dt)
+        if trace is None:
+            for _ in range(substeps):
+                step(dt)
+        else:
+            for _ in range(substeps):
+                step(dt)
+                trace.append((*body.position, body.angle))
         vx, vy = body.velocity
         finite = math.isfinite(vx + vy + body.angular_velocity)
         body.velocity = (0.0, 0.0)
@@ -184,7 +193,8 @@ class PymunkDynamics:
             angles[i] = self._scenes[i].body.angle
         self.poses, self._angles = new, angles
 
-    def step(self, push_counts: np.ndarray) -> DynamicsStep:
+    def step(self, push_counts: np.ndarray, trace: list[list] | None = None) -> DynamicsStep:
+        """Advance every box one step; `trace` (one list per env) collects substep poses."""
         counts = np.asarray(push_counts)
         n_envs = len(self._scenes)
         if counts.shape != (n_envs, N_ACTIONS) or (counts < 0).any():
@@ -200,7 +210,8 @@ class PymunkDynamics:
         vy = (sin * local[:, 0] + cos * local[:, 1]).tolist()
         spin = spin.tolist()
         dt, substeps = self.layout.pymunk_dt, self.layout.pymunk_substeps
-        rows = [scene.advance((vx[i], vy[i]), spin[i], dt, substeps)
+        rows = [scene.advance((vx[i], vy[i]), spin[i], dt, substeps,
+                              None if trace is None else trace[i])
                 for i, scene in enumerate(self._scenes)]
         state = np.array(rows, dtype=np.float64)  # (B, 6)
         bad = ~(np.isfinite(state[:, :3]).all(axis=1) & (state[:, 3] > 0))

@@ -11,6 +11,7 @@ import numpy as np
 from agents.rollout import run_episodes
 from agents.scripted import ScriptedTeam
 from sim.batched import BatchedBoxPushing
+from training.compare import add_compare_parser
 from training.train_command import add_train_parser
 
 
@@ -42,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     scripted.add_argument("--seed", type=int, default=0, help="seed of the action noise")
     scripted.add_argument("--physics", default="kinematic", choices=["kinematic", "pymunk"])
     scripted.set_defaults(run=scripted_main)
+    add_compare_parser(commands)
     add_train_parser(commands)
     from render.cli import add_render_parser  # the subcommand's logic lives in render/
 

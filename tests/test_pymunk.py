@@ -1,0 +1,209 @@
+"""The pymunk backend: calibration, real contacts, no tunnelling, errors.
+
+The action-table, determinism and API contract tests run on pymunk through
+the `backend` fixture (tests/conftest.py); these are the rigid-body specifics.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings, target
+from hypothesis import strategies as st
+
+from sim import BatchedBoxPushing, BoxPushingEnv, Layout
+from sim.geometry import static_contact
+from sim.pymunk_dynamics import PymunkDynamics, calibrate, penetration
+from tests.test_dynamics import FREE_SPACE, assert_pose, expected_pose
+
+
+def one_step(layout, pose, counts, trace=None):
+    dyn = PymunkDynamics(layout, 1)
+    dyn.reset(np.array([pose], dtype=float))
+    return dyn, dyn.step(np.array([counts]), trace)
+
+
+def test_calibrated_moment_is_near_the_uniform_slab():
+    cal = calibrate(Layout())
+    # 75 px arm * 5 px / 10 deg [paper] against m (60^2 + 150^2) / 12 of a uniform slab.
+    assert cal.moment == pytest.approx(75 * 5 / math.radians(10))
+    assert cal.moment / ((60**2 + 150**2) / 12) == pytest.approx(0.9879, abs=1e-4)
+    assert cal.impulse * cal.travel == pytest.approx(5.0)
+
+
+@pytest.mark.parametrize("substeps", [10, 60, 200])
+def test_calibration_holds_for_other_configs(substeps):
+    lay = FREE_SPACE.replace(push_distance=2.0, push_rotation=4.0, pymunk_substeps=substeps,
+                             pymunk_dt=0.01, pymunk_rest_fraction=0.05)
+    _, out = one_step(lay, (1500.0, 1500.0, 45.0), [0, 2, 0, 0, 0, 0])
+    rad = math.radians(45.0)
+    assert_pose(out.poses[0], (1500 + 4 * math.cos(rad), 1500 + 4 * math.sin(rad), 37.0),
+                1e-6, 1e-6)
+
+
+def test_ground_friction_is_viscous_and_the_box_rests_after_the_step():
+    lay = FREE_SPACE
+    trace = [[]]
+    dyn, out = one_step(lay, (1500.0, 1500.0, 0.0), [0, 1, 1, 0, 0, 0], trace)
+    xs = np.array([1500.0] + [p[0] for p in trace[0]])
+    moves = np.diff(xs)
+    assert len(moves) == lay.pymunk_substeps
+    # Each substep keeps the same fraction of the velocity; the last one
+    # leaves pymunk_rest_fraction of the push velocity, which is then removed.
+    np.testing.assert_allclose(moves[1:] / moves[:-1], moves[1] / moves[0], rtol=1e-9)
+    assert moves[-1] / moves[0] * moves[1] / moves[0] == pytest.approx(lay.pymunk_rest_fraction)
+    body = dyn._scenes[0].body
+    assert tuple(body.velocity) == (0.0, 0.0) and body.angular_velocity == 0.0
+    again = dyn.step(np.zeros((1, 6), dtype=int))  # no push: nothing moves
+    np.testing.assert_array_equal(again.poses, out.poses)
+
+
+def test_box_stops_at_the_obstacle_and_the_episode_terminates():
+    env = BatchedBoxPushing(1, 4, physics="pymunk", autoreset=False)
+    env.reset(np.array([250.0, 240.0, 0.0]))  # front face 5 px from the obstacle
+    out = env.step(np.array([[1, 2, 1, 2]]))
+    assert out.terminated[0] and out.obstacle_contact[0] and not out.wall_contact[0]
+    assert out.reward_terms[0, 2] == -900.0
+    # The kinematic box would end at x = 270, inside the obstacle; this one is stopped.
+    x = out.poses[0, 0]
+    assert 254.0 < x <= 255.0 + 1.0
+    assert penetration(env.layout, out.poses)[0] <= 1.0
+
+
+def test_continue_deflects_and_slides_where_kinematic_passes_through():
+    # The box's lower front corner clips the top of the obstacle.
+    start = np.array([200.0, 325.0, 0.0])
+    paths = {}
+    for physics in ("kinematic", "pymunk"):
+        env = BoxPushingEnv(n_agents=4, physics=physics, on_contact="continue")
+        env.reset(options={"box_pose": tuple(start)})
+        poses, collisions = [], 0
+        for _ in range(8):
+            _, rew, term, trunc, info = env.step({f"agent_{i}": (1, 2)[i % 2] for i in range(4)})
+            assert not term["agent_0"] and not trunc["agent_0"]  # contact does not end it
+            collisions += info["agent_0"]["reward_terms"]["collision"] == -900.0
+            poses.append(info["agent_0"]["box_pose"])
+        paths[physics] = np.array(poses)
+        assert collisions >= 3  # the collision reward on every contact step
+    np.testing.assert_allclose(paths["kinematic"][-1], [360.0, 325.0, 0.0])  # straight through
+    pym = paths["pymunk"]
+    assert pym[:, 1].max() > 330.0  # pushed up by the obstacle
+    turn = (pym[-1, 2] + 180.0) % 360.0 - 180.0
+    assert turn < -20.0  # and turned clockwise by the off-centre contact
+    assert (penetration(Layout(), pym) <= 1.0).all()
+
+
+def test_wall_is_solid():
+    lay = Layout()
+    _, out = one_step(lay, (40.0, 240.0, 0.0), [0, 0, 0, 0, 6, 6])  # 60 px into the left wall
+    assert out.wall_contact[0] and not out.obstacle_contact[0]
+    assert 29.0 <= out.poses[0, 0] <= 31.0
+
+
+# Poses anywhere in the arena clear of the obstacle and the walls, then up to
+# 12 agents per step, often all on one region (the fastest corner motion).
+team = st.one_of(st.lists(st.integers(0, 5), min_size=1, max_size=12),
+                 st.tuples(st.integers(0, 5), st.integers(1, 12)).map(lambda a: [a[0]] * a[1]))
+
+
+near_obstacle = st.tuples(st.floats(180, 420), st.floats(120, 360))
+anywhere = st.tuples(st.floats(40, 560), st.floats(40, 440))
+CONTACTS = []  # steps with contact, over all examples
+
+
+@settings(max_examples=80, deadline=None)
+@given(xy=st.one_of(near_obstacle, anywhere), theta=st.floats(0, 360, exclude_max=True),
+       steps=st.lists(team, min_size=1, max_size=4))
+def test_no_tunnelling_with_up_to_12_agents(xy, theta, steps):
+    lay = Layout()
+    x, y = xy
+    assume(not any(static_contact(lay, (x, y, theta)).values()))
+    dyn = PymunkDynamics(lay, 1)
+    dyn.reset(np.array([[x, y, theta]]))
+    deepest = 0.0
+    for actions in steps:
+        trace = [[]]
+        out = dyn.step(np.bincount(actions, minlength=6)[None], trace)
+        # The poses the env sees are never more than 1 px into anything.
+        assert penetration(lay, out.poses)[0] <= 1.0
+        # Within the step, the overlap stays well short of a pass-through:
+        # the obstacle's centre never enters the box (depth < radius).
+        sub = np.array(trace[0])
+        sub[:, 2] = np.rad2deg(sub[:, 2])
+        depth = penetration(lay, sub).max()
+        assert depth < lay.obstacle_radius
+        deepest = max(deepest, depth)
+        CONTACTS.append(bool(out.obstacle_contact[0] | out.wall_contact[0]))
+    target(float(deepest))  # steer the search towards the deepest transient overlap
+
+
+def test_the_tunnelling_search_reached_contacts():
+    if not CONTACTS:
+        pytest.skip("run with test_no_tunnelling_with_up_to_12_agents")
+    assert sum(CONTACTS) >= 20, sum(CONTACTS)
+
+
+def test_free_space_step_equals_kinematic_for_a_long_push_sequence():
+    rng = np.random.default_rng(3)
+    dyn = PymunkDynamics(FREE_SPACE, 1)
+    dyn.reset(np.array([[1500.0, 1500.0, 0.0]]))
+    pose = (1500.0, 1500.0, 0.0)
+    for _ in range(50):
+        counts = np.bincount(rng.integers(0, 6, size=4), minlength=6)
+        pose = expected_pose(pose, counts.tolist())
+        out = dyn.step(counts[None])
+    assert_pose(out.poses[0], pose, 1e-6, 1e-6)  # no drift over 50 steps
+
+
+def test_reset_builds_a_fresh_space_and_replays_bit_identically():
+    actions = np.random.default_rng(5).integers(0, 6, size=(40, 3))
+    env = BatchedBoxPushing(1, 3, physics="pymunk", on_contact="continue", autoreset=False)
+    runs = []
+    for _ in range(2):
+        env.reset(np.array([230.0, 300.0, 10.0]))
+        space = env.dynamics._scenes[0].space
+        runs.append(np.array([env.step(a[None]).poses[0] for a in actions]))
+        assert env.dynamics._scenes[0].space is space
+    assert runs[0].tobytes() == runs[1].tobytes()
+    assert penetration(env.layout, runs[0]).max() <= 1.0
+
+
+def test_config_reaches_the_backend_through_layout_overrides():
+    env = BoxPushingEnv(n_agents=2, physics="pymunk", pymunk_substeps=12, pymunk_friction=0.0)
+    assert env.layout.pymunk_substeps == 12
+    env.reset()
+    _, _, _, _, info = env.step({"agent_0": 1, "agent_1": 2})
+    np.testing.assert_allclose(info["agent_0"]["box_pose"], [130.0, 240.0, 0.0], atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [({"pymunk_substeps": 0}, "layout.pymunk_substeps"),
+     ({"pymunk_substeps": 2.5}, "layout.pymunk_substeps"),
+     ({"pymunk_dt": 0.0}, "layout.pymunk_dt"),
+     ({"pymunk_rest_fraction": 1.0}, "layout.pymunk_rest_fraction"),
+     ({"pymunk_rest_fraction": 0.0}, "layout.pymunk_rest_fraction"),
+     ({"pymunk_friction": -0.1}, "layout.pymunk_friction"),
+     ({"pymunk_dt": float("nan")}, "layout.pymunk_dt"),
+     ({"push_distance": 1e308}, "layout.push_distance")],
+)
+def test_bad_config_names_the_field(overrides, match):
+    with pytest.raises(ValueError, match=match):
+        BatchedBoxPushing(1, 2, physics="pymunk", **overrides)
+
+
+def test_non_finite_state_raises():
+    dyn = PymunkDynamics(Layout(), 2)
+    with pytest.raises(ValueError, match="poses"):
+        dyn.reset(np.array([[120.0, float("inf"), 0.0], [120.0, 240.0, 0.0]]))
+    dyn._scenes[1].body.position = (float("nan"), 240.0)  # a corrupted state
+    with pytest.raises(FloatingPointError, match="env 1.*non-finite"):
+        dyn.step(np.array([[0, 1, 1, 0, 0, 0], [0, 1, 1, 0, 0, 0]]))
+
+
+def test_bad_push_counts():
+    dyn = PymunkDynamics(Layout(), 2)
+    with pytest.raises(ValueError, match="push_counts"):
+        dyn.step(np.zeros((3, 6), dtype=int))
+    with pytest.raises(ValueError, match="push_counts"):
+        dyn.step(np.array([[0, -1, 0, 0, 0, 0], [0] * 6]))
