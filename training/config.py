@@ -79,7 +79,8 @@ def add_config_flags(parser: argparse.ArgumentParser, cls: type = TrainConfig) -
         kind = _TYPES[f.type if isinstance(f.type, str) else f.type.__name__]
         shown = f"{value:g}" if isinstance(value, float) and not math.isclose(value, 0.0) else value
         parser.add_argument(f"--{f.name.replace('_', '-')}", dest=f.name, type=kind, default=value,
-                            choices=_CHOICES.get(f.name), metavar=None if f.name in _CHOICES else kind.__name__.upper(),
+                            choices=_CHOICES.get(f.name),
+                            metavar=None if f.name in _CHOICES else kind.__name__.upper(),
                             help=f"{f.metadata.get('help', '')} (default {shown})")
 
 
@@ -88,7 +89,8 @@ def config_from_args(args: argparse.Namespace, cls: type = TrainConfig) -> objec
     values = {}
     for f in fields(cls):
         default = getattr(cls(), f.name)
-        values[f.name] = config_from_args(args, type(default)) if is_dataclass(default) else getattr(args, f.name)
+        nested = is_dataclass(default)
+        values[f.name] = config_from_args(args, type(default)) if nested else getattr(args, f.name)
     return cls(**values)
 
 

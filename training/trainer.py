@@ -207,8 +207,8 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
     for k, (run, state) in enumerate(zip(runs, states)):
         run.dir.mkdir(parents=True, exist_ok=True)
         if state is None:
-            info = {"version": CONFIG_VERSION, "seed": run.seed, "n_agents": n, "config": config.learning_dict(),
-                    "checkpoint_every": config.checkpoint_every}
+            info = {"version": CONFIG_VERSION, "seed": run.seed, "n_agents": n,
+                    "config": config.learning_dict(), "checkpoint_every": config.checkpoint_every}
             atomic_write(run.dir / CONFIG, (json.dumps(info, indent=2) + "\n").encode())
             continue
         rows = torch.arange(k * n, (k + 1) * n)
@@ -386,6 +386,7 @@ def plot_learning_curve(results: list[RunResult], path: Path, n: int, window: in
     import matplotlib.pyplot as plt
 
     episodes = min(len(r.metrics["episode"]) for r in results)
+    window = max(1, min(window, episodes // 10))  # short runs get smaller blocks
     blocks = episodes // window
     if blocks == 0:
         return
