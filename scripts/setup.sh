@@ -9,4 +9,5 @@ fi
 if ! .venv/bin/python -c "import torch" 2>/dev/null; then
   .venv/bin/pip install --quiet "torch==2.13.0"
 fi
-.venv/bin/pip install --quiet -e ".[dev]"
+# BOXPUSH_EXTRAS adds optional extras, e.g. "dev,ray" (CI tests the Ray path too).
+.venv/bin/pip install --quiet -e ".[${BOXPUSH_EXTRAS:-dev}]"

@@ -1,0 +1,87 @@
+"""Sweep: skip finished runs, resume a killed sweep exactly, report a failing job, and Ray."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from agents.dqn import DQNConfig
+from training.config import TrainConfig
+from training.sweep import SweepJob, plan_jobs, run_job, sweep
+
+TINY = TrainConfig(episodes=6, checkpoint_every=2, dqn=DQNConfig(buffer_size=200))
+
+
+def snapshot(out: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.glob("n*_s*/*"))
+            if p.name in ("metrics.csv", "networks.pt")}
+
+
+def test_finished_runs_are_skipped(tmp_path):
+    logs = []
+    outcomes = sweep(TINY, [2, 3], [0, 1], tmp_path, workers=1, log=logs.append)
+    assert sorted(o.agents for o in outcomes) == [2, 3] and all(o.error is None for o in outcomes)
+    before = snapshot(tmp_path)
+    assert len(before) == 8  # 2 sizes x 2 seeds x (metrics, networks)
+    logs.clear()
+    assert sweep(TINY, [2, 3], [0, 1], tmp_path, workers=1, log=logs.append) == []
+    assert any("4 runs already finished" in line for line in logs)
+    assert snapshot(tmp_path) == before
+    # One more seed: only it is trained.
+    jobs, finished = plan_jobs(TINY, [2, 3], [0, 1, 2], tmp_path)
+    assert [(j.config.agents, j.seeds, j.resume) for j in jobs] == [(3, (2,), False), (2, (2,), False)]
+    assert len(finished) == 4
+
+
+def test_killed_sweep_resumes_to_the_same_results(tmp_path):
+    config = replace(TINY, episodes=20, checkpoint_every=3)
+    reference = tmp_path / "reference"
+    sweep(config, [2], [0, 1], reference, workers=1, log=lambda _: None)
+    killed = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "training.cli", "sweep", "--agents", "2", "--seeds", "0-1",
+           "--episodes", "20", "--checkpoint-every", "3", "--buffer-size", "200",
+           "--out", str(killed), "--workers", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not list(killed.glob("n2_s*/checkpoint.pt")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its worker, at an arbitrary point
+    proc.wait()
+    assert not list(killed.glob("n2_s*/networks.pt")), "the sweep finished before it was killed"
+    jobs, _ = plan_jobs(config, [2], [0, 1], killed)
+    assert jobs[0].resume
+    sweep(config, [2], [0, 1], killed, workers=1, log=lambda _: None)
+    assert snapshot(killed) == snapshot(reference)
+
+
+def test_failing_job_is_reported_and_others_go_on(tmp_path):
+    (tmp_path / "n3_s0").mkdir()
+    (tmp_path / "n3_s0" / "metrics.csv").write_text("garbage")  # results without a checkpoint
+    logs = []
+    outcomes = sweep(TINY, [2, 3], [0], tmp_path, workers=1, log=logs.append)
+    by_size = {o.agents: o for o in outcomes}
+    assert by_size[2].error is None
+    assert "no checkpoint.pt" in by_size[3].error
+    assert any("FAILED" in line for line in logs)
+    assert (tmp_path / "n2_s0" / "networks.pt").exists()
+
+
+def test_run_job_never_raises(tmp_path):
+    job = SweepJob(TINY, (0,), str(tmp_path / "x"), resume=True)  # nothing to resume
+    assert "resume" in run_job(job).error
+
+
+def test_ray_local_cluster(tmp_path):
+    pytest.importorskip("ray")
+    local = tmp_path / "local"
+    sweep(TINY, [2, 3], [0], local, workers=1, log=lambda _: None)
+    on_ray = tmp_path / "ray"
+    outcomes = sweep(TINY, [2, 3], [0], on_ray, workers=2, ray_address="local", log=lambda _: None)
+    assert all(o.error is None for o in outcomes)
+    assert snapshot(on_ray) == {k: v for k, v in snapshot(local).items()}
