@@ -47,7 +47,7 @@ def add_render_parser(commands: argparse._SubParsersAction) -> None:
 
 
 def load_team_policy(args: argparse.Namespace, layout):
-    """(policy, team size) from the run directory or the scripted team."""
+    """(policy, team size, angle encoding) from the run directory or the scripted team."""
     if args.policy == "scripted":
         if args.run_dir is not None:
             raise ValueError(f"run_dir: give either a run directory ({args.run_dir!r}) "
@@ -56,7 +56,7 @@ def load_team_policy(args: argparse.Namespace, layout):
 
         n_agents = args.agents or DEFAULT_AGENTS
         team = ScriptedTeam(layout, n_agents)
-        return (lambda obs, poses: team(poses)), n_agents
+        return (lambda obs, poses: team(poses)), n_agents, "paper"
     if args.run_dir is None:
         raise ValueError("expected a run directory, or --policy scripted")
     if not Path(args.run_dir).is_dir():
@@ -67,10 +67,12 @@ def load_team_policy(args: argparse.Namespace, layout):
         raise ValueError("rendering a trained run needs agents.policy.load_policy, which this "
                          "checkout does not have yet; use --policy scripted") from err
     policy = load_policy(args.run_dir)
-    n_agents = args.agents or getattr(policy, "n_agents", None)
-    if n_agents is None:
-        raise ValueError(f"--agents: the policy of {args.run_dir} does not say its team size; give --agents")
-    return policy, n_agents
+    # A run's team acts as trained: its own size, on the observation it learnt from.
+    n_agents = policy.n_agents
+    if args.agents is not None and args.agents != n_agents:
+        raise ValueError(f"--agents: the run {args.run_dir} has {n_agents} agents, got {args.agents}; "
+                         "a run renders its own team")
+    return policy, n_agents, policy.networks.angle_encoding
 
 
 def render_main(args: argparse.Namespace) -> int:
@@ -88,12 +90,12 @@ def render_main(args: argparse.Namespace) -> int:
         from render.animation import check_animation_path
 
         check_animation_path(args.out)
-    policy, n_agents = load_team_policy(args, Layout())
+    policy, n_agents, angle_encoding = load_team_policy(args, Layout())
     meta = {"policy": args.policy or str(args.run_dir), "noise": args.noise, "seed": args.seed,
             "physics": args.physics}
 
     if args.out or args.trace:
-        env = BatchedBoxPushing(1, n_agents, physics=args.physics)
+        env = BatchedBoxPushing(1, n_agents, physics=args.physics, angle_encoding=angle_encoding)
         recording = record_episodes(env, policy, args.noise, np.random.default_rng(args.seed),
                                     meta=meta)[0]
         print(f"episode: {recording.n_agents} agents, {recording.steps} steps, {recording.outcome}, "
@@ -121,7 +123,8 @@ def render_main(args: argparse.Namespace) -> int:
                 raise ValueError(f"--recordings: no .npz recordings in {args.recordings!r}")
             recordings = [Recording.load(f) for f in files]
         else:
-            env = BatchedBoxPushing(args.episodes, n_agents, physics=args.physics)
+            env = BatchedBoxPushing(args.episodes, n_agents, physics=args.physics,
+                                    angle_encoding=angle_encoding)
             recordings = record_episodes(env, policy, args.noise, np.random.default_rng(args.seed),
                                          meta=meta)
         groups = classify_all(recordings)

@@ -203,3 +203,14 @@ def test_render_command_errors(tmp_path, capsys):
     assert "--policy scripted" in capsys.readouterr().err
     assert main(["render", str(tmp_path / "missing"), "--out", str(tmp_path / "x.gif")]) == 2
     assert main(["render", "--policy", "scripted", "--out", str(tmp_path / "x.avi")]) == 2
+
+
+def test_render_command_on_a_trained_run(tmp_path):
+    out = tmp_path / "runs"
+    assert main(["train", "--agents", "3", "--episodes", "2", "--out", str(out), "--no-progress"]) == 0
+    run_dir = out / "n3_s0"
+    gif = tmp_path / "run.gif"
+    assert main(["render", str(run_dir), "--out", str(gif), "--noise", "0.1"]) == 0
+    frames = iio.imread(gif, index=None)
+    assert frames.shape[1:] == (502, 600, 3) and frames.shape[0] >= 2
+    assert main(["render", str(run_dir), "--agents", "4", "--out", str(gif)]) == 2
