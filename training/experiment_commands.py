@@ -59,3 +59,54 @@ def sweep_main(args: argparse.Namespace) -> int:
     print(f"sweep: {len(outcomes) - len(failed)} jobs done, {len(failed)} failed, "
           f"wall {time.perf_counter() - started:.0f} s", flush=True)
     return 1 if failed else 0
+
+
+def add_evaluate_parser(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "evaluate", help="transfer matrix: networks trained with N agents run teams of M, with noise",
+        description="Tables 2-4: every trained team size of a sweep directory runs teams of each "
+                    "--run-agents size at each --noise level.")
+    parser.add_argument("sweep_dir", help="a sweep directory (n{N}_s{seed} runs with networks.pt)")
+    parser.add_argument("--run-agents", default="3,4,5,6", help="running team sizes (default 3,4,5,6)")
+    parser.add_argument("--noise", default="0,0.1,0.3,0.5",
+                        help="probabilities of a random action per agent (default 0,0.1,0.3,0.5)")
+    parser.add_argument("--episodes", type=int, default=1000,
+                        help="episodes per trained network set, i.e. per seed (default 1000)")
+    parser.add_argument("--physics", default="kinematic", choices=["kinematic", "pymunk"],
+                        help="dynamics to run on; may differ from the training's")
+    parser.add_argument("--seed", type=int, default=0, help="seed of assignments and noise")
+    parser.add_argument("--out", required=True, help="directory for transfer.csv and transfer.md")
+    parser.set_defaults(run=evaluate_main)
+
+
+def evaluate_main(args: argparse.Namespace) -> int:
+    import time
+
+    from tqdm import tqdm
+
+    from training.figures import discover_runs
+    from training.transfer import evaluate_cell, load_paper_results, write_transfer
+
+    runs = {n: [p for p in paths if (p / "networks.pt").exists()]
+            for n, paths in discover_runs(args.sweep_dir).items()}
+    runs = {n: paths for n, paths in runs.items() if paths}
+    if not runs:
+        raise ValueError(f"sweep_dir: no finished runs (n{{N}}_s{{seed}}/networks.pt) in {args.sweep_dir}")
+    sizes = parse_int_list(args.run_agents, "run-agents")
+    noises = parse_float_list(args.noise, "noise")
+    if any(not 0.0 <= p <= 1.0 for p in noises):
+        raise ValueError(f"noise: expected probabilities in [0, 1], got {noises}")
+    if args.episodes < 1:
+        raise ValueError(f"episodes: expected an integer >= 1, got {args.episodes}")
+    cells = []
+    grid = [(n, m, p) for n in runs for m in sizes for p in noises]
+    started = time.perf_counter()
+    with tqdm(grid, unit="cell", desc="transfer") as bar:
+        for n, m, p in bar:
+            bar.set_postfix_str(f"train {n} -> run {m}, noise {p:.0%}")
+            cells.append(evaluate_cell(runs[n], m, p, args.physics, args.episodes, seed=args.seed))
+    write_transfer(cells, Path(args.out), load_paper_results())
+    print(f"evaluate: {len(cells)} cells x {args.episodes} episodes x up to "
+          f"{max(len(v) for v in runs.values())} networks on {args.physics} in "
+          f"{time.perf_counter() - started:.0f} s -> {Path(args.out) / 'transfer.csv'}", flush=True)
+    return 0

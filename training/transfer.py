@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from agents.dqn import NetShape, q_values
-from agents.policy import load_networks
+from agents.policy import Networks, load_networks
 from agents.rollout import run_episodes
 from agents.teams import assign_networks
 from sim.batched import BatchedBoxPushing
@@ -53,35 +53,48 @@ class TransferCell:
         return {name: getattr(self, name) for name in TRANSFER_COLUMNS}
 
 
-def evaluate_cell(runs: list[Path], run_agents: int, noise: float, physics: str, episodes: int,
-                  seed: int = 0) -> TransferCell:
-    """Success of teams of `run_agents` drawn from each run's networks (one run per seed)."""
-    nets = [load_networks(run) for run in runs]
+def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: str, episodes: int,
+                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Play `episodes` episodes per run with teams of `run_agents` drawn from its networks.
+
+    Returns (members (runs * episodes, M): the network of each member, as an
+    index into that run's networks; success (runs * episodes,) bool).
+    """
     shape: NetShape = nets[0].shape
     n_trained, encoding = nets[0].n_agents, nets[0].angle_encoding
     if any((n.n_agents, n.shape, n.angle_encoding) != (n_trained, shape, encoding) for n in nets):
-        raise ValueError(f"runs: expected runs of one team size and observation, got {runs}")
-    n_runs = len(runs)
-    rng = np.random.default_rng([seed, n_trained, run_agents, round(noise * 1000)])
-    # (runs * episodes, M): index of the network, among all runs' networks, of each member.
-    members = np.concatenate([r * n_trained + assign_networks(n_trained, run_agents, episodes, rng)
-                              for r in range(n_runs)])
+        raise ValueError("runs: expected runs of one team size and observation")
+    n_runs = len(nets)
+    members = np.concatenate([assign_networks(n_trained, run_agents, episodes, rng)
+                              for _ in range(n_runs)])
+    # Index among all runs' networks, stacked run after run.
+    network_of = members + (np.arange(n_runs * episodes) // episodes)[:, None] * n_trained
+    episode_of = (np.arange(n_runs * episodes) % episodes)[:, None]
     stacked = torch.cat([n.params for n in nets])  # (runs * N, P)
-    env_of = np.arange(n_runs * episodes)
 
     def team(obs: np.ndarray, poses: np.ndarray) -> np.ndarray:
-        # Q of every network of a run on every env of that run: (runs, N, episodes, A).
+        # Q of every network of a run on every env of that run: (runs * N, episodes, A).
         x = torch.from_numpy(obs).view(n_runs, 1, episodes, -1).expand(-1, n_trained, -1, -1)
         q = q_values(shape, stacked, x.reshape(n_runs * n_trained, episodes, -1))
-        greedy = q.argmax(-1).view(n_runs * n_trained, episodes).numpy()
-        return greedy[members, env_of[:, None] % episodes]
+        greedy = q.argmax(-1).numpy()  # ties: the lowest action, as GreedyTeam
+        return greedy[network_of, episode_of]
 
     env = BatchedBoxPushing(n_runs * episodes, run_agents, physics=physics, angle_encoding=encoding)
     with torch.no_grad():
         stats = run_episodes(env, team, noise=noise, rng=rng)
-    per_run = stats.success.reshape(n_runs, episodes).mean(axis=1)
+    return members, stats.success
+
+
+def evaluate_cell(runs: list[Path], run_agents: int, noise: float, physics: str, episodes: int,
+                  seed: int = 0) -> TransferCell:
+    """Success of teams of `run_agents` drawn from each run's networks (one run per seed)."""
+    nets = [load_networks(run) for run in runs]
+    n_trained = nets[0].n_agents
+    rng = np.random.default_rng([seed, n_trained, run_agents, round(noise * 1000)])
+    _, success = play_transfer(nets, run_agents, noise, physics, episodes, rng)
+    per_run = success.reshape(len(runs), episodes).mean(axis=1)
     mean, low, high = bootstrap_interval(per_run)
-    return TransferCell(n_trained, run_agents, noise, physics, mean, low, high, episodes, n_runs,
+    return TransferCell(n_trained, run_agents, noise, physics, mean, low, high, episodes, len(runs),
                         tuple(float(v) for v in per_run))
 
 
