@@ -123,16 +123,18 @@ class Recording:
     def from_steps(cls, layout: Layout, start_pose: np.ndarray, actions: list[np.ndarray],
                    steps: list[BatchStep], env: int = 0, meta: dict | None = None) -> Recording:
         """One env's episode from the actions (B, n) and `BatchStep`s of its steps, in order."""
+        if not steps or len(actions) != len(steps):
+            raise ValueError(f"steps: expected one action array per step and at least one step, "
+                             f"got {len(actions)} actions and {len(steps)} steps")
         poses = [np.asarray(start_pose, dtype=np.float64)] + [s.poses[env] for s in steps]
-        last = steps[-1] if steps else None
+        last = steps[-1]
         return cls(
             layout=layout, poses=np.array(poses),
             regions=np.array([a[env] + 1 for a in actions]).reshape(len(steps), -1),
             rewards=np.array([s.reward[env] for s in steps]),
             obstacle_contact=np.array([s.obstacle_contact[env] for s in steps], dtype=bool),
             wall_contact=np.array([s.wall_contact[env] for s in steps], dtype=bool),
-            success=bool(last is not None and last.success[env]),
-            truncated=bool(last is not None and last.truncated[env]),
+            success=bool(last.success[env]), truncated=bool(last.truncated[env]),
             reward_terms=np.array([s.reward_terms[env] for s in steps]).reshape(-1, len(REWARD_TERMS)),
             meta=dict(meta or {}))
 

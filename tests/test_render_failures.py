@@ -214,3 +214,24 @@ def test_render_command_on_a_trained_run(tmp_path):
     frames = iio.imread(gif, index=None)
     assert frames.shape[1:] == (502, 600, 3) and frames.shape[0] >= 2
     assert main(["render", str(run_dir), "--agents", "4", "--out", str(gif)]) == 2
+
+
+def test_from_steps_equals_the_recorder():
+    env = BatchedBoxPushing(3, 2, autoreset=False)
+    recorder = Recorder(env)
+    env.reset()
+    recorder.start()
+    actions, steps, by_recorder = [], [], []
+    joint = np.array([[1, 2], [1, 1], [0, 3]])  # straight on, turning, pushing the ends
+    while not env.done.any():
+        out = env.step(joint)
+        actions.append(joint)
+        steps.append(out)
+        by_recorder += recorder.add(joint, out)
+    first = by_recorder[0]
+    rec = Recording.from_steps(env.layout, LAYOUT.start_pose, actions, steps, env=first.meta["env"])
+    for name in ("poses", "regions", "rewards", "obstacle_contact", "wall_contact", "reward_terms"):
+        np.testing.assert_array_equal(getattr(rec, name), getattr(first, name))
+    assert (rec.success, rec.truncated, rec.outcome) == (first.success, first.truncated, first.outcome)
+    with pytest.raises(ValueError, match="at least one step"):
+        Recording.from_steps(env.layout, LAYOUT.start_pose, [], [])
