@@ -128,9 +128,10 @@ def init_params(shape: NetShape, generator: torch.Generator, n: int) -> torch.Te
     return flat
 
 
-def q_values(shape: NetShape, params: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+def q_values(shape: NetShape, params: torch.Tensor, obs: torch.Tensor,
+             views: dict[str, torch.Tensor] | None = None) -> torch.Tensor:
     """Q [G, B, A] of obs [G, B, D] under params [G, P]: the dueling head, Q = V + A - mean(A)."""
-    p = shape.views(params)
+    p = shape.views(params) if views is None else views
     hidden = torch.baddbmm(p["b1"].unsqueeze(1), obs, p["w1"]).clamp_(min=0.0)
     out = torch.baddbmm(p["b2"].unsqueeze(1), hidden, p["w2"])
     adv = out[..., 1:]
@@ -149,6 +150,14 @@ class StackedDQN:
         self.exp_avg_sq = torch.zeros_like(self.params)
         self.adam_steps = torch.zeros(self.params.shape[0], dtype=torch.int64)
         self._ops = torch.arange(shape.n_actions)
+        self._refresh()
+
+    def _refresh(self) -> None:
+        """Views and buffers of the full stack, made once per change of G, not per step."""
+        self._views = self.shape.views(self.params)
+        self._target_views = self.shape.views(self.target)
+        self._grad = torch.empty_like(self.params)
+        self._grad_views = self.shape.views(self._grad)
 
     @property
     def n_learners(self) -> int:
@@ -169,17 +178,19 @@ class StackedDQN:
                 raise ValueError(f"checkpoint {name}: expected {tuple(expected.shape)} {expected.dtype}, "
                                  f"got {tuple(value.shape)} {value.dtype}")
             setattr(net, name, value.contiguous().clone())
+        net._refresh()
         return net
 
     def keep(self, rows: torch.Tensor) -> None:
         """Keep only learners `rows` (an index tensor), in that order."""
         for name in ("params", "target", "exp_avg", "exp_avg_sq", "adam_steps"):
             setattr(self, name, getattr(self, name)[rows].contiguous())
+        self._refresh()
 
     # --- acting ---
     def greedy(self, obs: torch.Tensor) -> torch.Tensor:
         """Greedy actions [G, B] of each learner for its obs [G, B, D] (ties: lowest index)."""
-        return q_values(self.shape, self.params, obs).argmax(-1)
+        return q_values(self.shape, self.params, obs, self._views).argmax(-1)
 
     # --- learning ---
     def update(self, obs: torch.Tensor, actions: torch.Tensor, rewards: torch.Tensor,
@@ -198,11 +209,11 @@ class StackedDQN:
         # TD target, eq. (3): r + gamma * max_a' Q_target(s', a'); a terminal s'
         # (contact or success) has no future. Truncated transitions are stored
         # with terminal = 0, so they bootstrap (SPEC.md).
-        next_q = q_values(shape, target, next_obs).amax(-1)
+        next_q = q_values(shape, target, next_obs, self._target_views if full else None).amax(-1)
         td_target = rewards + cfg.gamma * (1.0 - terminal) * next_q
 
         # Forward pass of the online net, keeping what the backward pass needs.
-        p = shape.views(params)
+        p = self._views if full else shape.views(params)
         pre = torch.baddbmm(p["b1"].unsqueeze(1), obs, p["w1"])  # [G, B, H]
         hidden = pre.clamp(min=0.0)
         out = torch.baddbmm(p["b2"].unsqueeze(1), hidden, p["w2"])  # [G, B, 1 + A]
@@ -218,8 +229,8 @@ class StackedDQN:
         d_q = chosen * d_q_taken.unsqueeze(-1)
         # Q = V + A - mean(A): dV = sum_a dQ_a, dA_j = dQ_j - mean_a dQ_a.
         d_out = torch.cat([d_q_taken.unsqueeze(-1), d_q - d_q.mean(-1, keepdim=True)], dim=-1)
-        grad = torch.empty_like(params)
-        g = shape.views(grad)
+        grad = self._grad if full else torch.empty_like(params)
+        g = self._grad_views if full else shape.views(grad)
         torch.bmm(hidden.transpose(1, 2), d_out, out=g["w2"])
         torch.sum(d_out, dim=1, out=g["b2"])
         d_pre = torch.bmm(d_out, p["w2"].transpose(1, 2)).mul_(pre > 0)  # through the ReLU
@@ -233,11 +244,15 @@ class StackedDQN:
         steps = (self.adam_steps if full else self.adam_steps[rows]) + 1
         exp_avg.lerp_(grad, 1.0 - cfg.adam_beta1)
         exp_avg_sq.mul_(cfg.adam_beta2).addcmul_(grad, grad, value=1.0 - cfg.adam_beta2)
-        steps64 = steps.to(torch.float64)
-        step_size = (cfg.learning_rate / (1.0 - cfg.adam_beta1 ** steps64)).to(params.dtype)
-        bias2_sqrt = (1.0 - cfg.adam_beta2 ** steps64).sqrt().to(params.dtype)
-        denom = (exp_avg_sq.sqrt() / bias2_sqrt.unsqueeze(1)).add_(cfg.adam_eps)
-        params.addcdiv_(exp_avg * step_size.unsqueeze(1), denom, value=-1.0)
+        # Bias corrections per learner, in float64 as torch.optim.Adam does, on
+        # the host (G numbers); then cast to the parameters' dtype.
+        steps_np = steps.numpy().astype(np.float64)
+        step_size = torch.from_numpy(
+            (cfg.learning_rate / (1.0 - cfg.adam_beta1 ** steps_np)).astype(np.float32)).unsqueeze(1)
+        bias2_sqrt = torch.from_numpy(
+            np.sqrt(1.0 - cfg.adam_beta2 ** steps_np).astype(np.float32)).unsqueeze(1)
+        denom = (exp_avg_sq.sqrt() / bias2_sqrt).add_(cfg.adam_eps)
+        params.addcdiv_(exp_avg * step_size, denom, value=-1.0)
         if full:
             self.adam_steps = steps
         else:
@@ -259,33 +274,46 @@ class RunReplay:
     """Replay memories of the N agents of R runs: a ring buffer of `capacity` per agent.
 
     The agents of one run see the same state, reward and next state, so
-    those are stored once per run; each agent's memory is that sequence with
-    its own action. Every agent samples its own minibatch indices.
+    those are stored once per run, in one row [s (D), s' (D), r, terminal];
+    each agent's memory is that sequence with its own action. Every agent
+    samples its own minibatch indices.
     """
+
+    FIELDS = ("data", "actions")
 
     def __init__(self, n_runs: int, n_agents: int, capacity: int, obs_size: int) -> None:
         self.n_agents = n_agents
         self.capacity = capacity
-        self.obs = torch.zeros(n_runs, capacity, obs_size)
-        self.next_obs = torch.zeros(n_runs, capacity, obs_size)
+        self.obs_size = obs_size
+        self.data = torch.zeros(n_runs, capacity, 2 * obs_size + 2)
         self.actions = torch.zeros(n_runs, capacity, n_agents, dtype=torch.int64)
-        self.rewards = torch.zeros(n_runs, capacity)
-        self.terminal = torch.zeros(n_runs, capacity)
         self.cursor = np.zeros(n_runs, dtype=np.int64)  # next slot to write
         self.size = np.zeros(n_runs, dtype=np.int64)  # transitions held
 
-    FIELDS = ("obs", "next_obs", "actions", "rewards", "terminal")
+    @property
+    def obs(self) -> torch.Tensor:
+        return self.data[..., :self.obs_size]
+
+    @property
+    def next_obs(self) -> torch.Tensor:
+        return self.data[..., self.obs_size:2 * self.obs_size]
+
+    @property
+    def rewards(self) -> torch.Tensor:
+        return self.data[..., -2]
+
+    @property
+    def terminal(self) -> torch.Tensor:
+        return self.data[..., -1]
 
     def add(self, runs: np.ndarray, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
             next_obs: np.ndarray, terminal: np.ndarray) -> None:
         """One transition for each of `runs` (row indices into this replay)."""
         slot = self.cursor[runs]
+        row = np.concatenate([obs, next_obs, rewards[:, None], terminal[:, None]], axis=1, dtype=np.float32)
         r, s = torch.from_numpy(runs), torch.from_numpy(slot)
-        self.obs[r, s] = torch.from_numpy(obs)
-        self.next_obs[r, s] = torch.from_numpy(next_obs)
+        self.data[r, s] = torch.from_numpy(row)
         self.actions[r, s] = torch.from_numpy(actions)
-        self.rewards[r, s] = torch.from_numpy(rewards.astype(np.float32))
-        self.terminal[r, s] = torch.from_numpy(terminal.astype(np.float32))
         self.cursor[runs] = (slot + 1) % self.capacity
         self.size[runs] = np.minimum(self.size[runs] + 1, self.capacity)
 
@@ -296,12 +324,12 @@ class RunReplay:
         flattened run-major: learner (k, i) is row k * N + i.
         """
         k, n, b = indices.shape
-        r = torch.from_numpy(runs).view(k, 1, 1).expand(k, n, b)
-        i = torch.from_numpy(indices)
-        agent = torch.arange(n).view(1, n, 1).expand(k, n, b)
-        return (self.obs[r, i].view(k * n, b, -1), self.actions[r, i, agent].view(k * n, b),
-                self.rewards[r, i].view(k * n, b), self.next_obs[r, i].view(k * n, b, -1),
-                self.terminal[r, i].view(k * n, b))
+        d = self.obs_size
+        flat = torch.from_numpy((runs[:, None, None] * self.capacity + indices).ravel())
+        rows = self.data.view(-1, 2 * d + 2).index_select(0, flat).view(k * n, b, 2 * d + 2)
+        agent = np.broadcast_to(np.arange(n)[None, :, None], (k, n, b)).ravel()
+        acts = self.actions.view(-1).index_select(0, flat * n + torch.from_numpy(agent)).view(k * n, b)
+        return rows[..., :d], acts, rows[..., 2 * d], rows[..., d:2 * d], rows[..., 2 * d + 1]
 
     def state(self, run: int) -> dict:
         out = {name: getattr(self, name)[run].clone() for name in self.FIELDS}
