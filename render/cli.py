@@ -38,6 +38,8 @@ def add_render_parser(commands: argparse._SubParsersAction) -> None:
                    help="rollouts classified for --failures (default 200)")
     p.add_argument("--recordings", default=None,
                    help="classify the .npz recordings in this folder for --failures instead of rolling out")
+    p.add_argument("--recording", default=None,
+                   help="draw --out/--trace from this saved recording (.npz) instead of a rollout")
     p.add_argument("--save-recording", default=None,
                    help="also save the rendered episode as a recording (.npz)")
     p.add_argument("--every", type=int, default=5, help="trace: a box outline every N steps (default 5)")
@@ -90,14 +92,20 @@ def render_main(args: argparse.Namespace) -> int:
         from render.animation import check_animation_path
 
         check_animation_path(args.out)
-    policy, n_agents, angle_encoding = load_team_policy(args, Layout())
     meta = {"policy": args.policy or str(args.run_dir), "noise": args.noise, "seed": args.seed,
             "physics": args.physics}
+    needs_rollout = (args.out or args.trace) and not args.recording
+    needs_rollout = needs_rollout or (args.failures and not args.recordings)
+    if needs_rollout:
+        policy, n_agents, angle_encoding = load_team_policy(args, Layout())
 
     if args.out or args.trace:
-        env = BatchedBoxPushing(1, n_agents, physics=args.physics, angle_encoding=angle_encoding)
-        recording = record_episodes(env, policy, args.noise, np.random.default_rng(args.seed),
-                                    meta=meta)[0]
+        if args.recording:
+            recording = Recording.load(args.recording)
+        else:
+            env = BatchedBoxPushing(1, n_agents, physics=args.physics, angle_encoding=angle_encoding)
+            recording = record_episodes(env, policy, args.noise, np.random.default_rng(args.seed),
+                                        meta=meta)[0]
         print(f"episode: {recording.n_agents} agents, {recording.steps} steps, {recording.outcome}, "
               f"return {recording.episode_return:.1f}")
         if args.save_recording:

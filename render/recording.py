@@ -195,7 +195,7 @@ class Recorder:
         self._start: dict[int, np.ndarray] = {}
         self._actions: dict[int, list[np.ndarray]] = {}
         self._steps: dict[int, list[tuple]] = {}
-        self._episodes = 0
+        self._episodes: dict[int, int] = {}  # episodes finished so far, per env
 
     def start(self, poses: np.ndarray | None = None) -> None:
         poses = self.env.poses if poses is None else np.asarray(poses)
@@ -231,8 +231,10 @@ class Recorder:
     def _finish(self, env: int) -> Recording:
         rows = self._steps[env]
         poses, rewards, obstacle, wall, success, truncated, terms = zip(*rows)
-        meta = self.meta | {"env": env, "episode": self._episodes}
-        self._episodes += 1
+        # "episode" counts the episodes of this env since start(), from 0.
+        episode = self._episodes.get(env, 0)
+        self._episodes[env] = episode + 1
+        meta = self.meta | {"env": env, "episode": episode}
         return Recording(layout=self.env.layout, poses=np.vstack([self._start[env], *poses]),
                          regions=np.array(self._actions[env]) + 1, rewards=np.array(rewards),
                          obstacle_contact=np.array(obstacle), wall_contact=np.array(wall),

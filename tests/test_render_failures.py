@@ -191,9 +191,11 @@ def test_render_command_end_to_end(tmp_path, capsys):
     assert iio.imread(trace).shape == (502, 600, 3)
     assert iio.imread(gallery).ndim == 3
     assert "failures of 40 episodes" in capsys.readouterr().out
-    # The gallery can also classify recordings saved earlier.
-    assert main(["render", "--policy", "scripted", "--failures", str(gallery),
-                 "--recordings", str(tmp_path)]) == 0
+    # Saved recordings render without a policy: one as a GIF, a folder as a gallery.
+    again = tmp_path / "again.gif"
+    assert main(["render", "--recording", str(rec), "--out", str(again)]) == 0
+    np.testing.assert_array_equal(iio.imread(again, index=None), iio.imread(gif, index=None))
+    assert main(["render", "--failures", str(gallery), "--recordings", str(tmp_path)]) == 0
 
 
 def test_render_command_errors(tmp_path, capsys):
