@@ -65,7 +65,8 @@ def write_animation(path: str | os.PathLike, frames: list[np.ndarray], fps: floa
         for i in range(1, len(frames)):
             if np.array_equal(frames[i - 1], frames[i]):
                 raise ValueError(f"frames {i - 1} and {i} are identical; a GIF would merge them")
-        # imageio's Pillow plugin takes the frame duration in milliseconds.
+        # imageio's Pillow plugin takes the frame duration in milliseconds; GIF
+        # stores centiseconds, so fps that do not divide 100 are rounded (30 -> 30 ms).
         options = {"duration": 1000.0 / fps, "loop": 0}
     else:
         options = {"fps": fps, "plugin": "FFMPEG"}
