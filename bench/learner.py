@@ -1,0 +1,174 @@
+"""Cost per agent update: the stacked learner against one nn.Module + Adam + deque per agent.
+
+    .venv/bin/python bench/learner.py            # G = 6, 60, 240 and train.py end to end
+    .venv/bin/python bench/learner.py --quick    # fewer repeats
+
+Both designs run single-threaded (`torch.set_num_threads(1)`), sample a
+minibatch of 32 from a full replay of 2000 per agent and take one Adam step
+per agent. The stacked design is what `training.trainer` runs: learners of
+R = G / 6 runs of 6 agents, indices from one generator per run. End to end
+compares one env step of train.py with 10 seeds x 6 agents (acting, env,
+storing, learning) against the naive design doing the same per step.
+Figures from a shared machine are noisy; take the best of a few repeats.
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import sys
+import tempfile
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from agents.dqn import DQNConfig, NetShape, RunReplay, StackedDQN, init_params  # noqa: E402
+from sim.batched import BatchedBoxPushing  # noqa: E402
+from training.config import TrainConfig  # noqa: E402
+from training.trainer import train_runs  # noqa: E402
+
+N_AGENTS = 6
+
+
+class DuelingQ(nn.Module):
+    def __init__(self, obs_size=9, hidden=16, n_actions=6):
+        super().__init__()
+        self.body = nn.Linear(obs_size, hidden)
+        self.head = nn.Linear(hidden, 1 + n_actions)
+
+    def forward(self, x):
+        out = self.head(torch.relu(self.body(x)))
+        adv = out[:, 1:]
+        return out[:, :1] + adv - adv.mean(-1, keepdim=True)
+
+
+class NaiveAgent:
+    """The design to beat: a module, a target module, an Adam and a deque per agent."""
+
+    def __init__(self, cfg: DQNConfig):
+        self.cfg = cfg
+        self.net, self.target = DuelingQ(), DuelingQ()
+        self.target.load_state_dict(self.net.state_dict())
+        self.optim = torch.optim.Adam(self.net.parameters(), lr=cfg.learning_rate)
+        self.memory: deque = deque(maxlen=cfg.buffer_size)
+
+    def act(self, obs: np.ndarray) -> int:
+        with torch.no_grad():
+            return int(self.net(torch.as_tensor(obs).unsqueeze(0)).argmax())
+
+    def update(self) -> None:
+        batch = random.sample(self.memory, self.cfg.batch_size)
+        obs, act, rew, nxt, term = (torch.as_tensor(np.array(x)) for x in zip(*batch))
+        with torch.no_grad():
+            y = rew + self.cfg.gamma * (1 - term) * self.target(nxt).max(-1).values
+        q = self.net(obs).gather(1, act[:, None])[:, 0]
+        loss = ((y - q) ** 2).mean()
+        self.optim.zero_grad()
+        loss.backward()
+        self.optim.step()
+
+
+def fill(rng, n):
+    return [(rng.random(9, dtype=np.float32), int(rng.integers(6)), np.float32(rng.normal()),
+             rng.random(9, dtype=np.float32), np.float32(rng.random() < 0.1)) for _ in range(n)]
+
+
+def naive_cost(g: int, updates: int) -> float:
+    """Seconds per agent update of the naive design."""
+    cfg = DQNConfig()
+    rng = np.random.default_rng(0)
+    agents = [NaiveAgent(cfg) for _ in range(g)]
+    for a in agents:
+        a.memory.extend(fill(rng, cfg.buffer_size))
+    start = time.perf_counter()
+    for _ in range(updates):
+        for a in agents:
+            a.update()
+    return (time.perf_counter() - start) / (updates * g)
+
+
+def naive_act_cost(g: int, steps: int) -> float:
+    """Seconds per env step for g naive agents to choose actions."""
+    agents = [NaiveAgent(DQNConfig()) for _ in range(g)]
+    obs = np.zeros(9, dtype=np.float32)
+    start = time.perf_counter()
+    for _ in range(steps):
+        for a in agents:
+            a.act(obs)
+    return (time.perf_counter() - start) / steps
+
+
+def stacked_cost(g: int, updates: int) -> float:
+    """Seconds per agent update of the stacked learner, sampling included."""
+    cfg, shape = DQNConfig(), NetShape()
+    runs = max(1, g // N_AGENTS)
+    n = g // runs
+    net = StackedDQN(cfg, shape, init_params(shape, torch.Generator().manual_seed(0), runs * n))
+    replay = RunReplay(runs, n, cfg.buffer_size, shape.obs_size)
+    rng = np.random.default_rng(0)
+    all_runs = np.arange(runs)
+    for _ in range(cfg.buffer_size):
+        replay.add(all_runs, rng.random((runs, 9), dtype=np.float32), rng.integers(0, 6, (runs, n)),
+                   rng.normal(size=runs), rng.random((runs, 9), dtype=np.float32), rng.random(runs) < 0.1)
+    gens = [np.random.default_rng(k) for k in range(runs)]
+    start = time.perf_counter()
+    for _ in range(updates):
+        idx = np.stack([gens[k].integers(0, replay.size[k], (n, cfg.batch_size)) for k in range(runs)])
+        net.update(*replay.sample(all_runs, idx))
+    return (time.perf_counter() - start) / (updates * runs * n)
+
+
+def env_step_cost(b: int, steps: int) -> float:
+    env = BatchedBoxPushing(b, N_AGENTS)
+    env.reset()
+    actions = np.random.default_rng(0).integers(0, 6, (steps, b, N_AGENTS))
+    start = time.perf_counter()
+    for t in range(steps):
+        env.step(actions[t])
+    return (time.perf_counter() - start) / steps
+
+
+def end_to_end(episodes: int) -> tuple[float, int]:
+    """Seconds per batched env step of train.py with 10 seeds x 6 agents."""
+    config = TrainConfig(agents=N_AGENTS, episodes=episodes, checkpoint_every=10_000)
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        results = train_runs(config, list(range(10)), out, progress=False)
+        wall = time.perf_counter() - start
+    steps = int(sum(r.metrics["steps"].sum() for r in results))
+    return wall, steps
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    repeats = 1 if args.quick else 3
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} thread; best of {repeats}")
+    print(f"{'G':>5} {'naive us/update':>16} {'stacked us/update':>18} {'ratio':>7}")
+    for g in (6, 60, 240):
+        naive = min(naive_cost(g, max(2, 600 // g)) for _ in range(repeats))
+        stacked = min(stacked_cost(g, max(20, 6000 // g)) for _ in range(repeats))
+        print(f"{g:>5} {naive * 1e6:>16.1f} {stacked * 1e6:>18.2f} {naive / stacked:>6.0f}x", flush=True)
+
+    g, runs = 60, 10
+    naive_step = (naive_cost(g, 10) * g + naive_act_cost(g, 50) + env_step_cost(runs, 200))
+    wall, steps = min((end_to_end(30 if args.quick else 60) for _ in range(1 if args.quick else 2)),
+                      key=lambda x: x[0] / x[1])
+    batched_steps = steps / runs  # batched env steps (every run steps together until it finishes)
+    per_step = wall / batched_steps
+    print(f"end to end, train.py 10 seeds x 6 agents: {steps / wall:,.0f} env steps/s "
+          f"({per_step * 1e3:.2f} ms per batched step, {per_step / g * 1e6:.1f} us per agent update "
+          f"incl. acting and env); naive design {naive_step * 1e3:.1f} ms per step "
+          f"-> {naive_step / per_step:.0f}x cheaper per agent update end to end")
+
+
+if __name__ == "__main__":
+    main()
