@@ -5,22 +5,16 @@ import csv
 import numpy as np
 import pytest
 
-from agents.dqn import DQNConfig
 from agents.policy import GreedyTeam, load_networks
 from agents.rollout import run_episodes
 from sim import BatchedBoxPushing
 from training.cli import main
-from training.config import TrainConfig
-from training.sweep import sweep
 from training.transfer import evaluate_cell, play_transfer
 
 
 @pytest.fixture(scope="module")
-def sweep_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("sweep")
-    config = TrainConfig(episodes=8, checkpoint_every=4, dqn=DQNConfig(buffer_size=300))
-    sweep(config, [2, 3], [0, 1], out, workers=1, log=lambda _: None)
-    return out
+def sweep_dir(tiny_sweep):
+    return tiny_sweep
 
 
 @pytest.mark.parametrize("run_agents", [2, 3, 4])

@@ -12,6 +12,7 @@ from agents.rollout import run_episodes
 from agents.scripted import ScriptedTeam
 from sim.batched import BatchedBoxPushing
 from training.compare import add_compare_parser
+from training.experiment_commands import add_evaluate_parser, add_report_parser, add_sweep_parser
 from training.train_command import add_train_parser
 
 
@@ -48,6 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
     from render.cli import add_render_parser  # the subcommand's logic lives in render/
 
     add_render_parser(commands)
+    add_sweep_parser(commands)
+    add_evaluate_parser(commands)
+    add_report_parser(commands)
     return parser
 
 

@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 from training.config import add_config_flags, config_from_args, parse_seeds
+from training.timings import record_timing
 
 
 def parse_int_list(text: str, name: str) -> list[int]:
@@ -56,8 +57,13 @@ def sweep_main(args: argparse.Namespace) -> int:
     outcomes = sweep(base, sizes, parse_seeds(args.seeds), Path(args.out), workers=args.workers,
                      ray_address=args.ray_address)
     failed = [o for o in outcomes if o.error is not None]
-    print(f"sweep: {len(outcomes) - len(failed)} jobs done, {len(failed)} failed, "
-          f"wall {time.perf_counter() - started:.0f} s", flush=True)
+    wall = time.perf_counter() - started
+    if outcomes:
+        record_timing(args.out, "sweep", wall, physics=base.physics, episodes=base.episodes,
+                      team_sizes=sizes, seeds=args.seeds, workers=args.workers,
+                      ray=args.ray_address, failed=len(failed))
+    print(f"sweep: {len(outcomes) - len(failed)} jobs done, {len(failed)} failed, wall {wall:.0f} s",
+          flush=True)
     return 1 if failed else 0
 
 
@@ -106,7 +112,29 @@ def evaluate_main(args: argparse.Namespace) -> int:
             bar.set_postfix_str(f"train {n} -> run {m}, noise {p:.0%}")
             cells.append(evaluate_cell(runs[n], m, p, args.physics, args.episodes, seed=args.seed))
     write_transfer(cells, Path(args.out), load_paper_results())
+    wall = time.perf_counter() - started
+    record_timing(args.out, "evaluate", wall, physics=args.physics, cells=len(cells),
+                  episodes=args.episodes, sweep_dir=str(args.sweep_dir))
     print(f"evaluate: {len(cells)} cells x {args.episodes} episodes x up to "
-          f"{max(len(v) for v in runs.values())} networks on {args.physics} in "
-          f"{time.perf_counter() - started:.0f} s -> {Path(args.out) / 'transfer.csv'}", flush=True)
+          f"{max(len(v) for v in runs.values())} networks on {args.physics} in {wall:.0f} s "
+          f"-> {Path(args.out) / 'transfer.csv'}", flush=True)
+    return 0
+
+
+def add_report_parser(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "report", help="REPORT.md of a sweep directory: figures, tables beside the paper's",
+        description="Write DIR/REPORT.md (or OUT/REPORT.md) with Figs. 10-11, Tables 2-4 beside the "
+                    "paper's, the lower-triangle finding, the cross-dynamics table, motion traces "
+                    "and the failure gallery.")
+    parser.add_argument("dir", help="sweep directory holding the runs and transfer.csv")
+    parser.add_argument("--out", default=None, help="where REPORT.md and figures/ go (default DIR)")
+    parser.add_argument("--no-media", action="store_true", help="skip the GIFs and the failure gallery")
+    parser.set_defaults(run=report_main)
+
+
+def report_main(args: argparse.Namespace) -> int:
+    from training.report import write_report
+
+    print(f"wrote {write_report(args.dir, args.out, media=not args.no_media)}")
     return 0

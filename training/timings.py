@@ -1,0 +1,42 @@
+"""Wall times of sweeps and evaluations, kept beside their results for the report."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+TIMINGS_FILE = "timings.json"
+
+
+def machine() -> str:
+    """A one-line description of this machine."""
+    return (f"{platform.system()} {platform.machine()}, {os.cpu_count()} cores, "
+            f"Python {platform.python_version()}")
+
+
+def record_timing(directory: str | Path, command: str, wall_s: float, **details: object) -> None:
+    """Append one entry to DIR/timings.json, atomically."""
+    path = Path(directory) / TIMINGS_FILE
+    entries = read_timings(directory)
+    entries.append({"command": command, "wall_s": round(wall_s, 1), "machine": machine(),
+                    "finished": time.strftime("%Y-%m-%d %H:%M:%S"), **details})
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(entries, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def read_timings(directory: str | Path) -> list[dict]:
+    """The entries of DIR/timings.json; none when the file is missing."""
+    path = Path(directory) / TIMINGS_FILE
+    if not path.exists():
+        return []
+    try:
+        entries = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"timings: {path} is not valid JSON ({err})") from None
+    if not isinstance(entries, list):
+        raise ValueError(f"timings: {path} should hold a list of entries")
+    return entries
