@@ -111,7 +111,7 @@ anywhere = st.tuples(st.floats(40, 560), st.floats(40, 440))
 CONTACTS = []  # steps with contact, over all examples
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(xy=st.one_of(near_obstacle, anywhere), theta=st.floats(0, 360, exclude_max=True),
        steps=st.lists(team, min_size=1, max_size=4))
 def test_no_tunnelling_with_up_to_12_agents(xy, theta, steps):

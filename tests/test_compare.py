@@ -1,0 +1,39 @@
+"""`boxpush compare` end to end on a tiny budget, and its replay arithmetic."""
+
+import json
+
+import matplotlib.image as mpimg
+import numpy as np
+
+from training.cli import main
+from training.compare import compare_sequence, replay
+
+
+def test_compare_cli_writes_numbers_and_a_png(tmp_path, capsys):
+    rc = main(["compare", "--episodes", "4", "--random-episodes", "3", "--out", str(tmp_path)])
+    assert rc == 0
+    report = json.loads((tmp_path / "compare.json").read_text())
+    scripted = report["sequences"]["scripted episode"]
+    # Free space: the calibrated pymunk box follows the kinematic one to rounding.
+    assert scripted["max_position_px"] < 1e-9 and scripted["max_angle_deg"] < 1e-9
+    assert scripted["contact_agreement_per_step"] == 1.0
+    assert set(report["success"]["scripted"]) == {"kinematic", "pymunk"}
+    assert list(report["success"]["scripted"]["pymunk"]) == ["0%", "10%", "30%", "50%"]
+    assert report["success"]["scripted"]["kinematic"]["0%"] == 1.0
+    assert "pose divergence" in capsys.readouterr().out
+    image = mpimg.imread(tmp_path / "compare.png")
+    assert image.ndim == 3 and image.shape[0] > 300 and image.shape[1] > 1000
+    assert image[..., :3].std() > 0.05  # drawn on, not blank
+
+
+def test_contact_splits_the_backends_only_after_it_happens():
+    # From the start pose straight at the obstacle, 10 px a step: contact in step 14.
+    actions = np.tile(np.array([1, 2]), (20, 1, 1))
+    kin = replay("kinematic", actions, "continue")
+    div, runs = compare_sequence(actions, "continue")
+    assert div["max_position_px"] > 5.0  # kinematic passes through, pymunk is stopped
+    first = int(np.argmax(kin.contact[:, 0]))
+    assert first == 13
+    before = runs["pymunk"].poses[: first + 1, 0] - kin.poses[: first + 1, 0]
+    assert np.abs(before).max() < 1e-9
+    assert runs["pymunk"].contact[first:, 0].all()
