@@ -82,6 +82,8 @@ class BoxPushingEnv(ParallelEnv):
                              f"got {render_mode!r}")
         self.render_mode = render_mode
         self._renderer = None  # render.scene.SceneRenderer, made by the first render()
+        self._regions: np.ndarray | None = None  # each agent's region (1..6) in the last step
+        self._return = 0.0  # shared reward so far in the episode, for the status line
         self._window = None  # render.window.Window, opened by the first render() in "human" mode
         self.core = BatchedBoxPushing(1, n_agents, physics=physics, on_contact=on_contact,
                                       angle_encoding=angle_encoding, autoreset=False,
@@ -125,6 +127,7 @@ class BoxPushingEnv(ParallelEnv):
         obs = self.core.reset(None if pose is None else np.asarray(pose, dtype=np.float64))[0]
         self.agents = list(self.possible_agents)
         self._started = True
+        self._regions, self._return = None, 0.0
         infos = self._info(self.core.poses[0], False, False, np.zeros(len(REWARD_TERMS)),
                            [None] * len(self.possible_agents))
         return {agent: obs.copy() for agent in self.agents}, infos
@@ -147,6 +150,8 @@ class BoxPushingEnv(ParallelEnv):
         obs = out.obs[0]
         reward = float(out.reward[0])
         terminated, truncated = bool(out.terminated[0]), bool(out.truncated[0])
+        self._regions = np.array(joint) + 1
+        self._return += reward
         infos = self._info(out.poses[0], bool(out.contact[0]), bool(out.success[0]),
                            out.reward_terms[0], [a + 1 for a in joint])
         observations = {agent: obs.copy() for agent in self.agents}
@@ -164,21 +169,20 @@ class BoxPushingEnv(ParallelEnv):
     def render(self) -> np.ndarray | None:
         """The scene at the current pose: an (H, W, 3) uint8 frame, or shown in a window.
 
-        Reads the state and never writes it. The status strip gives the step
-        and the team size. Agent squares need the regions of the last step,
-        which the env does not keep, so env frames show the box alone; the
-        recordings of render.recording draw the agents.
+        Reads the state and never writes it: the agents stand at the regions
+        they pushed from in the last step (none after reset), and the status
+        strip gives the step, the team size and the reward so far.
         """
         if self.render_mode is None:
             warnings.warn("render() with render_mode=None draws nothing; pass "
                           "render_mode='rgb_array' or 'human'", stacklevel=2)
             return None
-        from render.scene import SceneRenderer  # pygame only when rendering
+        from render.scene import SceneRenderer, status_text  # pygame only when rendering
 
         if self._renderer is None:
             self._renderer = SceneRenderer(self.layout)
-        status = f"step {int(self.core.steps[0])}   agents {len(self.possible_agents)}"
-        frame = self._renderer.frame(self.core.poses[0], None, status)
+        status = status_text(int(self.core.steps[0]), len(self.possible_agents), self._return)
+        frame = self._renderer.frame(self.core.poses[0], self._regions, status)
         if self.render_mode == "rgb_array":
             return frame
         if self._window is None:

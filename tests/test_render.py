@@ -127,6 +127,21 @@ def test_env_rgb_array_frames_read_the_state_only():
     env.close()
 
 
+def test_env_frames_show_the_agents_of_the_last_step():
+    env = BoxPushingEnv(n_agents=4, render_mode="rgb_array")
+    env.reset()
+    is_agent = lambda frame: (frame == AGENT).all(axis=-1).sum()  # noqa: E731
+    assert is_agent(env.render()) == 0  # nobody has pushed yet
+    env.step({"agent_0": 1, "agent_1": 1, "agent_2": 2, "agent_3": 2})  # back face corners
+    frame = env.render()
+    assert is_agent(frame) > 4 * 50  # four 10 px squares
+    # All stand behind the back face, x = 140 - 30 once the box moved 20 px.
+    _, xs = np.nonzero((frame[:480] == AGENT).all(axis=-1))
+    assert xs.max() < 140 - 30
+    env.reset()
+    assert is_agent(env.render()) == 0
+
+
 def test_env_render_mode_is_checked():
     with pytest.raises(ValueError, match="render_mode"):
         BoxPushingEnv(render_mode="video")
