@@ -37,3 +37,16 @@ def test_contact_splits_the_backends_only_after_it_happens():
     before = runs["pymunk"].poses[: first + 1, 0] - kin.poses[: first + 1, 0]
     assert np.abs(before).max() < 1e-9
     assert runs["pymunk"].contact[first:, 0].all()
+
+
+def test_compare_takes_a_trained_run(tmp_path):
+    assert main(["train", "--agents", "3", "--episodes", "3", "--out", str(tmp_path / "t"),
+                 "--no-progress"]) == 0
+    out = tmp_path / "cmp"
+    assert main(["compare", "--run", str(tmp_path / "t" / "n3_s0"), "--episodes", "2",
+                 "--random-episodes", "1", "--out", str(out)]) == 0
+    report = json.loads((out / "compare.json").read_text())
+    trained = report["sequences"]["trained episode"]
+    assert trained["steps_compared"] >= 1
+    assert set(report["success"]) == {"scripted", "trained"}
+    assert mpimg.imread(out / "compare.png").shape[1] > 1500  # one more panel
