@@ -139,7 +139,7 @@ class RunResult:
 class _Run:
     """The host-side state of one run; its learners and replay live in the shared stacks."""
 
-    def __init__(self, seed: int, directory: Path, n_agents: int) -> None:
+    def __init__(self, seed: int, directory: Path) -> None:
         self.seed = seed
         self.dir = directory
         self.rng = np.random.default_rng(seed)
@@ -147,17 +147,40 @@ class _Run:
         self.steps = 0  # env steps taken by this run, all episodes
         self.episode = 0  # episodes finished
         self.rows: list[list] = []
-        self.n_agents = n_agents
-        self.new_episode()
 
-    def new_episode(self) -> None:
-        self.ret = 0.0
-        self.ep_steps = 0
-        self.contact = False
-        self.distance = np.zeros(self.n_agents, dtype=np.int64)
-        self.last_actions: np.ndarray | None = None
-        self.loss_sum = 0.0
-        self.loss_n = 0
+
+class _EpisodeAccumulators:
+    """What the current episode of each live run has gathered so far (row k: live run k)."""
+
+    def __init__(self, k: int, n: int) -> None:
+        self.ret = np.zeros(k)
+        self.steps = np.zeros(k, dtype=np.int64)
+        self.contact = np.zeros(k, dtype=bool)
+        self.distance = np.zeros((k, n), dtype=np.int64)
+        self.last = np.zeros((k, n), dtype=np.int64)
+        self.loss_sum = np.zeros(k)
+        self.loss_n = np.zeros(k, dtype=np.int64)
+
+    def record(self, actions: np.ndarray, reward: np.ndarray, contact: np.ndarray) -> None:
+        # Fig. 11: each agent's distance between its consecutive push regions.
+        self.distance += np.where(self.steps[:, None] > 0, region_distance(actions, self.last), 0)
+        self.last = actions.copy()
+        self.ret += reward
+        self.steps += 1
+        self.contact |= contact
+
+    def row(self, k: int, episode: int, success: bool, eps: float) -> list:
+        loss = float(self.loss_sum[k] / self.loss_n[k]) if self.loss_n[k] else math.nan
+        return [episode, float(self.ret[k]), int(success), int(self.contact[k]), int(self.steps[k]), eps,
+                loss, *(int(d) for d in self.distance[k])]
+
+    def reset(self, k: int) -> None:
+        for name in ("ret", "steps", "contact", "distance", "last", "loss_sum", "loss_n"):
+            getattr(self, name)[k] = 0
+
+    def keep(self, rows: np.ndarray) -> None:
+        for name in ("ret", "steps", "contact", "distance", "last", "loss_sum", "loss_n"):
+            setattr(self, name, getattr(self, name)[rows])
 
 
 def _prepare_dirs(config: TrainConfig, seeds: list[int], out_dir: Path, resume: bool) -> list[dict | None]:
@@ -200,7 +223,7 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
     env = BatchedBoxPushing(len(seeds), n, physics=config.physics, on_contact=config.on_contact,
                             angle_encoding=config.angle_encoding)
     shape = NetShape(obs_size=env.obs_size, hidden=cfg.hidden, n_actions=N_ACTIONS)
-    runs = [_Run(seed, run_dir(out_dir, n, seed), n) for seed in seeds]
+    runs = [_Run(seed, run_dir(out_dir, n, seed)) for seed in seeds]
     params = torch.cat([init_params(shape, run.torch_gen, n) for run in runs])
     net = StackedDQN(cfg, shape, params)
     replay = RunReplay(len(runs), n, cfg.buffer_size, shape.obs_size)
@@ -222,6 +245,9 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
         run.rng.bit_generator.state = state["rng"]
         run.torch_gen.set_state(state["torch_rng"])
         run.steps, run.episode, run.rows = state["steps"], state["episode"], state["metrics"]
+        atomic_write(run.dir / METRICS, metrics_bytes(run.rows, n))
+        if run.episode >= config.episodes:  # killed after its last checkpoint
+            _write_networks(run, state["net"]["params"], shape, config)
 
     env.reset()
     obs = np.repeat(env.observe()[:1], len(runs), axis=0)  # every run starts at the start pose
@@ -236,17 +262,23 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
     bar = _progress_bar(runs, config, progress)
     started, steps_done, last_shown = time.perf_counter(), 0, 0.0
     all_actions = np.zeros((len(runs), n), dtype=np.int64)  # finished rows push a1, ignored
+    # Per-step counters of the live runs, as arrays (row k is live[k]).
+    t = np.array([run.steps for run in live], dtype=np.int64)  # env steps of each run
+    ep = _EpisodeAccumulators(len(live), n)
+    batch_n = n * cfg.batch_size
     while live:
         k_runs = len(live)
-        # 1. epsilon-greedy actions, each agent on its own network.
-        t = np.array([run.steps for run in live])
         eps = epsilon(cfg, t)
+        # Updates happen after this step for runs with t + 1 >= learning_starts, so
+        # each run draws its exploration and minibatch numbers in one call.
+        learn = (t + 1 >= cfg.learning_starts) & ((t + 1) % cfg.train_every == 0)
+        draws = [run.rng.random(2 * n + (batch_n if learn[k] else 0)) for k, run in enumerate(live)]
+        # 1. epsilon-greedy actions, each agent on its own network.
         x = torch.from_numpy(obs).repeat_interleave(n, dim=0).unsqueeze(1)  # [K*N, 1, D]
         actions = net.greedy(x).view(k_runs, n).numpy()
-        for k, run in enumerate(live):
-            explore = run.rng.random(n) < eps[k]
-            random_actions = run.rng.integers(0, N_ACTIONS, n)
-            actions[k] = np.where(explore, random_actions, actions[k])
+        u = np.stack([d[:2 * n] for d in draws])
+        explore = u[:, :n] < eps[:, None]
+        actions = np.where(explore, (u[:, n:] * N_ACTIONS).astype(np.int64), actions)
         # 2. one step of every env.
         all_actions[env_rows] = actions
         out = env.step(all_actions)
@@ -254,29 +286,19 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
         terminated = out.terminated[env_rows]
         ended = terminated | out.truncated[env_rows]
         # 3. store; s' is the reached pose, terminal only on contact or success.
-        local = np.arange(k_runs)
-        replay.add(local, obs, actions, reward, out.final_obs[env_rows], terminated)
+        replay.add(np.arange(k_runs), obs, actions, reward, out.final_obs[env_rows], terminated)
         obs = out.obs[env_rows]
-        for k, run in enumerate(live):
-            run.steps += 1
-            run.ret += float(reward[k])
-            run.ep_steps += 1
-            run.contact |= bool(out.contact[env_rows[k]])
-            if run.last_actions is not None:
-                run.distance += region_distance(actions[k], run.last_actions)
-            run.last_actions = actions[k].copy()
-        t = t + 1
-        # 4. one minibatch per agent, indices from the run's own generator.
-        learn = (t >= cfg.learning_starts) & (t % cfg.train_every == 0)
+        ep.record(actions, reward, out.contact[env_rows])
+        t += 1
+        # 4. one minibatch of 32 per agent, uniform over its memory.
         if learn.any():
             which = np.flatnonzero(learn)
-            idx = np.stack([live[k].rng.integers(0, replay.size[k], (n, cfg.batch_size)) for k in which])
-            batch = replay.sample(which, idx)
+            idx = np.stack([(draws[k][2 * n:] * replay.size[k]).astype(np.int64) for k in which])
+            batch = replay.sample(which, idx.reshape(len(which), n, cfg.batch_size))
             rows = None if learn.all() else _learner_rows(which, n)
-            loss = net.update(*batch, rows=rows).view(len(which), n).mean(1).tolist()
-            for j, k in enumerate(which):
-                live[k].loss_sum += loss[j]
-                live[k].loss_n += 1
+            loss = net.update(*batch, rows=rows).view(len(which), n).mean(1).numpy()
+            ep.loss_sum[which] += loss
+            ep.loss_n[which] += 1
         # 5. target <- online every `target_update_every` steps of a run.
         sync = t % cfg.target_update_every == 0
         if sync.all():
@@ -289,14 +311,15 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
             finished = []
             for k in np.flatnonzero(ended):
                 run = live[k]
-                run.rows.append(_metrics_row(run, bool(out.success[env_rows[k]]), float(eps[k])))
+                run.rows.append(ep.row(k, run.episode, bool(out.success[env_rows[k]]), float(eps[k])))
+                ep.reset(k)
                 run.episode += 1
-                run.new_episode()
+                run.steps = int(t[k])
                 rows = _learner_rows(np.array([k]), n)
                 if run.episode % config.checkpoint_every == 0 or run.episode == config.episodes:
                     _save_checkpoint(run, net, replay, k, rows, config)
                 if run.episode == config.episodes:
-                    _finish(run, net, shape, config, rows)
+                    _write_networks(run, net.params[rows], shape, config)
                     finished.append(k)
                 if bar is not None:
                     bar.update(1)
@@ -304,7 +327,8 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
                 keep = np.array([k for k in range(k_runs) if k not in finished], dtype=np.int64)
                 net.keep(_learner_rows(keep, n))
                 replay.keep(keep)
-                env_rows, obs = env_rows[keep], obs[keep]
+                ep.keep(keep)
+                env_rows, obs, t = env_rows[keep], obs[keep], t[keep]
                 live = [live[k] for k in keep]
         if bar is not None and time.perf_counter() - last_shown > 0.5:
             last_shown = time.perf_counter()
@@ -323,12 +347,6 @@ def _learner_rows(run_rows: np.ndarray, n: int) -> torch.Tensor:
     return torch.from_numpy((run_rows[:, None] * n + np.arange(n)).ravel())
 
 
-def _metrics_row(run: _Run, success: bool, eps: float) -> list:
-    loss = run.loss_sum / run.loss_n if run.loss_n else math.nan
-    return [run.episode, run.ret, int(success), int(run.contact), run.ep_steps, eps, loss,
-            *(int(d) for d in run.distance)]
-
-
 def _save_checkpoint(run: _Run, net: StackedDQN, replay: RunReplay, k: int, rows: torch.Tensor,
                      config: TrainConfig) -> None:
     state = {
@@ -338,17 +356,17 @@ def _save_checkpoint(run: _Run, net: StackedDQN, replay: RunReplay, k: int, rows
         "rng": run.rng.bit_generator.state, "torch_rng": run.torch_gen.get_state(),
         "metrics": run.rows,
     }
-    # metrics.csv first: a kill between the two files leaves metrics ahead of the
-    # checkpoint, and the resumed run rewrites them from the checkpoint's rows.
-    atomic_write(run.dir / METRICS, metrics_bytes(run.rows, config.agents))
+    # The checkpoint first: metrics.csv and networks.pt are then never ahead of it, and
+    # a resume rewrites them from it, so a kill between the writes loses nothing.
     atomic_write(run.dir / CHECKPOINT, torch_bytes(state))
+    atomic_write(run.dir / METRICS, metrics_bytes(run.rows, config.agents))
 
 
-def _finish(run: _Run, net: StackedDQN, shape: NetShape, config: TrainConfig, rows: torch.Tensor) -> None:
-    """Write the final online networks of a run that has played all its episodes."""
+def _write_networks(run: _Run, params: torch.Tensor, shape: NetShape, config: TrainConfig) -> None:
+    """The final online networks of a run that has played all its episodes (agents.policy reads them)."""
     data = {"kind": NETWORKS_KIND, "version": CONFIG_VERSION, "n_agents": config.agents, "seed": run.seed,
             "obs_size": shape.obs_size, "hidden": shape.hidden, "n_actions": shape.n_actions,
-            "angle_encoding": config.angle_encoding, "params": net.params[rows].clone()}
+            "angle_encoding": config.angle_encoding, "params": params.clone()}
     atomic_write(run.dir / NETWORKS, torch_bytes(data))
 
 
