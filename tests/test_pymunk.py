@@ -158,12 +158,13 @@ def test_free_space_step_equals_kinematic_for_a_long_push_sequence():
 def test_reset_builds_a_fresh_space_and_replays_bit_identically():
     actions = np.random.default_rng(5).integers(0, 6, size=(40, 3))
     env = BatchedBoxPushing(1, 3, physics="pymunk", on_contact="continue", autoreset=False)
-    runs = []
+    runs, spaces = [], []
     for _ in range(2):
         env.reset(np.array([230.0, 300.0, 10.0]))
-        space = env.dynamics._scenes[0].space
+        spaces.append(env.dynamics._scenes[0].space)
         runs.append(np.array([env.step(a[None]).poses[0] for a in actions]))
-        assert env.dynamics._scenes[0].space is space
+        assert env.dynamics._scenes[0].space is spaces[-1]  # steps keep the space
+    assert spaces[0] is not spaces[1]  # each reset builds a new one
     assert runs[0].tobytes() == runs[1].tobytes()
     assert penetration(env.layout, runs[0]).max() <= 1.0
 
