@@ -175,3 +175,27 @@ def test_sigkill_then_resume_equals_uninterrupted_run(tmp_path):
         a, b = run_dir(full, 3, seed), run_dir(killed, 3, seed)
         assert (a / "metrics.csv").read_bytes() == (b / "metrics.csv").read_bytes()
         assert torch.equal(weights(a), weights(b))
+
+
+@pytest.mark.parametrize("on_contact,episodes", [("terminate", 6), ("continue", 2)])
+def test_replay_marks_only_contact_and_success_terminal(tmp_path, on_contact, episodes):
+    # With on_contact="continue" the random early episodes run into the 500-step truncation.
+    config = tiny_config(episodes=episodes, on_contact=on_contact, dqn={"buffer_size": 2000})
+    train_runs(config, [3], tmp_path, progress=False)
+    d = run_dir(tmp_path, 3, 3)
+    m = read_metrics(d / "metrics.csv")
+    state = torch.load(d / "checkpoint.pt", weights_only=True)
+    replay = state["replay"]
+    total = int(m["steps"].sum())
+    assert replay["size"] == total == state["steps"]
+    terminal = replay["data"][:total, -1]
+    ends = np.cumsum(m["steps"]).astype(int) - 1
+    ended_by_termination = (m["success"] > 0) | ((m["contact"] > 0) & (on_contact == "terminate"))
+    if on_contact == "continue":
+        assert (m["steps"] == 500).any()  # the case under test really occurs
+    expected = np.zeros(total)
+    expected[ends[ended_by_termination]] = 1.0  # a truncated episode (500 steps) stays 0: it bootstraps
+    np.testing.assert_array_equal(terminal.numpy(), expected)
+    # Rewards stored per step sum to the episode returns.
+    rewards = replay["data"][:total, -2].double().numpy()
+    np.testing.assert_allclose(np.add.reduceat(rewards, np.r_[0, ends[:-1] + 1]), m["return"], rtol=1e-5)
