@@ -332,10 +332,10 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
                 live = [live[k] for k in keep]
         if bar is not None and time.perf_counter() - last_shown > 0.5:
             last_shown = time.perf_counter()
-            bar.set_postfix_str(_postfix(runs, live, cfg, steps_done / (last_shown - started)))
+            bar.set_postfix_str(_postfix(runs, cfg, steps_done / (last_shown - started)))
     wall = time.perf_counter() - started
     if bar is not None:
-        bar.set_postfix_str(_postfix(runs, live, cfg, steps_done / max(wall, 1e-9)))
+        bar.set_postfix_str(_postfix(runs, cfg, steps_done / max(wall, 1e-9)))
         bar.close()
     results = [RunResult(run.seed, run.dir, read_metrics(run.dir / METRICS)) for run in runs]
     plot_learning_curve(results, out_dir / f"learning_curve_n{n}.png", n)
@@ -379,10 +379,10 @@ def _progress_bar(runs: list[_Run], config: TrainConfig, progress: bool):
                 desc=f"n{config.agents} x {len(runs)} seeds", dynamic_ncols=True)
 
 
-def _postfix(runs: list[_Run], live: list[_Run], cfg, steps_per_s: float) -> str:
+def _postfix(runs: list[_Run], cfg, steps_per_s: float) -> str:
     recent = [row[2] for run in runs for row in run.rows[-100:]]
     success = f"{np.mean(recent):.0%}" if recent else "-"
-    eps = np.mean([epsilon(cfg, run.steps) for run in live]) if live else cfg.eps_end
+    eps = np.mean([run.rows[-1][5] if run.rows else cfg.eps_start for run in runs])  # at episode ends
     return f"success(last 100) {success} eps {eps:.3f} {steps_per_s:,.0f} env steps/s"
 
 
