@@ -153,11 +153,9 @@ class StackedDQN:
         self._refresh()
 
     def _refresh(self) -> None:
-        """Views and buffers of the full stack, made once per change of G, not per step."""
+        """Views of the full stack, made once per change of G, not per step."""
         self._views = self.shape.views(self.params)
         self._target_views = self.shape.views(self.target)
-        self._grad = torch.empty_like(self.params)
-        self._grad_views = self.shape.views(self._grad)
 
     @property
     def n_learners(self) -> int:
@@ -219,7 +217,7 @@ class StackedDQN:
         out = torch.baddbmm(p["b2"].unsqueeze(1), hidden, p["w2"])  # [G, B, 1 + A]
         adv = out[..., 1:]
         q = adv - adv.mean(-1, keepdim=True) + out[..., :1]
-        chosen = actions.unsqueeze(-1) == self._ops  # [G, B, A] one-hot of the taken action
+        chosen = (actions.unsqueeze(-1) == self._ops).to(q.dtype)  # [G, B, A] one-hot of the taken action
         q_taken = (q * chosen).sum(-1)
         td_error = td_target - q_taken
         loss = td_error.square().mean(-1)  # eq. (2), per learner
@@ -228,14 +226,18 @@ class StackedDQN:
         d_q_taken = td_error * (-2.0 / obs.shape[1])  # [G, B]
         d_q = chosen * d_q_taken.unsqueeze(-1)
         # Q = V + A - mean(A): dV = sum_a dQ_a, dA_j = dQ_j - mean_a dQ_a.
-        d_out = torch.cat([d_q_taken.unsqueeze(-1), d_q - d_q.mean(-1, keepdim=True)], dim=-1)
-        grad = self._grad if full else torch.empty_like(params)
-        g = self._grad_views if full else shape.views(grad)
-        torch.bmm(hidden.transpose(1, 2), d_out, out=g["w2"])
-        torch.sum(d_out, dim=1, out=g["b2"])
-        d_pre = torch.bmm(d_out, p["w2"].transpose(1, 2)).mul_(pre > 0)  # through the ReLU
-        torch.bmm(obs.transpose(1, 2), d_pre, out=g["w1"])
-        torch.sum(d_pre, dim=1, out=g["b1"])
+        # mean_a dQ_a is dQ(s, a_taken) / A: one nonzero per row.
+        d_q_taken = d_q_taken.unsqueeze(-1)
+        d_out = torch.cat([d_q_taken, d_q - d_q_taken / shape.n_actions], dim=-1)
+        g_w2 = torch.bmm(hidden.transpose(1, 2), d_out)
+        g_b2 = d_out.sum(1)
+        d_pre = torch.bmm(d_out, p["w2"].transpose(1, 2)).masked_fill_(pre <= 0, 0.0)  # through the ReLU
+        g_w1 = torch.bmm(obs.transpose(1, 2), d_pre)
+        g_b1 = d_pre.sum(1)
+        # One flat gradient row per learner, in the parameter layout. (bmm with
+        # out= a strided view falls back to a slow per-matrix loop; cat does not.)
+        n_g = params.shape[0]
+        grad = torch.cat([g_w1.view(n_g, -1), g_b1, g_w2.view(n_g, -1), g_b2], dim=1)
 
         # Adam, elementwise, as torch.optim.Adam (no weight decay, no amsgrad),
         # with a step count per learner.
