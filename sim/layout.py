@@ -52,11 +52,17 @@ class Layout:
     # Pymunk backend (physics="pymunk"; the kinematic backend ignores these).
     # See sim/pymunk_dynamics.py for how they give the calibrated pushes.
     pymunk_dt: float = 1.0 / 60.0  # [s] one substep; a step lasts pymunk_dt * pymunk_substeps
-    pymunk_substeps: int = 60  # substeps per step, fixed [assumed]
+    # Substeps of a step that cannot reach the obstacle or a wall [assumed];
+    # a step that may reach one takes more (pymunk_max_move).
+    pymunk_substeps: int = 60
     # Fraction of a push's velocity that the viscous ground friction leaves
     # at the end of the step; static friction then holds the box at rest.
     pymunk_rest_fraction: float = 0.2
     pymunk_friction: float = 0.3  # Coulomb friction of the box on the obstacle and walls
+    # [px] most any box point moves in one substep of a step that may reach
+    # the obstacle or a wall, so that no corner enters them deeper before the
+    # solver sees the contact (no tunnelling, sim/pymunk_dynamics.py).
+    pymunk_max_move: float = 0.5
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -86,6 +92,8 @@ class Layout:
                              f"got {self.pymunk_rest_fraction!r}")
         if self.pymunk_friction < 0:
             raise ValueError(f"layout.pymunk_friction: expected >= 0, got {self.pymunk_friction!r}")
+        if self.pymunk_max_move <= 0:
+            raise ValueError(f"layout.pymunk_max_move: expected > 0, got {self.pymunk_max_move!r}")
         if self.push_rotation < 0:
             raise ValueError(f"layout.push_rotation: expected >= 0, got {self.push_rotation!r}")
         if not isinstance(self.walls, tuple) or not set(self.walls) <= set(WALL_NAMES):

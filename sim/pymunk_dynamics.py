@@ -5,8 +5,9 @@ single-threaded: the box is a dynamic 60 x 150 px polygon, the obstacle a
 static circle, the walls static segments. A step gives the resting box the
 impulses of the agents' pushes, each at its region's contact point in its
 push direction (sim.regions), then integrates `pymunk_substeps` substeps of
-`pymunk_dt` [s]. Viscous ground friction (the space's damping) slows the box
-to `pymunk_rest_fraction` of its push velocity by the end of the step, and
+`pymunk_dt` [s] (more where it may reach the obstacle or a wall: below).
+Viscous ground friction (the space's damping) slows the box to
+`pymunk_rest_fraction` of its push velocity by the end of the step, and
 static friction then holds it at rest (the velocity left is removed), so
 every step starts and ends at rest. Contacts are real: the box stops at, or
 slides along, the obstacle and the walls. Collision handlers on the
@@ -23,6 +24,36 @@ m * 75 * 5 / (10 deg in rad) = 2149 m px^2, is 1.2 % below that of a uniform
 60 x 150 slab, m (60^2 + 150^2) / 12 = 2175 m px^2. In free space a step
 then reproduces the kinematic table to rounding; tests/test_dynamics.py
 checks it within 0.5 px and 1 deg.
+
+No tunnelling (graded substeps). Pymunk has no continuous collision
+detection and integrates positions before it looks for contacts, so in the
+substep where a box point reaches the obstacle or a wall it goes in by as
+far as it moves in that substep, and the solver then pushes it out at the
+collision bias's rate over many substeps. With 60 uniform substeps a corner
+of a box turned by 12 agents moves about 6 px in the first one, and the
+overlap reached 6.8 px within a step (0.43 px at its end). A step therefore
+checks, per env, whether its free path can reach anything: no box point
+moves faster than s = |v| + |spin| * 80.8 px (half the diagonal) and
+speeds only decay, so no point travels further than s * travel; if the
+box's clearance (`clearance`) is more than that plus `pymunk_max_move`, the
+step keeps the layout's uniform substeps and its bits. Otherwise it runs a
+graded schedule (`graded_schedule`): n substeps of the same total duration,
+the i-th r^(-i/n) times as long as the first, r = pymunk_rest_fraction, so
+that each covers about the same distance while the velocity decays; n is the
+first found (>= pymunk_substeps) for which no point moves more than
+`pymunk_max_move` [0.5 px] in a substep. The travel of the schedule is
+summed as pymunk integrates and the push velocities scaled to match, so a
+graded step in free space still moves the box as the table (the damping
+per second, hence the rest fraction, is the same). Over 3,000 random poses
+near the obstacle and the walls x 4 steps of up to 12 agents the overlap is
+at most 0.61 px at any substep (0.29 px at the end of a step; the excess
+over 0.5 px arises while in contact); the benchmark (4 random agents) grades
+about 14 % of its steps and runs about 10 % more substeps. Rejected: uniform
+fine substeps for the step (1.6 times the substeps of the graded ones,
+30 % off the benchmark); more uniform substeps everywhere (a corner moving
+6 px in a 1/60 s substep needs about 12 times as many to stay under
+0.5 px); `space.iterations`, `collision_slop` and `collision_bias` (they
+act after the contact is found, not before).
 """
 
 from __future__ import annotations
@@ -71,25 +102,68 @@ def calibrate(layout: Layout) -> PushCalibration:
     return PushCalibration(impulse, moment, damping, travel)
 
 
-def penetration(layout: Layout, poses: np.ndarray) -> np.ndarray:
-    """(..., 3) poses -> (...,) deepest overlap [px] of the box with the obstacle or a wall; 0 if none."""
+@dataclass(frozen=True)
+class SubstepSchedule:
+    """A step cut into substeps that grow as the push velocity decays, calibrated as the layout's."""
+
+    dts: tuple[float, ...]  # [s] substep lengths; they sum to the step's duration
+    scale: float  # factor on the push velocities that keeps the free-space step calibrated
+    move: float  # [s] largest distance [px] one substep covers per unit of push speed [px/s]
+
+
+def graded_schedule(layout: Layout, calibration: PushCalibration, substeps: int) -> SubstepSchedule:
+    """`substeps` substeps, the i-th r^(-i / n) times as long as the first (module docstring).
+
+    The velocity decays by r = pymunk_rest_fraction over the step, so each
+    substep covers about the same distance. The travel is summed as pymunk
+    integrates (x += v dt, then v *= damping^dt) and the velocity scaled so
+    that a push still moves the box push_distance in free space.
+    """
+    duration = layout.pymunk_dt * layout.pymunk_substeps
+    weights = [layout.pymunk_rest_fraction ** (-i / substeps) for i in range(substeps)]
+    total = sum(weights)
+    dts = tuple(duration * w / total for w in weights)
+    travel, velocity, move = 0.0, 1.0, 0.0
+    for dt in dts:
+        travel += velocity * dt
+        move = max(move, velocity * dt)
+        velocity *= calibration.damping**dt
+    scale = calibration.travel / travel
+    return SubstepSchedule(dts, scale, move * scale)
+
+
+def clearance(layout: Layout, poses: np.ndarray) -> np.ndarray:
+    """(..., 3) poses -> (...,) gap [px] between the box and the nearest of the obstacle and the walls.
+
+    Negative where the box overlaps one: minus the depth of the deepest overlap.
+    """
     poses = np.asarray(poses, dtype=np.float64)
     rad = np.deg2rad(poses[..., 2])
-    cos, sin = np.cos(rad), np.sin(rad)
-    dx, dy = layout.obstacle_x - poses[..., 0], layout.obstacle_y - poses[..., 1]
+    return _clearance(layout, poses[..., 0], poses[..., 1], np.cos(rad), np.sin(rad))
+
+
+def _clearance(layout: Layout, x: np.ndarray, y: np.ndarray, cos: np.ndarray,
+               sin: np.ndarray) -> np.ndarray:
+    """`clearance` of boxes at (x, y) [px] whose x axis is (cos, sin)."""
+    dx, dy = layout.obstacle_x - x, layout.obstacle_y - y
     # Obstacle centre in the box frame, and its signed distance to the rectangle.
-    q = np.abs(np.stack([cos * dx + sin * dy, cos * dy - sin * dx], axis=-1))
-    out = q - np.array([layout.half_width, layout.half_length])
-    outside = np.hypot(np.maximum(out[..., 0], 0.0), np.maximum(out[..., 1], 0.0))
-    signed = outside + np.minimum(out.max(axis=-1), 0.0)
-    deepest = np.maximum(layout.obstacle_radius - signed, 0.0)
-    ext_x = layout.half_width * np.abs(cos) + layout.half_length * np.abs(sin)
-    ext_y = layout.half_width * np.abs(sin) + layout.half_length * np.abs(cos)
-    gaps = {"top": layout.arena_height - (poses[..., 1] + ext_y),
-            "bottom": poses[..., 1] - ext_y, "left": poses[..., 0] - ext_x}
+    out_x = np.abs(cos * dx + sin * dy) - layout.half_width
+    out_y = np.abs(cos * dy - sin * dx) - layout.half_length
+    outside = np.hypot(np.maximum(out_x, 0.0), np.maximum(out_y, 0.0))
+    gap = outside + np.minimum(np.maximum(out_x, out_y), 0.0) - layout.obstacle_radius
+    abs_cos, abs_sin = np.abs(cos), np.abs(sin)
     for wall in layout.walls:
-        deepest = np.maximum(deepest, -gaps[wall])
-    return deepest
+        if wall == "left":
+            gap = np.minimum(gap, x - (layout.half_width * abs_cos + layout.half_length * abs_sin))
+        else:
+            ext_y = layout.half_width * abs_sin + layout.half_length * abs_cos
+            gap = np.minimum(gap, layout.arena_height - (y + ext_y) if wall == "top" else y - ext_y)
+    return gap
+
+
+def penetration(layout: Layout, poses: np.ndarray) -> np.ndarray:
+    """(..., 3) poses -> (...,) deepest overlap [px] of the box with the obstacle or a wall; 0 if none."""
+    return np.maximum(-clearance(layout, poses), 0.0)
 
 
 class _Scene:
@@ -135,9 +209,9 @@ class _Scene:
     def _separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, other: int) -> None:
         self.touching[other] -= 1
 
-    def advance(self, velocity: tuple[float, float], spin: float, dt: float, substeps: int,
+    def advance(self, velocity: tuple[float, float], spin: float, dts: tuple[float, ...],
                 trace: list | None = None) -> tuple[float, float, float, bool, bool, bool]:
-        """Push the resting box, integrate one step, bring it to rest.
+        """Push the resting box, integrate one step of substeps `dts` [s], bring it to rest.
 
         Returns x, y [px], angle [rad], whether the velocity stayed finite,
         and whether the box touched the obstacle and a wall. With `trace`,
@@ -150,10 +224,10 @@ class _Scene:
         body.angular_velocity = spin
         step = self.space.step
         if trace is None:
-            for _ in range(substeps):
+            for dt in dts:
                 step(dt)
         else:
-            for _ in range(substeps):
+            for dt in dts:
                 step(dt)
                 trace.append((*body.position, body.angle))
         vx, vy = body.velocity
@@ -176,6 +250,11 @@ class PymunkDynamics:
         self._push_velocity = dirs * (c.impulse / BOX_MASS)
         torque_arm = points[:, 0] * dirs[:, 1] - points[:, 1] * dirs[:, 0]  # z of r x d [px]
         self._push_spin = torque_arm * c.impulse / c.moment
+        # [px] farthest box point from the centre: no point moves faster than
+        # |v| + |spin| * reach, and speeds only decay in free space.
+        self._reach = math.hypot(layout.half_width, layout.half_length)
+        self._uniform = (layout.pymunk_dt,) * layout.pymunk_substeps
+        self._graded: dict[int, SubstepSchedule] = {}  # by substep count, built on first use
         self.poses = np.tile(np.asarray(layout.start_pose, dtype=np.float64), (n_envs, 1))
         self._scenes = [_Scene(layout, c, pose) for pose in self.poses]
         self._angles = np.deg2rad(self.poses[:, 2])  # [rad] body angles, unwrapped
@@ -193,6 +272,19 @@ class PymunkDynamics:
             angles[i] = self._scenes[i].body.angle
         self.poses, self._angles = new, angles
 
+    def _schedule(self, speed: float) -> SubstepSchedule:
+        """The coarsest graded schedule (>= pymunk_substeps) in which no box point moving at
+        most `speed` [px/s] at the push covers more than pymunk_max_move in a substep."""
+        limit = self.layout.pymunk_max_move
+        # Each substep covers about 1/n of the step's path, speed * travel.
+        n = max(self.layout.pymunk_substeps, math.ceil(speed * self.calibration.travel / limit))
+        while True:
+            if n not in self._graded:
+                self._graded[n] = graded_schedule(self.layout, self.calibration, n)
+            if speed * self._graded[n].move <= limit:
+                return self._graded[n]
+            n += 1 + n // 64
+
     def step(self, push_counts: np.ndarray, trace: list[list] | None = None) -> DynamicsStep:
         """Advance every box one step; `trace` (one list per env) collects substep poses."""
         counts = np.asarray(push_counts)
@@ -208,11 +300,24 @@ class PymunkDynamics:
         cos, sin = np.cos(self._angles), np.sin(self._angles)
         vx = (cos * local[:, 0] - sin * local[:, 1]).tolist()
         vy = (sin * local[:, 0] + cos * local[:, 1]).tolist()
-        spin = spin.tolist()
-        dt, substeps = self.layout.pymunk_dt, self.layout.pymunk_substeps
-        rows = [scene.advance((vx[i], vy[i]), spin[i], dt, substeps,
-                              None if trace is None else trace[i])
-                for i, scene in enumerate(self._scenes)]
+        # Substeps per env: the layout's where the step's free path (any point
+        # moves at most speed * travel) stays clear of the obstacle and the
+        # walls, else enough that no point moves more than pymunk_max_move in
+        # a substep (module docstring: no tunnelling).
+        speed = np.hypot(local[:, 0], local[:, 1]) + np.abs(spin) * self._reach  # [px/s]
+        gap = _clearance(self.layout, self.poses[:, 0], self.poses[:, 1], cos, sin)
+        near = gap < speed * self.calibration.travel + self.layout.pymunk_max_move
+        near = near.tolist()
+        speed, spin = speed.tolist(), spin.tolist()
+        rows = []
+        for i, scene in enumerate(self._scenes):
+            if near[i]:
+                schedule = self._schedule(speed[i])
+                dts, scale = schedule.dts, schedule.scale
+            else:
+                dts, scale = self._uniform, 1.0
+            rows.append(scene.advance((vx[i] * scale, vy[i] * scale), spin[i] * scale, dts,
+                                      None if trace is None else trace[i]))
         state = np.array(rows, dtype=np.float64)  # (B, 6)
         bad = ~(np.isfinite(state[:, :3]).all(axis=1) & (state[:, 3] > 0))
         if bad.any():

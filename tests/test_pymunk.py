@@ -100,20 +100,55 @@ def test_wall_is_solid():
     assert 29.0 <= out.poses[0, 0] <= 31.0
 
 
-# Poses anywhere in the arena clear of the obstacle and the walls, then up to
-# 12 agents per step, often all on one region (the fastest corner motion).
+def test_a_step_that_may_reach_a_wall_is_finer_and_still_calibrated():
+    lay = Layout()
+    # 10 px from the left wall, pushed away from it by 12 agents: the free path
+    # bound reaches the wall, so the step is graded, but nothing is touched.
+    pose, counts = (40.0, 240.0, 0.0), [0, 6, 6, 0, 0, 0]
+    trace = [[]]
+    _, out = one_step(lay, pose, counts, trace)
+    assert not out.wall_contact[0]
+    assert_pose(out.poses[0], expected_pose(pose, counts), 1e-6, 1e-6)
+    sub = np.array([pose[:2]] + [p[:2] for p in trace[0]])
+    assert len(sub) - 1 > lay.pymunk_substeps
+    assert np.hypot(*np.diff(sub, axis=0).T).max() <= lay.pymunk_max_move
+    # Far from everything the same push keeps the layout's uniform substeps.
+    trace = [[]]
+    one_step(lay, (450.0, 240.0, 0.0), [0, 1, 0, 0, 0, 0], trace)
+    assert len(trace[0]) == lay.pymunk_substeps
+
+
+def test_graded_steps_are_bit_identical_alone_and_in_a_batch():
+    lay = Layout()
+    starts = np.array([[250.0, 240.0, 0.0], [40.0, 240.0, 30.0], [300.0, 100.0, 80.0],
+                       [450.0, 240.0, 0.0], [200.0, 390.0, 95.0]])
+    counts = np.random.default_rng(7).integers(0, 3, size=(20, len(starts), 6))
+    batch = PymunkDynamics(lay, len(starts))
+    batch.reset(starts)
+    together = np.array([batch.step(c).poses for c in counts])
+    for i, start in enumerate(starts):
+        alone = PymunkDynamics(lay, 1)
+        alone.reset(start[None])
+        poses = np.array([alone.step(c[i][None]).poses[0] for c in counts])
+        assert poses.tobytes() == together[:, i].tobytes(), i
+
+
+# Poses clear of the obstacle and the walls, most of them close to one, then
+# up to 12 agents per step, often all on one region (the fastest corner motion).
 team = st.one_of(st.lists(st.integers(0, 5), min_size=1, max_size=12),
                  st.tuples(st.integers(0, 5), st.integers(1, 12)).map(lambda a: [a[0]] * a[1]))
 
 
 near_obstacle = st.tuples(st.floats(180, 420), st.floats(120, 360))
+near_left_wall = st.tuples(st.floats(30, 160), st.floats(30, 450))
+near_top_or_bottom = st.tuples(st.floats(30, 570), st.one_of(st.floats(30, 160), st.floats(320, 450)))
 anywhere = st.tuples(st.floats(40, 560), st.floats(40, 440))
 CONTACTS = []  # steps with contact, over all examples
 
 
-@settings(max_examples=200, deadline=None)
-@given(xy=st.one_of(near_obstacle, anywhere), theta=st.floats(0, 360, exclude_max=True),
-       steps=st.lists(team, min_size=1, max_size=4))
+@settings(max_examples=500, deadline=None)
+@given(xy=st.one_of(near_obstacle, near_left_wall, near_top_or_bottom, anywhere),
+       theta=st.floats(0, 360, exclude_max=True), steps=st.lists(team, min_size=1, max_size=5))
 def test_no_tunnelling_with_up_to_12_agents(xy, theta, steps):
     lay = Layout()
     x, y = xy
@@ -121,17 +156,17 @@ def test_no_tunnelling_with_up_to_12_agents(xy, theta, steps):
     dyn = PymunkDynamics(lay, 1)
     dyn.reset(np.array([[x, y, theta]]))
     deepest = 0.0
+    # Continue mode: the box is pushed on after a contact, against the
+    # obstacle or the wall it touches.
     for actions in steps:
         trace = [[]]
         out = dyn.step(np.bincount(actions, minlength=6)[None], trace)
-        # The poses the env sees are never more than 1 px into anything.
-        assert penetration(lay, out.poses)[0] <= 1.0
-        # Within the step, the overlap stays well short of a pass-through:
-        # the obstacle's centre never enters the box (depth < radius).
+        assert penetration(lay, out.poses)[0] <= 1.0  # the poses the env sees
+        # And at every substep within the step: never more than 1 px in.
         sub = np.array(trace[0])
         sub[:, 2] = np.rad2deg(sub[:, 2])
         depth = penetration(lay, sub).max()
-        assert depth < lay.obstacle_radius
+        assert depth <= 1.0, (x, y, theta, actions)
         deepest = max(deepest, depth)
         CONTACTS.append(bool(out.obstacle_contact[0] | out.wall_contact[0]))
     target(float(deepest))  # steer the search towards the deepest transient overlap
