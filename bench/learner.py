@@ -24,28 +24,16 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch import nn
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents.dqn import DQNConfig, NetShape, RunReplay, StackedDQN, init_params  # noqa: E402
+from agents.naive import DuelingQ  # noqa: E402
 from sim.batched import BatchedBoxPushing  # noqa: E402
 from training.config import TrainConfig  # noqa: E402
 from training.trainer import train_runs  # noqa: E402
 
 N_AGENTS = 6
-
-
-class DuelingQ(nn.Module):
-    def __init__(self, obs_size=9, hidden=16, n_actions=6):
-        super().__init__()
-        self.body = nn.Linear(obs_size, hidden)
-        self.head = nn.Linear(hidden, 1 + n_actions)
-
-    def forward(self, x):
-        out = self.head(torch.relu(self.body(x)))
-        adv = out[:, 1:]
-        return out[:, :1] + adv - adv.mean(-1, keepdim=True)
 
 
 class NaiveAgent:

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import importlib.util
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from render.recording import Recording
 from render.scene import SceneRenderer, status_text
+from sim.atomic import atomic_path
 
 DEFAULT_FPS = 20.0  # frames per second of a written animation: 20 steps a second
 
@@ -49,7 +49,7 @@ def check_animation_path(path: str | os.PathLike) -> Path:
 def write_animation(path: str | os.PathLike, frames: list[np.ndarray], fps: float = DEFAULT_FPS) -> Path:
     """Write frames to `path`: `.gif` (looping forever) or `.mp4` (needs imageio-ffmpeg).
 
-    The file appears atomically (temp file + os.replace). A GIF holds every
+    The file appears atomically (sim.atomic). A GIF holds every
     frame only if no two consecutive frames are identical, since Pillow's
     encoder merges those; this raises rather than write fewer frames.
     """
@@ -70,16 +70,8 @@ def write_animation(path: str | os.PathLike, frames: list[np.ndarray], fps: floa
         options = {"duration": 1000.0 / fps, "loop": 0}
     else:
         options = {"fps": fps, "plugin": "FFMPEG"}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=suffix)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         iio.imwrite(tmp, np.stack(frames), extension=suffix, **options)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600; results are for everyone to read
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path
 
 
@@ -90,14 +82,6 @@ def write_image(path: str | os.PathLike, image: np.ndarray) -> Path:
     path = Path(path)
     if path.suffix.lower() != ".png":
         raise ValueError(f"{path}: expected a .png file name")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         iio.imwrite(tmp, image, extension=".png")
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600; results are for everyone to read
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path

@@ -3,23 +3,9 @@
 import numpy as np
 import pytest
 import torch
-from torch import nn
 
 from agents.dqn import DQNConfig, NetShape, RunReplay, StackedDQN, epsilon, init_params, q_values
-
-
-class DuelingQ(nn.Module):
-    """The plain reference: one agent's network as nn.Modules, autograd for the gradient."""
-
-    def __init__(self, obs_size=9, hidden=16, n_actions=6):
-        super().__init__()
-        self.body = nn.Linear(obs_size, hidden)
-        self.head = nn.Linear(hidden, 1 + n_actions)
-
-    def forward(self, x):
-        out = self.head(torch.relu(self.body(x)))
-        adv = out[:, 1:]
-        return out[:, :1] + adv - adv.mean(-1, keepdim=True)
+from agents.naive import DuelingQ
 
 
 def load_flat(module, shape, row):

@@ -16,7 +16,8 @@ from agents.rollout import run_episodes
 from sim.batched import BatchedBoxPushing
 from training.cli import main as cli_main
 from training.config import TrainConfig, parse_seeds
-from training.trainer import metric_columns, read_metrics, run_dir, train_runs
+from training.stats import read_metrics
+from training.trainer import metric_columns, run_dir, train_runs
 
 ROOT = Path(__file__).resolve().parents[1]
 # Small enough to be quick, long enough that learning starts, targets sync,

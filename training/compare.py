@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +24,7 @@ import numpy as np
 
 from agents.rollout import TeamPolicy, noisy_actions, run_episodes
 from agents.scripted import ScriptedTeam
+from sim.atomic import atomic_path, write_text
 from sim.batched import BatchedBoxPushing
 from sim.geometry import box_vertices
 from sim.layout import Layout
@@ -185,16 +184,13 @@ def plot(path: Path, layout: Layout, panels: list[tuple[str, dict[str, Replay], 
     ax.set_title("kinematic vs pymunk, same actions", fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".png", delete=False) as tmp:
-        fig.savefig(tmp.name, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
-    os.replace(tmp.name, path)
 
 
 def write_json(path: Path, data: dict) -> None:
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, suffix=".json", delete=False) as tmp:
-        json.dump(data, tmp, indent=1)
-    os.replace(tmp.name, path)
+    write_text(path, json.dumps(data, indent=1))
 
 
 def scripted_policy(layout: Layout, n_agents: int) -> TeamPolicy:

@@ -16,17 +16,18 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from sim.atomic import atomic_path  # noqa: E402
 from training.stats import WINDOW, read_metrics, successful_return_curve, windowed  # noqa: E402
 
 RUN_NAME = re.compile(r"^n(\d+)_s(\d+)$")
 
 
-def discover_runs(sweep_dir: str | Path) -> dict[int, list[Path]]:
-    """{team size: run dirs sorted by seed} for every `n{N}_s{seed}` with a metrics.csv."""
+def discover_runs(sweep_dir: str | Path, needs: str = "metrics.csv") -> dict[int, list[Path]]:
+    """{team size: run dirs sorted by seed} for every `n{N}_s{seed}` holding the file `needs`."""
     found: dict[int, list[tuple[int, Path]]] = {}
     for path in sorted(Path(sweep_dir).iterdir()):
         match = RUN_NAME.match(path.name)
-        if match and (path / "metrics.csv").is_file():
+        if match and (path / needs).is_file():
             found.setdefault(int(match[1]), []).append((int(match[2]), path))
     return {n: [p for _, p in sorted(runs)] for n, runs in sorted(found.items())}
 
@@ -113,11 +114,8 @@ def plot_transfer_heatmaps(ours: dict[float, np.ndarray], paper: dict[float, np.
 
 
 def _save(fig, out: str | Path) -> Path:
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    tmp = out.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
-    tmp.replace(out)  # atomic: a half-written figure never replaces a finished one
-    return out
+    return Path(out)

@@ -14,12 +14,12 @@ from the paper, the likely causes are a person's reading, not a script's.
 from __future__ import annotations
 
 import csv
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 
+from sim.atomic import write_text
 from training.figures import (
     discover_runs,
     plot_agent_distances,
@@ -251,9 +251,4 @@ def write_report(directory: str | Path, out: str | Path | None = None, media: bo
     notes = directory / "notes.md"
     if notes.exists():
         lines += ["## Analysis", "", notes.read_text().strip(), ""]
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / "REPORT.md"
-    tmp = out / "REPORT.md.tmp"
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
-    return path
+    return write_text(out / "REPORT.md", "\n".join(lines) + "\n")

@@ -16,10 +16,14 @@ def read_metrics(path: str | Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise ValueError(f"metrics: no file at {path}")
     with path.open(newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    if not rows:
+        rows = list(csv.reader(handle))
+    if len(rows) < 2:
         raise ValueError(f"metrics: {path} holds no episodes")
-    return {name: np.array([float(row[name]) for row in rows]) for name in rows[0]}
+    try:
+        body = np.array(rows[1:], dtype=np.float64).reshape(-1, len(rows[0]))
+    except ValueError as err:
+        raise ValueError(f"metrics: {path} is not a table of numbers ({err})") from None
+    return {name: body[:, k] for k, name in enumerate(rows[0])}
 
 
 def windowed(values: np.ndarray, window: int = WINDOW, where: np.ndarray | None = None) -> np.ndarray:

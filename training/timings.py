@@ -8,6 +8,8 @@ import platform
 import time
 from pathlib import Path
 
+from sim.atomic import write_text
+
 TIMINGS_FILE = "timings.json"
 
 
@@ -23,9 +25,7 @@ def record_timing(directory: str | Path, command: str, wall_s: float, **details:
     entries = read_timings(directory)
     entries.append({"command": command, "wall_s": round(wall_s, 1), "machine": machine(),
                     "finished": time.strftime("%Y-%m-%d %H:%M:%S"), **details})
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(entries, indent=2) + "\n")
-    os.replace(tmp, path)
+    write_text(path, json.dumps(entries, indent=2) + "\n")
 
 
 def read_timings(directory: str | Path) -> list[dict]:
