@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sim.atomic import atomic_path
 from sim.layout import Layout
 from sim.regions import N_ACTIONS
 from sim.rewards import REWARD_TERMS
@@ -139,7 +139,7 @@ class Recording:
             meta=dict(meta or {}))
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write as `.npz`, atomically (a temp file, then os.replace)."""
+        """Write as `.npz`, atomically (sim.atomic)."""
         path = Path(path)
         header = {"version": FORMAT_VERSION, "layout": layout_to_dict(self.layout),
                   "success": self.success, "truncated": self.truncated, "meta": self.meta}
@@ -148,16 +148,8 @@ class Recording:
                   "wall_contact": self.wall_contact, "header": np.array(json.dumps(header))}
         if self.reward_terms is not None:
             arrays["reward_terms"] = self.reward_terms
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
-            os.chmod(tmp, 0o644)  # mkstemp makes 0600; results are for everyone to read
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_path(path) as tmp, open(tmp, "wb") as handle:
+            np.savez_compressed(handle, **arrays)
         return path
 
     @classmethod
@@ -200,9 +192,10 @@ class Recorder:
     def start(self, poses: np.ndarray | None = None) -> None:
         poses = self.env.poses if poses is None else np.asarray(poses)
         for e in self.envs:
-            self._begin(e, poses[e])
+            self.begin(e, poses[e])
 
-    def _begin(self, env: int, pose: np.ndarray) -> None:
+    def begin(self, env: int, pose: np.ndarray) -> None:
+        """Start recording `env` afresh, its episode starting at `pose`."""
         self._start[env] = np.array(pose, dtype=np.float64)
         self._actions[env] = []
         self._steps[env] = []
@@ -223,7 +216,7 @@ class Recorder:
             if ended[e]:
                 finished.append(self._finish(e))
                 if self.env.autoreset:
-                    self._begin(e, self.env.layout.start_pose)
+                    self.begin(e, self.env.layout.start_pose)
                 else:
                     self.stop(e)
         return finished

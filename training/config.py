@@ -30,6 +30,8 @@ class TrainConfig:
     on_contact: str = _help("terminate", "what a contact does: terminate the episode [paper] or continue")
     angle_encoding: str = _help("paper", "s9 as the paper's theta/180 - 1, or sincos (10 numbers)")
     checkpoint_every: int = _help(100, "episodes of a run between its checkpoints (and one at the end)")
+    record_every: int = _help(0, "save every K-th episode of each run as a recording "
+                                 "(recordings/episode_NNNNN.npz, for boxpush render --recording); 0: none")
     dqn: DQNConfig = field(default_factory=DQNConfig)
 
     def __post_init__(self) -> None:
@@ -44,6 +46,9 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
+        if isinstance(self.record_every, bool) or not isinstance(self.record_every, int) or (
+                self.record_every < 0):
+            raise ValueError(f"record_every: expected an integer >= 0, got {self.record_every!r}")
         if not isinstance(self.dqn, DQNConfig):
             raise ValueError(f"dqn: expected a DQNConfig, got {self.dqn!r}")
 
@@ -60,6 +65,7 @@ class TrainConfig:
         """The settings a run's results depend on (not how often it checkpoints)."""
         data = self.to_dict()
         data.pop("checkpoint_every")
+        data.pop("record_every")
         return data
 
 

@@ -29,9 +29,11 @@ Run directory `OUT/n{N}_s{seed}/`:
 - `checkpoint.pt`: everything needed to continue the run exactly, taken at
   the run's episode boundaries every `checkpoint_every` episodes and at the
   end (the env is at its start pose there, so no env state is needed);
-- `networks.pt`: the final online networks (see `agents.policy`).
+- `networks.pt`: the final online networks (see `agents.policy`);
+- `recordings/episode_NNNNN.npz`: with `record_every` K > 0, every K-th
+  episode as a `render.recording.Recording` (`boxpush render --recording`).
 `OUT/learning_curve_n{N}.png` is drawn at the end. Every file is written
-atomically (temp file + os.replace).
+atomically (sim.atomic).
 """
 
 from __future__ import annotations
@@ -40,7 +42,6 @@ import csv
 import io
 import json
 import math
-import os
 import time
 import warnings
 from dataclasses import dataclass
@@ -52,11 +53,14 @@ import torch
 from agents.dqn import NetShape, RunReplay, StackedDQN, epsilon, init_params
 from agents.policy import NETWORKS_FILE as NETWORKS
 from agents.policy import NETWORKS_KIND
+from sim.atomic import write_bytes
 from sim.batched import BatchedBoxPushing
 from sim.regions import N_ACTIONS, region_distance
 from training.config import CONFIG_VERSION, TrainConfig
+from training.stats import read_metrics
 
 CHECKPOINT = "checkpoint.pt"
+RECORDINGS = "recordings"
 METRICS = "metrics.csv"
 CONFIG = "config.json"
 CHECKPOINT_KIND = "boxpush-train-checkpoint"
@@ -69,16 +73,6 @@ def run_dir(out_dir: Path | str, n_agents: int, seed: int) -> Path:
 def metric_columns(n_agents: int) -> list[str]:
     return (["episode", "return", "success", "contact", "steps", "epsilon", "loss"]
             + [f"distance_{i}" for i in range(n_agents)])
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write `data` to a temp file beside `path`, then rename it over `path`."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def torch_bytes(obj: object) -> bytes:
@@ -94,14 +88,6 @@ def metrics_bytes(rows: list[list], n_agents: int) -> bytes:
     for row in rows:
         writer.writerow([repr(v) if isinstance(v, float) else v for v in row])
     return buf.getvalue().encode()
-
-
-def read_metrics(path: Path | str) -> dict[str, np.ndarray]:
-    """metrics.csv -> one float array per column."""
-    with open(path, newline="") as fh:
-        rows = list(csv.reader(fh))
-    header, body = rows[0], np.array(rows[1:], dtype=np.float64).reshape(-1, len(rows[0]))
-    return {name: body[:, k] for k, name in enumerate(header)}
 
 
 def load_checkpoint(path: Path, config: TrainConfig, seed: int) -> dict:
@@ -232,7 +218,7 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
         if state is None:
             info = {"version": CONFIG_VERSION, "seed": run.seed, "n_agents": n,
                     "config": config.learning_dict(), "checkpoint_every": config.checkpoint_every}
-            atomic_write(run.dir / CONFIG, (json.dumps(info, indent=2) + "\n").encode())
+            write_bytes(run.dir / CONFIG, (json.dumps(info, indent=2) + "\n").encode())
             continue
         rows = torch.arange(k * n, (k + 1) * n)
         for name, value in state["net"].items():
@@ -245,7 +231,7 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
         run.rng.bit_generator.state = state["rng"]
         run.torch_gen.set_state(state["torch_rng"])
         run.steps, run.episode, run.rows = state["steps"], state["episode"], state["metrics"]
-        atomic_write(run.dir / METRICS, metrics_bytes(run.rows, n))
+        write_bytes(run.dir / METRICS, metrics_bytes(run.rows, n))
         if run.episode >= config.episodes:  # killed after its last checkpoint
             _write_networks(run, state["net"]["params"], shape, config)
 
@@ -266,6 +252,9 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
     t = np.array([run.steps for run in live], dtype=np.int64)  # env steps of each run
     ep = _EpisodeAccumulators(len(live), n)
     batch_n = n * cfg.batch_size
+    recorder = _EpisodeRecorder(env, config.record_every)
+    for k, run in enumerate(live):
+        recorder.maybe_begin(int(env_rows[k]), run.episode)
     while live:
         k_runs = len(live)
         eps = epsilon(cfg, t)
@@ -282,6 +271,7 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
         # 2. one step of every env.
         all_actions[env_rows] = actions
         out = env.step(all_actions)
+        recorded = recorder.add(all_actions, out)
         reward = out.reward[env_rows]
         terminated = out.terminated[env_rows]
         ended = terminated | out.truncated[env_rows]
@@ -312,8 +302,11 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
             for k in np.flatnonzero(ended):
                 run = live[k]
                 run.rows.append(ep.row(k, run.episode, bool(out.success[env_rows[k]]), float(eps[k])))
+                if int(env_rows[k]) in recorded:
+                    recorded[int(env_rows[k])].save(run.dir / RECORDINGS / f"episode_{run.episode:05d}.npz")
                 ep.reset(k)
                 run.episode += 1
+                recorder.maybe_begin(int(env_rows[k]), run.episode if run.episode < config.episodes else -1)
                 run.steps = int(t[k])
                 rows = _learner_rows(np.array([k]), n)
                 if run.episode % config.checkpoint_every == 0 or run.episode == config.episodes:
@@ -343,6 +336,36 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
     return results
 
 
+class _EpisodeRecorder:
+    """Records every K-th episode of each run (`record_every`), for `boxpush render --recording`.
+
+    It only reads the step outputs, so recording changes no result. Episode
+    e of a run is recorded when e % K == 0; a resumed run re-records its
+    episodes since the checkpoint, to the same bits.
+    """
+
+    def __init__(self, env: BatchedBoxPushing, every: int) -> None:
+        from render.recording import Recorder  # numpy only; no pygame
+
+        self.every = every
+        self.recorder = Recorder(env, envs=[]) if every else None
+
+    def maybe_begin(self, env_row: int, episode: int) -> None:
+        """Record the episode `env_row` starts now if it is a K-th one (-1: none follows)."""
+        if self.recorder is None:
+            return
+        if episode >= 0 and episode % self.every == 0:
+            self.recorder.begin(env_row, self.recorder.env.layout.start_pose)
+        else:
+            self.recorder.stop(env_row)
+
+    def add(self, actions: np.ndarray, out) -> dict:
+        """{env row: Recording} of the recorded episodes that ended in this step."""
+        if self.recorder is None:
+            return {}
+        return {rec.meta["env"]: rec for rec in self.recorder.add(actions, out)}
+
+
 def _learner_rows(run_rows: np.ndarray, n: int) -> torch.Tensor:
     return torch.from_numpy((run_rows[:, None] * n + np.arange(n)).ravel())
 
@@ -358,8 +381,8 @@ def _save_checkpoint(run: _Run, net: StackedDQN, replay: RunReplay, k: int, rows
     }
     # The checkpoint first: metrics.csv and networks.pt are then never ahead of it, and
     # a resume rewrites them from it, so a kill between the writes loses nothing.
-    atomic_write(run.dir / CHECKPOINT, torch_bytes(state))
-    atomic_write(run.dir / METRICS, metrics_bytes(run.rows, config.agents))
+    write_bytes(run.dir / CHECKPOINT, torch_bytes(state))
+    write_bytes(run.dir / METRICS, metrics_bytes(run.rows, config.agents))
 
 
 def _write_networks(run: _Run, params: torch.Tensor, shape: NetShape, config: TrainConfig) -> None:
@@ -367,7 +390,7 @@ def _write_networks(run: _Run, params: torch.Tensor, shape: NetShape, config: Tr
     data = {"kind": NETWORKS_KIND, "version": CONFIG_VERSION, "n_agents": config.agents, "seed": run.seed,
             "obs_size": shape.obs_size, "hidden": shape.hidden, "n_actions": shape.n_actions,
             "angle_encoding": config.angle_encoding, "params": params.clone()}
-    atomic_write(run.dir / NETWORKS, torch_bytes(data))
+    write_bytes(run.dir / NETWORKS, torch_bytes(data))
 
 
 def _progress_bar(runs: list[_Run], config: TrainConfig, progress: bool):
@@ -433,4 +456,4 @@ def plot_learning_curve(results: list[RunResult], path: Path, n: int, window: in
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)
-    atomic_write(path, buf.getvalue())
+    write_bytes(path, buf.getvalue())
