@@ -34,8 +34,18 @@ def noisy_actions(actions: np.ndarray, noise: float, rng: np.random.Generator) -
 
 
 def run_episodes(env: BatchedBoxPushing, policy: TeamPolicy, noise: float = 0.0,
-                 rng: np.random.Generator | None = None) -> EpisodeStats:
-    """One episode per env of `env` (which must auto-reset), from its start pose."""
+                 rng: np.random.Generator | None = None, compact: bool = False,
+                 on_keep: Callable[[np.ndarray], None] | None = None) -> EpisodeStats:
+    """One episode per env of `env` (which must auto-reset), from its start pose.
+
+    With `compact`, once half the envs of the batch have finished, the batch
+    keeps only the running ones (`env.keep`), so the cost follows the summed
+    episode lengths rather than the longest episode times B. The policy then
+    sees the kept rows only; `on_keep(rows)` tells it which rows of the
+    previous batch were kept, in order, for a policy whose actions depend on
+    which env a row is. Compacting changes how many random numbers each step
+    draws, so a seed gives other (equally valid) noise than without it.
+    """
     if not env.autoreset:
         raise ValueError("env: run_episodes needs an env built with autoreset=True")
     rng = rng if rng is not None else np.random.default_rng(0)
@@ -46,15 +56,25 @@ def run_episodes(env: BatchedBoxPushing, policy: TeamPolicy, noise: float = 0.0,
     contact = np.zeros(n, dtype=bool)
     steps = np.zeros(n, dtype=np.int64)
     running = np.ones(n, dtype=bool)
-    poses = [env.poses.copy()]
+    rows = np.arange(n)  # the original env of each row of the (compacted) batch
+    last = env.poses.copy()
+    poses = [last.copy()]
     while running.any():
         actions = noisy_actions(policy(obs, env.poses), noise, rng)
         out = env.step(actions)
-        returns += np.where(running, out.reward, 0.0)
-        contact |= running & out.contact
-        success |= running & out.success
-        steps += running
-        poses.append(np.where(running[:, None], out.poses, poses[-1]))
-        running &= ~(out.terminated | out.truncated)
+        live = running[rows]
+        returns[rows] += np.where(live, out.reward, 0.0)
+        contact[rows] |= live & out.contact
+        success[rows] |= live & out.success
+        steps[rows] += live
+        last[rows] = np.where(live[:, None], out.poses, last[rows])
+        poses.append(last.copy())
+        running[rows] = live & ~(out.terminated | out.truncated)
         obs = out.obs
+        if compact and running.any() and 2 * running[rows].sum() <= rows.size:
+            kept = np.flatnonzero(running[rows])
+            env.keep(kept)
+            rows, obs = rows[kept], obs[kept]
+            if on_keep is not None:
+                on_keep(kept)
     return EpisodeStats(returns, success, contact, steps, np.array(poses))

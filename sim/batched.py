@@ -108,6 +108,15 @@ class BatchedBoxPushing:
         self._started = True
         return self.observe()
 
+    def keep(self, envs: np.ndarray) -> None:
+        """Go on with only the envs `envs` (indices, in that order), e.g. the ones still running."""
+        envs = np.asarray(envs, dtype=np.int64)
+        if envs.ndim != 1 or envs.size == 0 or envs.min() < 0 or envs.max() >= self.n_envs:
+            raise ValueError(f"envs: expected indices in 0..{self.n_envs - 1}, got {envs.tolist()}")
+        self.dynamics.keep(envs)
+        self.steps, self.done = self.steps[envs], self.done[envs]
+        self.n_envs = int(envs.size)
+
     def _check_actions(self, actions: object) -> np.ndarray:
         actions = np.asarray(actions)
         shape = (self.n_envs, self.n_agents)

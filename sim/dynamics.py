@@ -33,6 +33,9 @@ class Dynamics(Protocol):
     def step(self, push_counts: np.ndarray) -> DynamicsStep:
         """Advance every box one step under (B, 6) agents per region."""
 
+    def keep(self, envs: np.ndarray) -> None:
+        """Keep only the boxes of `envs` (indices, in that order); B becomes len(envs)."""
+
 
 class KinematicDynamics:
     """The paper's simplified model (Sec. 4.2, box dynamics).
@@ -54,6 +57,9 @@ class KinematicDynamics:
         if envs is not None:
             new[envs] = poses
         self.poses = new.reshape(self.poses.shape)
+
+    def keep(self, envs: np.ndarray) -> None:
+        self.poses = self.poses[envs]
 
     def step(self, push_counts: np.ndarray) -> DynamicsStep:
         # (B, 3) summed force and torque effects; an elementwise sum, not a

@@ -272,6 +272,11 @@ class PymunkDynamics:
             angles[i] = self._scenes[i].body.angle
         self.poses, self._angles = new, angles
 
+    def keep(self, envs: np.ndarray) -> None:
+        """Keep only the boxes (and spaces) of `envs`, in that order."""
+        self.poses, self._angles = self.poses[envs], self._angles[envs]
+        self._scenes = [self._scenes[e] for e in envs]
+
     def _schedule(self, speed: float) -> SubstepSchedule:
         """The coarsest graded schedule (>= pymunk_substeps) in which no box point moving at
         most `speed` [px/s] at the push covers more than pymunk_max_move in a substep."""

@@ -63,3 +63,21 @@ def test_bad_batched_actions(actions, match):
 def test_step_before_reset():
     with pytest.raises(RuntimeError, match="reset"):
         BatchedBoxPushing(2, 4).step(np.zeros((2, 4), dtype=int))
+
+
+def test_keep_drops_envs_and_the_rest_go_on_unchanged(backend):
+    actions = np.random.default_rng(3).integers(0, 6, size=(40, 4, 3))
+    full = BatchedBoxPushing(4, 3, physics=backend[0])
+    full.reset()
+    part = BatchedBoxPushing(4, 3, physics=backend[0])
+    part.reset()
+    for t in range(40):
+        out = full.step(actions[t])
+        if t == 10:
+            part.keep(np.array([3, 1]))
+        kept = part.step(actions[t] if t < 10 else actions[t][[3, 1]])
+        if t >= 10:
+            np.testing.assert_array_equal(kept.poses, out.poses[[3, 1]])
+            np.testing.assert_array_equal(kept.steps, out.steps[[3, 1]])
+    with pytest.raises(ValueError, match="envs"):
+        part.keep(np.array([2]))

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +28,7 @@ from agents.dqn import NetShape, q_values
 from agents.policy import Networks, load_networks
 from agents.rollout import run_episodes
 from agents.teams import assign_networks
+from sim.atomic import atomic_path, write_text
 from sim.batched import BatchedBoxPushing
 from training.stats import bootstrap_interval
 
@@ -67,21 +67,32 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
     n_runs = len(nets)
     members = np.concatenate([assign_networks(n_trained, run_agents, episodes, rng)
                               for _ in range(n_runs)])
-    # Index among all runs' networks, stacked run after run.
+    # Index among all runs' networks, stacked run after run, of each member of each env.
     network_of = members + (np.arange(n_runs * episodes) // episodes)[:, None] * n_trained
-    episode_of = (np.arange(n_runs * episodes) % episodes)[:, None]
     stacked = torch.cat([n.params for n in nets])  # (runs * N, P)
+    envs = np.arange(n_runs * episodes)  # env of each row of the (compacted) batch
+
+    def keep(rows: np.ndarray) -> None:
+        nonlocal envs
+        envs = envs[rows]
 
     def team(obs: np.ndarray, poses: np.ndarray) -> np.ndarray:
-        # Q of every network of a run on every env of that run: (runs * N, episodes, A).
-        x = torch.from_numpy(obs).view(n_runs, 1, episodes, -1).expand(-1, n_trained, -1, -1)
-        q = q_values(shape, stacked, x.reshape(n_runs * n_trained, episodes, -1))
-        greedy = q.argmax(-1).numpy()  # ties: the lowest action, as GreedyTeam
-        return greedy[network_of, episode_of]
+        # Q-values (rows, N, A) of the N networks of each row's run, one batched matmul
+        # per run, then each member's greedy action from its own network.
+        run_of = envs // episodes
+        x = torch.from_numpy(obs)
+        q = torch.empty(len(envs), n_trained, shape.n_actions)
+        for r in np.unique(run_of):
+            sel = np.flatnonzero(run_of == r)
+            xr = x[sel].unsqueeze(0).expand(n_trained, -1, -1)
+            q[sel] = q_values(shape, stacked[r * n_trained:(r + 1) * n_trained], xr).transpose(0, 1)
+        greedy = q.argmax(-1).numpy()  # (rows, N); ties: the lowest action, as GreedyTeam
+        local = network_of[envs] - (run_of * n_trained)[:, None]
+        return np.take_along_axis(greedy, local, axis=1)
 
     env = BatchedBoxPushing(n_runs * episodes, run_agents, physics=physics, angle_encoding=encoding)
     with torch.no_grad():
-        stats = run_episodes(env, team, noise=noise, rng=rng)
+        stats = run_episodes(env, team, noise=noise, rng=rng, compact=True, on_keep=keep)
     return members, stats.success
 
 
@@ -100,17 +111,12 @@ def evaluate_cell(runs: list[Path], run_agents: int, noise: float, physics: str,
 
 def write_transfer(cells: list[TransferCell], out_dir: Path, paper: dict | None = None) -> None:
     """OUT/transfer.csv and OUT/transfer.md (the paper's layout), both written atomically."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / "transfer.csv.tmp"
-    with tmp.open("w", newline="") as handle:
+    with atomic_path(out_dir / "transfer.csv") as tmp, tmp.open("w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=TRANSFER_COLUMNS)
         writer.writeheader()
         for cell in cells:
             writer.writerow(cell.row())
-    os.replace(tmp, out_dir / "transfer.csv")
-    tmp = out_dir / "transfer.md.tmp"
-    tmp.write_text(transfer_markdown(cells, paper))
-    os.replace(tmp, out_dir / "transfer.md")
+    write_text(out_dir / "transfer.md", transfer_markdown(cells, paper))
 
 
 def transfer_markdown(cells: list[TransferCell], paper: dict | None = None) -> str:
