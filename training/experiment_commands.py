@@ -93,9 +93,9 @@ def evaluate_main(args: argparse.Namespace) -> int:
     from training.figures import discover_runs
     from training.transfer import evaluate_cell, load_paper_results, write_transfer
 
-    runs = {n: [p for p in paths if (p / "networks.pt").exists()]
-            for n, paths in discover_runs(args.sweep_dir).items()}
-    runs = {n: paths for n, paths in runs.items() if paths}
+    if not Path(args.sweep_dir).is_dir():
+        raise ValueError(f"sweep_dir: {args.sweep_dir!r} is not a directory")
+    runs = discover_runs(args.sweep_dir, needs="networks.pt")
     if not runs:
         raise ValueError(f"sweep_dir: no finished runs (n{{N}}_s{{seed}}/networks.pt) in {args.sweep_dir}")
     sizes = parse_int_list(args.run_agents, "run-agents")
