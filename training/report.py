@@ -14,6 +14,7 @@ from the paper, the likely causes are a person's reading, not a script's.
 from __future__ import annotations
 
 import csv
+import json
 import time
 from pathlib import Path
 
@@ -202,7 +203,9 @@ def write_report(directory: str | Path, out: str | Path | None = None, media: bo
         raise ValueError(f"dir: no runs (n{{N}}_s{{seed}}/metrics.csv) in {directory}")
     paper = load_paper_results()
     rows = read_transfer(directory / "transfer.csv")
-    physics = rows[0]["physics"] if rows else "unknown"
+    # The dynamics the runs were trained on, from the first run's resolved config.
+    first_run = next(iter(runs_by_size.values()))[0]
+    physics = json.loads((first_run / "config.json").read_text())["config"]["physics"]
     sizes = sorted(set(runs_by_size) | {r["run_agents"] for r in rows})
     figures = out / "figures"
     plot_learning_curves(runs_by_size, figures / "fig10_learning_curves.png")
