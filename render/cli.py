@@ -63,11 +63,8 @@ def load_team_policy(args: argparse.Namespace, layout):
         raise ValueError("expected a run directory, or --policy scripted")
     if not Path(args.run_dir).is_dir():
         raise ValueError(f"run_dir: {args.run_dir!r} is not a directory")
-    try:
-        from agents.policy import load_policy
-    except ImportError as err:
-        raise ValueError("rendering a trained run needs agents.policy.load_policy, which this "
-                         "checkout does not have yet; use --policy scripted") from err
+    from agents.policy import load_policy
+
     policy = load_policy(args.run_dir)
     # A run's team acts as trained: its own size, on the observation it learnt from.
     n_agents = policy.n_agents

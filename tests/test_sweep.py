@@ -84,4 +84,4 @@ def test_ray_local_cluster(tmp_path):
     on_ray = tmp_path / "ray"
     outcomes = sweep(TINY, [2, 3], [0], on_ray, workers=2, ray_address="local", log=lambda _: None)
     assert all(o.error is None for o in outcomes)
-    assert snapshot(on_ray) == {k: v for k, v in snapshot(local).items()}
+    assert snapshot(on_ray) == snapshot(local)  # the same bits as on local workers
