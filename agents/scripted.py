@@ -79,6 +79,10 @@ class ScriptedTeam:
         to_goal = np.linalg.norm(centres - goal, axis=-1)
         return np.where(x >= after, to_goal, np.where((x >= before) & level, to_w2, to_w1))
 
+    def act(self, obs: np.ndarray, poses: np.ndarray) -> np.ndarray:
+        """The `agents.rollout.TeamPolicy` signature; the scripted team reads the poses only."""
+        return self(poses)
+
     def __call__(self, poses: np.ndarray) -> np.ndarray:
         """(B, 3) poses -> (B, n) actions."""
         poses = np.asarray(poses, dtype=np.float64)

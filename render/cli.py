@@ -57,8 +57,7 @@ def load_team_policy(args: argparse.Namespace, layout):
         from agents.scripted import ScriptedTeam
 
         n_agents = args.agents or DEFAULT_AGENTS
-        team = ScriptedTeam(layout, n_agents)
-        return (lambda obs, poses: team(poses)), n_agents, "paper"
+        return ScriptedTeam(layout, n_agents).act, n_agents, "paper"
     if args.run_dir is None:
         raise ValueError("expected a run directory, or --policy scripted")
     if not Path(args.run_dir).is_dir():

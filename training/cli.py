@@ -21,7 +21,7 @@ def scripted_main(args: argparse.Namespace) -> int:
     env = BatchedBoxPushing(args.episodes, args.agents, physics=args.physics)
     policy = ScriptedTeam(env.layout, args.agents)
     started = time.perf_counter()
-    stats = run_episodes(env, lambda obs, poses: policy(poses), noise=args.noise,
+    stats = run_episodes(env, policy.act, noise=args.noise,
                          rng=np.random.default_rng(args.seed))
     wall = time.perf_counter() - started
     won = stats.success

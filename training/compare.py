@@ -193,12 +193,6 @@ def write_json(path: Path, data: dict) -> None:
     write_text(path, json.dumps(data, indent=1))
 
 
-def scripted_policy(layout: Layout, n_agents: int) -> TeamPolicy:
-    """The scripted team as a `TeamPolicy` (it reads the poses, not the observation)."""
-    team = ScriptedTeam(layout, n_agents)
-    return lambda obs, poses: team(poses)
-
-
 def compare_main(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     if args.episodes < 1 or args.random_episodes < 1:
@@ -207,7 +201,7 @@ def compare_main(args: argparse.Namespace) -> int:
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     layout = Layout()
-    policies = {"scripted": (args.agents, lambda lay: scripted_policy(lay, args.agents))}
+    policies = {"scripted": (args.agents, lambda lay: ScriptedTeam(lay, args.agents).act)}
     if args.run_dir is not None:
         from agents.policy import load_policy
 

@@ -57,7 +57,7 @@ from sim.atomic import write_bytes
 from sim.batched import BatchedBoxPushing
 from sim.regions import N_ACTIONS, region_distance
 from training.config import CONFIG_VERSION, TrainConfig
-from training.stats import read_metrics
+from training.stats import read_metrics, successful_return_curve, windowed
 
 CHECKPOINT = "checkpoint.pt"
 RECORDINGS = "recordings"
@@ -431,14 +431,8 @@ def plot_learning_curve(results: list[RunResult], path: Path, n: int, window: in
     blocks = episodes // window
     if blocks == 0:
         return
-    ret = np.full((len(results), blocks), np.nan)
-    succ = np.zeros((len(results), blocks))
-    for j, r in enumerate(results):
-        s = r.metrics["success"][: blocks * window].reshape(blocks, window)
-        g = r.metrics["return"][: blocks * window].reshape(blocks, window)
-        succ[j] = s.mean(1)
-        with np.errstate(invalid="ignore"):
-            ret[j] = np.where(s.sum(1) > 0, (g * s).sum(1) / np.maximum(s.sum(1), 1), np.nan)
+    ret = np.array([successful_return_curve(r.metrics, window)[:blocks] for r in results])
+    succ = np.array([windowed(r.metrics["success"], window)[:blocks] for r in results])
     x = (np.arange(blocks) + 1) * window
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     with warnings.catch_warnings():  # blocks with no success in any seed stay gaps (NaN)
