@@ -1,4 +1,12 @@
-"""The box-pushing world: layout, push regions, dynamics, sensors, rewards and envs."""
+"""The box-pushing world: layout, push regions, dynamics, sensors, rewards and envs.
+
+PettingZoo's module convention: `sim.parallel_env(**kw)` and `sim.env(**kw)`
+(AEC) make the task like `pettingzoo.butterfly.pistonball_v6` does, so
+PettingZoo's own tests (`max_cycles_test(sim)`) and tools take the module.
+"""
+
+from pettingzoo import AECEnv
+from pettingzoo.utils.conversions import parallel_to_aec
 
 from sim.batched import BatchedBoxPushing, BatchStep
 from sim.dynamics import DynamicsStep, KinematicDynamics, make_dynamics
@@ -8,7 +16,29 @@ from sim.layout import Layout
 
 register_envs()
 
+
+def parallel_env(max_cycles: int | None = None, **env_kwargs: object) -> BoxPushingEnv:
+    """BoxPushingEnv(**env_kwargs), truncated after `max_cycles` steps as PettingZoo's envs are.
+
+    `max_cycles` is another name for the Layout field `max_steps` (500 by default [paper]).
+    """
+    if max_cycles is not None:
+        if "max_steps" in env_kwargs:
+            raise ValueError("max_cycles: give max_cycles or max_steps, not both (the same setting)")
+        if isinstance(max_cycles, bool) or not isinstance(max_cycles, int) or max_cycles < 1:
+            raise ValueError(f"max_cycles: expected an integer >= 1, got {max_cycles!r}")
+        env_kwargs["max_steps"] = max_cycles
+    return BoxPushingEnv(**env_kwargs)
+
+
+def env(max_cycles: int | None = None, **env_kwargs: object) -> AECEnv:
+    """The same task as an AEC env, by PettingZoo's own conversion (agents act in turn, the box
+    moves once all have chosen)."""
+    return parallel_to_aec(parallel_env(max_cycles=max_cycles, **env_kwargs))
+
+
 __all__ = [
     "ENV_ID", "BatchStep", "BatchedBoxPushing", "BoxPushTeamEnv", "BoxPushingEnv",
-    "DynamicsStep", "KinematicDynamics", "Layout", "make_dynamics", "register_envs",
+    "DynamicsStep", "KinematicDynamics", "Layout", "env", "make_dynamics", "parallel_env",
+    "register_envs",
 ]

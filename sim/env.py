@@ -21,10 +21,16 @@ Terminated on success (a corner reaches the goal line with no collision in
 the step) or on contact with the obstacle or a wall (unless
 `on_contact="continue"`); truncated after `max_steps` (500) steps.
 
+## State space
+`Box(3,)` float64: the box pose (x [px], y [px], theta [deg] in [0, 360)),
+the whole state of the task. x and y are unbounded: with
+`on_contact="continue"` the kinematic box passes through walls.
+
 ## Info (per agent)
-`box_pose` (x, y, theta_deg), `contact`, `success`, `reward_terms`
-(distance, rotation, collision, goal; unweighted) and `region` (1..6, the
-region the agent pushed from; None after reset).
+Flat numbers, so tensor-based clients (TorchRL) take every value:
+`box_pose` (x, y, theta_deg), `contact`, `success`, the unweighted terms of
+eqs. (6)-(9) `reward_dis`, `reward_rot`, `reward_col`, `reward_goal`, and
+`region` (1..6, the region the agent pushed from; -1 before the first step).
 
 ## Version history
 v0: first release.
@@ -32,7 +38,6 @@ v0: first release.
 
 from __future__ import annotations
 
-import functools
 import warnings
 
 import numpy as np
@@ -42,6 +47,11 @@ from pettingzoo import ParallelEnv
 from sim.batched import BatchedBoxPushing, validate_team_size
 from sim.regions import N_ACTIONS
 from sim.rewards import REWARD_TERMS
+
+# Info keys of the unweighted reward terms, in REWARD_TERMS' order (eqs. 6-9).
+INFO_REWARD_KEYS = ("reward_dis", "reward_rot", "reward_col", "reward_goal")
+# `region` before the first step: no agent has pushed yet.
+NO_REGION = -1
 
 
 def observation_space_for(obs_size: int) -> spaces.Box:
@@ -91,30 +101,40 @@ class BoxPushingEnv(ParallelEnv):
         self.layout = self.core.layout
         self.possible_agents = [f"agent_{i}" for i in range(n_agents)]
         self.agents: list[str] = []
-        self._obs_space = observation_space_for(self.core.obs_size)
+        # One space object per agent, the same on every call, as PettingZoo expects; held by
+        # the instance (not a functools.cache on the method, which would keep every env alive).
+        self._observation_spaces = {agent: observation_space_for(self.core.obs_size)
+                                    for agent in self.possible_agents}
+        self._action_spaces = {agent: spaces.Discrete(N_ACTIONS) for agent in self.possible_agents}
+        self.state_space = spaces.Box(low=np.array([-np.inf, -np.inf, 0.0]),
+                                      high=np.array([np.inf, np.inf, 360.0]), dtype=np.float64)
         self._started = False
+        self._closed = False
 
-    @functools.cache  # noqa: B019 - one space object per agent, as PettingZoo expects
     def observation_space(self, agent: str) -> spaces.Box:
-        return self._obs_space
+        return self._observation_spaces[agent]
 
-    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Discrete:
-        return spaces.Discrete(N_ACTIONS)
+        return self._action_spaces[agent]
 
     def _per_agent(self, value: object) -> dict:
         return {agent: value for agent in self.possible_agents}
 
     def _info(self, pose: np.ndarray, contact: bool, success: bool, terms: np.ndarray,
-              regions: list[int | None]) -> dict:
+              regions: list[int]) -> dict:
         box_pose = tuple(float(v) for v in pose)
-        named_terms = {name: float(v) for name, v in zip(REWARD_TERMS, terms)}
+        named_terms = {key: float(v) for key, v in zip(INFO_REWARD_KEYS, terms)}
         return {agent: {"box_pose": box_pose, "contact": contact, "success": success,
-                        "reward_terms": dict(named_terms), "region": region}
+                        **named_terms, "region": region}
                 for agent, region in zip(self.possible_agents, regions)}
+
+    def _check_open(self, method: str) -> None:
+        if self._closed:
+            raise RuntimeError(f"{method}() after close(): make a new env")
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         # The task has no randomness of its own; the seed is accepted for the API.
+        self._check_open("reset")
         options = options or {}
         unknown = sorted(set(options) - {"box_pose"})
         if unknown:
@@ -129,10 +149,11 @@ class BoxPushingEnv(ParallelEnv):
         self._started = True
         self._regions, self._return = None, 0.0
         infos = self._info(self.core.poses[0], False, False, np.zeros(len(REWARD_TERMS)),
-                           [None] * len(self.possible_agents))
+                           [NO_REGION] * len(self.possible_agents))
         return {agent: obs.copy() for agent in self.agents}, infos
 
     def step(self, actions: dict):
+        self._check_open("step")
         if not self._started:
             raise RuntimeError("step() before reset(): call reset() first")
         if not self.agents:
@@ -196,3 +217,14 @@ class BoxPushingEnv(ParallelEnv):
         if self._window is not None:
             self._window.close()
             self._window = None
+        self._renderer = None
+        self._closed = True
+
+    def __getstate__(self) -> dict:
+        # The renderer holds pygame fonts and the window a display, neither picklable; a copy
+        # (pickle, deepcopy, cloudpickle by SuperSuit or an async vector env) rebuilds them on
+        # its first render(). Everything the simulation needs is plain arrays and pymunk state.
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        state["_window"] = None
+        return state

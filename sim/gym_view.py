@@ -1,52 +1,86 @@
 """The team as one Gymnasium agent: `MultiDiscrete([6] * n)` actions, registered as boxpush/BoxPush-v0.
 
-Useful for single-agent baselines on the same task: one policy picks every
-agent's region. Observation, reward and episode end are those of BoxPushingEnv.
+Useful for single-agent baselines on the same task (Stable-Baselines3,
+Gymnasium's wrappers): one policy picks every agent's region. Observation,
+reward, episode end and frames are those of BoxPushingEnv, which the view
+drives; its keyword arguments are BoxPushingEnv's (team size, physics,
+contact mode, angle encoding, any `sim.Layout` field) and an unknown one is
+a TypeError naming it, so clients that probe keywords (SB3's
+`make_vec_env` passes `render_mode` and falls back on a TypeError) learn it.
+
+## Info
+`box_pose`, `contact`, `success`, the unweighted reward terms `reward_dis`,
+`reward_rot`, `reward_col`, `reward_goal`, and on the step that ends an
+episode `is_success` (SB3's `rollout/success_rate` reads it).
 """
 
 from __future__ import annotations
+
+import dataclasses
+import inspect
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sim.batched import BatchedBoxPushing
-from sim.env import observation_space_for
+from sim.env import INFO_REWARD_KEYS, BoxPushingEnv
+from sim.layout import Layout
 from sim.regions import N_ACTIONS
-from sim.rewards import REWARD_TERMS
 
 ENV_ID = "boxpush/BoxPush-v0"
 
+# BoxPushingEnv's own parameters and the Layout fields it forwards: every keyword the view takes.
+_ENV_PARAMETERS = {name for name, p in inspect.signature(BoxPushingEnv).parameters.items()
+                   if p.kind is not inspect.Parameter.VAR_KEYWORD}
+_LAYOUT_FIELDS = {field.name for field in dataclasses.fields(Layout)}
+
 
 class BoxPushTeamEnv(gym.Env):
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": BoxPushingEnv.metadata["render_modes"],
+                "render_fps": BoxPushingEnv.metadata["render_fps"]}
 
-    def __init__(self, n_agents: int = 4, physics: str = "kinematic",
-                 on_contact: str = "terminate", angle_encoding: str = "paper",
-                 **layout_overrides: object) -> None:
-        self.core = BatchedBoxPushing(1, n_agents, physics=physics, on_contact=on_contact,
-                                      angle_encoding=angle_encoding, autoreset=False,
-                                      **layout_overrides)
-        self.action_space = spaces.MultiDiscrete([N_ACTIONS] * self.core.n_agents)
-        self.observation_space = observation_space_for(self.core.obs_size)
+    def __init__(self, render_mode: str | None = None, **env_kwargs: object) -> None:
+        unknown = sorted(set(env_kwargs) - _ENV_PARAMETERS - _LAYOUT_FIELDS)
+        if unknown:
+            raise TypeError(f"BoxPushTeamEnv: unknown keyword argument(s) {unknown}; expected "
+                            f"render_mode, one of {sorted(_ENV_PARAMETERS - {'render_mode'})} "
+                            "or a sim.Layout field")
+        self.team = BoxPushingEnv(render_mode=render_mode, **env_kwargs)
+        self.render_mode = render_mode
+        self.n_agents = len(self.team.possible_agents)
+        self.action_space = spaces.MultiDiscrete([N_ACTIONS] * self.n_agents)
+        self.observation_space = self.team.observation_space(self.team.possible_agents[0])
+
+    def _view_info(self, agent_info: dict) -> dict:
+        # The team's info minus `region`: the view's action already says every agent's region.
+        return {key: agent_info[key] for key in ("box_pose", "contact", "success", *INFO_REWARD_KEYS)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        pose = (options or {}).get("box_pose")
-        obs = self.core.reset(pose)[0]
-        return obs, {"box_pose": tuple(float(v) for v in self.core.poses[0])}
+        observations, infos = self.team.reset(seed=seed, options=options)
+        first = self.team.possible_agents[0]
+        return observations[first], self._view_info(infos[first])
 
     def step(self, action):
         action = np.asarray(action)
-        if action.shape != (self.core.n_agents,):
-            raise ValueError(f"action: expected shape ({self.core.n_agents},), one region per "
+        if action.shape != (self.n_agents,):
+            raise ValueError(f"action: expected shape ({self.n_agents},), one region per "
                              f"agent, got {action.shape}")
-        out = self.core.step(action[None])
-        info = {"box_pose": tuple(float(v) for v in out.poses[0]),
-                "contact": bool(out.contact[0]), "success": bool(out.success[0]),
-                "reward_terms": dict(zip(REWARD_TERMS, out.reward_terms[0].tolist()))}
-        return (out.obs[0], float(out.reward[0]), bool(out.terminated[0]),
-                bool(out.truncated[0]), info)
+        observations, rewards, terminations, truncations, infos = self.team.step(
+            dict(zip(self.team.possible_agents, action)))
+        first = self.team.possible_agents[0]
+        terminated, truncated = terminations[first], truncations[first]
+        info = self._view_info(infos[first])
+        if terminated or truncated:
+            info["is_success"] = info["success"]
+        return observations[first], rewards[first], terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        """The team env's frame: (H, W, 3) uint8 in "rgb_array" mode, a window in "human"."""
+        return self.team.render()
+
+    def close(self) -> None:
+        self.team.close()
 
 
 def register_envs() -> None:

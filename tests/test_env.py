@@ -22,7 +22,7 @@ def test_spaces_and_first_observation():
     np.testing.assert_array_equal(obs["agent_1"], [0, 0, 0, 1, 1, 0, 0, 0, -1])
     assert obs["agent_1"].dtype == np.float32
     assert infos["agent_0"]["box_pose"] == (120.0, 240.0, 0.0)
-    assert infos["agent_0"]["region"] is None
+    assert infos["agent_0"]["region"] == -1  # no push yet; a number, so tensor clients take it
 
 
 def test_info_carries_pose_region_and_terms():
@@ -30,7 +30,7 @@ def test_info_carries_pose_region_and_terms():
     env.reset()
     _, _, _, _, infos = env.step({"agent_0": 0, "agent_1": 5})
     assert infos["agent_0"]["region"] == 1 and infos["agent_1"]["region"] == 6
-    assert set(infos["agent_1"]["reward_terms"]) == {"distance", "rotation", "collision", "goal"}
+    assert {"reward_dis", "reward_rot", "reward_col", "reward_goal"} <= set(infos["agent_1"])
     # a1 + a6: 5 px along -y and 5 px along -x with a 10 deg counter-clockwise turn.
     np.testing.assert_allclose(infos["agent_0"]["box_pose"], (115.0, 235.0, 10.0))
 

@@ -12,15 +12,22 @@ def test_check_env_passes():
     assert env.action_space == gym.spaces.MultiDiscrete([6] * 4)
 
 
-def test_team_view_matches_parallel_env():
+def test_one_step_by_hand():
+    # a2 + a3 + a4 from the start pose: 10 px along +x (no turn) and 5 px along +y -> (130, 245, 0).
     team = gym.make(sim.ENV_ID, n_agents=3).unwrapped
-    par = sim.BoxPushingEnv(n_agents=3)
-    team.reset(seed=0)
-    par.reset(seed=0)
+    obs, info = team.reset(seed=0)
+    np.testing.assert_array_equal(obs, [0, 0, 0, 1, 1, 0, 0, 0, -1])
+    assert "is_success" not in info
     obs, rew, term, trunc, info = team.step(np.array([1, 2, 3]))
-    pobs, prew, _, _, pinfo = par.step({"agent_0": 1, "agent_1": 2, "agent_2": 3})
-    np.testing.assert_array_equal(obs, pobs["agent_0"])
-    assert rew == prew["agent_0"] and info["box_pose"] == pinfo["agent_0"]["box_pose"]
+    assert info["box_pose"] == (130.0, 245.0, 0.0)
+    # eq. (6): D 380 -> hypot(370, 5); eq. (7): the goal direction turned by atan(5 / 370).
+    r_dis = (380.0 - np.hypot(370.0, 5.0)) * 2.5
+    alpha = np.degrees(np.arctan2(5.0, 370.0))
+    r_rot = np.cos(np.radians(alpha)) - 0.98
+    assert info["reward_dis"] == pytest.approx(r_dis) and info["reward_rot"] == pytest.approx(r_rot)
+    assert rew == pytest.approx(0.6 * r_dis + 0.1 * r_rot)  # eq. (10)
+    assert obs[8] == pytest.approx(alpha / 180.0 - 1.0, abs=1e-6)  # eq. (5)
+    assert not term and not trunc and "is_success" not in info  # only on an episode's last step
 
 
 def test_wrong_action_shape():

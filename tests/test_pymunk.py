@@ -81,7 +81,7 @@ def test_continue_deflects_and_slides_where_kinematic_passes_through():
         for _ in range(8):
             _, rew, term, trunc, info = env.step({f"agent_{i}": (1, 2)[i % 2] for i in range(4)})
             assert not term["agent_0"] and not trunc["agent_0"]  # contact does not end it
-            collisions += info["agent_0"]["reward_terms"]["collision"] == -900.0
+            collisions += info["agent_0"]["reward_col"] == -900.0
             poses.append(info["agent_0"]["box_pose"])
         paths[physics] = np.array(poses)
         assert collisions >= 3  # the collision reward on every contact step

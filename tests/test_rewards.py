@@ -20,8 +20,8 @@ def test_step_toward_the_goal():
     # (120, 240) -> (140, 240): D 380 -> 360, R_dis = 20 * 2.5 = 50; R_rot = cos 0 - 0.98.
     _, rewards, term, trunc, infos = step_from((120.0, 240.0, 0.0))
     assert rewards["agent_0"] == pytest.approx(0.6 * 50 + 0.1 * 0.02)
-    assert infos["agent_0"]["reward_terms"] == pytest.approx(
-        {"distance": 50.0, "rotation": 0.02, "collision": 0.0, "goal": 0.0})
+    expected = {"reward_dis": 50.0, "reward_rot": 0.02, "reward_col": 0.0, "reward_goal": 0.0}
+    assert {key: infos["agent_0"][key] for key in expected} == pytest.approx(expected)
     assert not term["agent_0"] and not trunc["agent_0"]
 
 
@@ -45,7 +45,7 @@ def test_rotation_step():
     # a2 a2: 10 px along +x and 20 deg clockwise; alpha 0 -> 340 deg.
     _, rewards, _, _, infos = step_from((120.0, 240.0, 0.0), {"agent_0": 1, "agent_1": 1})
     r_rot = np.cos(np.deg2rad(20.0)) - 0.98
-    assert infos["agent_0"]["reward_terms"]["rotation"] == pytest.approx(r_rot)
+    assert infos["agent_0"]["reward_rot"] == pytest.approx(r_rot)
     assert rewards["agent_0"] == pytest.approx(0.6 * 10 * 2.5 + 0.1 * r_rot)
 
 
