@@ -36,10 +36,16 @@ class BatchStep(NamedTuple):
     steps: np.ndarray  # (B,) steps taken in the episode, this one included
 
 
+# Largest team [assumed]: ten times the paper's largest (6); a step's swept contact test and
+# pymunk substeps grow with the summed pushes, so this bounds one step's time and memory.
+MAX_TEAM_SIZE = 64
+
+
 def validate_team_size(n_agents: object) -> int:
-    """Team sizes are integers >= 1."""
-    if isinstance(n_agents, bool) or not isinstance(n_agents, (int, np.integer)) or n_agents < 1:
-        raise ValueError(f"n_agents: expected an integer >= 1, got {n_agents!r}")
+    """Team sizes are integers in 1..MAX_TEAM_SIZE."""
+    if (isinstance(n_agents, bool) or not isinstance(n_agents, (int, np.integer))
+            or not 1 <= n_agents <= MAX_TEAM_SIZE):
+        raise ValueError(f"n_agents: expected an integer in 1..{MAX_TEAM_SIZE}, got {n_agents!r}")
     return int(n_agents)
 
 
@@ -66,6 +72,8 @@ class BatchedBoxPushing:
             raise ValueError(f"n_envs: expected an integer >= 1, got {n_envs!r}")
         if on_contact not in ON_CONTACT:
             raise ValueError(f"on_contact: expected one of {ON_CONTACT}, got {on_contact!r}")
+        if layout is not None and not isinstance(layout, Layout):
+            raise ValueError(f"layout: expected a sim.Layout, got {layout!r}")
         self.n_envs = int(n_envs)
         self.n_agents = validate_team_size(n_agents)
         self.layout = (layout or Layout()).replace(**layout_overrides)
@@ -95,7 +103,10 @@ class BatchedBoxPushing:
         if poses is None:
             poses = np.tile(self._start, (self.n_envs, 1))
         else:
-            poses = np.array(poses, dtype=np.float64)
+            try:
+                poses = np.array(poses, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"box_pose: expected numbers (x, y, theta_deg), got {poses!r}") from None
             if poses.shape == (3,):
                 poses = np.tile(poses, (self.n_envs, 1))
             if poses.shape != (self.n_envs, 3) or not np.isfinite(poses).all():
@@ -110,9 +121,18 @@ class BatchedBoxPushing:
 
     def keep(self, envs: np.ndarray) -> None:
         """Go on with only the envs `envs` (indices, in that order), e.g. the ones still running."""
-        envs = np.asarray(envs, dtype=np.int64)
-        if envs.ndim != 1 or envs.size == 0 or envs.min() < 0 or envs.max() >= self.n_envs:
+        given = np.asarray(envs)
+        # Integers only (0.5 would truncate to 0) and each env once: a repeated index would
+        # make two rows share one pymunk Space, which is then stepped twice per step.
+        if (given.ndim != 1 or given.size == 0 or given.dtype == bool
+                or not np.issubdtype(given.dtype, np.integer)):
+            raise ValueError(f"envs: expected a non-empty sequence of integer indices in "
+                             f"0..{self.n_envs - 1}, got {given.tolist()}")
+        envs = given.astype(np.int64)
+        if envs.min() < 0 or envs.max() >= self.n_envs:
             raise ValueError(f"envs: expected indices in 0..{self.n_envs - 1}, got {envs.tolist()}")
+        if np.unique(envs).size != envs.size:
+            raise ValueError(f"envs: expected each env at most once, got {envs.tolist()}")
         self.dynamics.keep(envs)
         self.steps, self.done = self.steps[envs], self.done[envs]
         self.n_envs = int(envs.size)

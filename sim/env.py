@@ -135,8 +135,11 @@ class BoxPushingEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None):
         # The task has no randomness of its own; the seed is accepted for the API.
         self._check_open("reset")
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"options: expected a dict such as {{'box_pose': (x, y, theta_deg)}} "
+                             f"or None, got {options!r}")
         options = options or {}
-        unknown = sorted(set(options) - {"box_pose"})
+        unknown = sorted(set(options) - {"box_pose"}, key=str)
         if unknown:
             # PettingZoo's API test passes made-up options and expects them ignored.
             warnings.warn(f"options: ignoring unknown key(s) {unknown}; the only option is "
@@ -144,7 +147,7 @@ class BoxPushingEnv(ParallelEnv):
         pose = options.get("box_pose")
         if pose is not None and np.shape(pose) != (3,):
             raise ValueError(f"options['box_pose']: expected (x, y, theta_deg), got {pose!r}")
-        obs = self.core.reset(None if pose is None else np.asarray(pose, dtype=np.float64))[0]
+        obs = self.core.reset(pose)[0]  # which checks that the pose is three finite numbers
         self.agents = list(self.possible_agents)
         self._started = True
         self._regions, self._return = None, 0.0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 import time
 
@@ -55,13 +56,36 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def interrupted_message(args: argparse.Namespace, argv: list[str]) -> str:
+    """What a Ctrl-C leaves and how to go on: every file written so far is complete (sim.atomic)."""
+    if args.command == "train":
+        words = list(argv)
+        if not any(w == "--out" or w.startswith("--out=") for w in words):
+            words += ["--out", args.out]  # the default runs/<timestamp> train_main chose
+        if "--resume" not in words:
+            words.append("--resume")
+        return f"interrupted; resume with: boxpush {shlex.join(words)}"
+    if args.command == "sweep":  # a sweep skips finished runs and continues started ones
+        return f"interrupted; resume with: boxpush {shlex.join(argv)}"
+    return "interrupted; the files written so far are complete, run the command again to finish"
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand; a refused input (ValueError) or a refusing system (OSError: a file in
+    the way, read-only, full disk) is one line on stderr, never a traceback."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
     except ValueError as err:
         print(f"boxpush {args.command}: {err}", file=sys.stderr)
         return 2
+    except OSError as err:
+        print(f"boxpush {args.command}: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"boxpush {args.command}: {interrupted_message(args, argv)}", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -1,0 +1,64 @@
+"""A run directory's `config.json`: read it, check it, and name what differs from the requested run.
+
+The trainer writes `config.json` when a run starts (`version`, `seed`,
+`n_agents`, `config`: the settings its results depend on,
+`TrainConfig.learning_dict()`, and `checkpoint_every`). Resume and sweep
+read it back before any work; every way it can be wrong (unreadable, not
+JSON, not an object, another version, seed, team size or setting) is a
+ValueError that names the file and the field.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from training.config import CONFIG_VERSION, TrainConfig
+
+
+def config_differences(saved: object, wanted: dict, prefix: str = "") -> list[str]:
+    """'field (run R vs now W)' for every setting of `wanted` that `saved` lacks or holds
+    otherwise; nested settings are named with dots (`dqn.learning_rate`)."""
+    saved = saved if isinstance(saved, dict) else {}
+    found = []
+    for key in sorted(set(saved) | set(wanted)):
+        ours, theirs = saved.get(key), wanted.get(key)
+        if isinstance(ours, dict) and isinstance(theirs, dict):
+            found += config_differences(ours, theirs, f"{prefix}{key}.")
+        elif ours != theirs:
+            found.append(f"{prefix}{key} (run {ours!r} vs now {theirs!r})")
+    return found
+
+
+def read_run_config(path: Path) -> dict:
+    """The parsed `config.json` at `path`, or a ValueError naming the file and what is wrong."""
+    try:
+        data = json.loads(path.read_text())
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a boxpush config.json (not text)") from None
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: not valid JSON ({err.msg} at line {err.lineno}, "
+                         f"column {err.colno}); restore it or use another --out") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a JSON object with version, seed, n_agents and config, "
+                         f"got a {type(data).__name__}")
+    for key in ("version", "seed", "n_agents", "config"):
+        if key not in data:
+            raise ValueError(f"{path}: field {key!r} is missing")
+    return data
+
+
+def check_run_config(path: Path, config: TrainConfig, seed: int) -> None:
+    """A ValueError naming `path` and the fields, unless the run there is `config` with `seed`."""
+    data = read_run_config(path)
+    expected = {"version": CONFIG_VERSION, "seed": seed, "n_agents": config.agents}
+    for key, value in expected.items():
+        if data[key] != value:
+            raise ValueError(f"{path}: field {key!r} is {data[key]!r}, expected {value!r}")
+    if not isinstance(data["config"], dict):
+        raise ValueError(f"{path}: field 'config' is a {type(data['config']).__name__}, "
+                         "expected an object of settings")
+    differences = config_differences(data["config"], config.learning_dict())
+    if differences:
+        raise ValueError(f"{path}: the run was trained with other settings: "
+                         f"{', '.join(differences)}; use the same settings or another --out")
