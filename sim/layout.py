@@ -12,6 +12,39 @@ from dataclasses import dataclass, fields
 
 WALL_NAMES = ("top", "bottom", "left")
 
+# Closed ranges [assumed] of the numeric fields, so that every accepted layout
+# steps in bounded time and memory: a step's swept contact test
+# (sim.geometry) takes about path / contact_resolution samples per push, and a
+# pymunk step about path / pymunk_max_move substeps per push, where path
+# [px] = push_distance + radians(push_rotation) * half diagonal of the box is
+# the farthest a box point moves per push; both counts are bounded by
+# MAX_WORK_PER_PUSH below. The ranges hold the paper's values with room on
+# both sides (the arena 600 x 480 fits 16 times each way).
+FIELD_RANGES: dict[str, tuple[float, float]] = {
+    "arena_width": (0.0, 10_000.0), "arena_height": (0.0, 10_000.0),  # [px]
+    "box_width": (0.0, 10_000.0), "box_length": (0.0, 10_000.0),  # [px]
+    "obstacle_radius": (0.0, 10_000.0), "sensor_range": (0.0, 10_000.0),  # [px]
+    "start_theta": (-360.0, 360.0),  # [deg]
+    "max_steps": (1, 100_000),
+    "push_distance": (0.0, 100.0),  # [px]
+    "push_rotation": (0.0, 90.0),  # [deg]
+    "contact_resolution": (0.01, 100.0),  # [px]
+    "distance_coef": (0.0, 1e6), "rotation_offset": (-1e6, 1e6),
+    "collision_reward": (-1e6, 1e6), "goal_reward": (-1e6, 1e6),
+    "weight_distance": (-1e6, 1e6), "weight_rotation": (-1e6, 1e6),
+    "weight_collision": (-1e6, 1e6), "weight_goal": (-1e6, 1e6),
+    "pymunk_dt": (1e-4, 1.0),  # [s]
+    "pymunk_substeps": (1, 10_000),
+    "pymunk_rest_fraction": (0.01, 0.99),
+    "pymunk_friction": (0.0, 100.0),
+    "pymunk_max_move": (0.01, 100.0),  # [px]
+}
+# [s] range of a pymunk step, pymunk_dt * pymunk_substeps: the viscous damping
+# per second, rest_fraction ** (1 / duration), stays a normal float in it.
+STEP_DURATION_RANGE = (0.01, 100.0)
+# Most swept-contact samples, and most pymunk substeps, one push may cost.
+MAX_WORK_PER_PUSH = 10_000
+
 
 @dataclass(frozen=True)
 class Layout:
@@ -63,6 +96,14 @@ class Layout:
     # the obstacle or a wall, so that no corner enters them deeper before the
     # solver sees the contact (no tunnelling, sim/pymunk_dynamics.py).
     pymunk_max_move: float = 0.5
+    # Momentum models (momentum="viscous" / "coulomb", sim/dynamics.py): the
+    # fraction of its speed (and spin) that a box pushed from rest by two
+    # pushes still has at the end of that first step [assumed]. Each model
+    # is calibrated so that this first step still moves 10 px / turns 20 deg
+    # [paper]; viscous friction keeps this fraction per step at any speed,
+    # Coulomb friction takes a fixed speed per step instead.
+    viscous_speed_left: float = 0.5
+    coulomb_speed_left: float = 0.5
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -90,6 +131,9 @@ class Layout:
         if not 0 < self.pymunk_rest_fraction < 1:
             raise ValueError(f"layout.pymunk_rest_fraction: expected in (0, 1), "
                              f"got {self.pymunk_rest_fraction!r}")
+        for name in ("viscous_speed_left", "coulomb_speed_left"):
+            if not 0 < getattr(self, name) < 1:
+                raise ValueError(f"layout.{name}: expected in (0, 1), got {getattr(self, name)!r}")
         if self.pymunk_friction < 0:
             raise ValueError(f"layout.pymunk_friction: expected >= 0, got {self.pymunk_friction!r}")
         if self.pymunk_max_move <= 0:
@@ -110,6 +154,7 @@ class Layout:
             value = getattr(self, name)
             if not lo < value < hi:
                 raise ValueError(f"layout.{name}: expected inside the arena ({lo}, {hi}), got {value}")
+        self._check_ranges()
         # Geometry checks of the start pose reuse the contact code, imported
         # here because that module depends on this one.
         from sim.geometry import static_contact, vertex_xy
@@ -123,6 +168,26 @@ class Layout:
                 raise ValueError(f"layout.start_x/start_y: the start pose {pose} touches the {wall} wall")
         if vertex_xy(self, pose)[:, 0].max() >= self.goal_x:
             raise ValueError(f"layout.goal_x: the start pose {pose} already reaches the goal line")
+
+    def _check_ranges(self) -> None:
+        """FIELD_RANGES, the step duration and the work per push (see FIELD_RANGES)."""
+        for name, (lo, hi) in FIELD_RANGES.items():
+            if not lo <= getattr(self, name) <= hi:
+                raise ValueError(f"layout.{name}: expected in [{lo:g}, {hi:g}] (bounded time and "
+                                 f"memory per step), got {getattr(self, name)!r}")
+        duration = self.pymunk_dt * self.pymunk_substeps
+        lo, hi = STEP_DURATION_RANGE
+        if not lo <= duration <= hi:
+            raise ValueError(f"layout.pymunk_dt: a step of pymunk_dt * pymunk_substeps = {duration:g} s, "
+                             f"expected in [{lo:g}, {hi:g}] s")
+        path = self.push_distance + math.radians(self.push_rotation) * math.hypot(
+            self.half_width, self.half_length)
+        for name in ("contact_resolution", "pymunk_max_move"):
+            work = path / getattr(self, name)
+            if work > MAX_WORK_PER_PUSH:
+                raise ValueError(f"layout.{name}: a push moves a box point up to {path:g} px, "
+                                 f"{work:.0f} times {name} = {getattr(self, name)!r}; expected at "
+                                 f"most {MAX_WORK_PER_PUSH} (bounded time and memory per step)")
 
     @property
     def half_width(self) -> float:
