@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, fields
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -128,18 +129,121 @@ def init_params(shape: NetShape, generator: torch.Generator, n: int) -> torch.Te
     return flat
 
 
+class Forward(NamedTuple):
+    """What one forward pass computes, kept for the backward pass."""
+
+    pre: torch.Tensor  # [G, B, H] hidden pre-activations
+    hidden: torch.Tensor  # [G, B, H] ReLU(pre)
+    q: torch.Tensor  # [G, B, A]
+
+
+def forward(shape: NetShape, params: torch.Tensor, obs: torch.Tensor,
+            views: dict[str, torch.Tensor] | None = None) -> Forward:
+    """The one forward pass: obs [G, B, D] under params [G, P] -> Forward (Q is [G, B, A]).
+
+    Hidden layer: ReLU(obs W1 + b1); head: out = hidden W2 + b2, column 0 V(s),
+    columns 1..A the advantages; Q = V + A - mean(A) [paper: dueling DQN].
+    """
+    p = shape.views(params) if views is None else views
+    pre = torch.baddbmm(p["b1"].unsqueeze(1), obs, p["w1"])  # [G, B, H]
+    hidden = pre.clamp(min=0.0)
+    out = torch.baddbmm(p["b2"].unsqueeze(1), hidden, p["w2"])  # [G, B, 1 + A]
+    adv = out[..., 1:]
+    return Forward(pre, hidden, adv - adv.mean(-1, keepdim=True) + out[..., :1])
+
+
 def q_values(shape: NetShape, params: torch.Tensor, obs: torch.Tensor,
              views: dict[str, torch.Tensor] | None = None) -> torch.Tensor:
-    """Q [G, B, A] of obs [G, B, D] under params [G, P]: the dueling head, Q = V + A - mean(A)."""
+    """Q [G, B, A] of obs [G, B, D] under params [G, P]."""
+    return forward(shape, params, obs, views).q
+
+
+def greedy_actions(shape: NetShape, params: torch.Tensor, obs: torch.Tensor,
+                   views: dict[str, torch.Tensor] | None = None) -> torch.Tensor:
+    """argmax_a Q(s, a) [G, B] of each of G networks for its obs [G, B, D] (ties: lowest action).
+
+    The one greedy rule of the project: the trainer's epsilon-greedy actions,
+    the greedy team policies and the transfer evaluation all call it.
+    """
+    return q_values(shape, params, obs, views).argmax(-1)
+
+
+def td_targets(shape: NetShape, target_params: torch.Tensor, rewards: torch.Tensor,
+               next_obs: torch.Tensor, terminal: torch.Tensor, gamma: float,
+               target_views: dict[str, torch.Tensor] | None = None) -> torch.Tensor:
+    """y = r + gamma * max_a' Q_target(s', a') [G, B], eq. (3); a terminal s' has no future.
+
+    Terminal means contact or success; a 500-step truncation is stored with
+    terminal = 0 and so bootstraps (SPEC.md).
+    """
+    next_q = q_values(shape, target_params, next_obs, target_views).amax(-1)
+    return rewards + gamma * (1.0 - terminal) * next_q
+
+
+def td_loss_and_gradient(shape: NetShape, params: torch.Tensor, obs: torch.Tensor,
+                         actions: torch.Tensor, targets: torch.Tensor,
+                         views: dict[str, torch.Tensor] | None = None
+                         ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Loss [G] of eq. (2), mean_b (y - Q(s, a))^2, and its gradient [G, P] in the flat layout.
+
+    The backward pass by hand (eq. 4): six batched matmuls for the two layers.
+    """
     p = shape.views(params) if views is None else views
-    hidden = torch.baddbmm(p["b1"].unsqueeze(1), obs, p["w1"]).clamp_(min=0.0)
-    out = torch.baddbmm(p["b2"].unsqueeze(1), hidden, p["w2"])
-    adv = out[..., 1:]
-    return adv - adv.mean(-1, keepdim=True) + out[..., :1]
+    fwd = forward(shape, params, obs, p)
+    chosen = (actions.unsqueeze(-1) == torch.arange(shape.n_actions)).to(fwd.q.dtype)  # one-hot [G, B, A]
+    td_error = targets - (fwd.q * chosen).sum(-1)
+    loss = td_error.square().mean(-1)
+
+    # dL/dQ(s, a) = -2 (y - Q) / B on the taken action only.
+    d_q_taken = td_error * (-2.0 / obs.shape[1])  # [G, B]
+    d_q = chosen * d_q_taken.unsqueeze(-1)
+    # Q = V + A - mean(A): dV = sum_a dQ_a, dA_j = dQ_j - mean_a dQ_a, and
+    # mean_a dQ_a is dQ(s, a_taken) / A (one nonzero per row).
+    d_q_taken = d_q_taken.unsqueeze(-1)
+    d_out = torch.cat([d_q_taken, d_q - d_q_taken / shape.n_actions], dim=-1)  # [G, B, 1 + A]
+    g_w2 = torch.bmm(fwd.hidden.transpose(1, 2), d_out)
+    g_b2 = d_out.sum(1)
+    d_pre = torch.bmm(d_out, p["w2"].transpose(1, 2)).masked_fill_(fwd.pre <= 0, 0.0)  # through the ReLU
+    g_w1 = torch.bmm(obs.transpose(1, 2), d_pre)
+    g_b1 = d_pre.sum(1)
+    # One flat row per learner, in the parameter layout. (bmm with out= a
+    # strided view falls back to a slow per-matrix loop; cat does not.)
+    n_g = params.shape[0]
+    return loss, torch.cat([g_w1.view(n_g, -1), g_b1, g_w2.view(n_g, -1), g_b2], dim=1)
+
+
+def adam_step(config: DQNConfig, params: torch.Tensor, grad: torch.Tensor, exp_avg: torch.Tensor,
+              exp_avg_sq: torch.Tensor, steps: torch.Tensor) -> None:
+    """One Adam step in place, as torch.optim.Adam (no weight decay, no amsgrad), per learner.
+
+    `steps` [G] int64 counts each learner's steps including this one; the
+    bias corrections are computed per learner in float64 on the host, as
+    torch.optim.Adam does, then cast to the parameters' dtype.
+    """
+    exp_avg.lerp_(grad, 1.0 - config.adam_beta1)
+    exp_avg_sq.mul_(config.adam_beta2).addcmul_(grad, grad, value=1.0 - config.adam_beta2)
+    steps_np = steps.numpy().astype(np.float64)
+    step_size = torch.from_numpy(
+        (config.learning_rate / (1.0 - config.adam_beta1 ** steps_np)).astype(np.float32)).unsqueeze(1)
+    bias2_sqrt = torch.from_numpy(
+        np.sqrt(1.0 - config.adam_beta2 ** steps_np).astype(np.float32)).unsqueeze(1)
+    denom = (exp_avg_sq.sqrt() / bias2_sqrt).add_(config.adam_eps)
+    params.addcdiv_(exp_avg * step_size, denom, value=-1.0)
+
+
+def check_tensor(where: str, name: str, value: object, expected: torch.Tensor) -> torch.Tensor:
+    """`value` if it is a tensor of `expected`'s shape and dtype; else a ValueError naming both."""
+    if not isinstance(value, torch.Tensor) or value.shape != expected.shape or value.dtype != expected.dtype:
+        got = (f"{tuple(value.shape)} {value.dtype}" if isinstance(value, torch.Tensor)
+               else type(value).__name__)
+        raise ValueError(f"{where}: {name} is {got}, expected {tuple(expected.shape)} {expected.dtype}")
+    return value
 
 
 class StackedDQN:
     """Online nets, target nets and Adam state of G learners, as [G, P] tensors."""
+
+    STATE = ("params", "target", "exp_avg", "exp_avg_sq", "adam_steps")
 
     def __init__(self, config: DQNConfig, shape: NetShape, params: torch.Tensor) -> None:
         self.config = config
@@ -149,7 +253,6 @@ class StackedDQN:
         self.exp_avg = torch.zeros_like(self.params)
         self.exp_avg_sq = torch.zeros_like(self.params)
         self.adam_steps = torch.zeros(self.params.shape[0], dtype=torch.int64)
-        self._ops = torch.arange(shape.n_actions)
         self._refresh()
 
     def _refresh(self) -> None:
@@ -157,38 +260,26 @@ class StackedDQN:
         self._views = self.shape.views(self.params)
         self._target_views = self.shape.views(self.target)
 
-    @property
-    def n_learners(self) -> int:
-        return self.params.shape[0]
-
     # --- state, for checkpoints and for dropping learners whose run has finished ---
     def state(self, rows: slice | torch.Tensor = slice(None)) -> dict[str, torch.Tensor]:
-        return {name: getattr(self, name)[rows].clone()
-                for name in ("params", "target", "exp_avg", "exp_avg_sq", "adam_steps")}
+        return {name: getattr(self, name)[rows].clone() for name in self.STATE}
 
-    @classmethod
-    def from_state(cls, config: DQNConfig, shape: NetShape, state: dict[str, torch.Tensor]) -> StackedDQN:
-        net = cls(config, shape, state["params"])
-        for name in ("target", "exp_avg", "exp_avg_sq", "adam_steps"):
-            value = state[name]
-            expected = getattr(net, name)
-            if value.shape != expected.shape or value.dtype != expected.dtype:
-                raise ValueError(f"checkpoint {name}: expected {tuple(expected.shape)} {expected.dtype}, "
-                                 f"got {tuple(value.shape)} {value.dtype}")
-            setattr(net, name, value.contiguous().clone())
-        net._refresh()
-        return net
+    def load(self, rows: torch.Tensor, state: dict, where: str) -> None:
+        """Set learners `rows` from `state` (a `state(rows)` of a checkpoint), checking every tensor."""
+        for name in self.STATE:
+            expected = getattr(self, name)[rows]
+            getattr(self, name)[rows] = check_tensor(where, f"net.{name}", state.get(name), expected)
 
     def keep(self, rows: torch.Tensor) -> None:
         """Keep only learners `rows` (an index tensor), in that order."""
-        for name in ("params", "target", "exp_avg", "exp_avg_sq", "adam_steps"):
+        for name in self.STATE:
             setattr(self, name, getattr(self, name)[rows].contiguous())
         self._refresh()
 
     # --- acting ---
     def greedy(self, obs: torch.Tensor) -> torch.Tensor:
         """Greedy actions [G, B] of each learner for its obs [G, B, D] (ties: lowest index)."""
-        return q_values(self.shape, self.params, obs, self._views).argmax(-1)
+        return greedy_actions(self.shape, self.params, obs, self._views)
 
     # --- learning ---
     def update(self, obs: torch.Tensor, actions: torch.Tensor, rewards: torch.Tensor,
@@ -200,67 +291,19 @@ class StackedDQN:
         float32. `rows` picks the learners updated (all when None); the others
         are left exactly as they were.
         """
-        cfg, shape = self.config, self.shape
         full = rows is None
-        params = self.params if full else self.params[rows]
-        target = self.target if full else self.target[rows]
-        # TD target, eq. (3): r + gamma * max_a' Q_target(s', a'); a terminal s'
-        # (contact or success) has no future. Truncated transitions are stored
-        # with terminal = 0, so they bootstrap (SPEC.md).
-        next_q = q_values(shape, target, next_obs, self._target_views if full else None).amax(-1)
-        td_target = rewards + cfg.gamma * (1.0 - terminal) * next_q
-
-        # Forward pass of the online net, keeping what the backward pass needs.
-        p = self._views if full else shape.views(params)
-        pre = torch.baddbmm(p["b1"].unsqueeze(1), obs, p["w1"])  # [G, B, H]
-        hidden = pre.clamp(min=0.0)
-        out = torch.baddbmm(p["b2"].unsqueeze(1), hidden, p["w2"])  # [G, B, 1 + A]
-        adv = out[..., 1:]
-        q = adv - adv.mean(-1, keepdim=True) + out[..., :1]
-        chosen = (actions.unsqueeze(-1) == self._ops).to(q.dtype)  # [G, B, A] one-hot of the taken action
-        q_taken = (q * chosen).sum(-1)
-        td_error = td_target - q_taken
-        loss = td_error.square().mean(-1)  # eq. (2), per learner
-
-        # Backward pass. dL/dQ(s, a) = -2 (y - Q) / B on the taken action only.
-        d_q_taken = td_error * (-2.0 / obs.shape[1])  # [G, B]
-        d_q = chosen * d_q_taken.unsqueeze(-1)
-        # Q = V + A - mean(A): dV = sum_a dQ_a, dA_j = dQ_j - mean_a dQ_a.
-        # mean_a dQ_a is dQ(s, a_taken) / A: one nonzero per row.
-        d_q_taken = d_q_taken.unsqueeze(-1)
-        d_out = torch.cat([d_q_taken, d_q - d_q_taken / shape.n_actions], dim=-1)
-        g_w2 = torch.bmm(hidden.transpose(1, 2), d_out)
-        g_b2 = d_out.sum(1)
-        d_pre = torch.bmm(d_out, p["w2"].transpose(1, 2)).masked_fill_(pre <= 0, 0.0)  # through the ReLU
-        g_w1 = torch.bmm(obs.transpose(1, 2), d_pre)
-        g_b1 = d_pre.sum(1)
-        # One flat gradient row per learner, in the parameter layout. (bmm with
-        # out= a strided view falls back to a slow per-matrix loop; cat does not.)
-        n_g = params.shape[0]
-        grad = torch.cat([g_w1.view(n_g, -1), g_b1, g_w2.view(n_g, -1), g_b2], dim=1)
-
-        # Adam, elementwise, as torch.optim.Adam (no weight decay, no amsgrad),
-        # with a step count per learner.
-        exp_avg = self.exp_avg if full else self.exp_avg[rows]
-        exp_avg_sq = self.exp_avg_sq if full else self.exp_avg_sq[rows]
-        steps = (self.adam_steps if full else self.adam_steps[rows]) + 1
-        exp_avg.lerp_(grad, 1.0 - cfg.adam_beta1)
-        exp_avg_sq.mul_(cfg.adam_beta2).addcmul_(grad, grad, value=1.0 - cfg.adam_beta2)
-        # Bias corrections per learner, in float64 as torch.optim.Adam does, on
-        # the host (G numbers); then cast to the parameters' dtype.
-        steps_np = steps.numpy().astype(np.float64)
-        step_size = torch.from_numpy(
-            (cfg.learning_rate / (1.0 - cfg.adam_beta1 ** steps_np)).astype(np.float32)).unsqueeze(1)
-        bias2_sqrt = torch.from_numpy(
-            np.sqrt(1.0 - cfg.adam_beta2 ** steps_np).astype(np.float32)).unsqueeze(1)
-        denom = (exp_avg_sq.sqrt() / bias2_sqrt).add_(cfg.adam_eps)
-        params.addcdiv_(exp_avg * step_size, denom, value=-1.0)
+        pick = (lambda name: getattr(self, name)) if full else (lambda name: getattr(self, name)[rows])
+        params, exp_avg, exp_avg_sq = pick("params"), pick("exp_avg"), pick("exp_avg_sq")
+        targets = td_targets(self.shape, pick("target"), rewards, next_obs, terminal, self.config.gamma,
+                             self._target_views if full else None)
+        loss, grad = td_loss_and_gradient(self.shape, params, obs, actions, targets,
+                                          self._views if full else None)
+        steps = pick("adam_steps") + 1
+        adam_step(self.config, params, grad, exp_avg, exp_avg_sq, steps)
         if full:
             self.adam_steps = steps
-        else:
-            self.params[rows] = params
-            self.exp_avg[rows] = exp_avg
-            self.exp_avg_sq[rows] = exp_avg_sq
+        else:  # the picked rows were copies: write them back
+            self.params[rows], self.exp_avg[rows], self.exp_avg_sq[rows] = params, exp_avg, exp_avg_sq
             self.adam_steps[rows] = steps
         return loss
 
@@ -338,13 +381,11 @@ class RunReplay:
         out["cursor"], out["size"] = int(self.cursor[run]), int(self.size[run])
         return out
 
-    def load(self, run: int, state: dict) -> None:
+    def load(self, run: int, state: dict, where: str) -> None:
+        """Set run `run`'s memory from `state` (a `state(run)` of a checkpoint), checking every tensor."""
         for name in self.FIELDS:
-            value, expected = state[name], getattr(self, name)[run]
-            if value.shape != expected.shape or value.dtype != expected.dtype:
-                raise ValueError(f"checkpoint replay.{name}: expected {tuple(expected.shape)} "
-                                 f"{expected.dtype}, got {tuple(value.shape)} {value.dtype}")
-            expected.copy_(value)
+            expected = getattr(self, name)[run]
+            expected.copy_(check_tensor(where, f"replay.{name}", state.get(name), expected))
         self.cursor[run], self.size[run] = state["cursor"], state["size"]
 
     def keep(self, runs: np.ndarray) -> None:

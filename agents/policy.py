@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agents.dqn import NetShape, q_values
+from agents.dqn import NetShape, greedy_actions
 from agents.rollout import TeamPolicy
 
 NETWORKS_FILE = "networks.pt"
@@ -86,8 +86,8 @@ class GreedyTeam:
             raise ValueError(f"obs: expected (B, {self.networks.shape.obs_size}), got {obs.shape}")
         x = torch.from_numpy(obs).unsqueeze(0).expand(self.n_agents, -1, -1).contiguous()
         with torch.no_grad():
-            q = q_values(self.networks.shape, self._params, x)  # [M, B, A]
-        return q.argmax(-1).T.numpy().astype(np.int64)
+            greedy = greedy_actions(self.networks.shape, self._params, x)  # [M, B]
+        return greedy.T.numpy().astype(np.int64)
 
 
 def load_policy(run_dir: Path | str) -> TeamPolicy:

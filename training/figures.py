@@ -32,6 +32,12 @@ def discover_runs(sweep_dir: str | Path, needs: str = "metrics.csv") -> dict[int
     return {n: [p for _, p in sorted(runs)] for n, runs in sorted(found.items())}
 
 
+def curve_window(episodes: int) -> int:
+    """Episodes per point: the paper's 100 [Figs. 10-11], fewer for runs under 1000 episodes,
+    so a short run still gives about 10 points."""
+    return max(1, min(WINDOW, episodes // 10))
+
+
 def _curves(runs: list[Path], extract) -> np.ndarray:
     """(seeds, windows) array of one windowed curve per run, cut to the shortest run."""
     curves = [extract(read_metrics(run / "metrics.csv")) for run in runs]
@@ -39,8 +45,8 @@ def _curves(runs: list[Path], extract) -> np.ndarray:
     return np.array([c[:length] for c in curves])
 
 
-def _band(ax, curves: np.ndarray, label: str, color) -> None:
-    x = (np.arange(curves.shape[1]) + 1) * WINDOW
+def _band(ax, curves: np.ndarray, label: str, color, window: int = WINDOW) -> None:
+    x = (np.arange(curves.shape[1]) + 1) * window
     with warnings.catch_warnings():  # windows where no seed succeeded stay NaN
         warnings.simplefilter("ignore", RuntimeWarning)
         mean, sd = np.nanmean(curves, axis=0), np.nanstd(curves, axis=0)
@@ -49,13 +55,21 @@ def _band(ax, curves: np.ndarray, label: str, color) -> None:
 
 
 def plot_learning_curves(runs_by_size: dict[int, list[Path]], out: str | Path) -> Path:
-    """Fig. 10: cumulative reward of successful episodes per 100 episodes, mean +- sd over seeds."""
+    """Fig. 10: cumulative reward of successful episodes per 100 episodes, mean +- sd over seeds.
+
+    The one Fig. 10 plotter: `boxpush report` and the trainer's
+    learning_curve_n{N}.png. Runs under 1000 episodes get `curve_window` points.
+    """
+    episodes = min(len(read_metrics(run / "metrics.csv")["episode"])
+                   for runs in runs_by_size.values() for run in runs)
+    window = curve_window(episodes)
     fig, ax = plt.subplots(figsize=(7, 4))
     for i, (n, runs) in enumerate(runs_by_size.items()):
-        _band(ax, _curves(runs, successful_return_curve), f"{n} agents ({len(runs)} seeds)", f"C{i}")
+        curves = _curves(runs, lambda m: successful_return_curve(m, window))
+        _band(ax, curves, f"{n} agents ({len(runs)} seeds)", f"C{i}", window)
     ax.axhline(700, color="grey", linestyle=":", label="paper: ~700")
     ax.set(xlabel="episode", ylabel="cumulative reward of successful episodes",
-           title="Fig. 10: learning curves (band: +- 1 sd over seeds)")
+           title=f"Fig. 10: learning curves, per {window} episodes (band: +- 1 sd over seeds)")
     ax.legend(fontsize=8)
     return _save(fig, out)
 

@@ -43,9 +43,9 @@ import io
 import json
 import math
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -57,7 +57,7 @@ from sim.atomic import write_bytes
 from sim.batched import BatchedBoxPushing
 from sim.regions import N_ACTIONS, region_distance
 from training.config import CONFIG_VERSION, TrainConfig
-from training.stats import read_metrics, successful_return_curve, windowed
+from training.stats import read_metrics
 
 CHECKPOINT = "checkpoint.pt"
 RECORDINGS = "recordings"
@@ -197,6 +197,177 @@ def _prepare_dirs(config: TrainConfig, seeds: list[int], out_dir: Path, resume: 
     return states
 
 
+class _StepPlan(NamedTuple):
+    """The random numbers and switches of one lockstep, per live run k."""
+
+    eps: np.ndarray  # [K] epsilon from each run's step count [paper: 1.0 -> 0.005 over 100,000 steps]
+    learn: np.ndarray  # [K] bool: the run's agents update after this step
+    draws: list[np.ndarray]  # per run: 2N exploration numbers, then N * B minibatch numbers if learning
+
+
+class _StepOutcome(NamedTuple):
+    """One env step, cut to the live runs (row k: live run k)."""
+
+    out: object  # the batched env's StepOutput, every env row
+    reward: np.ndarray
+    terminated: np.ndarray  # contact or success: no bootstrap
+    ended: np.ndarray  # terminated or truncated: the episode is over
+    recorded: dict  # {env row: Recording} of recorded episodes that ended now
+
+
+class _Lockstep:
+    """Every live run of one team size, stepped together: act -> step -> store -> learn -> sync -> bookkeep.
+
+    Run k's N agents are learners k*N .. k*N+N-1 of one StackedDQN and its
+    replay is row k of one RunReplay; `env_rows[k]` is its row in the batched
+    env. Finished runs are dropped from every stack, so the others keep
+    their bits (no arithmetic mixes runs).
+    """
+
+    def __init__(self, config: TrainConfig, runs: list[_Run], states: list[dict | None]) -> None:
+        cfg, n = config.dqn, config.agents
+        self.config, self.cfg, self.n = config, cfg, n
+        self.runs = runs
+        self.env = BatchedBoxPushing(len(runs), n, physics=config.physics, on_contact=config.on_contact,
+                                     angle_encoding=config.angle_encoding)
+        self.shape = NetShape(obs_size=self.env.obs_size, hidden=cfg.hidden, n_actions=N_ACTIONS)
+        # Initial weights draw from each run's own torch generator, run after run.
+        params = torch.cat([init_params(self.shape, run.torch_gen, n) for run in runs])
+        self.net = StackedDQN(cfg, self.shape, params)
+        self.replay = RunReplay(len(runs), n, cfg.buffer_size, self.shape.obs_size)
+        for k, (run, state) in enumerate(zip(runs, states)):
+            run.dir.mkdir(parents=True, exist_ok=True)
+            if state is None:
+                info = {"version": CONFIG_VERSION, "seed": run.seed, "n_agents": n,
+                        "config": config.learning_dict(), "checkpoint_every": config.checkpoint_every}
+                write_bytes(run.dir / CONFIG, (json.dumps(info, indent=2) + "\n").encode())
+            else:
+                self._resume(k, run, state)
+
+        self.env.reset()
+        active = np.array([k for k, run in enumerate(runs) if run.episode < config.episodes], dtype=np.int64)
+        self.env_rows = active  # env row of each live run
+        self.obs = np.repeat(self.env.observe()[:1], len(runs), axis=0)[active]  # all start at the start pose
+        self.net.keep(_learner_rows(active, n))
+        self.replay.keep(active)
+        self.live = [runs[k] for k in active]
+        self.t = np.array([run.steps for run in self.live], dtype=np.int64)  # env steps of each live run
+        self.ep = _EpisodeAccumulators(len(self.live), n)
+        # Every env row steps each lockstep; the rows of finished runs keep their
+        # last actions, and what they do is ignored.
+        self.all_actions = np.zeros((len(runs), n), dtype=np.int64)
+        self.recorder = _EpisodeRecorder(self.env, config.record_every)
+        for k, run in enumerate(self.live):
+            self.recorder.maybe_begin(int(self.env_rows[k]), run.episode)
+        self.steps_done = 0  # env steps of all runs in this call
+
+    def _resume(self, k: int, run: _Run, state: dict) -> None:
+        """Run k continues exactly from its checkpoint."""
+        where = f"checkpoint {run.dir / CHECKPOINT}"
+        self.net.load(_learner_rows(np.array([k]), self.n), state["net"], where)
+        self.replay.load(k, state["replay"], where)
+        run.rng.bit_generator.state = state["rng"]
+        run.torch_gen.set_state(state["torch_rng"])
+        run.steps, run.episode, run.rows = state["steps"], state["episode"], state["metrics"]
+        write_bytes(run.dir / METRICS, metrics_bytes(run.rows, self.n))
+        if run.episode >= self.config.episodes:  # killed after its last checkpoint
+            _write_networks(run, state["net"]["params"], self.shape, self.config)
+
+    def plan(self) -> _StepPlan:
+        """Epsilon, who learns, and each run's random numbers for this lockstep, in one draw per run."""
+        cfg, t = self.cfg, self.t
+        # Updates happen after this step for runs with t + 1 >= learning_starts.
+        learn = (t + 1 >= cfg.learning_starts) & ((t + 1) % cfg.train_every == 0)
+        batch_n = self.n * cfg.batch_size
+        draws = [run.rng.random(2 * self.n + (batch_n if learn[k] else 0)) for k, run in enumerate(self.live)]
+        return _StepPlan(epsilon(cfg, t), learn, draws)
+
+    def act(self, plan: _StepPlan) -> np.ndarray:
+        """1. Epsilon-greedy actions [K, N]: each agent greedy on its own Q-network, or at random."""
+        n = self.n
+        x = torch.from_numpy(self.obs).repeat_interleave(n, dim=0).unsqueeze(1)  # [K*N, 1, D]
+        greedy = self.net.greedy(x).view(len(self.live), n).numpy()
+        u = np.stack([d[:2 * n] for d in plan.draws])
+        explore = u[:, :n] < plan.eps[:, None]
+        return np.where(explore, (u[:, n:] * N_ACTIONS).astype(np.int64), greedy)
+
+    def step(self, actions: np.ndarray) -> _StepOutcome:
+        """2. One step of every env."""
+        self.all_actions[self.env_rows] = actions
+        out = self.env.step(self.all_actions)
+        recorded = self.recorder.add(self.all_actions, out)
+        rows = self.env_rows
+        terminated = out.terminated[rows]
+        return _StepOutcome(out, out.reward[rows], terminated, terminated | out.truncated[rows], recorded)
+
+    def store(self, actions: np.ndarray, step: _StepOutcome) -> None:
+        """3. (s, a_i, r, s', terminal) into every agent's memory.
+
+        s' is the observation the step reached (`final_obs`: the env has
+        already reset the rows that ended), terminal only on contact or
+        success, so a 500-step truncation bootstraps (SPEC.md).
+        """
+        out, rows = step.out, self.env_rows
+        self.replay.add(np.arange(len(self.live)), self.obs, actions, step.reward, out.final_obs[rows],
+                        step.terminated)
+        self.obs = out.obs[rows]
+        self.ep.record(actions, step.reward, out.contact[rows])
+        self.t += 1
+        self.steps_done += len(self.live)
+
+    def learn(self, plan: _StepPlan) -> None:
+        """4. One minibatch of 32 per agent, uniform over its own memory, and one TD step (eq. 2-4)."""
+        if not plan.learn.any():
+            return
+        n, b = self.n, self.cfg.batch_size
+        which = np.flatnonzero(plan.learn)
+        idx = np.stack([(plan.draws[k][2 * n:] * self.replay.size[k]).astype(np.int64) for k in which])
+        batch = self.replay.sample(which, idx.reshape(len(which), n, b))
+        rows = None if plan.learn.all() else _learner_rows(which, n)
+        loss = self.net.update(*batch, rows=rows).view(len(which), n).mean(1).numpy()
+        self.ep.loss_sum[which] += loss
+        self.ep.loss_n[which] += 1
+
+    def sync(self) -> None:
+        """5. Target <- online for the runs at a multiple of `target_update_every` steps [paper: 5]."""
+        due = self.t % self.cfg.target_update_every == 0
+        if due.all():
+            self.net.sync_target()
+        elif due.any():
+            self.net.sync_target(_learner_rows(np.flatnonzero(due), self.n))
+
+    def bookkeep(self, plan: _StepPlan, step: _StepOutcome, bar) -> None:
+        """6. Episode ends: a metrics row, recordings, checkpoints, final networks; drop finished runs."""
+        if not step.ended.any():
+            return
+        config, n = self.config, self.n
+        finished = []
+        for k in np.flatnonzero(step.ended):
+            run, env_row = self.live[k], int(self.env_rows[k])
+            run.rows.append(self.ep.row(k, run.episode, bool(step.out.success[env_row]), float(plan.eps[k])))
+            if env_row in step.recorded:
+                step.recorded[env_row].save(run.dir / RECORDINGS / f"episode_{run.episode:05d}.npz")
+            self.ep.reset(k)
+            run.episode += 1
+            self.recorder.maybe_begin(env_row, run.episode if run.episode < config.episodes else -1)
+            run.steps = int(self.t[k])
+            rows = _learner_rows(np.array([k]), n)
+            if run.episode % config.checkpoint_every == 0 or run.episode == config.episodes:
+                _save_checkpoint(run, self.net, self.replay, k, rows, config)
+            if run.episode == config.episodes:
+                _write_networks(run, self.net.params[rows], self.shape, config)
+                finished.append(k)
+            if bar is not None:
+                bar.update(1)
+        if finished:
+            keep = np.array([k for k in range(len(self.live)) if k not in finished], dtype=np.int64)
+            self.net.keep(_learner_rows(keep, n))
+            self.replay.keep(keep)
+            self.ep.keep(keep)
+            self.env_rows, self.obs, self.t = self.env_rows[keep], self.obs[keep], self.t[keep]
+            self.live = [self.live[k] for k in keep]
+
+
 def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progress: bool = True,
                resume: bool = False) -> list[RunResult]:
     """Train one run per seed of `config.agents` agents together; see the module docstring."""
@@ -204,135 +375,32 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
     if not seeds:
         raise ValueError("seeds: expected at least one seed")
     out_dir = Path(out_dir)
-    cfg, n = config.dqn, config.agents
     states = _prepare_dirs(config, seeds, out_dir, resume)
-    env = BatchedBoxPushing(len(seeds), n, physics=config.physics, on_contact=config.on_contact,
-                            angle_encoding=config.angle_encoding)
-    shape = NetShape(obs_size=env.obs_size, hidden=cfg.hidden, n_actions=N_ACTIONS)
-    runs = [_Run(seed, run_dir(out_dir, n, seed)) for seed in seeds]
-    params = torch.cat([init_params(shape, run.torch_gen, n) for run in runs])
-    net = StackedDQN(cfg, shape, params)
-    replay = RunReplay(len(runs), n, cfg.buffer_size, shape.obs_size)
-    for k, (run, state) in enumerate(zip(runs, states)):
-        run.dir.mkdir(parents=True, exist_ok=True)
-        if state is None:
-            info = {"version": CONFIG_VERSION, "seed": run.seed, "n_agents": n,
-                    "config": config.learning_dict(), "checkpoint_every": config.checkpoint_every}
-            write_bytes(run.dir / CONFIG, (json.dumps(info, indent=2) + "\n").encode())
-            continue
-        rows = torch.arange(k * n, (k + 1) * n)
-        for name, value in state["net"].items():
-            expected = getattr(net, name)[rows]
-            if value.shape != expected.shape or value.dtype != expected.dtype:
-                raise ValueError(f"checkpoint {run.dir / CHECKPOINT}: net.{name} is {tuple(value.shape)} "
-                                 f"{value.dtype}, expected {tuple(expected.shape)} {expected.dtype}")
-            getattr(net, name)[rows] = value
-        replay.load(k, state["replay"])
-        run.rng.bit_generator.state = state["rng"]
-        run.torch_gen.set_state(state["torch_rng"])
-        run.steps, run.episode, run.rows = state["steps"], state["episode"], state["metrics"]
-        write_bytes(run.dir / METRICS, metrics_bytes(run.rows, n))
-        if run.episode >= config.episodes:  # killed after its last checkpoint
-            _write_networks(run, state["net"]["params"], shape, config)
-
-    env.reset()
-    obs = np.repeat(env.observe()[:1], len(runs), axis=0)  # every run starts at the start pose
-    active = [k for k, run in enumerate(runs) if run.episode < config.episodes]
-    env_rows = np.array(active, dtype=np.int64)  # env row of each active run
-    keep_learners = torch.tensor([k * n + i for k in active for i in range(n)], dtype=torch.int64)
-    net.keep(keep_learners)
-    replay.keep(env_rows)
-    obs = obs[env_rows]
-    live = [runs[k] for k in active]
-
+    runs = [_Run(seed, run_dir(out_dir, config.agents, seed)) for seed in seeds]
+    team = _Lockstep(config, runs, states)
     bar = _progress_bar(runs, config, progress)
-    started, steps_done, last_shown = time.perf_counter(), 0, 0.0
-    all_actions = np.zeros((len(runs), n), dtype=np.int64)  # finished rows push a1, ignored
-    # Per-step counters of the live runs, as arrays (row k is live[k]).
-    t = np.array([run.steps for run in live], dtype=np.int64)  # env steps of each run
-    ep = _EpisodeAccumulators(len(live), n)
-    batch_n = n * cfg.batch_size
-    recorder = _EpisodeRecorder(env, config.record_every)
-    for k, run in enumerate(live):
-        recorder.maybe_begin(int(env_rows[k]), run.episode)
-    while live:
-        k_runs = len(live)
-        eps = epsilon(cfg, t)
-        # Updates happen after this step for runs with t + 1 >= learning_starts, so
-        # each run draws its exploration and minibatch numbers in one call.
-        learn = (t + 1 >= cfg.learning_starts) & ((t + 1) % cfg.train_every == 0)
-        draws = [run.rng.random(2 * n + (batch_n if learn[k] else 0)) for k, run in enumerate(live)]
-        # 1. epsilon-greedy actions, each agent on its own network.
-        x = torch.from_numpy(obs).repeat_interleave(n, dim=0).unsqueeze(1)  # [K*N, 1, D]
-        actions = net.greedy(x).view(k_runs, n).numpy()
-        u = np.stack([d[:2 * n] for d in draws])
-        explore = u[:, :n] < eps[:, None]
-        actions = np.where(explore, (u[:, n:] * N_ACTIONS).astype(np.int64), actions)
-        # 2. one step of every env.
-        all_actions[env_rows] = actions
-        out = env.step(all_actions)
-        recorded = recorder.add(all_actions, out)
-        reward = out.reward[env_rows]
-        terminated = out.terminated[env_rows]
-        ended = terminated | out.truncated[env_rows]
-        # 3. store; s' is the reached pose, terminal only on contact or success.
-        replay.add(np.arange(k_runs), obs, actions, reward, out.final_obs[env_rows], terminated)
-        obs = out.obs[env_rows]
-        ep.record(actions, reward, out.contact[env_rows])
-        t += 1
-        # 4. one minibatch of 32 per agent, uniform over its memory.
-        if learn.any():
-            which = np.flatnonzero(learn)
-            idx = np.stack([(draws[k][2 * n:] * replay.size[k]).astype(np.int64) for k in which])
-            batch = replay.sample(which, idx.reshape(len(which), n, cfg.batch_size))
-            rows = None if learn.all() else _learner_rows(which, n)
-            loss = net.update(*batch, rows=rows).view(len(which), n).mean(1).numpy()
-            ep.loss_sum[which] += loss
-            ep.loss_n[which] += 1
-        # 5. target <- online every `target_update_every` steps of a run.
-        sync = t % cfg.target_update_every == 0
-        if sync.all():
-            net.sync_target()
-        elif sync.any():
-            net.sync_target(_learner_rows(np.flatnonzero(sync), n))
-        steps_done += k_runs
-
-        if ended.any():
-            finished = []
-            for k in np.flatnonzero(ended):
-                run = live[k]
-                run.rows.append(ep.row(k, run.episode, bool(out.success[env_rows[k]]), float(eps[k])))
-                if int(env_rows[k]) in recorded:
-                    recorded[int(env_rows[k])].save(run.dir / RECORDINGS / f"episode_{run.episode:05d}.npz")
-                ep.reset(k)
-                run.episode += 1
-                recorder.maybe_begin(int(env_rows[k]), run.episode if run.episode < config.episodes else -1)
-                run.steps = int(t[k])
-                rows = _learner_rows(np.array([k]), n)
-                if run.episode % config.checkpoint_every == 0 or run.episode == config.episodes:
-                    _save_checkpoint(run, net, replay, k, rows, config)
-                if run.episode == config.episodes:
-                    _write_networks(run, net.params[rows], shape, config)
-                    finished.append(k)
-                if bar is not None:
-                    bar.update(1)
-            if finished:
-                keep = np.array([k for k in range(k_runs) if k not in finished], dtype=np.int64)
-                net.keep(_learner_rows(keep, n))
-                replay.keep(keep)
-                ep.keep(keep)
-                env_rows, obs, t = env_rows[keep], obs[keep], t[keep]
-                live = [live[k] for k in keep]
+    started, last_shown = time.perf_counter(), 0.0
+    while team.live:
+        plan = team.plan()
+        actions = team.act(plan)
+        step = team.step(actions)
+        team.store(actions, step)
+        team.learn(plan)
+        team.sync()
+        team.bookkeep(plan, step, bar)
         if bar is not None and time.perf_counter() - last_shown > 0.5:
             last_shown = time.perf_counter()
-            bar.set_postfix_str(_postfix(runs, cfg, steps_done / (last_shown - started)))
+            bar.set_postfix_str(_postfix(runs, config.dqn, team.steps_done / (last_shown - started)))
     wall = time.perf_counter() - started
     if bar is not None:
-        bar.set_postfix_str(_postfix(runs, cfg, steps_done / max(wall, 1e-9)))
+        bar.set_postfix_str(_postfix(runs, config.dqn, team.steps_done / max(wall, 1e-9)))
         bar.close()
     results = [RunResult(run.seed, run.dir, read_metrics(run.dir / METRICS)) for run in runs]
-    plot_learning_curve(results, out_dir / f"learning_curve_n{n}.png", n)
-    print(summary_line(results, n, wall, steps_done), flush=True)
+    from training.figures import plot_learning_curves  # matplotlib only once a run has finished
+
+    plot_learning_curves({config.agents: [run.dir for run in runs]},
+                         out_dir / f"learning_curve_n{config.agents}.png")
+    print(summary_line(results, config.agents, wall, team.steps_done), flush=True)
     return results
 
 
@@ -417,37 +485,3 @@ def summary_line(results: list[RunResult], n: int, wall: float, steps: int) -> s
             f"{np.mean(last):.1%} (per seed {', '.join(f'{s:.0%}' for s in last)}), mean return of "
             f"successful episodes {won_text} [paper ~700]; {steps} env steps in {wall:.1f} s "
             f"({steps / max(wall, 1e-9):,.0f}/s)")
-
-
-def plot_learning_curve(results: list[RunResult], path: Path, n: int, window: int = 100) -> None:
-    """Fig. 10: return of successful episodes per `window` episodes, and the success rate, over seeds."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    episodes = min(len(r.metrics["episode"]) for r in results)
-    window = max(1, min(window, episodes // 10))  # short runs get smaller blocks
-    blocks = episodes // window
-    if blocks == 0:
-        return
-    ret = np.array([successful_return_curve(r.metrics, window)[:blocks] for r in results])
-    succ = np.array([windowed(r.metrics["success"], window)[:blocks] for r in results])
-    x = (np.arange(blocks) + 1) * window
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
-    with warnings.catch_warnings():  # blocks with no success in any seed stay gaps (NaN)
-        warnings.simplefilter("ignore", RuntimeWarning)
-        mean_ret = np.nanmean(ret, axis=0)
-    ax1.plot(x, mean_ret, marker=".")
-    ax1.axhline(700, color="grey", ls="--", lw=1, label="paper ~700")
-    ax1.set_ylabel("return of successful episodes")
-    ax1.legend()
-    ax2.plot(x, succ.mean(0) * 100, marker=".", color="C2")
-    ax2.set_ylabel("success [%]")
-    ax2.set_xlabel("episode")
-    fig.suptitle(f"{n} agents, {len(results)} seed(s), per {window} episodes")
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
-    write_bytes(path, buf.getvalue())

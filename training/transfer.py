@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agents.dqn import NetShape, q_values
+from agents.dqn import NetShape, greedy_actions
 from agents.policy import Networks, load_networks
 from agents.rollout import run_episodes
 from agents.teams import assign_networks
@@ -77,16 +77,15 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
         envs = envs[rows]
 
     def team(obs: np.ndarray, poses: np.ndarray) -> np.ndarray:
-        # Q-values (rows, N, A) of the N networks of each row's run, one batched matmul
-        # per run, then each member's greedy action from its own network.
+        # The greedy action (rows, N) of each of the N networks of each row's run,
+        # one batched pass per run, then each member's action from its own network.
         run_of = envs // episodes
         x = torch.from_numpy(obs)
-        q = torch.empty(len(envs), n_trained, shape.n_actions)
+        greedy = np.empty((len(envs), n_trained), dtype=np.int64)
         for r in np.unique(run_of):
             sel = np.flatnonzero(run_of == r)
             xr = x[sel].unsqueeze(0).expand(n_trained, -1, -1)
-            q[sel] = q_values(shape, stacked[r * n_trained:(r + 1) * n_trained], xr).transpose(0, 1)
-        greedy = q.argmax(-1).numpy()  # (rows, N); ties: the lowest action, as GreedyTeam
+            greedy[sel] = greedy_actions(shape, stacked[r * n_trained:(r + 1) * n_trained], xr).T.numpy()
         local = network_of[envs] - (run_of * n_trained)[:, None]
         return np.take_along_axis(greedy, local, axis=1)
 
