@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sim.dynamics import ON_CONTACT, make_dynamics
+from sim.dynamics import ON_CONTACT, ground_friction, make_dynamics, validate_momentum
 from sim.geometry import reached_goal
 from sim.layout import Layout
 from sim.regions import N_ACTIONS, action_counts
@@ -41,6 +41,30 @@ class BatchStep(NamedTuple):
 MAX_TEAM_SIZE = 64
 
 
+# observe_velocity appends the box's velocity: vx, vy in the box frame and the spin.
+VELOCITY_SIZE = 3
+
+
+def velocity_scale(layout: Layout, momentum: str) -> np.ndarray:
+    """(3,) the velocity [px/s, px/s, deg/s] that four pushes (four corner pushes) give a box at rest
+    under `momentum` [assumed]: the unit of the observed velocity; 1 under "none" (always at rest)."""
+    if momentum == "none":
+        return np.ones(3)
+    gain = ground_friction(layout, momentum).gain  # [1/s], sim.dynamics
+    return 4.0 * gain * np.array([layout.push_distance, layout.push_distance,
+                                  max(layout.push_rotation, 1e-12)])
+
+
+def observed_velocity(poses: np.ndarray, velocities: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """(B, 3) tanh of the box-frame velocity over `scale`, in (-1, 1): about linear up to the
+    speed of four pushes, and bounded when Coulomb pushes keep accelerating the box."""
+    rad = np.deg2rad(poses[:, 2])
+    cos, sin = np.cos(rad), np.sin(rad)
+    vx, vy = velocities[:, 0], velocities[:, 1]
+    local = np.column_stack([cos * vx + sin * vy, -sin * vx + cos * vy, velocities[:, 2]])
+    return np.tanh(local / scale)
+
+
 def validate_team_size(n_agents: object) -> int:
     """Team sizes are integers in 1..MAX_TEAM_SIZE."""
     if (isinstance(n_agents, bool) or not isinstance(n_agents, (int, np.integer))
@@ -65,6 +89,8 @@ class BatchedBoxPushing:
         on_contact: str = "terminate",
         angle_encoding: str = "paper",
         autoreset: bool = True,
+        momentum: str = "none",
+        observe_velocity: bool = False,
         layout: Layout | None = None,
         **layout_overrides: object,
     ) -> None:
@@ -80,11 +106,16 @@ class BatchedBoxPushing:
         self.physics = physics
         self.on_contact = on_contact
         self.angle_encoding = angle_encoding
-        self.obs_size = observation_size(angle_encoding)
+        if not isinstance(observe_velocity, bool):
+            raise ValueError(f"observe_velocity: expected True or False, got {observe_velocity!r}")
+        self.momentum = validate_momentum(momentum)
+        self.observe_velocity = observe_velocity
+        self.obs_size = observation_size(angle_encoding) + (VELOCITY_SIZE if observe_velocity else 0)
         self.autoreset = autoreset
-        self.dynamics = make_dynamics(physics, self.layout, self.n_envs)
+        self.dynamics = make_dynamics(physics, self.layout, self.n_envs, momentum)
+        self._velocity_scale = velocity_scale(self.layout, momentum)
         self._start = np.asarray(self.layout.start_pose, dtype=np.float64)
-        self._start_obs = observe(self.layout, self._start[None], angle_encoding)[0]
+        self._start_obs = self._observe(self._start[None], np.zeros((1, 3)))[0]
         self.steps = np.zeros(self.n_envs, dtype=np.int64)
         self.done = np.zeros(self.n_envs, dtype=bool)
         self._started = False
@@ -96,7 +127,15 @@ class BatchedBoxPushing:
 
     def observe(self) -> np.ndarray:
         """(B, D) observation of the current poses."""
-        return observe(self.layout, self.dynamics.poses, self.angle_encoding)
+        return self._observe(self.dynamics.poses, self.dynamics.velocities)
+
+    def _observe(self, poses: np.ndarray, velocities: np.ndarray) -> np.ndarray:
+        """The paper's observation of `poses`, and with observe_velocity the box's velocity."""
+        obs = observe(self.layout, poses, self.angle_encoding)
+        if not self.observe_velocity:
+            return obs
+        seen = observed_velocity(poses, velocities, self._velocity_scale)
+        return np.concatenate([obs, seen.astype(obs.dtype)], axis=1)
 
     def reset(self, poses: np.ndarray | None = None) -> np.ndarray:
         """Start every env, at the layout's start pose or at `poses` ((3,) or (B, 3))."""
@@ -170,7 +209,7 @@ class BatchedBoxPushing:
         terminated = success | (contact & (self.on_contact == "terminate"))
         truncated = ~terminated & (self.steps >= layout.max_steps)
         terms = reward_terms(layout, prev, moved.poses, contact, success)
-        final_obs = observe(layout, moved.poses, self.angle_encoding)
+        final_obs = self._observe(moved.poses, self.dynamics.velocities)
         steps = self.steps.copy()
         ended = terminated | truncated
         obs = final_obs

@@ -12,6 +12,14 @@ each step; the box moves by the summed pushes.
 `Box(9,)` float32, the same for every agent: s1..s8 sector bits of the
 150 px box sensor and s9 = theta / 180 - 1 (eq. 5). With
 `angle_encoding="sincos"`, s9 is replaced by (sin theta, cos theta): `Box(10,)`.
+With `observe_velocity=True` three numbers in (-1, 1) follow: the box's
+velocity (box frame) and spin, tanh-scaled (sim.batched.observed_velocity).
+
+## Momentum
+`momentum="none"` (default, the paper's): the box is at rest between steps.
+`"viscous"` / `"coulomb"`: its velocity carries into the next step and ground
+friction slows it (sim.dynamics, docs/momentum.md). The velocity is part of
+the state but hidden from the agents unless `observe_velocity`.
 
 ## Reward
 Shared by all agents, eq. (10): 0.6 R_dis + 0.1 R_rot + 0.1 R_col + 0.2 R_goal.
@@ -84,6 +92,8 @@ class BoxPushingEnv(ParallelEnv):
         on_contact: str = "terminate",
         render_mode: str | None = None,
         angle_encoding: str = "paper",
+        momentum: str = "none",
+        observe_velocity: bool = False,
         **layout_overrides: object,
     ) -> None:
         n_agents = validate_team_size(n_agents)
@@ -97,6 +107,7 @@ class BoxPushingEnv(ParallelEnv):
         self._window = None  # render.window.Window, opened by the first render() in "human" mode
         self.core = BatchedBoxPushing(1, n_agents, physics=physics, on_contact=on_contact,
                                       angle_encoding=angle_encoding, autoreset=False,
+                                      momentum=momentum, observe_velocity=observe_velocity,
                                       **layout_overrides)
         self.layout = self.core.layout
         self.possible_agents = [f"agent_{i}" for i in range(n_agents)]
@@ -187,8 +198,13 @@ class BoxPushingEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
-        """The box pose (x, y, theta_deg): the whole state of the task."""
+        """The box pose (x, y, theta_deg): the whole state under momentum "none"; with momentum
+        the velocity the box carries is `box_velocity()`."""
         return self.core.poses[0].copy()
+
+    def box_velocity(self) -> np.ndarray:
+        """(vx, vy [px/s], spin [deg/s]) the box carries into the next step; zero under "none"."""
+        return self.core.dynamics.velocities[0].copy()
 
     def render(self) -> np.ndarray | None:
         """The scene at the current pose: an (H, W, 3) uint8 frame, or shown in a window.

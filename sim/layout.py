@@ -38,6 +38,7 @@ FIELD_RANGES: dict[str, tuple[float, float]] = {
     "pymunk_rest_fraction": (0.01, 0.99),
     "pymunk_friction": (0.0, 100.0),
     "pymunk_max_move": (0.01, 100.0),  # [px]
+    "viscous_speed_left": (0.01, 0.99), "coulomb_speed_left": (0.01, 0.99),
 }
 # [s] range of a pymunk step, pymunk_dt * pymunk_substeps: the viscous damping
 # per second, rest_fraction ** (1 / duration), stays a normal float in it.
@@ -131,9 +132,6 @@ class Layout:
         if not 0 < self.pymunk_rest_fraction < 1:
             raise ValueError(f"layout.pymunk_rest_fraction: expected in (0, 1), "
                              f"got {self.pymunk_rest_fraction!r}")
-        for name in ("viscous_speed_left", "coulomb_speed_left"):
-            if not 0 < getattr(self, name) < 1:
-                raise ValueError(f"layout.{name}: expected in (0, 1), got {getattr(self, name)!r}")
         if self.pymunk_friction < 0:
             raise ValueError(f"layout.pymunk_friction: expected >= 0, got {self.pymunk_friction!r}")
         if self.pymunk_max_move <= 0:

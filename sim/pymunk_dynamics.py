@@ -64,7 +64,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 
-from sim.dynamics import DynamicsStep
+from sim.dynamics import DynamicsStep, GroundFriction, box_clearance, clearance, ground_friction, validate_momentum
 from sim.layout import Layout
 from sim.regions import N_ACTIONS, contact_points, push_directions
 
@@ -132,35 +132,6 @@ def graded_schedule(layout: Layout, calibration: PushCalibration, substeps: int)
     return SubstepSchedule(dts, scale, move * scale)
 
 
-def clearance(layout: Layout, poses: np.ndarray) -> np.ndarray:
-    """(..., 3) poses -> (...,) gap [px] between the box and the nearest of the obstacle and the walls.
-
-    Negative where the box overlaps one: minus the depth of the deepest overlap.
-    """
-    poses = np.asarray(poses, dtype=np.float64)
-    rad = np.deg2rad(poses[..., 2])
-    return _clearance(layout, poses[..., 0], poses[..., 1], np.cos(rad), np.sin(rad))
-
-
-def _clearance(layout: Layout, x: np.ndarray, y: np.ndarray, cos: np.ndarray,
-               sin: np.ndarray) -> np.ndarray:
-    """`clearance` of boxes at (x, y) [px] whose x axis is (cos, sin)."""
-    dx, dy = layout.obstacle_x - x, layout.obstacle_y - y
-    # Obstacle centre in the box frame, and its signed distance to the rectangle.
-    out_x = np.abs(cos * dx + sin * dy) - layout.half_width
-    out_y = np.abs(cos * dy - sin * dx) - layout.half_length
-    outside = np.hypot(np.maximum(out_x, 0.0), np.maximum(out_y, 0.0))
-    gap = outside + np.minimum(np.maximum(out_x, out_y), 0.0) - layout.obstacle_radius
-    abs_cos, abs_sin = np.abs(cos), np.abs(sin)
-    for wall in layout.walls:
-        if wall == "left":
-            gap = np.minimum(gap, x - (layout.half_width * abs_cos + layout.half_length * abs_sin))
-        else:
-            ext_y = layout.half_width * abs_sin + layout.half_length * abs_cos
-            gap = np.minimum(gap, layout.arena_height - (y + ext_y) if wall == "top" else y - ext_y)
-    return gap
-
-
 def penetration(layout: Layout, poses: np.ndarray) -> np.ndarray:
     """(..., 3) poses -> (...,) deepest overlap [px] of the box with the obstacle or a wall; 0 if none."""
     return np.maximum(-clearance(layout, poses), 0.0)
@@ -169,7 +140,8 @@ def penetration(layout: Layout, poses: np.ndarray) -> np.ndarray:
 class _Scene:
     """One env's space, box body and contact bookkeeping."""
 
-    def __init__(self, layout: Layout, calibration: PushCalibration, pose: np.ndarray) -> None:
+    def __init__(self, layout: Layout, calibration: PushCalibration, pose: np.ndarray,
+                 friction: GroundFriction | None = None) -> None:
         space = pymunk.Space(threaded=False)
         space.damping = calibration.damping
         body = pymunk.Body(BOX_MASS, calibration.moment)
@@ -179,6 +151,10 @@ class _Scene:
         box.collision_type = BOX
         box.friction = layout.pymunk_friction
         space.add(body, box)
+        if friction is not None:
+            space.add(*ground_friction_joints(space, body, friction))
+        # momentum "none" brings the box to rest after every step; the others carry it on.
+        self.carry = friction is not None
         obstacle = pymunk.Circle(space.static_body, layout.obstacle_radius,
                                  (layout.obstacle_x, layout.obstacle_y))
         obstacle.collision_type = OBSTACLE
@@ -210,12 +186,14 @@ class _Scene:
         self.touching[other] -= 1
 
     def advance(self, velocity: tuple[float, float], spin: float, dts: tuple[float, ...],
-                trace: list | None = None) -> tuple[float, float, float, bool, bool, bool]:
-        """Push the resting box, integrate one step of substeps `dts` [s], bring it to rest.
+                trace: list | None = None) -> tuple[float, ...]:
+        """Give the box `velocity` [px/s] and `spin` [rad/s], integrate one step of substeps
+        `dts` [s], then bring it to rest (momentum "none") or leave it moving.
 
         Returns x, y [px], angle [rad], whether the velocity stayed finite,
-        and whether the box touched the obstacle and a wall. With `trace`,
-        appends (x, y, angle [rad]) after every substep (diagnostics).
+        whether the box touched the obstacle and a wall, and the velocity it
+        keeps, vx, vy [px/s], spin [rad/s]. With `trace`, appends (x, y,
+        angle [rad]) after every substep (diagnostics).
         """
         body = self.body
         for other, n in self.touching.items():
@@ -232,31 +210,69 @@ class _Scene:
                 trace.append((*body.position, body.angle))
         vx, vy = body.velocity
         finite = math.isfinite(vx + vy + body.angular_velocity)
-        body.velocity = (0.0, 0.0)
-        body.angular_velocity = 0.0
+        if not self.carry:
+            body.velocity = (0.0, 0.0)
+            body.angular_velocity = 0.0
         x, y = body.position
-        return x, y, body.angle, finite, self.touched[OBSTACLE], self.touched[WALL]
+        (vx, vy), w = body.velocity, body.angular_velocity
+        return x, y, body.angle, finite, self.touched[OBSTACLE], self.touched[WALL], vx, vy, w
+
+
+def ground_friction_joints(space: pymunk.Space, body: pymunk.Body,
+                           friction: GroundFriction) -> list[pymunk.Constraint]:
+    """The ground friction of a momentum model on `body` (sim.dynamics module docstring).
+
+    Viscous friction is the space's damping, fraction `keep` of the velocity
+    per substep of `dt`, so per second keep^(1 / dt). Coulomb friction is
+    pymunk's top-down friction of `tank.py`: a pivot joint and a gear joint to
+    the static body with no error correction (max_bias 0) whose impulse per
+    substep is capped at max_force * dt, so they remove a fixed speed
+    (speed_loss) and spin (spin_loss) per substep of `dt` until the box stops,
+    along the direction it moves.
+    """
+    if friction.model == "viscous":
+        space.damping = friction.keep ** (1.0 / friction.dt)
+        return []
+    space.damping = 1.0
+    pivot = pymunk.PivotJoint(space.static_body, body, (0.0, 0.0), (0.0, 0.0))
+    pivot.max_bias = 0.0
+    pivot.max_force = body.mass * friction.speed_loss / friction.dt
+    joints = [pivot]
+    if math.isfinite(body.moment):  # an infinite moment never turns (push_rotation 0)
+        gear = pymunk.GearJoint(space.static_body, body, 0.0, 1.0)
+        gear.max_bias = 0.0
+        gear.max_force = body.moment * math.radians(friction.spin_loss) / friction.dt
+        joints.append(gear)
+    return joints
 
 
 class PymunkDynamics:
     """B boxes, one pymunk space each, behind the `sim.dynamics.Dynamics` protocol."""
 
-    def __init__(self, layout: Layout, n_envs: int) -> None:
+    def __init__(self, layout: Layout, n_envs: int, momentum: str = "none") -> None:
         self.layout = layout
         self.calibration = calibrate(layout)
         c = self.calibration
+        self.momentum = validate_momentum(momentum)
+        self.friction = None if momentum == "none" else ground_friction(layout, momentum)
+        # A push's impulse: calibrated for a step from rest to rest, or with momentum to
+        # give the velocity gain * push_distance (sim.dynamics); the moment is the same.
+        impulse = c.impulse if self.friction is None else (
+            BOX_MASS * self.friction.gain * layout.push_distance)
         points, dirs = contact_points(layout), push_directions()
         # Per push, box frame: linear impulse / mass [px/s] and angular impulse / moment [rad/s].
-        self._push_velocity = dirs * (c.impulse / BOX_MASS)
+        self._push_velocity = dirs * (impulse / BOX_MASS)
         torque_arm = points[:, 0] * dirs[:, 1] - points[:, 1] * dirs[:, 0]  # z of r x d [px]
-        self._push_spin = torque_arm * c.impulse / c.moment
+        self._push_spin = torque_arm * impulse / c.moment
+        self.velocities = np.zeros((n_envs, 3))  # vx, vy [px/s], spin [deg/s] carried on
+        self._fine: dict[int, tuple[tuple[float, ...], float]] = {}  # momentum: by refinement
         # [px] farthest box point from the centre: no point moves faster than
         # |v| + |spin| * reach, and speeds only decay in free space.
         self._reach = math.hypot(layout.half_width, layout.half_length)
         self._uniform = (layout.pymunk_dt,) * layout.pymunk_substeps
         self._graded: dict[int, SubstepSchedule] = {}  # by substep count, built on first use
         self.poses = np.tile(np.asarray(layout.start_pose, dtype=np.float64), (n_envs, 1))
-        self._scenes = [_Scene(layout, c, pose) for pose in self.poses]
+        self._scenes = [_Scene(layout, c, pose, self.friction) for pose in self.poses]
         self._angles = np.deg2rad(self.poses[:, 2])  # [rad] body angles, unwrapped
 
     def reset(self, poses: np.ndarray, envs: np.ndarray | None = None) -> None:
@@ -267,15 +283,69 @@ class PymunkDynamics:
                              f"{envs_idx.size} envs, got {poses.tolist()}")
         new, angles = self.poses.copy(), self._angles.copy()
         for i, pose in zip(envs_idx.tolist(), poses):
-            self._scenes[i] = _Scene(self.layout, self.calibration, pose)
+            self._scenes[i] = _Scene(self.layout, self.calibration, pose, self.friction)
             new[i] = pose[0], pose[1], pose[2] % 360.0
             angles[i] = self._scenes[i].body.angle
-        self.poses, self._angles = new, angles
+        velocities = self.velocities.copy()
+        velocities[envs_idx] = 0.0  # a new space: the box is at rest
+        self.poses, self._angles, self.velocities = new, angles, velocities
 
     def keep(self, envs: np.ndarray) -> None:
         """Keep only the boxes (and spaces) of `envs`, in that order."""
         self.poses, self._angles = self.poses[envs], self._angles[envs]
+        self.velocities = self.velocities[envs]
         self._scenes = [self._scenes[e] for e in envs]
+
+    def _fine_schedule(self, speed: float) -> tuple[tuple[float, ...], float]:
+        """Momentum: the step cut into m * N equal substeps, m the least for which no box point
+        moving at most `speed` [px/s] covers more than pymunk_max_move in a substep, and the
+        factor on the velocity that keeps a viscous step's free travel as with N substeps.
+
+        Coulomb steps keep the velocity (factor 1): with finer substeps they
+        follow the continuous glide a little more closely, by at most
+        speed_loss * duration / 2 * dt [px] a step.
+        """
+        f, limit = self.friction, self.layout.pymunk_max_move
+        m = max(1, math.ceil(speed * f.dt / limit))
+        while True:
+            if m not in self._fine:
+                dt = f.dt / m
+                scale = 1.0
+                if f.model == "viscous":
+                    keep = (f.keep ** (1.0 / f.dt)) ** dt  # per fine substep, as pymunk computes it
+                    scale = f.viscous_travel / (dt * (1.0 - keep ** (f.substeps * m)) / (1.0 - keep))
+                self._fine[m] = ((dt,) * (f.substeps * m), scale)
+            dts, scale = self._fine[m]
+            if speed * scale * dts[0] <= limit:
+                return dts, scale
+            m += 1
+
+    def _momentum_rows(self, local: np.ndarray, spin: np.ndarray, cos: np.ndarray, sin: np.ndarray,
+                       trace: list[list] | None) -> list[tuple[float, ...]]:
+        """Advance every scene one momentum step: the pushes' velocity `local` (B, 2) [px/s, box
+        frame] and `spin` (B,) [rad/s] added to the velocity the box carries."""
+        f = self.friction
+        vx = cos * local[:, 0] - sin * local[:, 1] + self.velocities[:, 0]
+        vy = sin * local[:, 0] + cos * local[:, 1] + self.velocities[:, 1]
+        spin = spin + np.deg2rad(self.velocities[:, 2])
+        linear = np.hypot(vx, vy)
+        speed = linear + np.abs(spin) * self._reach  # [px/s] no box point moves faster
+        # The farthest any point can go in the step in free space [px] (sim.dynamics).
+        if f.model == "viscous":
+            path = speed * f.viscous_travel
+        else:
+            turn = f.glide(np.rad2deg(np.abs(spin)), f.spin_loss)[0]
+            path = f.glide(linear, f.speed_loss)[0] + np.deg2rad(turn) * self._reach
+        gap = box_clearance(self.layout, self.poses[:, 0], self.poses[:, 1], cos, sin)
+        near = (gap < path + self.layout.pymunk_max_move).tolist()
+        vx, vy, spin, speed = vx.tolist(), vy.tolist(), spin.tolist(), speed.tolist()
+        rows = []
+        for i, scene in enumerate(self._scenes):
+            dts, scale = self._fine_schedule(speed[i]) if near[i] else (self._uniform, 1.0)
+            row = scene.advance((vx[i] * scale, vy[i] * scale), spin[i] * scale, dts,
+                                None if trace is None else trace[i])
+            rows.append(row[:6] + tuple(v / scale for v in row[6:]))
+        return rows
 
     def _schedule(self, speed: float) -> SubstepSchedule:
         """The coarsest graded schedule (>= pymunk_substeps) in which no box point moving at
@@ -303,27 +373,11 @@ class PymunkDynamics:
         local = (counts[:, :, None] * self._push_velocity).sum(axis=1)
         spin = (counts * self._push_spin).sum(axis=1)
         cos, sin = np.cos(self._angles), np.sin(self._angles)
-        vx = (cos * local[:, 0] - sin * local[:, 1]).tolist()
-        vy = (sin * local[:, 0] + cos * local[:, 1]).tolist()
-        # Substeps per env: the layout's where the step's free path (any point
-        # moves at most speed * travel) stays clear of the obstacle and the
-        # walls, else enough that no point moves more than pymunk_max_move in
-        # a substep (module docstring: no tunnelling).
-        speed = np.hypot(local[:, 0], local[:, 1]) + np.abs(spin) * self._reach  # [px/s]
-        gap = _clearance(self.layout, self.poses[:, 0], self.poses[:, 1], cos, sin)
-        near = gap < speed * self.calibration.travel + self.layout.pymunk_max_move
-        near = near.tolist()
-        speed, spin = speed.tolist(), spin.tolist()
-        rows = []
-        for i, scene in enumerate(self._scenes):
-            if near[i]:
-                schedule = self._schedule(speed[i])
-                dts, scale = schedule.dts, schedule.scale
-            else:
-                dts, scale = self._uniform, 1.0
-            rows.append(scene.advance((vx[i] * scale, vy[i] * scale), spin[i] * scale, dts,
-                                      None if trace is None else trace[i]))
-        state = np.array(rows, dtype=np.float64)  # (B, 6)
+        if self.friction is None:
+            rows = self._rest_to_rest_rows(local, spin, cos, sin, trace)
+        else:
+            rows = self._momentum_rows(local, spin, cos, sin, trace)
+        state = np.array(rows, dtype=np.float64)  # (B, 9), _Scene.advance
         bad = ~(np.isfinite(state[:, :3]).all(axis=1) & (state[:, 3] > 0))
         if bad.any():
             env = int(np.flatnonzero(bad)[0])
@@ -337,4 +391,31 @@ class PymunkDynamics:
         theta = np.rad2deg(state[:, 2]) % 360.0
         poses[:, 2] = np.where(theta < 360.0, theta, 0.0)  # -1e-17 % 360 rounds to 360
         self.poses = poses
+        self.velocities = np.column_stack([state[:, 6], state[:, 7], np.rad2deg(state[:, 8])])
         return DynamicsStep(poses, state[:, 4] > 0, state[:, 5] > 0)
+
+    def _rest_to_rest_rows(self, local: np.ndarray, spin: np.ndarray, cos: np.ndarray,
+                           sin: np.ndarray, trace: list[list] | None) -> list[tuple[float, ...]]:
+        """Advance every scene one step of momentum "none": the resting box gets the pushes'
+        velocity `local` (B, 2) [px/s, box frame] and `spin` (B,) [rad/s]."""
+        vx = (cos * local[:, 0] - sin * local[:, 1]).tolist()
+        vy = (sin * local[:, 0] + cos * local[:, 1]).tolist()
+        # Substeps per env: the layout's where the step's free path (any point
+        # moves at most speed * travel) stays clear of the obstacle and the
+        # walls, else enough that no point moves more than pymunk_max_move in
+        # a substep (module docstring: no tunnelling).
+        speed = np.hypot(local[:, 0], local[:, 1]) + np.abs(spin) * self._reach  # [px/s]
+        gap = box_clearance(self.layout, self.poses[:, 0], self.poses[:, 1], cos, sin)
+        near = gap < speed * self.calibration.travel + self.layout.pymunk_max_move
+        near = near.tolist()
+        speed, spin = speed.tolist(), spin.tolist()
+        rows = []
+        for i, scene in enumerate(self._scenes):
+            if near[i]:
+                schedule = self._schedule(speed[i])
+                dts, scale = schedule.dts, schedule.scale
+            else:
+                dts, scale = self._uniform, 1.0
+            rows.append(scene.advance((vx[i] * scale, vy[i] * scale), spin[i] * scale, dts,
+                                      None if trace is None else trace[i]))
+        return rows
