@@ -13,7 +13,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 
 from agents.dqn import DQNConfig, _help
-from sim.dynamics import ON_CONTACT
+from sim.dynamics import MOMENTUM, ON_CONTACT
 from sim.sensors import ANGLE_ENCODINGS
 
 PHYSICS = ("kinematic", "pymunk")
@@ -29,6 +29,10 @@ class TrainConfig:
     episodes: int = _help(5000, "episodes per run (seed) [paper]")
     on_contact: str = _help("terminate", "what a contact does: terminate the episode [paper] or continue")
     angle_encoding: str = _help("paper", "s9 as the paper's theta/180 - 1, or sincos (10 numbers)")
+    momentum: str = _help("none", "ground friction: none (at rest between steps [paper]), viscous or "
+                                  "coulomb (the box glides on; docs/momentum.md)")
+    observe_velocity: bool = _help(False, "append the box's velocity (3 numbers in (-1, 1)) to "
+                                          "the agents' observation")
     checkpoint_every: int = _help(100, "episodes of a run between its checkpoints (and one at the end)")
     record_every: int = _help(0, "save every K-th episode of each run as a recording "
                                  "(recordings/episode_NNNNN.npz, for boxpush render --recording); 0: none")
@@ -39,6 +43,10 @@ class TrainConfig:
             raise ValueError(f"physics: expected one of {PHYSICS}, got {self.physics!r}")
         if self.on_contact not in ON_CONTACT:
             raise ValueError(f"on_contact: expected one of {ON_CONTACT}, got {self.on_contact!r}")
+        if self.momentum not in MOMENTUM:
+            raise ValueError(f"momentum: expected one of {MOMENTUM}, got {self.momentum!r}")
+        if not isinstance(self.observe_velocity, bool):
+            raise ValueError(f"observe_velocity: expected true or false, got {self.observe_velocity!r}")
         if self.angle_encoding not in ANGLE_ENCODINGS:
             raise ValueError(f"angle_encoding: expected one of {ANGLE_ENCODINGS}, "
                              f"got {self.angle_encoding!r}")
@@ -66,11 +74,19 @@ class TrainConfig:
         data = self.to_dict()
         data.pop("checkpoint_every")
         data.pop("record_every")
+        # Settings added after runs were committed are left out at their
+        # defaults, so those runs' config.json still match (and read back as
+        # momentum "none", which is how they were trained).
+        for name in ENV_SETTINGS_SINCE_V1:
+            if data[name] == getattr(TrainConfig, name):
+                data.pop(name)
         return data
 
 
-_TYPES = {"int": int, "float": float, "str": str}
-_CHOICES = {"physics": PHYSICS, "on_contact": ON_CONTACT, "angle_encoding": ANGLE_ENCODINGS}
+ENV_SETTINGS_SINCE_V1 = ("momentum", "observe_velocity")
+_TYPES = {"int": int, "float": float, "str": str, "bool": bool}
+_CHOICES = {"physics": PHYSICS, "on_contact": ON_CONTACT, "angle_encoding": ANGLE_ENCODINGS,
+            "momentum": MOMENTUM}
 
 
 def add_config_flags(parser: argparse.ArgumentParser, cls: type = TrainConfig) -> None:
@@ -83,6 +99,11 @@ def add_config_flags(parser: argparse.ArgumentParser, cls: type = TrainConfig) -
             add_config_flags(group, type(value))
             continue
         kind = _TYPES[f.type if isinstance(f.type, str) else f.type.__name__]
+        if kind is bool:  # --observe-velocity / --no-observe-velocity
+            parser.add_argument(f"--{f.name.replace('_', '-')}", dest=f.name, default=value,
+                                action=argparse.BooleanOptionalAction,
+                                help=f"{f.metadata.get('help', '')} (default {value})")
+            continue
         shown = f"{value:g}" if isinstance(value, float) and not math.isclose(value, 0.0) else value
         parser.add_argument(f"--{f.name.replace('_', '-')}", dest=f.name, type=kind, default=value,
                             choices=_CHOICES.get(f.name),

@@ -229,7 +229,8 @@ class _Lockstep:
         self.config, self.cfg, self.n = config, cfg, n
         self.runs = runs
         self.env = BatchedBoxPushing(len(runs), n, physics=config.physics, on_contact=config.on_contact,
-                                     angle_encoding=config.angle_encoding)
+                                     angle_encoding=config.angle_encoding, momentum=config.momentum,
+                                     observe_velocity=config.observe_velocity)
         self.shape = NetShape(obs_size=self.env.obs_size, hidden=cfg.hidden, n_actions=N_ACTIONS)
         # Initial weights draw from each run's own torch generator, run after run.
         params = torch.cat([init_params(self.shape, run.torch_gen, n) for run in runs])
