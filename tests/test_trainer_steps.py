@@ -1,0 +1,154 @@
+"""The trainer's named steps, watched from outside on tiny runs: what is stored, when targets
+sync, the epsilon schedule, whose transitions a learner sees, and the per-episode metrics."""
+
+import numpy as np
+import pytest
+import torch
+
+import training.trainer as trainer
+from agents.dqn import DQNConfig, RunReplay, StackedDQN
+from agents.scripted import ScriptedTeam
+from sim.batched import BatchedBoxPushing
+from training.config import TrainConfig
+from training.stats import read_metrics
+from training.trainer import run_dir, train_runs
+
+
+def watch(monkeypatch, cls, name, record):
+    """Wrap cls.name so that record(self, result, *args) sees every call."""
+    original = getattr(cls, name)
+
+    def wrapped(self, *args, **kwargs):
+        result = original(self, *args, **kwargs)
+        record(self, result, *args, **kwargs)
+        return result
+
+    monkeypatch.setattr(cls, name, wrapped)
+
+
+def test_truncated_transition_stores_the_final_observation_not_the_reset_one(tmp_path, monkeypatch):
+    """on_contact=continue: episodes run 500 steps; the env auto-resets; s' must be the pose reached."""
+    steps, stored = [], []
+    watch(monkeypatch, BatchedBoxPushing, "step", lambda env, out, *a: steps.append(
+        (out.final_obs.copy(), out.obs.copy(), out.truncated.copy(), out.terminated.copy())))
+    watch(monkeypatch, RunReplay, "add", lambda rep, _, runs, obs, act, rew, nxt, term: stored.append(
+        (obs.copy(), nxt.copy(), term.copy())))
+    config = TrainConfig(agents=3, episodes=2, on_contact="continue", dqn=DQNConfig(buffer_size=600))
+    train_runs(config, [4], tmp_path, progress=False)
+    assert len(steps) == len(stored)
+    truncations = 0
+    for t, ((final_obs, obs, truncated, terminated), (_s, s_next, terminal)) in enumerate(zip(steps, stored)):
+        np.testing.assert_array_equal(s_next[0], final_obs[0])
+        assert terminal[0] == terminated[0]
+        if truncated[0]:
+            truncations += 1
+            assert terminal[0] == 0  # a truncation bootstraps (SPEC.md)
+            assert not np.array_equal(final_obs[0], obs[0])  # the reset observation is another one
+        elif t + 1 < len(stored) and not terminated[0]:
+            np.testing.assert_array_equal(stored[t + 1][0][0], s_next[0])  # s' is the next s
+    assert truncations >= 1
+
+
+def test_target_net_equals_online_net_after_every_fifth_step_and_differs_between(tmp_path, monkeypatch):
+    seen = {"equal": 0, "differ": 0}
+
+    def check(team, _):
+        params, target = team.net.params, team.net.target
+        for k, t in enumerate(team.t):
+            rows = slice(k * team.n, (k + 1) * team.n)
+            if t % 5 == 0:
+                assert torch.equal(params[rows], target[rows]), int(t)
+                seen["equal"] += 1
+            elif t > team.cfg.learning_starts:  # learning has moved the online net since the copy
+                assert not torch.equal(params[rows], target[rows]), int(t)
+                seen["differ"] += 1
+
+    watch(monkeypatch, trainer._Lockstep, "sync", check)
+    config = TrainConfig(agents=3, episodes=4, dqn=DQNConfig(buffer_size=300))
+    train_runs(config, [0, 1], tmp_path, progress=False)
+    assert seen["equal"] > 5 and seen["differ"] > 20
+
+
+def test_epsilon_anneals_at_the_papers_rate_inside_the_trainer(tmp_path, monkeypatch):
+    """epsilon(k) = 1 - (1 - 0.005) k / 100,000 at a run's k-th step [paper, Table 1]."""
+    seen = []
+
+    def check(team, plan):
+        np.testing.assert_allclose(plan.eps, 1.0 - 0.995 * team.t / 100_000, rtol=0, atol=1e-12)
+        seen.append(int(team.t.max()))
+
+    watch(monkeypatch, trainer._Lockstep, "plan", check)
+    config = TrainConfig(agents=3, episodes=6, dqn=DQNConfig(buffer_size=300))
+    train_runs(config, [2], tmp_path, progress=False)
+    metrics = read_metrics(run_dir(tmp_path, 3, 2) / "metrics.csv")
+    last_step = np.cumsum(metrics["steps"]) - 1  # the step at which each episode ended
+    np.testing.assert_allclose(metrics["epsilon"], 1.0 - 0.995 * last_step / 100_000, rtol=0, atol=1e-12)
+    assert seen == list(range(len(seen))) and len(seen) == metrics["steps"].sum()
+
+
+def test_each_run_learns_only_from_its_own_transitions(tmp_path, monkeypatch):
+    stored = {0: set(), 1: set()}
+    sampled = []
+
+    def key(obs, nxt, rew):
+        return (tuple(np.round(obs, 6)), tuple(np.round(nxt, 6)), round(float(rew), 4))
+
+    def on_add(rep, _, runs, obs, act, rew, nxt, term):
+        if len(runs) == 2:  # while both runs live, replay row k is run k
+            for k in runs:
+                stored[int(k)].add(key(obs[k], nxt[k], np.float32(rew[k])))
+
+    def on_update(net, _, obs, actions, rewards, next_obs, terminal, rows=None):
+        sampled.append((obs.numpy().copy(), next_obs.numpy().copy(), rewards.numpy().copy(), rows))
+
+    watch(monkeypatch, RunReplay, "add", on_add)
+    watch(monkeypatch, StackedDQN, "update", on_update)
+    config = TrainConfig(agents=2, episodes=3, dqn=DQNConfig(buffer_size=300))
+    train_runs(config, [0, 1], tmp_path, progress=False)
+    only_own = 0
+    for obs, nxt, rew, rows in sampled:
+        if rows is not None or obs.shape[0] != 4:
+            continue  # one run has finished: the stacks were cut
+        for learner in range(4):
+            run, other = learner // 2, 1 - learner // 2
+            for b in range(obs.shape[1]):
+                row = key(obs[learner, b], nxt[learner, b], rew[learner, b])
+                assert row in stored[run]
+                only_own += row not in stored[other]
+    assert only_own > 1000  # the runs' memories differ, so the check discriminates
+
+
+def test_metrics_rows_of_a_team_that_succeeds(tmp_path, monkeypatch):
+    """The scripted team acts in place of the learners: every episode succeeds, and its row says so."""
+    rewards, ended = [], []
+
+    def scripted_act(team, plan):
+        return ScriptedTeam(team.env.layout, team.n).act(team.obs, team.env.poses[team.env_rows])
+
+    monkeypatch.setattr(trainer._Lockstep, "act", scripted_act)
+    watch(monkeypatch, BatchedBoxPushing, "step", lambda env, out, *a: (
+        rewards.append(float(out.reward[0])), ended.append(bool(out.terminated[0] | out.truncated[0]))))
+    config = TrainConfig(agents=4, episodes=3, dqn=DQNConfig(buffer_size=300))
+    train_runs(config, [0], tmp_path, progress=False)
+    m = read_metrics(run_dir(tmp_path, 4, 0) / "metrics.csv")
+    assert m["success"].tolist() == [1, 1, 1] and m["contact"].tolist() == [0, 0, 0]
+    ends = np.flatnonzero(ended) + 1
+    assert m["steps"].tolist() == np.diff(np.concatenate([[0], ends])).tolist()
+    returns = [sum(rewards[a:b]) for a, b in zip(np.concatenate([[0], ends[:-1]]), ends)]
+    np.testing.assert_allclose(m["return"], returns, rtol=1e-12)
+    # The scripted team collects about 700 [SPEC.md: 686-708]: the goal reward and ~350 px of progress.
+    assert (m["return"] > 650).all() and (m["return"] < 720).all()
+    # Updates start once a run has taken learning_starts (32) steps: earlier episodes have no loss.
+    learned = ends > config.dqn.learning_starts
+    assert np.isnan(m["loss"][~learned]).all() and (m["loss"][learned] > 0).all() and learned.sum() >= 2
+
+
+@pytest.mark.parametrize("every", [1, 3])
+def test_targets_sync_at_the_configured_interval(tmp_path, monkeypatch, every):
+    syncs = []
+    watch(monkeypatch, StackedDQN, "sync_target", lambda net, _, rows=None: syncs.append(rows))
+    steps = []
+    watch(monkeypatch, trainer._Lockstep, "sync", lambda team, _: steps.append(int(team.t[0])))
+    config = TrainConfig(agents=2, episodes=2, dqn=DQNConfig(buffer_size=300, target_update_every=every))
+    train_runs(config, [0], tmp_path, progress=False)
+    assert len(syncs) == sum(1 for t in steps if t % every == 0) and len(syncs) > 0
