@@ -73,6 +73,10 @@ class DQNConfig:
         if self.learning_rate <= 0 or self.adam_eps <= 0:
             bad = "learning_rate" if self.learning_rate <= 0 else "adam_eps"
             raise ValueError(f"dqn.{bad}: expected > 0, got {getattr(self, bad)!r}")
+        float32_max = float(np.finfo(np.float32).max)  # the learner computes in float32
+        if self.learning_rate > float32_max:
+            raise ValueError(f"dqn.learning_rate: expected at most {float32_max:.3g} (float32), "
+                             f"got {self.learning_rate!r}")
         if self.eps_end > self.eps_start:
             raise ValueError(f"dqn.eps_end: expected <= eps_start ({self.eps_start}), got {self.eps_end}")
 

@@ -13,11 +13,16 @@ import math
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 
 from agents.dqn import DQNConfig, _help
+from sim.batched import MAX_TEAM_SIZE
 from sim.dynamics import MOMENTUM, ON_CONTACT
 from sim.sensors import ANGLE_ENCODINGS
 
 PHYSICS = ("kinematic", "pymunk")
 CONFIG_VERSION = 1
+MAX_SEED = 2**63 - 1  # torch.Generator.manual_seed takes a signed 64-bit integer
+# Most runs (seeds) one command trains [assumed]: each holds its replay memories and env
+# row in memory at once, so this bounds the allocation (100x the paper's 10 seeds).
+MAX_SEEDS = 1000
 
 
 @dataclass(frozen=True)
@@ -54,6 +59,8 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
+        if self.agents > MAX_TEAM_SIZE:
+            raise ValueError(f"agents: expected a team size in 1..{MAX_TEAM_SIZE}, got {self.agents}")
         if isinstance(self.record_every, bool) or not isinstance(self.record_every, int) or (
                 self.record_every < 0):
             raise ValueError(f"record_every: expected an integer >= 0, got {self.record_every!r}")
@@ -122,17 +129,20 @@ def config_from_args(args: argparse.Namespace, cls: type = TrainConfig) -> objec
 
 
 def parse_seeds(text: str) -> list[int]:
-    """'3' -> [3]; '0-9' -> [0..9]; '0,2,5-7' -> [0, 2, 5, 6, 7]."""
+    """'3' -> [3]; '0-9' -> [0..9]; '0,2,5-7' -> [0, 2, 5, 6, 7]; at most MAX_SEEDS seeds."""
     seeds: list[int] = []
-    try:
-        for part in text.split(","):
-            lo, sep, hi = part.strip().partition("-")
+    for part in text.split(","):
+        lo, sep, hi = part.strip().partition("-")
+        try:
             first, last = int(lo), int(hi) if sep else int(lo)
-            if first < 0 or last < first:
-                raise ValueError
-            seeds.extend(range(first, last + 1))
-    except ValueError:
-        raise ValueError(f"seeds: expected seeds >= 0 like '3', '0-9' or '0,2,5-7', got {text!r}") from None
+        except ValueError:
+            first, last = -1, -1
+        if first < 0 or last < first or last > MAX_SEED:
+            raise ValueError(f"seeds: expected seeds in 0..{MAX_SEED} like '3', '0-9' or '0,2,5-7', "
+                             f"got {text!r}")
+        if len(seeds) + last - first + 1 > MAX_SEEDS:  # before the list is built
+            raise ValueError(f"seeds: expected at most {MAX_SEEDS} seeds, got {text!r}")
+        seeds.extend(range(first, last + 1))
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds: a seed repeats in {text!r}")
     return seeds

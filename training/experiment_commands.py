@@ -6,8 +6,16 @@ import argparse
 import os
 from pathlib import Path
 
-from training.config import add_config_flags, config_from_args, parse_seeds
+from sim.atomic import check_writable_dir
+from sim.batched import MAX_TEAM_SIZE
+from training.config import MAX_SEED, add_config_flags, config_from_args, parse_seeds
 from training.timings import record_timing
+
+# Most episodes per network set that `evaluate` plays at once [assumed]: all of a cell's
+# episodes step in one batch, so this bounds its memory (100x the paper's 1000).
+MAX_EVALUATE_EPISODES = 100_000
+TRANSFER_FILES = ("transfer.csv", "transfer.md")
+REPORT_FILE = "REPORT.md"
 
 
 def parse_int_list(text: str, name: str) -> list[int]:
@@ -17,6 +25,22 @@ def parse_int_list(text: str, name: str) -> list[int]:
     except ValueError:
         raise ValueError(f"{name}: expected integers like '3,4,5,6' or '3-6', got {text!r}") from None
     return values
+
+
+def parse_team_sizes(text: str, name: str) -> list[int]:
+    """Team sizes like '3,4,5,6' or '3-6', each in 1..MAX_TEAM_SIZE; a ValueError naming `name`."""
+    sizes = parse_int_list(text, name)
+    if any(not 1 <= n <= MAX_TEAM_SIZE for n in sizes):
+        raise ValueError(f"{name}: expected team sizes in 1..{MAX_TEAM_SIZE}, got {text!r}")
+    return sizes
+
+
+def refuse_results(out: Path, names: tuple[str, ...], force: bool, flag: str = "--out") -> None:
+    """A ValueError if `out` holds one of the result files `names` and `force` is off."""
+    held = [name for name in names if (out / name).exists()]
+    if held and not force:
+        raise ValueError(f"{flag}: {out} already holds {', '.join(held)}; pass --force to replace "
+                         f"{'them' if len(held) > 1 else 'it'}, or choose another {flag}")
 
 
 def parse_float_list(text: str, name: str) -> list[float]:
@@ -48,13 +72,15 @@ def sweep_main(args: argparse.Namespace) -> int:
 
     from training.sweep import sweep
 
-    sizes = parse_int_list(args.agents, "agents")
-    if any(n < 1 for n in sizes):
-        raise ValueError(f"agents: expected team sizes >= 1, got {sizes}")
+    sizes = parse_team_sizes(args.agents, "--agents")
+    seeds = parse_seeds(args.seeds)
+    if args.workers < 1:
+        raise ValueError(f"--workers: expected an integer >= 1, got {args.workers}")
+    check_writable_dir(args.out, "--out")
     args.agents = sizes[0]  # the config's own field; each job sets its team size
     base = config_from_args(args)
     started = time.perf_counter()
-    outcomes = sweep(base, sizes, parse_seeds(args.seeds), Path(args.out), workers=args.workers,
+    outcomes = sweep(base, sizes, seeds, Path(args.out), workers=args.workers,
                      ray_address=args.ray_address)
     failed = [o for o in outcomes if o.error is not None]
     wall = time.perf_counter() - started
@@ -82,6 +108,8 @@ def add_evaluate_parser(commands: argparse._SubParsersAction) -> None:
                         help="dynamics to run on; may differ from the training's")
     parser.add_argument("--seed", type=int, default=0, help="seed of assignments and noise")
     parser.add_argument("--out", required=True, help="directory for transfer.csv and transfer.md")
+    parser.add_argument("--force", action="store_true",
+                        help="replace the transfer.csv / transfer.md that --out already holds")
     parser.set_defaults(run=evaluate_main)
 
 
@@ -93,17 +121,24 @@ def evaluate_main(args: argparse.Namespace) -> int:
     from training.figures import discover_runs
     from training.transfer import evaluate_cell, load_paper_results, write_transfer
 
+    # Every argument, path and run is checked before the first episode.
+    sizes = parse_team_sizes(args.run_agents, "--run-agents")
+    noises = parse_float_list(args.noise, "--noise")
+    if any(not 0.0 <= p <= 1.0 for p in noises):
+        raise ValueError(f"--noise: expected probabilities in [0, 1], got {noises}")
+    if not 1 <= args.episodes <= MAX_EVALUATE_EPISODES:
+        raise ValueError(f"--episodes: expected an integer in 1..{MAX_EVALUATE_EPISODES}, "
+                         f"got {args.episodes}")
+    if not 0 <= args.seed <= MAX_SEED:
+        raise ValueError(f"--seed: expected an integer in 0..{MAX_SEED}, got {args.seed}")
+    out = check_writable_dir(args.out, "--out")
+    refuse_results(out, TRANSFER_FILES, args.force)
     if not Path(args.sweep_dir).is_dir():
         raise ValueError(f"sweep_dir: {args.sweep_dir!r} is not a directory")
     runs = discover_runs(args.sweep_dir, needs="networks.pt")
     if not runs:
         raise ValueError(f"sweep_dir: no finished runs (n{{N}}_s{{seed}}/networks.pt) in {args.sweep_dir}")
-    sizes = parse_int_list(args.run_agents, "run-agents")
-    noises = parse_float_list(args.noise, "noise")
-    if any(not 0.0 <= p <= 1.0 for p in noises):
-        raise ValueError(f"noise: expected probabilities in [0, 1], got {noises}")
-    if args.episodes < 1:
-        raise ValueError(f"episodes: expected an integer >= 1, got {args.episodes}")
+    check_networks(runs)
     cells = []
     grid = [(n, m, p) for n in runs for m in sizes for p in noises]
     started = time.perf_counter()
@@ -111,14 +146,26 @@ def evaluate_main(args: argparse.Namespace) -> int:
         for n, m, p in bar:
             bar.set_postfix_str(f"train {n} -> run {m}, noise {p:.0%}")
             cells.append(evaluate_cell(runs[n], m, p, args.physics, args.episodes, seed=args.seed))
-    write_transfer(cells, Path(args.out), load_paper_results())
+    write_transfer(cells, out, load_paper_results())
     wall = time.perf_counter() - started
     record_timing(args.out, "evaluate", wall, physics=args.physics, cells=len(cells),
                   episodes=args.episodes, sweep_dir=str(args.sweep_dir))
     print(f"evaluate: {len(cells)} cells x {args.episodes} episodes x up to "
           f"{max(len(v) for v in runs.values())} networks on {args.physics} in {wall:.0f} s "
-          f"-> {Path(args.out) / 'transfer.csv'}", flush=True)
+          f"-> {out / 'transfer.csv'}", flush=True)
     return 0
+
+
+def check_networks(runs: dict[int, list[Path]]) -> None:
+    """Every run's networks.pt can be read and holds as many networks as its name n{N}_s{seed} says."""
+    from agents.policy import NETWORKS_FILE, load_networks
+
+    for n, paths in runs.items():
+        for run in paths:
+            nets = load_networks(run)
+            if nets.n_agents != n:
+                raise ValueError(f"sweep_dir: {run / NETWORKS_FILE} holds {nets.n_agents} agents' "
+                                 f"networks, but its directory name {run.name} says {n}")
 
 
 def add_report_parser(commands: argparse._SubParsersAction) -> None:
@@ -130,11 +177,19 @@ def add_report_parser(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("dir", help="sweep directory holding the runs and transfer.csv")
     parser.add_argument("--out", default=None, help="where REPORT.md and figures/ go (default DIR)")
     parser.add_argument("--no-media", action="store_true", help="skip the GIFs and the failure gallery")
+    parser.add_argument("--force", action="store_true", help="replace the REPORT.md that OUT holds")
     parser.set_defaults(run=report_main)
 
 
 def report_main(args: argparse.Namespace) -> int:
     from training.report import write_report
 
-    print(f"wrote {write_report(args.dir, args.out, media=not args.no_media)}")
+    directory = Path(args.dir)
+    if not directory.exists():
+        raise ValueError(f"dir: {directory} does not exist")
+    if not directory.is_dir():
+        raise ValueError(f"dir: {directory} is a file, expected a sweep directory")
+    out = check_writable_dir(args.out if args.out is not None else directory, "--out")
+    refuse_results(out, (REPORT_FILE,), args.force)
+    print(f"wrote {write_report(directory, out, media=not args.no_media)}")
     return 0

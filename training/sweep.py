@@ -5,13 +5,18 @@ One job trains every unfinished seed of one team size together
 local processes, or as Ray tasks when a Ray address is given (`local`
 starts an in-process cluster). A run whose `networks.pt` exists is
 finished and skipped; a run with a checkpoint is resumed exactly, so a
-killed sweep picks up where it stopped. A job that fails is reported with
-its error and the others go on; the sweep then exits non-zero.
+killed sweep picks up where it stopped. Every run that has a `config.json`
+must have been started with the requested settings, finished or not, or
+the sweep is refused before any work, naming the run and the differing
+fields. A job that fails is reported with its error and the others go on;
+the sweep then exits non-zero. A local worker exits within a second of its
+parent's death (however the parent died), so no orphan trains on.
 """
 
 from __future__ import annotations
 
 import os
+import threading
 import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -21,7 +26,10 @@ from pathlib import Path
 
 from agents.policy import NETWORKS_FILE
 from training.config import TrainConfig
-from training.trainer import run_dir, train_runs
+from training.run_config import check_run_config
+from training.trainer import CONFIG, run_dir, train_runs
+
+PARENT_POLL_S = 0.5  # how often a local worker checks that the sweep that started it lives
 
 
 @dataclass(frozen=True)
@@ -45,12 +53,15 @@ class JobOutcome:
 def plan_jobs(base: TrainConfig, team_sizes: list[int], seeds: list[int], out_dir: Path
               ) -> tuple[list[SweepJob], list[tuple[int, int]]]:
     """Jobs for the runs left to do, largest team first (the longest jobs start first),
-    and the (team size, seed) runs already finished."""
+    and the (team size, seed) runs already finished. A ValueError, before any job, for a run
+    (finished or not) whose config.json says it was started with other settings."""
     jobs, finished = [], []
     for n in sorted(team_sizes, reverse=True):
         config = replace(base, agents=n)
         todo = []
         for seed in seeds:
+            if (run_dir(out_dir, n, seed) / CONFIG).exists():
+                check_run_config(run_dir(out_dir, n, seed) / CONFIG, config, seed)
             if (run_dir(out_dir, n, seed) / NETWORKS_FILE).exists():
                 finished.append((n, seed))
             else:
@@ -73,10 +84,27 @@ def run_job(job: SweepJob) -> JobOutcome:
     return JobOutcome(job.config.agents, job.seeds, error, time.perf_counter() - started)
 
 
+def exit_with_parent(parent_pid: int) -> None:
+    """In a worker: a daemon thread that ends this process once `parent_pid` is gone.
+
+    A killed sweep's workers are re-parented; without this they would train
+    on unsupervised and then block forever writing their result to the dead
+    parent. Exiting abruptly is safe: every file is written atomically, the
+    run lock dies with the process, and a resumed sweep continues the runs.
+    """
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 def run_local(jobs: list[SweepJob], workers: int, report) -> list[JobOutcome]:
     """Jobs on `workers` spawned processes; `report(outcome)` as each finishes."""
     outcomes = []
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                             initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
         futures = [pool.submit(run_job, job) for job in jobs]
         for future in as_completed(futures):
             outcomes.append(future.result())

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import time
 
-from training.config import add_config_flags, config_from_args, parse_seeds
+from sim.atomic import check_writable_dir
+from training.config import MAX_SEED, add_config_flags, config_from_args, parse_seeds
 
 
 def add_train_parser(commands: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -33,11 +34,12 @@ def train_main(args: argparse.Namespace) -> int:
     if args.seed is not None and args.seeds is not None:
         raise ValueError("seed: give --seed or --seeds, not both")
     seeds = parse_seeds(args.seeds) if args.seeds is not None else [0 if args.seed is None else args.seed]
-    if any(s < 0 for s in seeds):
-        raise ValueError(f"seed: expected >= 0, got {seeds}")
+    if any(not 0 <= s <= MAX_SEED for s in seeds):
+        raise ValueError(f"seed: expected an integer in 0..{MAX_SEED}, got {seeds}")
     if args.resume and args.out is None:
         raise ValueError("out: --resume needs the --out directory of the runs to continue")
-    out = args.out or time.strftime("runs/%Y%m%d-%H%M%S")
     config = config_from_args(args)
-    train_runs(config, seeds, out, progress=not args.no_progress, resume=args.resume)
+    args.out = args.out or time.strftime("runs/%Y%m%d-%H%M%S")  # kept for the Ctrl-C hint (cli.main)
+    check_writable_dir(args.out, "--out")
+    train_runs(config, seeds, args.out, progress=not args.no_progress, resume=args.resume)
     return 0

@@ -53,10 +53,12 @@ import torch
 from agents.dqn import NetShape, RunReplay, StackedDQN, epsilon, init_params
 from agents.policy import NETWORKS_FILE as NETWORKS
 from agents.policy import NETWORKS_KIND
-from sim.atomic import write_bytes
+from sim.atomic import remove_stale_temps, write_bytes
 from sim.batched import BatchedBoxPushing
 from sim.regions import N_ACTIONS, region_distance
 from training.config import CONFIG_VERSION, TrainConfig
+from training.run_config import check_run_config
+from training.run_lock import run_dir_locks
 from training.stats import read_metrics
 
 CHECKPOINT = "checkpoint.pt"
@@ -101,6 +103,10 @@ def load_checkpoint(path: Path, config: TrainConfig, seed: int) -> dict:
         raise ValueError(f"checkpoint {path}: not a boxpush training checkpoint")
     if state.get("version") != CONFIG_VERSION:
         raise ValueError(f"checkpoint {path}: version {state.get('version')!r}, expected {CONFIG_VERSION}")
+    missing = [key for key in ("n_agents", "seed", "config", "episode", "steps", "net", "replay", "rng",
+                               "torch_rng", "metrics") if key not in state]
+    if missing:
+        raise ValueError(f"checkpoint {path}: field(s) {missing} missing; it is corrupt")
     if state["n_agents"] != config.agents:
         raise ValueError(f"checkpoint {path}: trained with team size {state['n_agents']}, "
                          f"but --agents is {config.agents}")
@@ -171,10 +177,6 @@ class _EpisodeAccumulators:
 
 def _prepare_dirs(config: TrainConfig, seeds: list[int], out_dir: Path, resume: bool) -> list[dict | None]:
     """Check every run dir before anything is written; the checkpoints to resume from."""
-    if resume and not any(run_dir(out_dir, config.agents, seed).exists() for seed in seeds):
-        found = sorted(p.name for p in out_dir.glob("n*_s*")) if out_dir.exists() else []
-        raise ValueError(f"resume: no run of {config.agents} agents for these seeds in {out_dir} "
-                         f"(found {found or 'nothing'})")
     states: list[dict | None] = []
     for seed in seeds:
         d = run_dir(out_dir, config.agents, seed)
@@ -185,14 +187,14 @@ def _prepare_dirs(config: TrainConfig, seeds: list[int], out_dir: Path, resume: 
                                  "to continue it, or choose another --out")
             states.append(None)
         elif (d / CHECKPOINT).exists():
+            if (d / CONFIG).exists():  # the checkpoint holds its own copy, checked as it loads
+                check_run_config(d / CONFIG, config, seed)
             states.append(load_checkpoint(d / CHECKPOINT, config, seed))
         elif (d / NETWORKS).exists() or (d / METRICS).exists():
             raise ValueError(f"resume: {d} has results but no {CHECKPOINT}; cannot continue it exactly")
         else:
             if (d / CONFIG).exists():
-                saved = json.loads((d / CONFIG).read_text())
-                if saved.get("config") != config.learning_dict():
-                    raise ValueError(f"resume: {d / CONFIG} was written with another config")
+                check_run_config(d / CONFIG, config, seed)
             states.append(None)  # killed before its first checkpoint: start it afresh
     return states
 
@@ -345,6 +347,9 @@ class _Lockstep:
         finished = []
         for k in np.flatnonzero(step.ended):
             run, env_row = self.live[k], int(self.env_rows[k])
+            rows = _learner_rows(np.array([k]), n)
+            # Before anything of this episode is saved, so the last checkpoint predates a divergence.
+            _check_finite(run, self.net.params[rows], self.ep.loss_sum[k], int(self.ep.loss_n[k]))
             run.rows.append(self.ep.row(k, run.episode, bool(step.out.success[env_row]), float(plan.eps[k])))
             if env_row in step.recorded:
                 step.recorded[env_row].save(run.dir / RECORDINGS / f"episode_{run.episode:05d}.npz")
@@ -352,7 +357,6 @@ class _Lockstep:
             run.episode += 1
             self.recorder.maybe_begin(env_row, run.episode if run.episode < config.episodes else -1)
             run.steps = int(self.t[k])
-            rows = _learner_rows(np.array([k]), n)
             if run.episode % config.checkpoint_every == 0 or run.episode == config.episodes:
                 _save_checkpoint(run, self.net, self.replay, k, rows, config)
             if run.episode == config.episodes:
@@ -376,26 +380,37 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
     if not seeds:
         raise ValueError("seeds: expected at least one seed")
     out_dir = Path(out_dir)
-    states = _prepare_dirs(config, seeds, out_dir, resume)
-    runs = [_Run(seed, run_dir(out_dir, config.agents, seed)) for seed in seeds]
-    team = _Lockstep(config, runs, states)
-    bar = _progress_bar(runs, config, progress)
-    started, last_shown = time.perf_counter(), 0.0
-    while team.live:
-        plan = team.plan()
-        actions = team.act(plan)
-        step = team.step(actions)
-        team.store(actions, step)
-        team.learn(plan)
-        team.sync()
-        team.bookkeep(plan, step, bar)
-        if bar is not None and time.perf_counter() - last_shown > 0.5:
-            last_shown = time.perf_counter()
-            bar.set_postfix_str(_postfix(runs, config.dqn, team.steps_done / (last_shown - started)))
-    wall = time.perf_counter() - started
-    if bar is not None:
-        bar.set_postfix_str(_postfix(runs, config.dqn, team.steps_done / max(wall, 1e-9)))
-        bar.close()
+    dirs = [run_dir(out_dir, config.agents, seed) for seed in seeds]
+    if resume and not any(d.exists() for d in dirs):  # checked before the locks create them
+        found = sorted(p.name for p in out_dir.glob("n*_s*")) if out_dir.exists() else []
+        raise ValueError(f"resume: no run of {config.agents} agents for these seeds in {out_dir} "
+                         f"(found {found or 'nothing'})")
+    # One writer per run dir (a second train or resume is refused); under the lock, the
+    # temp files of writes a killed process left are stale and go.
+    with run_dir_locks(dirs):
+        for d in dirs:
+            remove_stale_temps(d)
+            remove_stale_temps(d / RECORDINGS)
+        states = _prepare_dirs(config, seeds, out_dir, resume)
+        runs = [_Run(seed, d) for seed, d in zip(seeds, dirs)]
+        team = _Lockstep(config, runs, states)
+        bar = _progress_bar(runs, config, progress)
+        started, last_shown = time.perf_counter(), 0.0
+        while team.live:
+            plan = team.plan()
+            actions = team.act(plan)
+            step = team.step(actions)
+            team.store(actions, step)
+            team.learn(plan)
+            team.sync()
+            team.bookkeep(plan, step, bar)
+            if bar is not None and time.perf_counter() - last_shown > 0.5:
+                last_shown = time.perf_counter()
+                bar.set_postfix_str(_postfix(runs, config.dqn, team.steps_done / (last_shown - started)))
+        wall = time.perf_counter() - started
+        if bar is not None:
+            bar.set_postfix_str(_postfix(runs, config.dqn, team.steps_done / max(wall, 1e-9)))
+            bar.close()
     results = [RunResult(run.seed, run.dir, read_metrics(run.dir / METRICS)) for run in runs]
     from training.figures import plot_learning_curves  # matplotlib only once a run has finished
 
@@ -433,6 +448,21 @@ class _EpisodeRecorder:
         if self.recorder is None:
             return {}
         return {rec.meta["env"]: rec for rec in self.recorder.add(actions, out)}
+
+
+def _check_finite(run: _Run, params: torch.Tensor, loss_sum: float, updates: int) -> None:
+    """A ValueError if the episode run.episode just played left a non-finite TD loss or weight
+    (a divergence, e.g. a learning rate far too large); nothing of it is saved then."""
+    bad_loss = updates > 0 and not math.isfinite(loss_sum)
+    bad_agents = (~torch.isfinite(params).all(dim=1)).nonzero().flatten().tolist()
+    if not (bad_loss or bad_agents):
+        return
+    what = ", ".join(([f"the mean TD loss is {float(loss_sum / updates)!r}"] if bad_loss else [])
+                     + ([f"agent(s) {bad_agents} have non-finite weights"] if bad_agents else []))
+    kept = (f"its last {CHECKPOINT} and the metrics.csv rows up to it are kept"
+            if (run.dir / CHECKPOINT).exists() else "it had no checkpoint yet")
+    raise ValueError(f"{run.dir}: training diverged in episode {run.episode} ({what}); the run stopped "
+                     f"before saving it, {kept}; lower --learning-rate and train into another --out")
 
 
 def _learner_rows(run_rows: np.ndarray, n: int) -> torch.Tensor:
