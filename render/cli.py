@@ -13,6 +13,10 @@ from pathlib import Path
 import numpy as np
 
 DEFAULT_AGENTS = 4
+# Screen pixels per world px [assumed]: an animation holds every frame in memory, about
+# 0.9 MB per frame at scale 1 (a 500-step episode: 0.45 GB), so at most 2.
+SCALE_RANGE = (0.1, 2.0)
+MAX_EPISODES = 100_000  # rollouts classified for --failures at once, in one batched env
 
 
 def add_render_parser(commands: argparse._SubParsersAction) -> None:
@@ -56,38 +60,74 @@ def load_team_policy(args: argparse.Namespace, layout):
                              "or --policy scripted, not both")
         from agents.scripted import ScriptedTeam
 
-        n_agents = args.agents or DEFAULT_AGENTS
+        n_agents = DEFAULT_AGENTS if args.agents is None else args.agents
         return ScriptedTeam(layout, n_agents).act, n_agents, "paper"
     if args.run_dir is None:
         raise ValueError("expected a run directory, or --policy scripted")
     if not Path(args.run_dir).is_dir():
         raise ValueError(f"run_dir: {args.run_dir!r} is not a directory")
     from agents.policy import load_policy
+    from training.figures import RUN_NAME
 
     policy = load_policy(args.run_dir)
     # A run's team acts as trained: its own size, on the observation it learnt from.
     n_agents = policy.n_agents
+    named = RUN_NAME.match(Path(args.run_dir).resolve().name)
+    if named and int(named[1]) != n_agents:
+        raise ValueError(f"run_dir: {args.run_dir} holds {n_agents} agents' networks, but its name "
+                         f"says {named[1]}")
     if args.agents is not None and args.agents != n_agents:
         raise ValueError(f"--agents: the run {args.run_dir} has {n_agents} agents, got {args.agents}; "
                          "a run renders its own team")
     return policy, n_agents, policy.networks.angle_encoding
 
 
-def render_main(args: argparse.Namespace) -> int:
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    from render.recording import Recording, record_episodes
-    from sim.batched import BatchedBoxPushing
-    from sim.layout import Layout
+def check_render_args(args: argparse.Namespace) -> None:
+    """Every flag and path of `render`, before any rollout; a ValueError naming the flag."""
+    from sim.atomic import check_writable_dir
+    from sim.batched import MAX_TEAM_SIZE
+    from training.config import MAX_SEED
 
     if not (args.out or args.trace or args.failures):
         raise ValueError("nothing to write: give --out, --trace and/or --failures")
-    for name in ("episodes", "every"):
-        if getattr(args, name) < 1:
-            raise ValueError(f"--{name}: expected an integer >= 1, got {getattr(args, name)}")
+    for name, lo, hi in (("episodes", 1, MAX_EPISODES), ("every", 1, 10**6), ("seed", 0, MAX_SEED)):
+        if not lo <= getattr(args, name) <= hi:
+            raise ValueError(f"--{name}: expected an integer in {lo}..{hi}, got {getattr(args, name)}")
+    if args.agents is not None and not 1 <= args.agents <= MAX_TEAM_SIZE:
+        raise ValueError(f"--agents: expected a team size in 1..{MAX_TEAM_SIZE}, got {args.agents}")
+    lo, hi = SCALE_RANGE
+    if not lo <= args.scale <= hi:  # also refuses NaN
+        raise ValueError(f"--scale: expected screen pixels per world px in [{lo:g}, {hi:g}], "
+                         f"got {args.scale:g}")
+    if not 0.0 <= args.noise <= 1.0:
+        raise ValueError(f"--noise: expected a probability in [0, 1], got {args.noise:g}")
+    if not 0.1 <= args.fps <= 100.0:
+        raise ValueError(f"--fps: expected frames per second in [0.1, 100], got {args.fps:g}")
     if args.out:
         from render.animation import check_animation_path
 
         check_animation_path(args.out)
+    for flag in ("out", "trace", "failures", "save_recording"):
+        path = getattr(args, flag)
+        if path is not None:
+            name = "--" + flag.replace("_", "-")
+            if Path(path).is_dir():
+                raise ValueError(f"{name}: {path} is a directory, expected a file name")
+            check_writable_dir(Path(path).parent, name)
+    for flag, want_dir in (("recording", False), ("recordings", True)):
+        path = getattr(args, flag)
+        if path is not None and not (Path(path).is_dir() if want_dir else Path(path).is_file()):
+            raise ValueError(f"--{flag}: {path} is not {'a directory' if want_dir else 'a file'}")
+
+
+def render_main(args: argparse.Namespace) -> int:
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    from render.recording import Recording, record_episodes
+    from sim.atomic import is_temp_file
+    from sim.batched import BatchedBoxPushing
+    from sim.layout import Layout
+
+    check_render_args(args)
     meta = {"policy": args.policy or str(args.run_dir), "noise": args.noise, "seed": args.seed,
             "physics": args.physics}
     needs_rollout = (args.out or args.trace) and not args.recording
@@ -122,7 +162,8 @@ def render_main(args: argparse.Namespace) -> int:
         from render.gallery import gallery_image
 
         if args.recordings:
-            files = sorted(Path(args.recordings).glob("*.npz"))
+            # Hidden temp files of writes a killed run left are no recordings (sim.atomic).
+            files = sorted(f for f in Path(args.recordings).glob("*.npz") if not is_temp_file(f))
             if not files:
                 raise ValueError(f"--recordings: no .npz recordings in {args.recordings!r}")
             recordings = [Recording.load(f) for f in files]

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -158,8 +159,8 @@ class Recording:
             with np.load(path, allow_pickle=False) as data:
                 header = json.loads(str(data["header"]))
                 arrays = {name: data[name] for name in data.files if name != "header"}
-        except (OSError, ValueError, KeyError) as err:
-            raise ValueError(f"{path}: not a boxpush recording ({err})") from err
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:  # empty, cut or foreign
+            raise ValueError(f"{path}: not a boxpush recording ({type(err).__name__}: {err})") from None
         if header.get("version") != FORMAT_VERSION:
             raise ValueError(f"{path}: recording format version {header.get('version')!r}, "
                              f"expected {FORMAT_VERSION}")
