@@ -1,4 +1,5 @@
-"""The batched env equals B separate BoxPushingEnvs, step for step."""
+"""The batched env: hand-computed SPEC cases of one step, and batch-size independence
+(B envs in one batch equal B envs stepped one by one)."""
 
 import numpy as np
 import pytest
@@ -6,7 +7,36 @@ import pytest
 from sim import BatchedBoxPushing, BoxPushingEnv
 
 
+def test_one_step_from_the_start_pose_by_hand():
+    """Two agents from (120, 240, 0) [SPEC.md]: pose, eq. (6)-(10) reward and the 9 numbers, by hand.
+
+    Goal (500, 240): D drops from 380 to 370 px for a 10 px push, R_dis = 10 * 2.5.
+    R_rot = cos(alpha2 - alpha1) - 0.98. The left wall (x = 0) is 130 px away,
+    inside the 150 px sensor over world angles 180 -+ acos(130/150) = 150.1..209.9 deg.
+    """
+    env = BatchedBoxPushing(4, 2)
+    env.reset()
+    out = env.step(np.array([[1, 2],    # a2 + a3: 10 px along +x, no turn
+                             [0, 3],    # a1 + a4: cancel
+                             [1, 1],    # a2 + a2: 10 px along +x and 20 deg clockwise
+                             [4, 5]]))  # a5 + a6: 10 px along -x
+    np.testing.assert_allclose(out.poses, [[130, 240, 0], [120, 240, 0], [130, 240, 340], [110, 240, 0]],
+                               atol=1e-9)
+    rot_turned = np.cos(np.deg2rad(20.0)) - 0.98  # alpha2 - alpha1 = 340 deg
+    np.testing.assert_allclose(out.reward, [0.6 * 25 + 0.1 * 0.02, 0.1 * 0.02,
+                                            0.6 * 25 + 0.1 * rot_turned, -0.6 * 25 + 0.1 * 0.02], atol=1e-9)
+    # Sector k spans [45k, 45(k+1)) deg of the box frame. Unturned, the wall's
+    # 150.1..209.9 deg fall in sectors 3 and 4; turned -20 deg, the box frame
+    # sees them at 170.1..229.9 deg: sectors 3, 4 and 5. s9 = theta / 180 - 1.
+    unturned = [0, 0, 0, 1, 1, 0, 0, 0, -1.0]
+    np.testing.assert_allclose(out.obs, [unturned, unturned, [0, 0, 0, 1, 1, 1, 0, 0, 340 / 180 - 1],
+                                         unturned], atol=1e-6)
+    assert not out.contact.any() and not out.terminated.any() and not out.truncated.any()
+
+
 def test_batched_equals_separate_envs(backend):
+    """Batch-size independence: the PettingZoo env is one row of the same core, so this is no
+    oracle for the physics (the SPEC cases above and tests/test_dynamics.py are)."""
     n_envs, n_agents, n_steps = 6, 4, 300
     rng = np.random.default_rng(11)
     actions = rng.integers(0, 6, size=(n_steps, n_envs, n_agents))

@@ -84,8 +84,11 @@ def test_q_values_match_module():
         net = DuelingQ()
         load_flat(net, shape, params[k])
         torch.testing.assert_close(q[k], net(obs[k]), rtol=0, atol=1e-6)
-    adv_mean = q - q.mean(-1, keepdim=True)  # the dueling head: mean(A) removed
-    assert adv_mean.abs().sum() > 0
+    # The dueling head removes mean(A): the mean over actions of Q is V, output column 0.
+    v = shape.views(params)
+    out = torch.baddbmm(v["b2"].unsqueeze(1), torch.relu(torch.baddbmm(v["b1"].unsqueeze(1), obs, v["w1"])),
+                        v["w2"])
+    torch.testing.assert_close(q.mean(-1), out[..., 0], rtol=0, atol=1e-6)
 
 
 @pytest.mark.parametrize("subset", [[0], [2, 5], [1, 3, 4, 6]])

@@ -46,8 +46,12 @@ def test_compositions_cover_every_multiset():
         team_compositions(0)
 
 
-def test_policy_is_deterministic():
+def test_past_the_obstacle_the_team_turns_the_box_back_to_the_goal_axis():
+    """At (400, 240) with the box x axis turned by theta, the team pushes only from the back face
+    (a2, a3: +x) and its net turn undoes theta: a2 turns 10 deg clockwise, a3 10 deg counter-clockwise."""
     env = BatchedBoxPushing(3, 4)
     policy = ScriptedTeam(env.layout, 4)
-    poses = np.array([[120.0, 240.0, 0.0], [200.0, 350.0, 10.0], [400.0, 100.0, 350.0]])
-    np.testing.assert_array_equal(policy(poses), policy(poses))
+    actions = policy(np.array([[400.0, 240.0, 0.0], [400.0, 240.0, 20.0], [400.0, 240.0, 340.0]]))
+    assert np.isin(actions, [1, 2]).all()  # a2 or a3 only
+    net_turn = 10.0 * ((actions == 2).sum(axis=1) - (actions == 1).sum(axis=1))  # [deg], counter-clockwise
+    np.testing.assert_array_equal(net_turn, [0.0, -20.0, 20.0])

@@ -27,7 +27,7 @@ def test_successful_return_curve_ignores_failures():
 def test_convergence_is_where_the_curve_settles():
     curve = np.concatenate([np.linspace(0, 690, 20), np.full(30, 700.0)])
     # Window 19 (0-based) reaches 690, within 5 % of 700; all later ones stay.
-    assert episodes_to_convergence(curve) == episodes_to_convergence(curve, window=100)
+    assert episodes_to_convergence(curve, window=10) == episodes_to_convergence(curve) // 10
     first = int(np.flatnonzero(np.abs(curve - 700) <= 35)[0])
     assert episodes_to_convergence(curve) == (first + 1) * 100
     dip = curve.copy()

@@ -55,9 +55,10 @@ def test_run_dir_layout_and_metrics(tmp_path):
     # The distance of an agent is at most 3 per step after its first.
     for i in range(3):
         assert (m[f"distance_{i}"] <= 3 * (m["steps"] - 1)).all()
-    # A success is never a contact, and carries the goal reward plus ~350 px of progress.
-    assert not (m["success"] * m["contact"]).any()
-    assert (m["return"][m["success"] == 1] > 300).all()
+    # 12 episodes of an untrained team all fail; the metrics of a team that succeeds are
+    # checked in tests/test_trainer_steps.py (test_metrics_rows_of_a_team_that_succeeds).
+    # Every episode ends in exactly one way: success, contact or truncation at 500 steps.
+    assert (m["success"] + m["contact"] + (m["steps"] == 500) == 1).all()
     params = weights(d)
     assert params.shape[0] == 3 and torch.isfinite(params).all()
 
