@@ -11,14 +11,26 @@ import numpy as np
 
 from agents.rollout import run_episodes
 from agents.scripted import ScriptedTeam
-from sim.batched import BatchedBoxPushing
+from sim.batched import MAX_TEAM_SIZE, BatchedBoxPushing
 from training.compare import add_compare_parser
+from training.config import MAX_SEED
 from training.experiment_commands import add_evaluate_parser, add_report_parser, add_sweep_parser
 from training.train_command import add_train_parser
+
+MAX_SCRIPTED_EPISODES = 100_000  # all episodes step in one batched env [assumed]
 
 
 def scripted_main(args: argparse.Namespace) -> int:
     """Run the scripted team policy and print what it achieves."""
+    if not 1 <= args.agents <= MAX_TEAM_SIZE:
+        raise ValueError(f"--agents: expected a team size in 1..{MAX_TEAM_SIZE}, got {args.agents}")
+    if not 1 <= args.episodes <= MAX_SCRIPTED_EPISODES:
+        raise ValueError(f"--episodes: expected an integer in 1..{MAX_SCRIPTED_EPISODES}, "
+                         f"got {args.episodes}")
+    if not 0.0 <= args.noise <= 1.0:
+        raise ValueError(f"--noise: expected a probability in [0, 1], got {args.noise:g}")
+    if not 0 <= args.seed <= MAX_SEED:
+        raise ValueError(f"--seed: expected an integer in 0..{MAX_SEED}, got {args.seed}")
     env = BatchedBoxPushing(args.episodes, args.agents, physics=args.physics)
     policy = ScriptedTeam(env.layout, args.agents)
     started = time.perf_counter()

@@ -14,13 +14,13 @@ from the paper, the likely causes are a person's reading, not a script's.
 from __future__ import annotations
 
 import csv
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
 from sim.atomic import write_text
+from training.config import PHYSICS
 from training.figures import (
     discover_runs,
     plot_agent_distances,
@@ -28,6 +28,7 @@ from training.figures import (
     plot_success_rates,
     plot_transfer_heatmaps,
 )
+from training.run_config import read_run_config
 from training.stats import (
     WINDOW,
     episodes_to_convergence,
@@ -205,7 +206,11 @@ def write_report(directory: str | Path, out: str | Path | None = None, media: bo
     rows = read_transfer(directory / "transfer.csv")
     # The dynamics the runs were trained on, from the first run's resolved config.
     first_run = next(iter(runs_by_size.values()))[0]
-    physics = json.loads((first_run / "config.json").read_text())["config"]["physics"]
+    settings = read_run_config(first_run / "config.json")["config"]
+    if not isinstance(settings, dict) or settings.get("physics") not in PHYSICS:
+        raise ValueError(f"{first_run / 'config.json'}: field 'config.physics' is missing or not one of "
+                         f"{PHYSICS}")
+    physics = settings["physics"]
     sizes = sorted(set(runs_by_size) | {r["run_agents"] for r in rows})
     figures = out / "figures"
     plot_learning_curves(runs_by_size, figures / "fig10_learning_curves.png")
