@@ -224,6 +224,7 @@ class KinematicDynamics:
         velocity to the carried one, then ground friction acts for the step (module docstring)."""
         f = self.friction
         start = self.velocities + pushes * f.gain  # (B, 3) [px/s, px/s, deg/s]
+        check_finite(self.poses, start, self.poses, push_counts)
         if f.model == "viscous":
             # Translation and turn both scale with the same sum of k^i, so the
             # box follows the straight chord in (x, y, theta): swept exactly.

@@ -64,7 +64,15 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 
-from sim.dynamics import DynamicsStep, GroundFriction, box_clearance, clearance, ground_friction, validate_momentum
+from sim.dynamics import (
+    DynamicsStep,
+    GroundFriction,
+    box_clearance,
+    check_finite,
+    clearance,
+    ground_friction,
+    validate_momentum,
+)
 from sim.layout import Layout
 from sim.regions import N_ACTIONS, contact_points, push_directions
 
@@ -320,7 +328,8 @@ class PymunkDynamics:
                 return dts, scale
             m += 1
 
-    def _momentum_rows(self, local: np.ndarray, spin: np.ndarray, cos: np.ndarray, sin: np.ndarray,
+    def _momentum_rows(self, counts: np.ndarray, local: np.ndarray, spin: np.ndarray,
+                       cos: np.ndarray, sin: np.ndarray,
                        trace: list[list] | None) -> list[tuple[float, ...]]:
         """Advance every scene one momentum step: the pushes' velocity `local` (B, 2) [px/s, box
         frame] and `spin` (B,) [rad/s] added to the velocity the box carries."""
@@ -328,6 +337,7 @@ class PymunkDynamics:
         vx = cos * local[:, 0] - sin * local[:, 1] + self.velocities[:, 0]
         vy = sin * local[:, 0] + cos * local[:, 1] + self.velocities[:, 1]
         spin = spin + np.deg2rad(self.velocities[:, 2])
+        check_finite(self.poses, np.column_stack([vx, vy, spin]), self.poses, counts)
         linear = np.hypot(vx, vy)
         speed = linear + np.abs(spin) * self._reach  # [px/s] no box point moves faster
         # The farthest any point can go in the step in free space [px] (sim.dynamics).
@@ -376,7 +386,7 @@ class PymunkDynamics:
         if self.friction is None:
             rows = self._rest_to_rest_rows(local, spin, cos, sin, trace)
         else:
-            rows = self._momentum_rows(local, spin, cos, sin, trace)
+            rows = self._momentum_rows(counts, local, spin, cos, sin, trace)
         state = np.array(rows, dtype=np.float64)  # (B, 9), _Scene.advance
         bad = ~(np.isfinite(state[:, :3]).all(axis=1) & (state[:, 3] > 0))
         if bad.any():
