@@ -4,17 +4,19 @@
 own env row, its own `np.random.Generator` (exploration and minibatch
 indices) and `torch.Generator` (initial weights), both seeded with its
 seed, its own step and episode counters, and N learners (agent i is
-learner r * N + i of one `StackedDQN`). Per step, in this order:
+learner r * N + i of one `StackedDQN`). Per step, in this order (one
+method of `_Lockstep` each; `plan` first draws each run's random numbers):
 
-1. epsilon from the run's step count; each agent acts greedily on its own
+1. act: epsilon from the run's step count; each agent acts greedily on its own
    Q-network or, with probability epsilon, at random;
-2. one batched env step for all runs;
-3. every agent stores (s, a_i, r, s', terminal) in its replay memory;
+2. step: one batched env step for all runs;
+3. store: every agent stores (s, a_i, r, s', terminal) in its replay memory;
    s' is the pose the step reached, terminal is contact or success only,
    so a 500-step truncation bootstraps (SPEC.md);
-4. each agent updates on its own minibatch of 32 (once the run has taken
-   `learning_starts` steps);
-5. every `target_update_every` steps of the run, target <- online.
+4. learn: each agent updates on its own minibatch of 32 (once the run has
+   taken `learning_starts` steps);
+5. sync: every `target_update_every` steps of the run, target <- online;
+6. bookkeep: at an episode end, the metrics row, recordings, checkpoints.
 
 A run that has played its episodes stops acting and learning and is
 dropped from the stacks. Since no arithmetic mixes runs, a seed trained
