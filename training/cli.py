@@ -12,6 +12,7 @@ import numpy as np
 from agents.rollout import run_episodes
 from agents.scripted import ScriptedTeam
 from sim.batched import MAX_TEAM_SIZE, BatchedBoxPushing
+from sim.dynamics import MOMENTUM
 from training.compare import add_compare_parser
 from training.config import MAX_SEED
 from training.experiment_commands import add_evaluate_parser, add_report_parser, add_sweep_parser
@@ -31,7 +32,7 @@ def scripted_main(args: argparse.Namespace) -> int:
         raise ValueError(f"--noise: expected a probability in [0, 1], got {args.noise:g}")
     if not 0 <= args.seed <= MAX_SEED:
         raise ValueError(f"--seed: expected an integer in 0..{MAX_SEED}, got {args.seed}")
-    env = BatchedBoxPushing(args.episodes, args.agents, physics=args.physics)
+    env = BatchedBoxPushing(args.episodes, args.agents, physics=args.physics, momentum=args.momentum)
     policy = ScriptedTeam(env.layout, args.agents)
     started = time.perf_counter()
     stats = run_episodes(env, policy.act, noise=args.noise,
@@ -39,7 +40,8 @@ def scripted_main(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - started
     won = stats.success
     mean_won = f"{stats.returns[won].mean():.1f}" if won.any() else "n/a"
-    print(f"scripted policy, {args.agents} agents, {args.physics}, noise {args.noise:.0%}, "
+    print(f"scripted policy, {args.agents} agents, {args.physics}, momentum {args.momentum}, "
+          f"noise {args.noise:.0%}, "
           f"{args.episodes} episodes: success {won.mean():.1%}, contact {stats.contact.mean():.1%}, "
           f"mean return {stats.returns.mean():.1f} (successful: {mean_won}), "
           f"mean steps {stats.steps.mean():.1f} [{wall:.2f} s]")
@@ -56,6 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
                           help="probability that an agent acts at random (default 0)")
     scripted.add_argument("--seed", type=int, default=0, help="seed of the action noise")
     scripted.add_argument("--physics", default="kinematic", choices=["kinematic", "pymunk"])
+    scripted.add_argument("--momentum", default="none", choices=MOMENTUM,
+                          help="ground friction (docs/momentum.md; default none, the paper's)")
     scripted.set_defaults(run=scripted_main)
     add_compare_parser(commands)
     add_train_parser(commands)
