@@ -14,8 +14,8 @@ from __future__ import annotations
 import os
 import re
 import tempfile
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections.abc import Iterator, Mapping
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 # tempfile.mkstemp's names: prefix + 8 characters of [a-z0-9_] + suffix.
@@ -50,6 +50,19 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
 
 def write_text(path: str | os.PathLike, text: str) -> Path:
     return write_bytes(path, text.encode())
+
+
+def write_files(files: Mapping[str | os.PathLike, bytes]) -> list[Path]:
+    """Write several files that form one result (transfer.csv + transfer.md): every temp file is
+    written and flushed before the first rename, so a failed write (a full disk) replaces none."""
+    with ExitStack() as renames:  # each atomic_path renames as the stack closes, after all writes
+        for path, data in files.items():
+            tmp = renames.enter_context(atomic_path(path))
+            with open(tmp, "wb") as handle:
+                handle.write(data)
+                handle.flush()
+                os.fsync(handle.fileno())
+    return [Path(path) for path in files]
 
 
 def is_temp_file(path: str | os.PathLike) -> bool:

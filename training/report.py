@@ -36,7 +36,7 @@ from training.stats import (
     successful_return_curve,
 )
 from training.timings import machine, read_timings
-from training.transfer import load_paper_results, paper_table
+from training.transfer import TRANSFER_COLUMNS, load_paper_results, paper_table
 
 LAST = 200  # episodes at the end of training summarised per run
 
@@ -46,12 +46,20 @@ def read_transfer(path: Path) -> list[dict]:
     if not path.exists():
         return []
     with path.open(newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    for row in rows:
-        for key in ("train_agents", "run_agents", "episodes", "networks"):
-            row[key] = int(row[key])
-        for key in ("noise", "success", "ci_low", "ci_high"):
-            row[key] = float(row[key])
+        reader = csv.DictReader(handle)
+        missing = [key for key in TRANSFER_COLUMNS if key not in (reader.fieldnames or [])]
+        if missing:
+            raise ValueError(f"{path}: column(s) {missing} missing; expected a transfer.csv of "
+                             "boxpush evaluate")
+        rows = list(reader)
+    for line, row in enumerate(rows, start=2):
+        try:
+            for key in ("train_agents", "run_agents", "episodes", "networks"):
+                row[key] = int(row[key])
+            for key in ("noise", "success", "ci_low", "ci_high"):
+                row[key] = float(row[key])
+        except (TypeError, ValueError):
+            raise ValueError(f"{path}: line {line}: column {key!r} is {row[key]!r}, expected a number") from None
     return rows
 
 

@@ -17,6 +17,7 @@ computed once per env).
 from __future__ import annotations
 
 import csv
+import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +29,7 @@ from agents.dqn import NetShape, greedy_actions
 from agents.policy import Networks, load_networks
 from agents.rollout import run_episodes
 from agents.teams import assign_networks
-from sim.atomic import atomic_path, write_text
+from sim.atomic import write_files
 from sim.batched import BatchedBoxPushing
 from training.stats import bootstrap_interval
 
@@ -109,13 +110,14 @@ def evaluate_cell(runs: list[Path], run_agents: int, noise: float, physics: str,
 
 
 def write_transfer(cells: list[TransferCell], out_dir: Path, paper: dict | None = None) -> None:
-    """OUT/transfer.csv and OUT/transfer.md (the paper's layout), both written atomically."""
-    with atomic_path(out_dir / "transfer.csv") as tmp, tmp.open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=TRANSFER_COLUMNS)
-        writer.writeheader()
-        for cell in cells:
-            writer.writerow(cell.row())
-    write_text(out_dir / "transfer.md", transfer_markdown(cells, paper))
+    """OUT/transfer.csv and OUT/transfer.md (the paper's layout), both or neither replaced."""
+    table = io.StringIO(newline="")
+    writer = csv.DictWriter(table, fieldnames=TRANSFER_COLUMNS)  # csv's own \r\n line ends
+    writer.writeheader()
+    for cell in cells:
+        writer.writerow(cell.row())
+    write_files({out_dir / "transfer.csv": table.getvalue().encode(),
+                 out_dir / "transfer.md": transfer_markdown(cells, paper).encode()})
 
 
 def transfer_markdown(cells: list[TransferCell], paper: dict | None = None) -> str:
