@@ -20,74 +20,14 @@ graph is most of the speed-up over one `nn.Module` per agent.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 import torch
 
+from agents.dqn_config import DQNConfig, epsilon  # noqa: F401  (the learner's config and schedule)
 from sim.regions import N_ACTIONS
-
-
-def _help(default: object, text: str) -> object:
-    """A dataclass field whose `--help` text is `text`."""
-    return field(default=default, metadata={"help": text})
-
-
-@dataclass(frozen=True)
-class DQNConfig:
-    """The learner of SPEC.md; every default is the paper's Table 1 unless marked [assumed]."""
-
-    hidden: int = _help(16, "hidden ReLU units of each Q-network [paper]")
-    buffer_size: int = _help(2000, "replay memory per agent, transitions [paper]")
-    batch_size: int = _help(32, "minibatch per agent and update [paper]")
-    gamma: float = _help(0.99, "discount factor [paper]")
-    learning_rate: float = _help(1e-3, "Adam learning rate [paper]")
-    adam_beta1: float = _help(0.9, "Adam beta1 [assumed: torch default]")
-    adam_beta2: float = _help(0.999, "Adam beta2 [assumed: torch default]")
-    adam_eps: float = _help(1e-8, "Adam epsilon [assumed: torch default]")
-    eps_start: float = _help(1.0, "epsilon-greedy start value [paper]")
-    eps_end: float = _help(0.005, "epsilon-greedy final value [paper]")
-    eps_decay_steps: int = _help(100_000, "env steps of one run over which epsilon falls linearly [paper]")
-    target_update_every: int = _help(5, "env steps between copies of online to target net [paper]")
-    learning_starts: int = _help(
-        32, "env steps of a run before its agents start updating, so a minibatch can be drawn [assumed]")
-    train_every: int = _help(1, "env steps between updates (one minibatch per agent each) [assumed]")
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"dqn.{f.name}: expected a finite number, got {value!r}")
-            if f.type in ("int", int) and not isinstance(value, int):
-                raise ValueError(f"dqn.{f.name}: expected an integer, got {value!r}")
-        for name in ("hidden", "buffer_size", "batch_size", "eps_decay_steps", "target_update_every",
-                     "train_every"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"dqn.{name}: expected an integer >= 1, got {getattr(self, name)!r}")
-        if self.learning_starts < 1:
-            raise ValueError(f"dqn.learning_starts: expected >= 1, got {self.learning_starts!r}")
-        for name in ("gamma", "eps_start", "eps_end", "adam_beta1", "adam_beta2"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"dqn.{name}: expected a value in [0, 1], got {getattr(self, name)!r}")
-        if self.learning_rate <= 0 or self.adam_eps <= 0:
-            bad = "learning_rate" if self.learning_rate <= 0 else "adam_eps"
-            raise ValueError(f"dqn.{bad}: expected > 0, got {getattr(self, bad)!r}")
-        float32_max = float(np.finfo(np.float32).max)  # the learner computes in float32
-        if self.learning_rate > float32_max:
-            raise ValueError(f"dqn.learning_rate: expected at most {float32_max:.3g} (float32), "
-                             f"got {self.learning_rate!r}")
-        if self.eps_end > self.eps_start:
-            raise ValueError(f"dqn.eps_end: expected <= eps_start ({self.eps_start}), got {self.eps_end}")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-def epsilon(config: DQNConfig, step: np.ndarray | int) -> np.ndarray:
-    """Linear annealing from eps_start to eps_end over eps_decay_steps env steps [paper]."""
-    frac = np.minimum(np.asarray(step, dtype=np.float64) / config.eps_decay_steps, 1.0)
-    return config.eps_start + frac * (config.eps_end - config.eps_start)
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ import argparse
 import math
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 
-from agents.dqn import DQNConfig, _help
+from agents.dqn_config import DQNConfig, documented
 from sim.batched import MAX_TEAM_SIZE
 from sim.dynamics import MOMENTUM, ON_CONTACT
 from sim.sensors import ANGLE_ENCODINGS
@@ -29,17 +29,18 @@ MAX_SEEDS = 1000
 class TrainConfig:
     """One training job: R seeds of one team size, all with these settings."""
 
-    physics: str = _help("kinematic", "box dynamics: kinematic (the paper's) or pymunk (rigid body)")
-    agents: int = _help(4, "team size N, each agent with its own DQN")
-    episodes: int = _help(5000, "episodes per run (seed) [paper]")
-    on_contact: str = _help("terminate", "what a contact does: terminate the episode [paper] or continue")
-    angle_encoding: str = _help("paper", "s9 as the paper's theta/180 - 1, or sincos (10 numbers)")
-    momentum: str = _help("none", "ground friction: none (at rest between steps [paper]), viscous or "
+    physics: str = documented("kinematic", "box dynamics: kinematic (the paper's) or pymunk (rigid body)")
+    agents: int = documented(4, "team size N, each agent with its own DQN")
+    episodes: int = documented(5000, "episodes per run (seed) [paper]")
+    on_contact: str = documented(
+        "terminate", "what a contact does: terminate the episode [paper] or continue")
+    angle_encoding: str = documented("paper", "s9 as the paper's theta/180 - 1, or sincos (10 numbers)")
+    momentum: str = documented("none", "ground friction: none (at rest between steps [paper]), viscous or "
                                   "coulomb (the box glides on; docs/momentum.md)")
-    observe_velocity: bool = _help(False, "append the box's velocity (3 numbers in (-1, 1)) to "
+    observe_velocity: bool = documented(False, "append the box's velocity (3 numbers in (-1, 1)) to "
                                           "the agents' observation")
-    checkpoint_every: int = _help(100, "episodes of a run between its checkpoints (and one at the end)")
-    record_every: int = _help(0, "save every K-th episode of each run as a recording "
+    checkpoint_every: int = documented(100, "episodes of a run between its checkpoints (and one at the end)")
+    record_every: int = documented(0, "save every K-th episode of each run as a recording "
                                  "(recordings/episode_NNNNN.npz, for boxpush render --recording); 0: none")
     dqn: DQNConfig = field(default_factory=DQNConfig)
 
