@@ -38,7 +38,9 @@ def sb3_ppo(timesteps: int, seed: int = 0) -> dict:
     started = time.perf_counter()
     model.learn(total_timesteps=timesteps)
     wall_s = time.perf_counter() - started
+    # SB3 keeps the last 100 episodes' info["is_success"]; Monitor counts every episode.
     training_success = float(np.mean(model.ep_success_buffer)) if model.ep_success_buffer else float("nan")
+    episodes = sum(len(lengths) for lengths in vec_env.env_method("get_episode_lengths"))
 
     env = sim.BoxPushTeamEnv(n_agents=N_AGENTS)
     obs, _ = env.reset(seed=seed)
@@ -51,8 +53,9 @@ def sb3_ppo(timesteps: int, seed: int = 0) -> dict:
         if terminated or truncated:
             break
     return {"wall_s": wall_s, "timesteps": model.num_timesteps, "training_success": training_success,
-            "episodes": len(model.ep_success_buffer), "greedy_success": info["is_success"],
-            "greedy_contact": info["contact"], "greedy_steps": steps, "greedy_return": episode_return}
+            "last_episodes": len(model.ep_success_buffer), "episodes": episodes,
+            "greedy_success": info["is_success"], "greedy_contact": info["contact"],
+            "greedy_steps": steps, "greedy_return": episode_return}
 
 
 def torchrl_steps_per_s(n_steps: int) -> float:
@@ -93,7 +96,7 @@ def main() -> None:
     ppo = sb3_ppo(args.timesteps)
     print(f"SB3 PPO, 4 envs x {N_AGENTS} agents, {ppo['timesteps']} steps: {ppo['wall_s']:.1f} s "
           f"({ppo['timesteps'] / ppo['wall_s']:,.0f} steps/s); training success over the last "
-          f"{min(ppo['episodes'], 100)} of {ppo['episodes']} episodes {ppo['training_success']:.0%}")
+          f"{ppo['last_episodes']} of {ppo['episodes']} episodes {ppo['training_success']:.0%}")
     print(f"  final greedy policy: success {ppo['greedy_success']}, contact {ppo['greedy_contact']}, "
           f"{ppo['greedy_steps']} steps, return {ppo['greedy_return']:.1f}")
     print(f"TorchRL PettingZooWrapper rollout, random actions: "

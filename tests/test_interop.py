@@ -176,6 +176,16 @@ def test_is_success_only_on_the_last_step():
     assert terminated and info["is_success"] is False and info["contact"] is True
 
 
+def test_python_api_example(tmp_path, monkeypatch):
+    example = run_example("python_api.py", tmp_path, monkeypatch)
+    # Four agents on a2: 4 x 5 px along +x and 4 x 10 deg clockwise (SPEC's table).
+    assert example["infos"]["agent_0"]["box_pose"] == (140.0, 240.0, 320.0)
+    assert example["infos"]["agent_0"]["reward_dis"] == pytest.approx(20 * 2.5)  # eq. (6)
+    assert example["env"].layout.max_steps == 500
+    assert isinstance(example["aec_env"].unwrapped, BoxPushingEnv)
+    assert example["out"].obs.shape == (1000, 9)
+
+
 # --- the clients, run for real (interop extra) ---------------------------------------------------
 
 
