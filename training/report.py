@@ -198,7 +198,7 @@ def render_section(directory: Path, out: Path, runs_by_size: dict[int, list[Path
                     "--episodes", "200"]):
             raise ValueError(f"report: the failure gallery of {run} failed")
         lines += [f"Failure gallery (Fig. 8): 200 episodes of `{run.name}` with 30 % random actions, "
-                  "one trace per failure class (rules in the README):", "",
+                  "one trace per failure class (rules in docs/rendering.md):", "",
                   "![failures](figures/failures.png)", ""]
     return lines
 
