@@ -11,6 +11,6 @@ env.action_space.seed(0)
 for step in range(500):  # the env itself truncates at 500 steps
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     if terminated or truncated:
+        print(f"episode over after {step + 1} steps, success: {info['is_success']}")
         break
 env.close()  # writes videos/rl-video-episode-0.mp4, one frame per step plus the start
-print(f"{step + 1} steps recorded")

@@ -139,13 +139,11 @@ class BoxPushingEnv(ParallelEnv):
                         **named_terms, "region": region}
                 for agent, region in zip(self.possible_agents, regions)}
 
-    def _check_open(self, method: str) -> None:
-        if self._closed:
-            raise RuntimeError(f"{method}() after close(): make a new env")
-
     def reset(self, seed: int | None = None, options: dict | None = None):
         # The task has no randomness of its own; the seed is accepted for the API.
-        self._check_open("reset")
+        # A closed env may be reset and used again, as Gymnasium's envs can (Gymnasium's async
+        # vector env closes the env it probes its spaces on, and workers may get copies of it).
+        self._closed = False
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"options: expected a dict such as {{'box_pose': (x, y, theta_deg)}} "
                              f"or None, got {options!r}")
@@ -167,7 +165,8 @@ class BoxPushingEnv(ParallelEnv):
         return {agent: obs.copy() for agent in self.agents}, infos
 
     def step(self, actions: dict):
-        self._check_open("step")
+        if self._closed:
+            raise RuntimeError("step() after close(): call reset() first")
         if not self._started:
             raise RuntimeError("step() before reset(): call reset() first")
         if not self.agents:

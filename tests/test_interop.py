@@ -114,14 +114,33 @@ def test_pickle_and_deepcopy_after_render_continue_identically(physics):
     assert not np.array_equal(env.render(), frame)  # the box moved: the frame is of the new pose
 
 
-def test_step_and_reset_after_close_raise():
+def test_step_after_close_raises_until_reset():
     env = BoxPushingEnv(n_agents=2)
     env.reset()
     env.close()
-    with pytest.raises(RuntimeError, match=r"step\(\) after close\(\)"):
+    with pytest.raises(RuntimeError, match=r"step\(\) after close\(\): call reset\(\) first"):
         env.step({"agent_0": 0, "agent_1": 0})
-    with pytest.raises(RuntimeError, match=r"reset\(\) after close\(\)"):
-        env.reset()
+    # A closed env may be reset and used again, as Gymnasium's envs can.
+    env.reset()
+    env.step({"agent_0": 1, "agent_1": 2})  # a2 + a3: 10 px along +x
+    np.testing.assert_array_equal(env.state(), [130.0, 240.0, 0.0])
+
+
+def test_gymnasium_async_vector_env_takes_a_rendered_view():
+    view = gym.make(sim.ENV_ID, n_agents=4, render_mode="rgb_array")
+    view.reset(seed=0)
+    view.render()
+    # The async vector env pickles the env functions (and so the rendered env) to its workers,
+    # after closing the env it probed its spaces on.
+    vec_env = gym.vector.AsyncVectorEnv([lambda: view, lambda: view])
+    try:
+        obs, _ = vec_env.reset(seed=0)
+        np.testing.assert_array_equal(obs, np.tile(START_OBS, (2, 1)))
+        _, rewards, _, _, _ = vec_env.step(np.array([[1, 2, 1, 2], [0, 3, 0, 3]]))
+    finally:
+        vec_env.close()
+    # a2 + a3 twice: 20 px along +x, R_dis = 50 and R_rot = cos 0 - 0.98; a1 + a4 cancel: R_rot only.
+    np.testing.assert_allclose(rewards, [0.6 * 50 + 0.1 * 0.02, 0.1 * 0.02])
 
 
 def test_no_cache_keeps_an_env_alive():
