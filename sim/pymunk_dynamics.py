@@ -159,10 +159,8 @@ class _Scene:
         box.collision_type = BOX
         box.friction = layout.pymunk_friction
         space.add(body, box)
-        if friction is not None:
-            space.add(*ground_friction_joints(space, body, friction))
         # momentum "none" brings the box to rest after every step; the others carry it on.
-        self.carry = friction is not None
+        self.ground = None if friction is None else _GroundFriction(space, body, friction)
         obstacle = pymunk.Circle(space.static_body, layout.obstacle_radius,
                                  (layout.obstacle_x, layout.obstacle_y))
         obstacle.collision_type = OBSTACLE
@@ -194,9 +192,14 @@ class _Scene:
         self.touching[other] -= 1
 
     def advance(self, velocity: tuple[float, float], spin: float, dts: tuple[float, ...],
-                trace: list | None = None) -> tuple[float, ...]:
+                trace: list | None = None, split: int = 1) -> tuple[float, ...]:
         """Give the box `velocity` [px/s] and `spin` [rad/s], integrate one step of substeps
         `dts` [s], then bring it to rest (momentum "none") or leave it moving.
+
+        With momentum, each model substep may be `split` into that many equal
+        pymunk substeps (`dts` then holds N * split of them); the ground
+        friction acts only in the last of each, so that in free space the box
+        moves exactly as with N substeps, only its contacts are found finer.
 
         Returns x, y [px], angle [rad], whether the velocity stayed finite,
         whether the box touched the obstacle and a wall, and the velocity it
@@ -208,8 +211,18 @@ class _Scene:
             self.touched[other] = n > 0
         body.velocity = velocity
         body.angular_velocity = spin
+        if self.ground is not None and self.ground.joints:
+            self.ground.renew()
         step = self.space.step
-        if trace is None:
+        if split > 1:
+            ground = self.ground
+            for k, dt in enumerate(dts):
+                ground.act(split if k % split == split - 1 else 0)
+                step(dt)
+                if trace is not None:
+                    trace.append((*body.position, body.angle))
+            ground.act(1)
+        elif trace is None:
             for dt in dts:
                 step(dt)
         else:
@@ -218,7 +231,7 @@ class _Scene:
                 trace.append((*body.position, body.angle))
         vx, vy = body.velocity
         finite = math.isfinite(vx + vy + body.angular_velocity)
-        if not self.carry:
+        if self.ground is None:
             body.velocity = (0.0, 0.0)
             body.angular_velocity = 0.0
         x, y = body.position
@@ -226,9 +239,8 @@ class _Scene:
         return x, y, body.angle, finite, self.touched[OBSTACLE], self.touched[WALL], vx, vy, w
 
 
-def ground_friction_joints(space: pymunk.Space, body: pymunk.Body,
-                           friction: GroundFriction) -> list[pymunk.Constraint]:
-    """The ground friction of a momentum model on `body` (sim.dynamics module docstring).
+class _GroundFriction:
+    """The ground friction of a momentum model on one scene's box (sim.dynamics module docstring).
 
     Viscous friction is the space's damping, fraction `keep` of the velocity
     per substep of `dt`, so per second keep^(1 / dt). Coulomb friction is
@@ -237,21 +249,45 @@ def ground_friction_joints(space: pymunk.Space, body: pymunk.Body,
     substep is capped at max_force * dt, so they remove a fixed speed
     (speed_loss) and spin (spin_loss) per substep of `dt` until the box stops,
     along the direction it moves.
+
+    The joints are built afresh at the start of every step (`renew`): pymunk
+    warm-starts a joint with its last impulse scaled by the ratio of the new
+    substep to the last one but clamps the unscaled sum, so after a change of
+    substep length (a split step next to an unsplit one) the friction of the
+    first substep would be off by that impulse times (1 - ratio).
     """
-    if friction.model == "viscous":
-        space.damping = friction.keep ** (1.0 / friction.dt)
-        return []
-    space.damping = 1.0
-    pivot = pymunk.PivotJoint(space.static_body, body, (0.0, 0.0), (0.0, 0.0))
-    pivot.max_bias = 0.0
-    pivot.max_force = body.mass * friction.speed_loss / friction.dt
-    joints = [pivot]
-    if math.isfinite(body.moment):  # an infinite moment never turns (push_rotation 0)
-        gear = pymunk.GearJoint(space.static_body, body, 0.0, 1.0)
-        gear.max_bias = 0.0
-        gear.max_force = body.moment * math.radians(friction.spin_loss) / friction.dt
-        joints.append(gear)
-    return joints
+
+    def __init__(self, space: pymunk.Space, body: pymunk.Body, friction: GroundFriction) -> None:
+        self.space, self.body, self.friction = space, body, friction
+        self.joints: list[tuple[pymunk.Constraint, float]] = []  # (joint, max_force at split 1)
+        self.renew()
+
+    def renew(self) -> None:
+        """New joints (no cached impulse), friction on at split 1."""
+        friction, body, space = self.friction, self.body, self.space
+        if self.joints:
+            space.remove(*(joint for joint, _ in self.joints))
+            self.joints = []
+        if friction.model == "coulomb":
+            pivot = pymunk.PivotJoint(space.static_body, body, (0.0, 0.0), (0.0, 0.0))
+            self.joints.append((pivot, body.mass * friction.speed_loss / friction.dt))
+            if math.isfinite(body.moment):  # an infinite moment never turns (push_rotation 0)
+                gear = pymunk.GearJoint(space.static_body, body, 0.0, 1.0)
+                self.joints.append((gear, body.moment * math.radians(friction.spin_loss) / friction.dt))
+            for joint, _ in self.joints:
+                joint.max_bias = 0.0
+            space.add(*(joint for joint, _ in self.joints))
+        self.act(1)
+
+    def act(self, split: int) -> None:
+        """Friction of one model substep within the next pymunk substep of dt / split; none at 0."""
+        if self.friction.model == "viscous":
+            # pymunk keeps damping^(substep) of the velocity: keep over dt / split.
+            self.space.damping = self.friction.keep ** (split / self.friction.dt) if split else 1.0
+        else:
+            self.space.damping = 1.0
+            for joint, force in self.joints:
+                joint.max_force = force * split  # impulse cap force * split * dt / split
 
 
 class PymunkDynamics:
@@ -273,7 +309,7 @@ class PymunkDynamics:
         torque_arm = points[:, 0] * dirs[:, 1] - points[:, 1] * dirs[:, 0]  # z of r x d [px]
         self._push_spin = torque_arm * impulse / c.moment
         self.velocities = np.zeros((n_envs, 3))  # vx, vy [px/s], spin [deg/s] carried on
-        self._fine: dict[int, tuple[tuple[float, ...], float]] = {}  # momentum: by refinement
+        self._split: dict[int, tuple[float, ...]] = {}  # momentum: split substeps, by split
         # [px] farthest box point from the centre: no point moves faster than
         # |v| + |spin| * reach, and speeds only decay in free space.
         self._reach = math.hypot(layout.half_width, layout.half_length)
@@ -304,29 +340,15 @@ class PymunkDynamics:
         self.velocities = self.velocities[envs]
         self._scenes = [self._scenes[e] for e in envs]
 
-    def _fine_schedule(self, speed: float) -> tuple[tuple[float, ...], float]:
-        """Momentum: the step cut into m * N equal substeps, m the least for which no box point
-        moving at most `speed` [px/s] covers more than pymunk_max_move in a substep, and the
-        factor on the velocity that keeps a viscous step's free travel as with N substeps.
-
-        Coulomb steps keep the velocity (factor 1): with finer substeps they
-        follow the continuous glide a little more closely, by at most
-        speed_loss * duration / 2 * dt [px] a step.
-        """
-        f, limit = self.friction, self.layout.pymunk_max_move
-        m = max(1, math.ceil(speed * f.dt / limit))
-        while True:
-            if m not in self._fine:
-                dt = f.dt / m
-                scale = 1.0
-                if f.model == "viscous":
-                    keep = (f.keep ** (1.0 / f.dt)) ** dt  # per fine substep, as pymunk computes it
-                    scale = f.viscous_travel / (dt * (1.0 - keep ** (f.substeps * m)) / (1.0 - keep))
-                self._fine[m] = ((dt,) * (f.substeps * m), scale)
-            dts, scale = self._fine[m]
-            if speed * scale * dts[0] <= limit:
-                return dts, scale
-            m += 1
+    def _split_substeps(self, speed: float) -> tuple[tuple[float, ...], int]:
+        """Momentum: the step's N model substeps each split into the fewest m equal pymunk
+        substeps in which no box point moving at most `speed` [px/s] covers more than
+        pymunk_max_move (speeds only fall in free space): (the substeps, m)."""
+        f = self.friction
+        m = max(1, math.ceil(speed * f.dt / self.layout.pymunk_max_move))
+        if m not in self._split:
+            self._split[m] = (f.dt / m,) * (f.substeps * m)
+        return self._split[m], m
 
     def _momentum_rows(self, counts: np.ndarray, local: np.ndarray, spin: np.ndarray,
                        cos: np.ndarray, sin: np.ndarray,
@@ -351,10 +373,9 @@ class PymunkDynamics:
         vx, vy, spin, speed = vx.tolist(), vy.tolist(), spin.tolist(), speed.tolist()
         rows = []
         for i, scene in enumerate(self._scenes):
-            dts, scale = self._fine_schedule(speed[i]) if near[i] else (self._uniform, 1.0)
-            row = scene.advance((vx[i] * scale, vy[i] * scale), spin[i] * scale, dts,
-                                None if trace is None else trace[i])
-            rows.append(row[:6] + tuple(v / scale for v in row[6:]))
+            dts, split = self._split_substeps(speed[i]) if near[i] else (self._uniform, 1)
+            rows.append(scene.advance((vx[i], vy[i]), spin[i], dts,
+                                      None if trace is None else trace[i], split))
         return rows
 
     def _schedule(self, speed: float) -> SubstepSchedule:

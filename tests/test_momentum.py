@@ -197,23 +197,26 @@ def test_glide_is_linear_in_the_pushes_under_viscous_and_not_under_coulomb(physi
 
 @pytest.mark.parametrize("model", MODELS)
 def test_backends_agree_in_free_space_over_random_sequences(model):
-    rng = np.random.default_rng(2)
+    # 4 random agents, 50 sequences of 20 steps (those of `boxpush compare --seed 0`); steps that
+    # pass near the obstacle or a wall split their substeps in pymunk, so this also checks that a
+    # split step next to an unsplit one keeps the friction exact.
+    sequences = np.random.default_rng(0).integers(0, 6, size=(500, 50, 4))[:20]
     compared = 0
-    for _ in range(20):
-        n_agents = int(rng.integers(2, 5))
-        actions = rng.integers(0, 6, size=(20, n_agents))
-        runs = {}
+    for e in range(sequences.shape[1]):
+        actions = sequences[:, e]
+        runs, touched = {}, False
         for physics in BACKENDS:
             dyn = make_dynamics(physics, LAYOUT, 1, model)
-            poses = [dyn.step(np.bincount(a, minlength=6)[None]).poses[0] for a in actions]
-            runs[physics] = np.array(poses)
-        if (clearance(LAYOUT, runs["kinematic"]) < 5.0).any():
-            continue  # a sequence that comes near the obstacle or a wall
+            steps = [dyn.step(np.bincount(a, minlength=6)[None]) for a in actions]
+            runs[physics] = np.array([out.poses[0] for out in steps])
+            touched |= any(out.obstacle_contact[0] | out.wall_contact[0] for out in steps)
+        if touched or (clearance(LAYOUT, runs["kinematic"]) < 5.0).any():
+            continue  # a sequence that touches or comes near the obstacle or a wall
         compared += 1
         kin, pym = runs["kinematic"], runs["pymunk"]
         assert np.hypot(*(kin[:, :2] - pym[:, :2]).T).max() <= 0.5
         assert np.abs((kin[:, 2] - pym[:, 2] + 180) % 360 - 180).max() <= 1.0
-    assert compared >= 5
+    assert compared >= 15
 
 
 # --- safety -------------------------------------------------------------------------------------

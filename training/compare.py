@@ -10,6 +10,12 @@ episodes still run), how often the backends agree on contact (per step) and
 on the episode's outcome, and it writes `compare.json` and `compare.png`
 (both box paths overlaid). Then it runs each policy closed loop on each
 backend at 0/10/30/50 % random actions and gives the success rates.
+
+With `--momentum viscous|coulomb` every env uses that ground friction, and a
+fourth kind of sequence checks the backends in free space: random 20-step
+sequences (the first 20 steps of the random ones) whose kinematic path
+touches nothing and keeps `FREE_CLEARANCE` from the obstacle and the walls
+after every step.
 """
 
 from __future__ import annotations
@@ -26,12 +32,15 @@ from agents.rollout import TeamPolicy, noisy_actions, run_episodes
 from agents.scripted import ScriptedTeam
 from sim.atomic import atomic_path, write_text
 from sim.batched import BatchedBoxPushing
+from sim.dynamics import MOMENTUM, clearance
 from sim.geometry import box_vertices
 from sim.layout import Layout
 
 BACKENDS = ("kinematic", "pymunk")
 NOISE_LEVELS = (0.0, 0.1, 0.3, 0.5)
 OUTCOMES = ("running", "success", "contact", "truncated")
+FREE_STEPS = 20  # steps of the free-space sequences
+FREE_CLEARANCE = 5.0  # [px] they keep at every step from the obstacle and the walls [assumed]
 
 
 @dataclass(frozen=True)
@@ -46,9 +55,9 @@ class Replay:
 
 
 def record_actions(policy: TeamPolicy, n_agents: int, n_envs: int, physics: str = "kinematic",
-                   noise: float = 0.0, seed: int = 0) -> np.ndarray:
+                   noise: float = 0.0, seed: int = 0, momentum: str = "none") -> np.ndarray:
     """(T, B, n) the actions `policy` takes closed loop, until every env's episode ends."""
-    env = BatchedBoxPushing(n_envs, n_agents, physics=physics)
+    env = BatchedBoxPushing(n_envs, n_agents, physics=physics, momentum=momentum)
     rng = np.random.default_rng(seed)
     obs, running, rows = env.reset(), np.ones(n_envs, dtype=bool), []
     while running.any():
@@ -61,11 +70,11 @@ def record_actions(policy: TeamPolicy, n_agents: int, n_envs: int, physics: str 
 
 
 def replay(physics: str, actions: np.ndarray, on_contact: str = "terminate",
-           layout: Layout | None = None) -> Replay:
+           layout: Layout | None = None, momentum: str = "none") -> Replay:
     """Run `actions` (T, B, n) open loop on one backend."""
     n_steps, n_envs, n_agents = actions.shape
     env = BatchedBoxPushing(n_envs, n_agents, physics=physics, on_contact=on_contact,
-                            layout=layout)
+                            layout=layout, momentum=momentum)
     env.reset()
     poses = [env.poses.copy()]
     contact = np.zeros((n_steps, n_envs), dtype=bool)
@@ -125,16 +134,32 @@ def divergence(a: Replay, b: Replay, layout: Layout) -> dict:
     }
 
 
-def compare_sequence(actions: np.ndarray, on_contact: str) -> tuple[dict, dict[str, Replay]]:
-    runs = {physics: replay(physics, actions, on_contact) for physics in BACKENDS}
+def compare_sequence(actions: np.ndarray, on_contact: str, momentum: str = "none"
+                     ) -> tuple[dict, dict[str, Replay]]:
+    runs = {physics: replay(physics, actions, on_contact, momentum=momentum) for physics in BACKENDS}
     return divergence(*runs.values(), Layout()), runs
 
 
-def success_rates(make_policy, n_agents: int, episodes: int, seed: int) -> dict:
+def free_space_sequences(actions: np.ndarray, momentum: str, layout: Layout) -> np.ndarray:
+    """The first FREE_STEPS steps of the sequences `actions` (T, B, n) whose kinematic path
+    touches nothing and ends every step FREE_CLEARANCE from the obstacle and the walls:
+    (FREE_STEPS, B', n)."""
+    head = actions[:FREE_STEPS]
+    kinematic = replay("kinematic", head, "continue", layout, momentum)
+    clear = ((clearance(layout, kinematic.poses) > FREE_CLEARANCE).all(axis=0)
+             & ~kinematic.contact.any(axis=0))
+    if not clear.any():
+        raise ValueError(f"--random-episodes: none of the {head.shape[1]} random sequences stays "
+                         f"{FREE_CLEARANCE} px clear for {FREE_STEPS} steps; pass more")
+    return head[:, clear]
+
+
+def success_rates(make_policy, n_agents: int, episodes: int, seed: int,
+                  momentum: str = "none") -> dict:
     """{physics: {noise: success rate}} of one policy run closed loop on each backend."""
     rates = {}
     for physics in BACKENDS:
-        env = BatchedBoxPushing(episodes, n_agents, physics=physics)
+        env = BatchedBoxPushing(episodes, n_agents, physics=physics, momentum=momentum)
         policy = make_policy(env.layout)
         rates[physics] = {}
         for noise in NOISE_LEVELS:
@@ -207,18 +232,24 @@ def compare_main(args: argparse.Namespace) -> int:
 
         trained = load_policy(args.run_dir)
         policies["trained"] = (trained.n_agents, lambda lay: trained)
-    report: dict = {"agents": args.agents, "seed": args.seed, "sequences": {}, "success": {}}
+    momentum = args.momentum
+    report: dict = {"agents": args.agents, "seed": args.seed, "momentum": momentum,
+                    "sequences": {}, "success": {}}
     panels, series = [], []
     for name, (n_agents, make) in policies.items():
-        actions = record_actions(make(layout), n_agents, 1)
-        div, runs = compare_sequence(actions, "terminate")
+        actions = record_actions(make(layout), n_agents, 1, momentum=momentum)
+        div, runs = compare_sequence(actions, "terminate", momentum)
         report["sequences"][f"{name} episode"] = div
         panels.append((f"{name} episode ({n_agents} agents), same actions", runs, 0))
         series.append((f"{name} episode", div))
     rng = np.random.default_rng(args.seed)
     random_actions = rng.integers(0, 6, size=(layout.max_steps, args.random_episodes, args.agents))
+    if momentum != "none":
+        free = free_space_sequences(random_actions, momentum, layout)
+        div, _ = compare_sequence(free, "continue", momentum)
+        report["sequences"][f"random {FREE_STEPS}-step sequences in free space"] = div
     for on_contact in ("terminate", "continue"):
-        div, runs = compare_sequence(random_actions, on_contact)
+        div, runs = compare_sequence(random_actions, on_contact, momentum)
         key = f"random actions, on_contact={on_contact}"
         report["sequences"][key] = div
         series.append((key, div))
@@ -227,7 +258,7 @@ def compare_main(args: argparse.Namespace) -> int:
             panels.append((f"random actions, continue: episode {episode} (largest divergence)",
                            runs, episode))
     for name, (n_agents, make) in policies.items():
-        report["success"][name] = success_rates(make, n_agents, args.episodes, args.seed)
+        report["success"][name] = success_rates(make, n_agents, args.episodes, args.seed, momentum)
     write_json(out_dir / "compare.json", report)
     plot(out_dir / "compare.png", layout, panels, series)
     print_report(report, args.episodes)
@@ -270,6 +301,8 @@ def add_compare_parser(commands: argparse._SubParsersAction) -> None:
     cmd.add_argument("--random-episodes", type=int, default=200,
                      help="random action sequences replayed on both backends (default 200)")
     cmd.add_argument("--seed", type=int, default=0, help="seed of the random actions and noise")
+    cmd.add_argument("--momentum", default="none", choices=MOMENTUM,
+                     help="ground friction on both backends (docs/momentum.md; default none)")
     cmd.add_argument("--run", dest="run_dir", default=None, metavar="DIR",
                      help="a trained run directory (agents.policy.load_policy) to compare too")
     cmd.add_argument("--out", default="runs/compare", help="folder for compare.json/png")
