@@ -31,8 +31,9 @@ the step) or on contact with the obstacle or a wall (unless
 
 ## State space
 `Box(3,)` float64: the box pose (x [px], y [px], theta [deg] in [0, 360)),
-the whole state of the task. x and y are unbounded: with
-`on_contact="continue"` the kinematic box passes through walls.
+the whole state under momentum "none" (with momentum the box also carries
+`box_velocity()`). x and y are unbounded: with `on_contact="continue"` the
+kinematic box passes through walls.
 
 ## Info (per agent)
 Flat numbers, so tensor-based clients (TorchRL) take every value:
