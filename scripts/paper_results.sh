@@ -22,10 +22,11 @@ runs=runs/$physics
 docs=docs/results/$physics
 boxpush=.venv/bin/boxpush
 $boxpush sweep --agents 3,4,5,6 --seeds "$seeds" --episodes 5000 --physics "$physics" --out "$runs"
-$boxpush evaluate "$runs" --physics "$physics" --episodes "$episodes" --out "$runs"
-$boxpush evaluate "$runs" --physics "$other" --noise 0,0.1 --episodes "$cross_episodes" \
-  --out "$runs/cross_$other"
-$boxpush report "$runs" --out "$docs"
+# evaluate refuses to replace its tables: a rerun keeps those a killed run of this script finished.
+[ -f "$runs/transfer.csv" ] || $boxpush evaluate "$runs" --physics "$physics" --episodes "$episodes" --out "$runs"
+[ -f "$runs/cross_$other/transfer.csv" ] || $boxpush evaluate "$runs" --physics "$other" --noise 0,0.1 \
+  --episodes "$cross_episodes" --out "$runs/cross_$other"
+$boxpush report "$runs" --out "$docs" --force  # the report is redrawn from the results each time
 cp "$runs/transfer.csv" "$runs/transfer.md" "$runs/timings.json" "$docs/"
 mkdir -p "$docs/cross_$other"
 cp "$runs/cross_$other/transfer.csv" "$runs/cross_$other/transfer.md" "$docs/cross_$other/"
