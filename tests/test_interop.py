@@ -18,7 +18,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from pettingzoo.test import api_test, max_cycles_test, state_test
+from pettingzoo.test import api_test, max_cycles_test, parallel_seed_test, render_test, seed_test, state_test
 
 import sim
 from sim import BoxPushingEnv
@@ -86,8 +86,11 @@ def test_bad_max_cycles(kwargs, match):
         sim.parallel_env(**kwargs)
 
 
-def test_aec_env_passes_pettingzoo_api_test():
+def test_aec_env_passes_pettingzoo_api_seed_and_render_tests():
     api_test(sim.env(n_agents=3), num_cycles=100)
+    seed_test(sim.env, num_cycles=50)
+    parallel_seed_test(sim.parallel_env, num_cycles=50)
+    render_test(sim.env)  # "human" too: SDL_VIDEODRIVER=dummy (conftest) gives it a window
 
 
 # --- PettingZoo env: copies, close, lifetime, flat info ------------------------------------------
