@@ -69,7 +69,9 @@ def write_animation(path: str | os.PathLike, frames: list[np.ndarray], fps: floa
         # stores centiseconds, so fps that do not divide 100 are rounded (30 -> 30 ms).
         options = {"duration": 1000.0 / fps, "loop": 0}
     else:
-        options = {"fps": fps, "plugin": "FFMPEG"}
+        # imageio-ffmpeg would stretch 600 px wide frames to 608 (its default macro block is 16);
+        # H.264 in yuv420p needs only even sides, which the scene's frames have.
+        options = {"fps": fps, "plugin": "FFMPEG", "macro_block_size": 2}
     with atomic_path(path) as tmp:
         iio.imwrite(tmp, np.stack(frames), extension=suffix, **options)
     return path

@@ -175,12 +175,26 @@ def test_gif_refuses_identical_consecutive_frames(tmp_path):
         write_animation(tmp_path / "x.avi", [frame])
 
 
-@pytest.mark.skipif(importlib.util.find_spec("imageio_ffmpeg") is not None,
-                    reason="imageio-ffmpeg is installed, so MP4 works")
-def test_mp4_without_ffmpeg_is_a_clear_error(tmp_path):
+def test_mp4_without_ffmpeg_is_a_clear_error(tmp_path, monkeypatch):
+    # Run whether or not imageio-ffmpeg is installed (the interop extra brings it): hide it.
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *args: None if name == "imageio_ffmpeg" else find_spec(name, *args))
     frame = render_scene(LAYOUT, np.array([120.0, 240.0, 0.0]))
     with pytest.raises(ValueError, match="imageio-ffmpeg"):
         write_animation(tmp_path / "x.mp4", [frame])
+
+
+def test_mp4_with_ffmpeg_holds_every_frame(tmp_path):
+    pytest.importorskip("imageio_ffmpeg")
+    frames = [render_scene(LAYOUT, np.array([120.0 + 10 * k, 240.0, 0.0])) for k in range(5)]
+    path = write_animation(tmp_path / "x.mp4", frames, fps=20)
+    decoded = iio.imread(path, plugin="FFMPEG")
+    assert decoded.shape == (5, *frames[0].shape)
+    # H.264 is lossy: each decoded frame is its own frame within a few grey levels, not its neighbour.
+    errors = np.abs(decoded.astype(float) - np.stack(frames)).mean(axis=(1, 2, 3))
+    assert (errors < 3.0).all()
+    assert np.abs(decoded[0].astype(float) - frames[4]).mean() > 2 * errors.max()
 
 
 def test_trace_png_shows_the_box_colour_along_the_path(episode, tmp_path):
