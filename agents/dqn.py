@@ -63,13 +63,25 @@ class NetShape:
                 for name, (s, shape) in self.offsets.items()}
 
 
-def init_params(shape: NetShape, generator: torch.Generator, n: int) -> torch.Tensor:
-    """[n, P] parameters drawn as `nn.Linear` does: U(-1/sqrt(fan_in), 1/sqrt(fan_in))."""
+def init_params(shape: NetShape, generator: torch.Generator, n: int, init: str = "torch") -> torch.Tensor:
+    """[n, P] initial parameters.
+
+    torch: as `nn.Linear` draws them, U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for weights and biases;
+    glorot: keras' Dense defaults (the paper's keras-rl), weights U(-sqrt(6/(fan_in+fan_out)), +..)
+    and zero biases. Both draw tensor after tensor from `generator`.
+    """
     flat = torch.empty(n, shape.n_params)
     for name, view in shape.views(flat).items():
         fan_in = shape.obs_size if name in ("w1", "b1") else shape.hidden
-        bound = 1.0 / math.sqrt(fan_in)
-        view.uniform_(-bound, bound, generator=generator)
+        if init == "torch":
+            bound = 1.0 / math.sqrt(fan_in)
+            view.uniform_(-bound, bound, generator=generator)
+        elif name.startswith("b"):
+            view.zero_()
+        else:
+            fan_out = shape.hidden if name == "w1" else shape.n_out
+            bound = math.sqrt(6.0 / (fan_in + fan_out))
+            view.uniform_(-bound, bound, generator=generator)
     return flat
 
 
@@ -114,13 +126,20 @@ def greedy_actions(shape: NetShape, params: torch.Tensor, obs: torch.Tensor,
 
 def td_targets(shape: NetShape, target_params: torch.Tensor, rewards: torch.Tensor,
                next_obs: torch.Tensor, terminal: torch.Tensor, gamma: float,
-               target_views: dict[str, torch.Tensor] | None = None) -> torch.Tensor:
+               target_views: dict[str, torch.Tensor] | None = None,
+               online_params: torch.Tensor | None = None) -> torch.Tensor:
     """y = r + gamma * max_a' Q_target(s', a') [G, B], eq. (3); a terminal s' has no future.
 
     Terminal means contact or success; a 500-step truncation is stored with
-    terminal = 0 and so bootstraps (SPEC.md).
+    terminal = 0 and so bootstraps (SPEC.md). With `online_params` (double
+    DQN), a' = argmax Q_online(s', .) and y = r + gamma * Q_target(s', a').
     """
-    next_q = q_values(shape, target_params, next_obs, target_views).amax(-1)
+    target_q = q_values(shape, target_params, next_obs, target_views)
+    if online_params is None:
+        next_q = target_q.amax(-1)
+    else:
+        chosen = q_values(shape, online_params, next_obs).argmax(-1, keepdim=True)
+        next_q = target_q.gather(-1, chosen).squeeze(-1)
     return rewards + gamma * (1.0 - terminal) * next_q
 
 
@@ -239,7 +258,8 @@ class StackedDQN:
         pick = (lambda name: getattr(self, name)) if full else (lambda name: getattr(self, name)[rows])
         params, exp_avg, exp_avg_sq = pick("params"), pick("exp_avg"), pick("exp_avg_sq")
         targets = td_targets(self.shape, pick("target"), rewards, next_obs, terminal, self.config.gamma,
-                             self._target_views if full else None)
+                             self._target_views if full else None,
+                             params if self.config.double_dqn else None)
         loss, grad = td_loss_and_gradient(self.shape, params, obs, actions, targets,
                                           self._views if full else None)
         steps = pick("adam_steps") + 1

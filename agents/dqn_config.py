@@ -17,6 +17,13 @@ def documented(default: object, text: str) -> object:
     return field(default=default, metadata={"help": text})
 
 
+INITS = ("torch", "glorot")
+NOT_NUMBERS = ("double_dqn", "init")  # the settings that are no number
+# Learner settings added after runs were committed: left out of a run's config.json at
+# their defaults (TrainConfig.learning_dict), so those runs still match.
+DQN_SETTINGS_SINCE_V1 = {"double_dqn": False, "init": "torch"}
+
+
 @dataclass(frozen=True)
 class DQNConfig:
     """The learner of SPEC.md; every default is the paper's Table 1 unless marked [assumed]."""
@@ -37,10 +44,20 @@ class DQNConfig:
     learning_starts: int = documented(
         32, "env steps of a run before its agents start updating, so a minibatch can be drawn [assumed]")
     train_every: int = documented(1, "env steps between updates (one minibatch per agent each) [assumed]")
+    double_dqn: bool = documented(False, "double-DQN targets: the online net picks a', the target net "
+                                         "values it (van Hasselt 2016); off: eq. (3)'s max [paper]")
+    init: str = documented("torch", "initial weights: torch (nn.Linear's U(+-1/sqrt(fan_in)), biases too) "
+                                    "or glorot (Glorot-uniform weights, zero biases: keras' defaults)")
 
     def __post_init__(self) -> None:
+        if not isinstance(self.double_dqn, bool):
+            raise ValueError(f"dqn.double_dqn: expected true or false, got {self.double_dqn!r}")
+        if self.init not in INITS:
+            raise ValueError(f"dqn.init: expected one of {INITS}, got {self.init!r}")
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name in NOT_NUMBERS:
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"dqn.{f.name}: expected a finite number, got {value!r}")
             if f.type in ("int", int) and not isinstance(value, int):

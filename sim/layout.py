@@ -56,6 +56,9 @@ class Layout:
     # Static wall segments on the arena edges; the right side is open past
     # the goal line [assumed].
     walls: tuple[str, ...] = WALL_NAMES
+    # Whether the walls set sector bits s1..s8 [assumed: walls count]; off, only the
+    # obstacle does (the walls still collide).
+    walls_sensed: bool = True
     box_width: float = 60.0  # [px] along the box x axis [paper]
     box_length: float = 150.0  # [px] along the box y axis [paper]
     obstacle_x: float = 300.0  # [px] [assumed]
@@ -110,6 +113,10 @@ class Layout:
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name == "walls":
+                continue
+            if f.name == "walls_sensed":
+                if not isinstance(value, bool):
+                    raise ValueError(f"layout.walls_sensed: expected True or False, got {value!r}")
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ValueError(f"layout.{f.name}: expected a number, got {value!r}")

@@ -84,7 +84,7 @@ def sector_bits(layout: Layout, poses: np.ndarray) -> np.ndarray:
     """(B, 3) poses -> (B, 8) bool: s1..s8, obstacle or wall in each sector."""
     poses = np.asarray(poses, dtype=np.float64)
     mask = _sector_masks(*_obstacle_interval(layout, poses))
-    if layout.walls:
+    if layout.walls and layout.walls_sensed:
         for wall_mask in _sector_masks(*_wall_intervals(layout, poses)).T:
             mask |= wall_mask
     bits = np.unpackbits(mask.astype(np.uint8)[:, None], axis=1, bitorder="little")

@@ -13,6 +13,7 @@ from agents.rollout import run_episodes
 from agents.scripted import ScriptedTeam
 from sim.batched import MAX_TEAM_SIZE, BatchedBoxPushing
 from sim.dynamics import MOMENTUM
+from training.ablate import add_ablate_parser
 from training.compare import add_compare_parser
 from training.config import MAX_SEED
 from training.experiment_commands import add_evaluate_parser, add_report_parser, add_sweep_parser
@@ -69,6 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_sweep_parser(commands)
     add_evaluate_parser(commands)
     add_report_parser(commands)
+    add_ablate_parser(commands)
     return parser
 
 
@@ -81,7 +83,7 @@ def interrupted_message(args: argparse.Namespace, argv: list[str]) -> str:
         if "--resume" not in words:
             words.append("--resume")
         return f"interrupted; resume with: boxpush {shlex.join(words)}"
-    if args.command == "sweep":  # a sweep skips finished runs and continues started ones
+    if args.command in ("sweep", "ablate"):  # finished runs and tables are skipped, started ones continued
         return f"interrupted; resume with: boxpush {shlex.join(argv)}"
     return "interrupted; the files written so far are complete, run the command again to finish"
 

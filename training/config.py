@@ -12,9 +12,10 @@ import argparse
 import math
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 
-from agents.dqn_config import DQNConfig, documented
+from agents.dqn_config import DQN_SETTINGS_SINCE_V1, INITS, DQNConfig, documented
 from sim.batched import MAX_TEAM_SIZE
 from sim.dynamics import MOMENTUM, ON_CONTACT
+from sim.layout import Layout
 from sim.sensors import ANGLE_ENCODINGS
 
 PHYSICS = ("kinematic", "pymunk")
@@ -39,6 +40,11 @@ class TrainConfig:
                                   "coulomb (the box glides on; docs/momentum.md)")
     observe_velocity: bool = documented(False, "append the box's velocity (3 numbers in (-1, 1)) to "
                                           "the agents' observation")
+    truncation_terminal: bool = documented(
+        False, "store a 500-step truncation as terminal (no bootstrap); off: it bootstraps (SPEC.md)")
+    obstacle_offset: float = documented(
+        0.0, "[px] the obstacle moved this far along +y off the start-goal line (layout.obstacle_y)")
+    walls_sensed: bool = documented(True, "walls set sector bits s1..s8 [assumed]; off: only the obstacle")
     checkpoint_every: int = documented(100, "episodes of a run between its checkpoints (and one at the end)")
     record_every: int = documented(0, "save every K-th episode of each run as a recording "
                                  "(recordings/episode_NNNNN.npz, for boxpush render --recording); 0: none")
@@ -51,8 +57,13 @@ class TrainConfig:
             raise ValueError(f"on_contact: expected one of {ON_CONTACT}, got {self.on_contact!r}")
         if self.momentum not in MOMENTUM:
             raise ValueError(f"momentum: expected one of {MOMENTUM}, got {self.momentum!r}")
-        if not isinstance(self.observe_velocity, bool):
-            raise ValueError(f"observe_velocity: expected true or false, got {self.observe_velocity!r}")
+        for name in ("observe_velocity", "truncation_terminal", "walls_sensed"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: expected true or false, got {getattr(self, name)!r}")
+        if (isinstance(self.obstacle_offset, bool) or not isinstance(self.obstacle_offset, (int, float))
+                or not -240.0 <= self.obstacle_offset <= 240.0):
+            raise ValueError(f"obstacle_offset: expected a number of px in [-240, 240] (inside the "
+                             f"arena), got {self.obstacle_offset!r}")
         if self.angle_encoding not in ANGLE_ENCODINGS:
             raise ValueError(f"angle_encoding: expected one of {ANGLE_ENCODINGS}, "
                              f"got {self.angle_encoding!r}")
@@ -88,13 +99,25 @@ class TrainConfig:
         for name in ENV_SETTINGS_SINCE_V1:
             if data[name] == getattr(TrainConfig, name):
                 data.pop(name)
+        for name, default in DQN_SETTINGS_SINCE_V1.items():
+            if data["dqn"][name] == default:
+                data["dqn"].pop(name)
         return data
 
+    def env_options(self) -> dict:
+        """The keyword arguments of `BatchedBoxPushing` that this config sets (besides the team)."""
+        return {"physics": self.physics, "on_contact": self.on_contact,
+                "angle_encoding": self.angle_encoding, "momentum": self.momentum,
+                "observe_velocity": self.observe_velocity,
+                "obstacle_y": Layout.obstacle_y + self.obstacle_offset,
+                "walls_sensed": self.walls_sensed}
 
-ENV_SETTINGS_SINCE_V1 = ("momentum", "observe_velocity")
+
+ENV_SETTINGS_SINCE_V1 = ("momentum", "observe_velocity", "truncation_terminal", "obstacle_offset",
+                         "walls_sensed")
 _TYPES = {"int": int, "float": float, "str": str, "bool": bool}
 _CHOICES = {"physics": PHYSICS, "on_contact": ON_CONTACT, "angle_encoding": ANGLE_ENCODINGS,
-            "momentum": MOMENTUM}
+            "momentum": MOMENTUM, "init": INITS}
 
 
 def add_config_flags(parser: argparse.ArgumentParser, cls: type = TrainConfig) -> None:

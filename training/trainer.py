@@ -214,7 +214,8 @@ class _StepOutcome(NamedTuple):
 
     out: object  # the batched env's StepOutput, every env row
     reward: np.ndarray
-    terminated: np.ndarray  # contact or success: no bootstrap
+    terminated: np.ndarray  # stored as terminal, no bootstrap: contact or success (and truncation
+    # with truncation_terminal)
     ended: np.ndarray  # terminated or truncated: the episode is over
     recorded: dict  # {env row: Recording} of recorded episodes that ended now
 
@@ -232,12 +233,10 @@ class _Lockstep:
         cfg, n = config.dqn, config.agents
         self.config, self.cfg, self.n = config, cfg, n
         self.runs = runs
-        self.env = BatchedBoxPushing(len(runs), n, physics=config.physics, on_contact=config.on_contact,
-                                     angle_encoding=config.angle_encoding, momentum=config.momentum,
-                                     observe_velocity=config.observe_velocity)
+        self.env = BatchedBoxPushing(len(runs), n, **config.env_options())
         self.shape = NetShape(obs_size=self.env.obs_size, hidden=cfg.hidden, n_actions=N_ACTIONS)
         # Initial weights draw from each run's own torch generator, run after run.
-        params = torch.cat([init_params(self.shape, run.torch_gen, n) for run in runs])
+        params = torch.cat([init_params(self.shape, run.torch_gen, n, cfg.init) for run in runs])
         self.net = StackedDQN(cfg, self.shape, params)
         self.replay = RunReplay(len(runs), n, cfg.buffer_size, self.shape.obs_size)
         for k, (run, state) in enumerate(zip(runs, states)):
@@ -302,8 +301,11 @@ class _Lockstep:
         out = self.env.step(self.all_actions)
         recorded = self.recorder.add(self.all_actions, out)
         rows = self.env_rows
-        terminated = out.terminated[rows]
-        return _StepOutcome(out, out.reward[rows], terminated, terminated | out.truncated[rows], recorded)
+        terminated, truncated = out.terminated[rows], out.truncated[rows]
+        ended = terminated | truncated
+        # truncation_terminal: a 500-step truncation stored as terminal, so it does not bootstrap.
+        stored_terminal = ended if self.config.truncation_terminal else terminated
+        return _StepOutcome(out, out.reward[rows], stored_terminal, ended, recorded)
 
     def store(self, actions: np.ndarray, step: _StepOutcome) -> None:
         """3. (s, a_i, r, s', terminal) into every agent's memory.

@@ -25,16 +25,69 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agents.dqn import NetShape, greedy_actions
+from agents.dqn import NetShape, greedy_actions, init_params
 from agents.policy import Networks, load_networks
 from agents.rollout import run_episodes
 from agents.teams import assign_networks
 from sim.atomic import write_files
 from sim.batched import BatchedBoxPushing
+from sim.regions import N_ACTIONS
+from training.config import TrainConfig
+from training.run_config import read_run_config
 from training.stats import bootstrap_interval
 
 TRANSFER_COLUMNS = ("train_agents", "run_agents", "noise", "physics", "success", "ci_low", "ci_high",
                     "episodes", "networks")
+
+
+@dataclass(frozen=True)
+class EvalOptions:
+    """How a transfer team is assembled and perturbed; every default is the project's reading
+    of Sec. 4.4 (SPEC.md), each alternative a reading that `boxpush ablate` tests."""
+
+    # uniform: a noisy agent takes a uniformly random action (it may be the greedy one) [assumed];
+    # non_greedy: a uniformly random action other than its greedy one.
+    noise: str = "uniform"
+    # per_episode: a fresh team assignment every episode [assumed]; per_seed: one per seed.
+    assignment: str = "per_episode"
+    # M > N: the new members copy a trained network [paper]; fresh: freshly initialised networks.
+    extra_members: str = "copy"
+    # own: each member runs the network assigned to it; same: every member runs one trained
+    # network (a homogeneous team), picked as the assignment is.
+    members: str = "own"
+
+    def __post_init__(self) -> None:
+        for name, allowed in EVAL_CHOICES.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"eval.{name}: expected one of {allowed}, got {getattr(self, name)!r}")
+
+
+EVAL_CHOICES = {"noise": ("uniform", "non_greedy"), "assignment": ("per_episode", "per_seed"),
+                "extra_members": ("copy", "fresh"), "members": ("own", "same")}
+
+
+def non_greedy_noise(actions: np.ndarray, noise: float, rng: np.random.Generator) -> np.ndarray:
+    """Each agent, with probability `noise`, takes one of the N_ACTIONS - 1 actions other than
+    its greedy one, uniformly (EvalOptions.noise = non_greedy)."""
+    other = (actions + 1 + rng.integers(0, N_ACTIONS - 1, size=actions.shape)) % N_ACTIONS
+    return np.where(rng.random(actions.shape) < noise, other, actions)
+
+
+def team_members(n_trained: int, run_agents: int, episodes: int, options: EvalOptions,
+                 rng: np.random.Generator) -> np.ndarray:
+    """(episodes, M) network of each member of one run's teams: an index into its N trained
+    networks, or N + j for its j-th fresh network (extra_members = fresh)."""
+    draws = 1 if options.assignment == "per_seed" else episodes
+    if options.members == "same":
+        members = np.repeat(assign_networks(n_trained, 1, draws, rng), run_agents, axis=1)
+    else:
+        members = assign_networks(n_trained, run_agents, draws, rng)
+        if options.extra_members == "fresh" and run_agents > n_trained:
+            # The first N of an assignment for M > N are the N trained networks; the rest are new.
+            fresh = n_trained + np.arange(run_agents - n_trained)
+            members = np.concatenate([members[:, :n_trained], np.broadcast_to(fresh, (draws, fresh.size))],
+                                     axis=1)
+    return np.repeat(members, episodes, axis=0) if draws == 1 else members
 
 
 @dataclass(frozen=True)
@@ -55,22 +108,33 @@ class TransferCell:
 
 
 def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: str, episodes: int,
-                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+                  rng: np.random.Generator, options: EvalOptions = EvalOptions(),
+                  env_options: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Play `episodes` episodes per run with teams of `run_agents` drawn from its networks.
 
+    `env_options` are the env settings the runs were trained with
+    (`TrainConfig.env_options`; physics comes from `physics`). Success is
+    the goal reached with no contact in the episode (with on_contact =
+    terminate a contact ends the episode, so that is every success).
+
     Returns (members (runs * episodes, M): the network of each member, as an
-    index into that run's networks; success (runs * episodes,) bool).
+    index into that run's networks (N + j: its j-th fresh one); success
+    (runs * episodes,) bool).
     """
     shape: NetShape = nets[0].shape
     n_trained, encoding = nets[0].n_agents, nets[0].angle_encoding
     if any((n.n_agents, n.shape, n.angle_encoding) != (n_trained, shape, encoding) for n in nets):
         raise ValueError("runs: expected runs of one team size and observation")
     n_runs = len(nets)
-    members = np.concatenate([assign_networks(n_trained, run_agents, episodes, rng)
+    members = np.concatenate([team_members(n_trained, run_agents, episodes, options, rng)
                               for _ in range(n_runs)])
+    n_fresh = int(members.max()) + 1 - n_trained if members.max() >= n_trained else 0
+    k = n_trained + n_fresh  # networks per run: the trained ones, then the fresh ones
+    fresh = [init_params(shape, torch.Generator().manual_seed(int(rng.integers(2**62))), n_fresh)
+             for _ in range(n_runs)] if n_fresh else [torch.empty(0, shape.n_params)] * n_runs
     # Index among all runs' networks, stacked run after run, of each member of each env.
-    network_of = members + (np.arange(n_runs * episodes) // episodes)[:, None] * n_trained
-    stacked = torch.cat([n.params for n in nets])  # (runs * N, P)
+    network_of = members + (np.arange(n_runs * episodes) // episodes)[:, None] * k
+    stacked = torch.cat([t for net, f in zip(nets, fresh) for t in (net.params, f)])  # (runs * k, P)
     envs = np.arange(n_runs * episodes)  # env of each row of the (compacted) batch
 
     def keep(rows: np.ndarray) -> None:
@@ -78,31 +142,56 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
         envs = envs[rows]
 
     def team(obs: np.ndarray, poses: np.ndarray) -> np.ndarray:
-        # The greedy action (rows, N) of each of the N networks of each row's run,
+        # The greedy action (rows, k) of each of the k networks of each row's run,
         # one batched pass per run, then each member's action from its own network.
         run_of = envs // episodes
         x = torch.from_numpy(obs)
-        greedy = np.empty((len(envs), n_trained), dtype=np.int64)
+        greedy = np.empty((len(envs), k), dtype=np.int64)
         for r in np.unique(run_of):
             sel = np.flatnonzero(run_of == r)
-            xr = x[sel].unsqueeze(0).expand(n_trained, -1, -1)
-            greedy[sel] = greedy_actions(shape, stacked[r * n_trained:(r + 1) * n_trained], xr).T.numpy()
-        local = network_of[envs] - (run_of * n_trained)[:, None]
-        return np.take_along_axis(greedy, local, axis=1)
+            xr = x[sel].unsqueeze(0).expand(k, -1, -1)
+            greedy[sel] = greedy_actions(shape, stacked[r * k:(r + 1) * k], xr).T.numpy()
+        local = network_of[envs] - (run_of * k)[:, None]
+        actions = np.take_along_axis(greedy, local, axis=1)
+        return non_greedy_noise(actions, noise, rng) if options.noise == "non_greedy" else actions
 
-    env = BatchedBoxPushing(n_runs * episodes, run_agents, physics=physics, angle_encoding=encoding)
+    env_kwargs = {**(env_options or {}), "physics": physics, "angle_encoding": encoding}
+    env = BatchedBoxPushing(n_runs * episodes, run_agents, **env_kwargs)
+    uniform_noise = noise if options.noise == "uniform" else 0.0
     with torch.no_grad():
-        stats = run_episodes(env, team, noise=noise, rng=rng, compact=True, on_keep=keep)
-    return members, stats.success
+        stats = run_episodes(env, team, noise=uniform_noise, rng=rng, compact=True, on_keep=keep)
+    return members, stats.success & ~stats.contact
+
+
+def run_env_options(runs: list[Path]) -> dict:
+    """The env settings (`TrainConfig.env_options`) the runs were trained with, read from their
+    config.json (defaults for a run without one); a ValueError if the runs disagree."""
+    found = {}
+    for run in runs:
+        path = run / "config.json"
+        config = TrainConfig.from_dict(read_run_config(path)["config"]) if path.exists() else TrainConfig()
+        options = config.env_options()
+        options.pop("physics")  # evaluation names its own dynamics
+        found[run] = options
+    first = found[runs[0]]
+    for run, options in found.items():
+        if options != first:
+            raise ValueError(f"runs: {run} was trained with env settings {options}, but {runs[0]} "
+                             f"with {first}; evaluate runs of one setting together")
+    return first
 
 
 def evaluate_cell(runs: list[Path], run_agents: int, noise: float, physics: str, episodes: int,
-                  seed: int = 0) -> TransferCell:
-    """Success of teams of `run_agents` drawn from each run's networks (one run per seed)."""
+                  seed: int = 0, options: EvalOptions = EvalOptions(),
+                  env_overrides: dict | None = None) -> TransferCell:
+    """Success of teams of `run_agents` drawn from each run's networks (one run per seed), in the
+    env the runs were trained in (`run_env_options`) but for the settings in `env_overrides`
+    (e.g. {"momentum": "none"}: momentum networks run without momentum)."""
     nets = [load_networks(run) for run in runs]
     n_trained = nets[0].n_agents
     rng = np.random.default_rng([seed, n_trained, run_agents, round(noise * 1000)])
-    _, success = play_transfer(nets, run_agents, noise, physics, episodes, rng)
+    _, success = play_transfer(nets, run_agents, noise, physics, episodes, rng, options,
+                               {**run_env_options(runs), **(env_overrides or {})})
     per_run = success.reshape(len(runs), episodes).mean(axis=1)
     mean, low, high = bootstrap_interval(per_run)
     return TransferCell(n_trained, run_agents, noise, physics, mean, low, high, episodes, len(runs),

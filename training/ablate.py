@@ -1,0 +1,590 @@
+"""`boxpush ablate STUDY --out DIR`: a declared study of the readings that could explain the
+differences from the paper's Tables 2-4.
+
+A study file (TOML, YAML or JSON) declares variants, each with a name, a
+one-line hypothesis and a kind:
+- `train`: `settings` override TrainConfig / DQNConfig fields (any flag of
+  `boxpush train`); the variant trains as a sweep (team sizes x seeds,
+  finished runs skipped, exact resume, Ray when asked), and its transfer
+  tables are played in the env it was trained in;
+- `eval`: `eval` overrides `training.transfer.EvalOptions` (how a team is
+  assembled and perturbed); the variant reuses the networks of the train
+  variant it names in `based_on`.
+A variant with `status = "not_implemented"` is declared with its
+hypothesis and gets a row without numbers. `added_after_results = true`
+marks a variant declared after results were seen.
+
+DIR holds:
+- `runs/<variant>/n{N}_s{seed}/`: each train variant's runs (or the sweep
+  directory `--networks VARIANT=PATH` names, whose runs must have the
+  variant's settings);
+- `tables/<train variant>/<eval variant or "default">/`: transfer.csv,
+  transfer.md and meta.json (what they were played with); an existing
+  table whose meta.json matches is reused, so a killed study resumes;
+- `ablations.csv`: one row per variant (ABLATION_COLUMNS);
+- `interactions.csv`: every eval variant on every train variant's networks
+  at `interaction_noise`;
+- `REPORT.md` and `figures/`: the tables beside the paper's, heatmaps,
+  each variant's difference from the baseline, and DIR/notes.md (the
+  analysis, written by a person after the numbers) when present.
+Every file is written atomically (sim.atomic).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import re
+import time
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+
+import numpy as np
+import tomllib
+
+from agents.dqn_config import DQNConfig
+from sim.atomic import check_writable_dir, write_bytes, write_text
+from training.config import TrainConfig, parse_seeds
+
+ABLATION_COLUMNS = (
+    "variant", "kind", "based_on", "hypothesis", "seeds", "episodes", "train_success", "success_return",
+    "diag_0", "down_0", "up_0", "diag_10", "down_10", "up_10", "diag_30", "down_30", "up_30",
+    "diag_50", "down_50", "up_50", "greedy_seeds", "wall_s",
+    # beyond the issue's list: convergence, status and provenance of the row
+    "final_epsilon", "eval_episodes", "status", "added_after_results",
+)
+INTERACTION_COLUMNS = ("train_variant", "eval_variant", "noise", "diag", "down", "up", "greedy_seeds")
+KINDS = ("train", "eval")
+STATUSES = ("declared", "not_implemented")
+VARIANT_KEYS = ("name", "kind", "hypothesis", "based_on", "settings", "eval", "status",
+                "added_after_results")
+STUDY_KEYS = ("name", "description", "team_sizes", "noises", "eval_episodes", "interaction_noise",
+              "variant")
+NAME = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
+DEFAULT_EVAL = "default"  # the tables directory of a train variant's own (default) evaluation
+LAST = 200  # training episodes summarised per run, as `boxpush report` does
+GREEDY_SUCCEEDS = 0.5  # a seed's greedy team "succeeds" above this success fraction [assumed]
+PAPER_NOISES = (0.1, 0.3, 0.5)
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One reading of the paper: what it changes and why it might explain a difference."""
+
+    name: str
+    kind: str  # train | eval
+    hypothesis: str
+    based_on: str = ""  # eval variants: the train variant whose networks they run
+    settings: dict = field(default_factory=dict)  # TrainConfig / DQNConfig fields (train)
+    eval: dict = field(default_factory=dict)  # EvalOptions fields (eval)
+    status: str = "declared"
+    added_after_results: bool = False
+
+    @property
+    def runnable(self) -> bool:
+        return self.status == "declared"
+
+
+@dataclass(frozen=True)
+class Study:
+    name: str
+    description: str
+    variants: tuple[Variant, ...]
+    team_sizes: tuple[int, ...] = (3, 4, 5, 6)
+    noises: tuple[float, ...] = (0.0, 0.1, 0.3, 0.5)
+    eval_episodes: int = 1000  # per seed and cell [paper: 1000 per trained network]
+    interaction_noise: float = 0.1
+
+    def variant(self, name: str) -> Variant:
+        return next(v for v in self.variants if v.name == name)
+
+
+def read_study_file(path: Path) -> dict:
+    """The raw mapping of a .toml, .yaml/.yml or .json study file; a ValueError naming the file."""
+    if not path.is_file():
+        raise ValueError(f"study: {path} is not a file")
+    suffix = path.suffix.lower()
+    try:
+        text = path.read_text()
+        if suffix == ".toml":
+            data = tomllib.loads(text)
+        elif suffix in (".yaml", ".yml"):
+            import yaml
+
+            data = yaml.safe_load(text)
+        elif suffix == ".json":
+            data = json.loads(text)
+        else:
+            raise ValueError(f"study: {path}: expected a .toml, .yaml, .yml or .json file")
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"study: {path} cannot be parsed ({err})") from None
+    except ImportError:
+        raise ValueError(f"study: {path}: reading YAML needs PyYAML (pip install pyyaml)") from None
+    except Exception as err:  # yaml.YAMLError and its kin
+        if type(err).__module__.startswith("yaml"):
+            raise ValueError(f"study: {path} cannot be parsed ({err})") from None
+        raise
+    if not isinstance(data, dict):
+        raise ValueError(f"study: {path}: expected a mapping with a list 'variant', got "
+                         f"{type(data).__name__}")
+    return data
+
+
+def parse_study(data: dict, where: str = "study") -> Study:
+    """A checked Study; every error names the variant and the key."""
+    unknown = sorted(set(data) - set(STUDY_KEYS))
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; expected some of {list(STUDY_KEYS)}")
+    raw = data.get("variant")
+    if not isinstance(raw, list) or not raw:
+        raise ValueError(f"{where}: expected a non-empty list 'variant' ([[variant]] in TOML)")
+    variants = [parse_variant(item, f"{where}: variant {i + 1}") for i, item in enumerate(raw)]
+    names = [v.name for v in variants]
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ValueError(f"{where}: variant name(s) {repeated} repeat")
+    trains = {v.name for v in variants if v.kind == "train"}
+    for v in variants:
+        if v.kind == "eval" and v.based_on not in trains:
+            raise ValueError(f"{where}: variant {v.name!r}: based_on {v.based_on!r} is no train variant "
+                             f"of the study (expected one of {sorted(trains)})")
+        if v.kind == "eval" and v.runnable and not next(t for t in variants if t.name == v.based_on).runnable:
+            raise ValueError(f"{where}: variant {v.name!r}: based_on {v.based_on!r} is not implemented")
+    sizes = data.get("team_sizes", [3, 4, 5, 6])
+    if (not isinstance(sizes, list) or not sizes
+            or any(isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 64 for n in sizes)):
+        raise ValueError(f"{where}: team_sizes: expected a list of team sizes in 1..64, got {sizes!r}")
+    noises = data.get("noises", [0.0, 0.1, 0.3, 0.5])
+    if (not isinstance(noises, list) or not noises or any(
+            isinstance(p, bool) or not isinstance(p, (int, float)) or not 0 <= p <= 1 for p in noises)):
+        raise ValueError(f"{where}: noises: expected a list of probabilities in [0, 1], got {noises!r}")
+    episodes = data.get("eval_episodes", 1000)
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or not 1 <= episodes <= 100_000:
+        raise ValueError(f"{where}: eval_episodes: expected an integer in 1..100000, got {episodes!r}")
+    inter = data.get("interaction_noise", 0.1)
+    if isinstance(inter, bool) or not isinstance(inter, (int, float)) or not 0 <= inter <= 1:
+        raise ValueError(f"{where}: interaction_noise: expected a probability in [0, 1], got {inter!r}")
+    for key in ("name", "description"):
+        if not isinstance(data.get(key, ""), str):
+            raise ValueError(f"{where}: {key}: expected a string, got {data[key]!r}")
+    return Study(data.get("name", ""), data.get("description", ""), tuple(variants),
+                 tuple(sorted(sizes)), tuple(float(p) for p in sorted(noises)), episodes, float(inter))
+
+
+def parse_variant(item: object, where: str) -> Variant:
+    if not isinstance(item, dict):
+        raise ValueError(f"{where}: expected a mapping, got {type(item).__name__}")
+    unknown = sorted(set(item) - set(VARIANT_KEYS))
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; expected some of {list(VARIANT_KEYS)}")
+    name = item.get("name")
+    if not isinstance(name, str) or not NAME.match(name):
+        raise ValueError(f"{where}: name: expected lower-case letters, digits, '_' or '-' "
+                         f"(a directory name), got {name!r}")
+    where = f"{where.split(': variant')[0]}: variant {name!r}"
+    kind = item.get("kind")
+    if kind not in KINDS:
+        raise ValueError(f"{where}: kind: expected one of {KINDS}, got {kind!r}")
+    hypothesis = item.get("hypothesis")
+    if not isinstance(hypothesis, str) or not hypothesis.strip() or "\n" in hypothesis.strip():
+        raise ValueError(f"{where}: hypothesis: expected one non-empty line, got {hypothesis!r}")
+    status = item.get("status", "declared")
+    if status not in STATUSES:
+        raise ValueError(f"{where}: status: expected one of {STATUSES}, got {status!r}")
+    after = item.get("added_after_results", False)
+    if not isinstance(after, bool):
+        raise ValueError(f"{where}: added_after_results: expected true or false, got {after!r}")
+    settings, options = item.get("settings", {}), item.get("eval", {})
+    for key, value in (("settings", settings), ("eval", options)):
+        if not isinstance(value, dict):
+            raise ValueError(f"{where}: {key}: expected a mapping, got {value!r}")
+    based_on = item.get("based_on", "")
+    if kind == "train":
+        if based_on or options:
+            raise ValueError(f"{where}: a train variant takes settings, not based_on or eval "
+                             "(its tables are played as the paper's; an eval variant changes that)")
+        if status == "declared":
+            train_config(Variant(name, kind, hypothesis, settings=settings), 4, 5000, where)
+    else:
+        if settings:
+            raise ValueError(f"{where}: an eval variant takes eval options and based_on, not settings")
+        if not isinstance(based_on, str) or not based_on:
+            raise ValueError(f"{where}: based_on: expected the name of the train variant whose "
+                             "networks it runs")
+        if status == "declared":
+            eval_options(options, where)
+    return Variant(name, kind, hypothesis.strip(), based_on, dict(settings), dict(options), status, after)
+
+
+def train_config(variant: Variant, agents: int, episodes: int, where: str = "") -> TrainConfig:
+    """TrainConfig of the study's defaults with the variant's settings; DQNConfig fields may be
+    given flat (`double_dqn = true`) or under `dqn`. `episodes` in settings overrides --episodes."""
+    train_fields = {f.name for f in fields(TrainConfig)} - {"dqn", "agents"}
+    dqn_fields = {f.name for f in fields(DQNConfig)}
+    top, dqn = {"agents": agents, "episodes": episodes}, {}
+    for key, value in variant.settings.items():
+        if key == "dqn" and isinstance(value, dict):
+            dqn.update(value)
+        elif key in train_fields:
+            top[key] = value
+        elif key in dqn_fields:
+            dqn[key] = value
+        else:
+            raise ValueError(f"{where or variant.name}: settings: unknown field {key!r}; expected a field "
+                             f"of TrainConfig ({sorted(train_fields)}) or DQNConfig ({sorted(dqn_fields)})")
+    try:
+        return TrainConfig(**top, dqn=DQNConfig(**dqn))
+    except TypeError as err:
+        raise ValueError(f"{where or variant.name}: settings: {err}") from None
+    except ValueError as err:
+        raise ValueError(f"{where or variant.name}: settings: {err}") from None
+
+
+def eval_options(options: dict, where: str):
+    from training.transfer import EvalOptions
+
+    known = {f.name for f in fields(EvalOptions)}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise ValueError(f"{where}: eval: unknown option(s) {unknown}; expected some of {sorted(known)}")
+    try:
+        return EvalOptions(**options)
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
+
+
+def load_study(path: str | Path) -> Study:
+    path = Path(path)
+    return parse_study(read_study_file(path), f"study {path}")
+
+
+# --- running ---------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Plan:
+    study: Study
+    out: Path
+    seeds: tuple[int, ...]
+    episodes: int  # training episodes, unless a variant's settings set its own
+    workers: int = 1
+    ray_address: str | None = None
+    networks: dict = field(default_factory=dict)  # {train variant: existing sweep dir}
+    only: tuple[str, ...] = ()  # variants to run (all runnable ones when empty)
+    interactions: bool = True
+
+    def runs_dir(self, name: str) -> Path:
+        return Path(self.networks[name]) if name in self.networks else self.out / "runs" / name
+
+    def selected(self, variant: Variant) -> bool:
+        return variant.runnable and (not self.only or variant.name in self.only)
+
+
+def train_variant(plan: Plan, variant: Variant, log=print) -> float:
+    """Sweep the variant's grid (finished runs skipped, started ones resumed); its wall time [s]."""
+    from training.sweep import plan_jobs, sweep
+    from training.trainer import train_runs
+
+    base = train_config(variant, plan.study.team_sizes[0], plan.episodes)
+    out = plan.runs_dir(variant.name)
+    started = time.perf_counter()
+    if variant.name in plan.networks:  # committed networks: check they are this variant's, train nothing
+        jobs, _ = plan_jobs(base, list(plan.study.team_sizes), list(plan.seeds), out)
+        if jobs:
+            missing = [(j.config.agents, s) for j in jobs for s in j.seeds]
+            raise ValueError(f"--networks: {out} lacks finished runs (team size, seed) {missing} "
+                             f"of variant {variant.name!r}")
+        return 0.0
+    out.mkdir(parents=True, exist_ok=True)
+    if plan.workers == 1 and not plan.ray_address:  # in this process: no worker start-up
+        jobs, finished = plan_jobs(base, list(plan.study.team_sizes), list(plan.seeds), out)
+        if finished:
+            log(f"ablate: {variant.name}: {len(finished)} runs already finished, skipped")
+        for job in jobs:
+            train_runs(job.config, list(job.seeds), out, progress=False, resume=job.resume)
+    else:
+        outcomes = sweep(base, list(plan.study.team_sizes), list(plan.seeds), out, workers=plan.workers,
+                         ray_address=plan.ray_address, log=lambda m: log(f"ablate: {variant.name}: {m}"))
+        failed = [o for o in outcomes if o.error is not None]
+        if failed:
+            raise RuntimeError(f"variant {variant.name!r}: {len(failed)} training job(s) failed:\n"
+                               + "\n".join(o.error for o in failed))
+    return time.perf_counter() - started
+
+
+def table_meta(plan: Plan, train: Variant, options: dict, noises: tuple[float, ...]) -> dict:
+    """What a table is played with; a stored table is reused only if its meta.json is this."""
+    return {"train_variant": train.name, "settings": train.settings, "eval": options,
+            "runs": str(plan.runs_dir(train.name)), "seeds": list(plan.seeds),
+            "team_sizes": list(plan.study.team_sizes), "noises": list(noises),
+            "eval_episodes": plan.study.eval_episodes, "episodes": plan.episodes}
+
+
+def evaluate_table(plan: Plan, train: Variant, eval_name: str, options: dict,
+                   noises: tuple[float, ...], log=print) -> tuple[list, float]:
+    """The transfer cells of `train`'s runs played with `options`: read back when stored with the
+    same meta, else played and stored (transfer.csv, transfer.md, meta.json); (cells, wall [s])."""
+    from training.figures import discover_runs
+    from training.transfer import evaluate_cell, load_paper_results, write_transfer
+
+    directory = plan.out / "tables" / train.name / eval_name
+    meta = table_meta(plan, train, options, noises)
+    stored = read_table(directory, meta)
+    if stored is not None:
+        return stored
+    runs = discover_runs(plan.runs_dir(train.name), needs="networks.pt")
+    wanted = {n: [p for p in runs.get(n, []) if int(p.name.split("_s")[1]) in plan.seeds]
+              for n in plan.study.team_sizes}
+    missing = [n for n, paths in wanted.items() if len(paths) != len(plan.seeds)]
+    if missing:
+        raise ValueError(f"variant {train.name!r}: team size(s) {missing} lack finished runs for seeds "
+                         f"{list(plan.seeds)} in {plan.runs_dir(train.name)}")
+    opts = eval_options(options, f"variant {eval_name!r}")
+    started = time.perf_counter()
+    physics = train_config(train, plan.study.team_sizes[0], plan.episodes).physics  # as trained
+    cells = [evaluate_cell(wanted[n], m, p, physics, plan.study.eval_episodes, options=opts)
+             for n in plan.study.team_sizes for m in plan.study.team_sizes for p in noises]
+    wall = time.perf_counter() - started
+    directory.mkdir(parents=True, exist_ok=True)
+    write_transfer(cells, directory, load_paper_results())  # the files boxpush evaluate writes
+    write_text(directory / "meta.json", json.dumps({**meta, "wall_s": wall,
+                                                    "per_run": [list(c.per_run) for c in cells]},
+                                                   indent=2) + "\n")
+    log(f"ablate: {eval_name} on {train.name}: {len(cells)} cells in {wall:.0f} s")
+    return cells, wall
+
+
+def read_table(directory: Path, meta: dict) -> tuple[list, float] | None:
+    """The stored cells of a table played with `meta`, or None if there is none (or another)."""
+    from training.report import read_transfer
+    from training.transfer import TransferCell
+
+    path = directory / "meta.json"
+    if not (path.exists() and (directory / "transfer.csv").exists()):
+        return None
+    try:
+        saved = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None  # written atomically, so only a foreign file: replay it
+    if {k: saved.get(k) for k in meta} != meta:
+        return None
+    rows = read_transfer(directory / "transfer.csv")
+    per_run = saved.get("per_run", [])
+    if len(per_run) != len(rows):
+        return None
+    cells = [TransferCell(r["train_agents"], r["run_agents"], r["noise"], r["physics"], r["success"],
+                          r["ci_low"], r["ci_high"], r["episodes"], r["networks"], tuple(runs))
+             for r, runs in zip(rows, per_run)]
+    return cells, float(saved.get("wall_s", 0.0))
+
+
+def triangles(cells: list, noise: float) -> tuple[float, float, float]:
+    """(diagonal, down, up) mean success at `noise`: cells trained == running, trained > running
+    (scaling down), trained < running (scaling up); NaN where a part has no cell."""
+    chosen = [c for c in cells if math.isclose(c.noise, noise)]
+
+    def mean(test) -> float:
+        values = [c.success for c in chosen if test(c.train_agents, c.run_agents)]
+        return float(np.mean(values)) if values else math.nan
+
+    return (mean(lambda n, m: n == m), mean(lambda n, m: n > m), mean(lambda n, m: n < m))
+
+
+def greedy_seeds(cells: list) -> tuple[int, int]:
+    """(runs whose same-size team at noise 0 succeeds in most episodes, runs) over team sizes x seeds."""
+    diagonal = [c for c in cells if c.noise == 0.0 and c.train_agents == c.run_agents]
+    per_run = [v for c in diagonal for v in c.per_run]
+    return sum(v > GREEDY_SUCCEEDS for v in per_run), len(per_run)
+
+
+def training_summary(plan: Plan, train: Variant) -> dict:
+    """Mean training success and successful return over the last LAST episodes of each run, the
+    largest final epsilon and the episodes (from metrics.csv / config.json); blank where absent."""
+    from training.run_config import read_run_config
+    from training.stats import read_metrics
+    from training.trainer import run_dir
+
+    success, returns, eps, episodes = [], [], [], set()
+    for n in plan.study.team_sizes:
+        for seed in plan.seeds:
+            d = run_dir(plan.runs_dir(train.name), n, seed)
+            episodes.add(read_run_config(d / "config.json")["config"]["episodes"])
+            if not (d / "metrics.csv").exists():  # committed networks carry no metrics
+                continue
+            m = read_metrics(d / "metrics.csv")
+            won = m["success"][-LAST:] > 0
+            success.append(won.mean())
+            returns.extend(m["return"][-LAST:][won])
+            eps.append(m["epsilon"][-1])
+    return {"train_success": f"{np.mean(success):.4f}" if success else "",
+            "success_return": f"{np.mean(returns):.1f}" if returns else "",
+            "final_epsilon": f"{max(eps):.4f}" if eps else "",
+            "episodes": "/".join(str(e) for e in sorted(episodes))}
+
+
+def variant_row(plan: Plan, variant: Variant, cells: list | None, summary: dict, wall: float) -> dict:
+    row = {key: "" for key in ABLATION_COLUMNS}
+    row.update(variant=variant.name, kind=variant.kind, based_on=variant.based_on,
+               hypothesis=variant.hypothesis, status=variant.status,
+               added_after_results=str(variant.added_after_results).lower())
+    if cells is None:
+        return row
+    row.update(summary, seeds=len(plan.seeds), wall_s=f"{wall:.0f}", eval_episodes=plan.study.eval_episodes)
+    for noise in plan.study.noises:
+        key = f"{round(100 * noise)}"
+        if f"diag_{key}" not in row:
+            continue
+        for part, value in zip(("diag", "down", "up"), triangles(cells, noise)):
+            row[f"{part}_{key}"] = "" if math.isnan(value) else f"{value:.4f}"
+    if 0.0 in plan.study.noises:
+        won, total = greedy_seeds(cells)
+        row["greedy_seeds"] = f"{won}/{total}"
+    return row
+
+
+def csv_bytes(rows: list[dict], columns: tuple[str, ...]) -> bytes:
+    buf = io.StringIO(newline="")
+    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buf.getvalue().encode()
+
+
+def run_study(plan: Plan, log=print) -> dict:
+    """Train, evaluate and tabulate every selected variant; returns {name: (cells, row)}."""
+    study = plan.study
+    results: dict[str, tuple[list | None, dict]] = {}
+    train_walls: dict[str, float] = {}
+    needed_trains = {v.name for v in study.variants if plan.selected(v) and v.kind == "train"}
+    needed_trains |= {v.based_on for v in study.variants if plan.selected(v) and v.kind == "eval"}
+    for variant in study.variants:  # train first, in the study's order
+        if variant.kind == "train" and variant.name in needed_trains:
+            log(f"ablate: training {variant.name}")
+            train_walls[variant.name] = train_variant(plan, variant, log) + read_wall(plan, variant)
+            if variant.name not in plan.networks:
+                write_text(plan.runs_dir(variant.name) / "ablate_train.json",
+                           json.dumps({"wall_s": train_walls[variant.name]}) + "\n")
+    for variant in study.variants:
+        if not plan.selected(variant):
+            results[variant.name] = (None, variant_row(plan, variant, None, {}, 0.0))
+            continue
+        train = variant if variant.kind == "train" else study.variant(variant.based_on)
+        options = variant.eval if variant.kind == "eval" else {}
+        name = DEFAULT_EVAL if variant.kind == "train" else variant.name
+        cells, wall = evaluate_table(plan, train, name, options, study.noises, log)
+        summary = training_summary(plan, train)
+        own_train = train_walls.get(variant.name, 0.0) if variant.kind == "train" else 0.0
+        results[variant.name] = (cells, variant_row(plan, variant, cells, summary, own_train + wall))
+    interactions = run_interactions(plan, log) if plan.interactions else []
+    write_bytes(plan.out / "ablations.csv", csv_bytes([row for _, row in results.values()], ABLATION_COLUMNS))
+    write_bytes(plan.out / "interactions.csv", csv_bytes(interactions, INTERACTION_COLUMNS))
+    from training.ablate_report import write_ablation_report
+
+    write_ablation_report(plan, results, interactions)
+    return results
+
+
+def read_wall(plan: Plan, variant: Variant) -> float:
+    """Training wall time [s] recorded by earlier calls of this study (a resumed study adds to it)."""
+    path = plan.runs_dir(variant.name) / "ablate_train.json"
+    if variant.name in plan.networks or not path.exists():
+        return 0.0
+    return float(json.loads(path.read_text()).get("wall_s", 0.0))
+
+
+def run_interactions(plan: Plan, log=print) -> list[dict]:
+    """Every selected eval variant on the networks of every selected train variant, at one noise."""
+    study, noise = plan.study, plan.study.interaction_noise
+    trains = [v for v in study.variants if v.kind == "train" and plan.selected(v)]
+    evals = [v for v in study.variants if v.kind == "eval" and plan.selected(v)]
+    noises = tuple(sorted({0.0, noise}))  # noise 0 too, for greedy_seeds
+    rows = []
+    for train in trains:
+        for ev in [None, *evals]:
+            name, options = (DEFAULT_EVAL, {}) if ev is None else (ev.name, ev.eval)
+            # A variant's own table (played at every noise) is reused; the other pairs play only `noises`.
+            own = (ev is None or ev.based_on == train.name) and noise in study.noises
+            cells, _ = evaluate_table(plan, train, name, options, study.noises if own else noises, log)
+            diag, down, up = triangles(cells, noise)
+            won, total = greedy_seeds(cells)
+            rows.append({"train_variant": train.name, "eval_variant": name, "noise": noise,
+                         "diag": f"{diag:.4f}", "down": f"{down:.4f}", "up": f"{up:.4f}",
+                         "greedy_seeds": f"{won}/{total}"})
+    return rows
+
+
+# --- command line ----------------------------------------------------------------------------
+
+def add_ablate_parser(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "ablate", help="a declared study of readings of the paper: train and evaluate each variant",
+        description="Run every variant of STUDY (TOML, YAML or JSON; see docs/ablations.md): train "
+                    "variants as sweeps, then each variant's transfer tables; DIR/ablations.csv, "
+                    "DIR/interactions.csv and DIR/REPORT.md. A killed study resumes where it stopped.")
+    parser.add_argument("study", help="the study file (e.g. studies/paper_readings.toml)")
+    parser.add_argument("--out", required=True, help="study directory")
+    parser.add_argument("--seeds", default="0-4", help="seeds of every train variant (default 0-4)")
+    parser.add_argument("--episodes", type=int, default=5000,
+                        help="training episodes per run, unless a variant sets its own (default 5000)")
+    parser.add_argument("--eval-episodes", type=int, default=None,
+                        help="episodes per seed and transfer cell (default: the study's eval_episodes)")
+    parser.add_argument("--variants", default="",
+                        help="comma-separated variants to run (default all declared ones; the eval "
+                             "variants' base variants are trained too)")
+    parser.add_argument("--networks", action="append", default=[], metavar="VARIANT=DIR",
+                        help="use the finished runs in DIR as train variant VARIANT's networks "
+                             "(their config.json must be the variant's); repeatable")
+    parser.add_argument("--no-interactions", action="store_true",
+                        help="skip the train variant x eval variant table")
+    workers = parser.add_mutually_exclusive_group()
+    workers.add_argument("--workers", type=int, default=1,
+                         help="local training processes, each single-threaded (default 1: in this one)")
+    workers.add_argument("--ray-address", default=None,
+                         help="train as Ray tasks on this cluster ('local': in-process)")
+    parser.set_defaults(run=ablate_main)
+
+
+def build_plan(args: argparse.Namespace) -> Plan:
+    """The checked plan of a command line: every flag, the study and --networks before any work."""
+    study = load_study(args.study)
+    if not 1 <= args.episodes <= 1_000_000:
+        raise ValueError(f"--episodes: expected an integer in 1..1000000, got {args.episodes}")
+    if args.eval_episodes is not None:
+        if not 1 <= args.eval_episodes <= 100_000:
+            raise ValueError(f"--eval-episodes: expected an integer in 1..100000, got {args.eval_episodes}")
+        study = replace(study, eval_episodes=args.eval_episodes)
+    if args.workers < 1:
+        raise ValueError(f"--workers: expected an integer >= 1, got {args.workers}")
+    seeds = tuple(parse_seeds(args.seeds))
+    names = {v.name: v for v in study.variants}
+    only = tuple(n for n in args.variants.split(",") if n.strip()) if args.variants else ()
+    for name in only:
+        if name not in names:
+            raise ValueError(f"--variants: {name!r} is no variant of {args.study} "
+                             f"(expected some of {sorted(names)})")
+        if not names[name].runnable:
+            raise ValueError(f"--variants: {name!r} is declared {names[name].status}")
+    networks = {}
+    for text in args.networks:
+        name, sep, path = text.partition("=")
+        if not sep or name not in names or names[name].kind != "train":
+            raise ValueError(f"--networks: expected TRAIN_VARIANT=DIR with a train variant of the "
+                             f"study, got {text!r}")
+        if not Path(path).is_dir():
+            raise ValueError(f"--networks: {path!r} is not a directory")
+        networks[name] = path
+    out = check_writable_dir(args.out, "--out")
+    return Plan(study, Path(out), seeds, args.episodes, args.workers, args.ray_address, networks, only,
+                not args.no_interactions)
+
+
+def ablate_main(args: argparse.Namespace) -> int:
+    plan = build_plan(args)
+    started = time.perf_counter()
+    results = run_study(plan)
+    ran = sum(cells is not None for cells, _ in results.values())
+    print(f"ablate: {ran} of {len(results)} variants tabulated in {time.perf_counter() - started:.0f} s "
+          f"-> {plan.out / 'ablations.csv'}, {plan.out / 'REPORT.md'}", flush=True)
+    return 0
