@@ -1,6 +1,6 @@
 """Cost per agent update: the stacked learner against one nn.Module + Adam + deque per agent.
 
-    .venv/bin/python bench/learner.py            # G = 6, 60, 240 and train.py end to end
+    .venv/bin/python bench/learner.py            # G = 6, 60, 240, train.py end to end, lockstep vs G
     .venv/bin/python bench/learner.py --quick    # fewer repeats
 
 Both designs run single-threaded (`torch.set_num_threads(1)`), sample a
@@ -133,6 +133,28 @@ def end_to_end(episodes: int) -> tuple[float, int]:
     return wall, steps
 
 
+def _train_wall(runs: int, episodes: int) -> tuple[float, int]:
+    """(wall [s], locksteps) of train.py with `runs` seeds x 6 agents, start-up and plot included."""
+    config = TrainConfig(agents=N_AGENTS, episodes=episodes, checkpoint_every=10_000)
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        results = train_runs(config, list(range(runs)), out, progress=False)
+        wall = time.perf_counter() - start
+    # Every live run steps in each lockstep, so there are as many as the longest run's steps.
+    return wall, max(int(r.metrics["steps"].sum()) for r in results)
+
+
+def lockstep_cost(runs: int, episodes: int) -> float:
+    """Seconds per lockstep of train.py with `runs` seeds x 6 agents (G = 6 runs learners).
+
+    A lockstep acts, steps, stores, learns and syncs every live run once. The
+    fixed costs (start-up, the learning-curve plot) cancel in the difference of
+    a run of 2E episodes and one of E, whose first E episodes are the same bits.
+    """
+    short, long = _train_wall(runs, episodes), _train_wall(runs, 2 * episodes)
+    return (long[0] - short[0]) / (long[1] - short[1])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
@@ -156,6 +178,13 @@ def main() -> None:
           f"({per_step * 1e3:.2f} ms per batched step, {per_step / g * 1e6:.1f} us per agent update "
           f"incl. acting and env); naive design {naive_step * 1e3:.1f} ms per step "
           f"-> {naive_step / per_step:.0f}x cheaper per agent update end to end")
+
+    # How the cost of one lockstep grows with the learners stacked in one process: what a
+    # worker gains by holding more runs (e.g. every team size of the grid) at once.
+    print(f"{'G':>5} {'ms per lockstep':>16} {'us per learner':>15}")
+    for runs in (1, 10, 30):
+        cost = min(lockstep_cost(runs, 10 if args.quick else 20) for _ in range(repeats if runs < 30 else 1))
+        print(f"{runs * N_AGENTS:>5} {cost * 1e3:>16.2f} {cost / (runs * N_AGENTS) * 1e6:>15.1f}", flush=True)
 
 
 if __name__ == "__main__":
