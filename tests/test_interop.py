@@ -12,6 +12,7 @@ import gc
 import pickle
 import runpy
 import types
+import warnings
 import weakref
 from pathlib import Path
 
@@ -213,6 +214,11 @@ def test_python_api_example(tmp_path, monkeypatch):
 
 def test_sb3_make_vec_env_and_ppo(tmp_path, monkeypatch):
     pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # SB3's checker warns on what would degrade its algorithms
+        check_env(sim.BoxPushTeamEnv(n_agents=4, render_mode="rgb_array"))
     example = run_example("sb3_ppo.py", tmp_path, monkeypatch)
     # make_vec_env's first try passes render_mode="rgb_array"; it fell back on nothing.
     assert example["vec_env"].get_attr("render_mode") == ["rgb_array"] * 4
