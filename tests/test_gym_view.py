@@ -6,9 +6,10 @@ from gymnasium.utils.env_checker import check_env
 import sim
 
 
-def test_check_env_passes():
-    env = gym.make(sim.ENV_ID, n_agents=4)
-    check_env(env.unwrapped)
+@pytest.mark.parametrize("render_mode", [None, "rgb_array", "human"])
+def test_check_env_passes(render_mode):
+    env = gym.make(sim.ENV_ID, n_agents=4, render_mode=render_mode)
+    check_env(env.unwrapped)  # with a render mode it renders too
     assert env.action_space == gym.spaces.MultiDiscrete([6] * 4)
 
 
