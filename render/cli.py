@@ -37,7 +37,12 @@ def add_render_parser(commands: argparse._SubParsersAction) -> None:
     p.add_argument("--noise", type=float, default=0.0,
                    help="probability that an agent acts at random (default 0: greedy)")
     p.add_argument("--seed", type=int, default=0, help="seed of the action noise (default 0)")
-    p.add_argument("--physics", default="kinematic", choices=["kinematic", "pymunk"])
+    p.add_argument("--physics", default=None, choices=["kinematic", "pymunk"],
+                   help="dynamics (default: the run's, from its config.json; kinematic for scripted)")
+    p.add_argument("--momentum", default=None, choices=["none", "viscous", "coulomb"],
+                   help="ground friction (default: the run's; none for scripted)")
+    p.add_argument("--on-contact", default=None, choices=["terminate", "continue"],
+                   help="what a contact does (default: the run's; terminate for scripted)")
     p.add_argument("--episodes", type=int, default=200,
                    help="rollouts classified for --failures (default 200)")
     p.add_argument("--recordings", default=None,
@@ -80,6 +85,23 @@ def load_team_policy(args: argparse.Namespace, layout):
         raise ValueError(f"--agents: the run {args.run_dir} has {n_agents} agents, got {args.agents}; "
                          "a run renders its own team")
     return policy, n_agents, policy.networks.angle_encoding
+
+
+def rollout_env_options(args: argparse.Namespace) -> dict:
+    """The env settings of the rollout: those a run was trained with (its config.json; the
+    defaults for the scripted team), and on top the ones a flag gives."""
+    options = {}
+    if args.run_dir is not None and args.policy is None:
+        from training.config import TrainConfig
+        from training.run_config import read_run_config
+
+        path = Path(args.run_dir) / "config.json"
+        if path.exists():
+            options = TrainConfig.from_dict(read_run_config(path)["config"]).env_options()
+    for name in ("physics", "momentum", "on_contact"):
+        if getattr(args, name) is not None:
+            options[name] = getattr(args, name)
+    return options
 
 
 def check_render_args(args: argparse.Namespace) -> None:
@@ -128,8 +150,10 @@ def render_main(args: argparse.Namespace) -> int:
     from sim.layout import Layout
 
     check_render_args(args)
+    env_options = rollout_env_options(args)
     meta = {"policy": args.policy or str(args.run_dir), "noise": args.noise, "seed": args.seed,
-            "physics": args.physics}
+            "physics": env_options.get("physics", "kinematic"),
+            "momentum": env_options.get("momentum", "none")}
     needs_rollout = (args.out or args.trace) and not args.recording
     needs_rollout = needs_rollout or (args.failures and not args.recordings)
     if needs_rollout:
@@ -139,7 +163,7 @@ def render_main(args: argparse.Namespace) -> int:
         if args.recording:
             recording = Recording.load(args.recording)
         else:
-            env = BatchedBoxPushing(1, n_agents, physics=args.physics, angle_encoding=angle_encoding)
+            env = BatchedBoxPushing(1, n_agents, **{**env_options, "angle_encoding": angle_encoding})
             recording = record_episodes(env, policy, args.noise, np.random.default_rng(args.seed),
                                         meta=meta)[0]
         print(f"episode: {recording.n_agents} agents, {recording.steps} steps, {recording.outcome}, "
@@ -168,8 +192,8 @@ def render_main(args: argparse.Namespace) -> int:
                 raise ValueError(f"--recordings: no .npz recordings in {args.recordings!r}")
             recordings = [Recording.load(f) for f in files]
         else:
-            env = BatchedBoxPushing(args.episodes, n_agents, physics=args.physics,
-                                    angle_encoding=angle_encoding)
+            env = BatchedBoxPushing(args.episodes, n_agents,
+                                    **{**env_options, "angle_encoding": angle_encoding})
             recordings = record_episodes(env, policy, args.noise, np.random.default_rng(args.seed),
                                          meta=meta)
         groups = classify_all(recordings)

@@ -214,6 +214,16 @@ def plot(path: Path, layout: Layout, panels: list[tuple[str, dict[str, Replay], 
     plt.close(fig)
 
 
+def recorded_momentum(run_dir: str | None) -> str:
+    """The momentum model the run at `run_dir` was trained with (its config.json), else "none"."""
+    if run_dir is None or not (Path(run_dir) / "config.json").exists():
+        return "none"
+    from training.config import TrainConfig
+    from training.run_config import read_run_config
+
+    return TrainConfig.from_dict(read_run_config(Path(run_dir) / "config.json")["config"]).momentum
+
+
 def write_json(path: Path, data: dict) -> None:
     write_text(path, json.dumps(data, indent=1))
 
@@ -232,7 +242,7 @@ def compare_main(args: argparse.Namespace) -> int:
 
         trained = load_policy(args.run_dir)
         policies["trained"] = (trained.n_agents, lambda lay: trained)
-    momentum = args.momentum
+    momentum = args.momentum or recorded_momentum(args.run_dir)
     report: dict = {"agents": args.agents, "seed": args.seed, "momentum": momentum,
                     "sequences": {}, "success": {}}
     panels, series = [], []
@@ -301,8 +311,9 @@ def add_compare_parser(commands: argparse._SubParsersAction) -> None:
     cmd.add_argument("--random-episodes", type=int, default=200,
                      help="random action sequences replayed on both backends (default 200)")
     cmd.add_argument("--seed", type=int, default=0, help="seed of the random actions and noise")
-    cmd.add_argument("--momentum", default="none", choices=MOMENTUM,
-                     help="ground friction on both backends (docs/momentum.md; default none)")
+    cmd.add_argument("--momentum", default=None, choices=MOMENTUM,
+                     help="ground friction on both backends (docs/momentum.md; default: the --run's, "
+                          "else none)")
     cmd.add_argument("--run", dest="run_dir", default=None, metavar="DIR",
                      help="a trained run directory (agents.policy.load_policy) to compare too")
     cmd.add_argument("--out", default="runs/compare", help="folder for compare.json/png")

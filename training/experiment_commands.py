@@ -8,6 +8,7 @@ from pathlib import Path
 
 from sim.atomic import check_writable_dir
 from sim.batched import MAX_TEAM_SIZE
+from sim.dynamics import MOMENTUM, ON_CONTACT
 from training.config import MAX_SEED, add_config_flags, config_from_args, parse_seeds
 from training.timings import record_timing
 
@@ -85,7 +86,8 @@ def sweep_main(args: argparse.Namespace) -> int:
     failed = [o for o in outcomes if o.error is not None]
     wall = time.perf_counter() - started
     if outcomes:
-        record_timing(args.out, "sweep", wall, physics=base.physics, episodes=base.episodes,
+        record_timing(args.out, "sweep", wall, physics=base.physics, momentum=base.momentum,
+                      episodes=base.episodes,
                       team_sizes=sizes, seeds=args.seeds, workers=args.workers,
                       ray=args.ray_address, failed=len(failed))
     print(f"sweep: {len(outcomes) - len(failed)} jobs done, {len(failed)} failed, wall {wall:.0f} s",
@@ -106,6 +108,10 @@ def add_evaluate_parser(commands: argparse._SubParsersAction) -> None:
                         help="episodes per trained network set, i.e. per seed (default 1000)")
     parser.add_argument("--physics", default="kinematic", choices=["kinematic", "pymunk"],
                         help="dynamics to run on; may differ from the training's")
+    parser.add_argument("--momentum", default=None, choices=MOMENTUM,
+                        help="ground friction to run with (default: the runs' own, from config.json)")
+    parser.add_argument("--on-contact", default=None, choices=ON_CONTACT,
+                        help="what a contact does (default: the runs' own, from config.json)")
     parser.add_argument("--seed", type=int, default=0, help="seed of assignments and noise")
     parser.add_argument("--out", required=True, help="directory for transfer.csv and transfer.md")
     parser.add_argument("--force", action="store_true",
@@ -139,17 +145,21 @@ def evaluate_main(args: argparse.Namespace) -> int:
     if not runs:
         raise ValueError(f"sweep_dir: no finished runs (n{{N}}_s{{seed}}/networks.pt) in {args.sweep_dir}")
     check_networks(runs)
+    # The runs' recorded env settings, but for those a flag names (None: not given).
+    overrides = {name: getattr(args, name) for name in ("momentum", "on_contact")
+                 if getattr(args, name) is not None}
     cells = []
     grid = [(n, m, p) for n in runs for m in sizes for p in noises]
     started = time.perf_counter()
     with tqdm(grid, unit="cell", desc="transfer") as bar:
         for n, m, p in bar:
             bar.set_postfix_str(f"train {n} -> run {m}, noise {p:.0%}")
-            cells.append(evaluate_cell(runs[n], m, p, args.physics, args.episodes, seed=args.seed))
+            cells.append(evaluate_cell(runs[n], m, p, args.physics, args.episodes, seed=args.seed,
+                                       env_overrides=overrides))
     write_transfer(cells, out, load_paper_results())
     wall = time.perf_counter() - started
     record_timing(args.out, "evaluate", wall, physics=args.physics, cells=len(cells),
-                  episodes=args.episodes, sweep_dir=str(args.sweep_dir))
+                  episodes=args.episodes, sweep_dir=str(args.sweep_dir), **overrides)
     print(f"evaluate: {len(cells)} cells x {args.episodes} episodes x up to "
           f"{max(len(v) for v in runs.values())} networks on {args.physics} in {wall:.0f} s "
           f"-> {out / 'transfer.csv'}", flush=True)

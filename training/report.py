@@ -161,6 +161,10 @@ def cross_section(directory: Path, sizes: list[int], own: list[dict]) -> list[st
         if not rows:
             continue
         physics = rows[0]["physics"]
+        # The momentum an evaluate --momentum ran with, as its timings.json records it.
+        ran = [t.get("momentum") for t in read_timings(cross_dir) if t.get("command") == "evaluate"]
+        if ran and ran[-1] is not None:
+            physics = f"{physics}, momentum {ran[-1]}"
         lines += [f"Run on **{physics}** (`{cross_dir.name}/transfer.csv`), diagonal (same team size) "
                   "success in %, beside the same networks on their own dynamics:", "",
                   "| noise | " + " | ".join(f"{n} agents" for n in sizes) + " | scaling down | scaling up |",
@@ -226,7 +230,10 @@ def write_report(directory: str | Path, out: str | Path | None = None, media: bo
     plot_success_rates(runs_by_size, figures / "training_success.png")
 
     timings = read_timings(directory)
-    lines = [f"# boxpush results: {physics}", "",
+    # A momentum model is named where the runs had one (docs/momentum.md).
+    momentum = settings.get("momentum", "none")
+    title = physics if momentum == "none" else f"{physics}, momentum {momentum}"
+    lines = [f"# boxpush results: {title}", "",
              f"Written by `boxpush report` on {time.strftime('%Y-%m-%d')} from `{directory}`. "
              f"Machine: {machine()}.", ""]
     for entry in timings:
