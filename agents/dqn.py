@@ -208,7 +208,13 @@ class StackedDQN:
 
     STATE = ("params", "target", "exp_avg", "exp_avg_sq", "adam_steps")
 
-    def __init__(self, config: DQNConfig, shape: NetShape, params: torch.Tensor) -> None:
+    def __init__(self, config: DQNConfig, shape: NetShape, params: torch.Tensor, tied: int = 1) -> None:
+        # tied > 1: consecutive groups of `tied` learners are one network (parameter sharing):
+        # they start equal and every update applies the group's mean gradient to each, so they
+        # stay equal; the mean over N minibatches of B is the gradient of one minibatch of N * B.
+        if tied < 1 or params.shape[0] % tied:
+            raise ValueError(f"tied: expected a divisor of the {params.shape[0]} learners, got {tied!r}")
+        self.tied = tied
         self.config = config
         self.shape = shape
         self.params = params.contiguous().clone()
@@ -262,6 +268,9 @@ class StackedDQN:
                              params if self.config.double_dqn else None)
         loss, grad = td_loss_and_gradient(self.shape, params, obs, actions, targets,
                                           self._views if full else None)
+        if self.tied > 1:  # every learner of a tied group gets the group's mean gradient
+            g, t = grad.shape[0] // self.tied, self.tied
+            grad = grad.view(g, t, -1).mean(1, keepdim=True).expand(g, t, grad.shape[1]).reshape(grad.shape)
         steps = pick("adam_steps") + 1
         adam_step(self.config, params, grad, exp_avg, exp_avg_sq, steps)
         if full:

@@ -173,7 +173,7 @@ def test_the_committed_study_declares_every_reading_of_the_issue():
     kinds = {v.name: (v.kind, v.status) for v in study.variants}
     assert len(kinds) == 18
     assert [n for n, (_, s) in kinds.items() if s == "not_implemented"] == [
-        "agent_bodies", "parameter_sharing", "team_pool"]
+        "agent_bodies", "team_pool"]
     assert {n for n, (k, _) in kinds.items() if k == "eval"} == {
         "noise_non_greedy", "assignment_per_seed", "extra_fresh", "homogeneous"}
     assert all(v.hypothesis for v in study.variants)
@@ -350,3 +350,40 @@ def test_non_greedy_noise_always_deviates_and_uniformly():
     off = counts[~np.eye(6, dtype=bool)]
     assert np.all(np.abs(off - 800) < 120)  # 4000 / 5 each, binomial sd ~ 25
     assert (non_greedy_noise(greedy, 0.0, rng) == greedy).all()
+
+
+def test_tied_learners_update_as_one_network_on_all_their_minibatches():
+    """Parameter sharing: 3 tied learners with minibatches of 8 each move exactly as one learner
+    on the 24 transitions together (the mean of 3 means of 8 is the mean of 24)."""
+    from agents.dqn import StackedDQN
+
+    shape, cfg = NetShape(), DQNConfig()
+    gen = torch.Generator().manual_seed(3)
+    one = init_params(shape, gen, 1)
+    obs, next_obs = torch.rand(3, 8, 9, generator=gen), torch.rand(3, 8, 9, generator=gen)
+    actions = torch.randint(0, 6, (3, 8), generator=gen)
+    rewards, terminal = torch.randn(3, 8, generator=gen), (torch.rand(3, 8, generator=gen) < 0.2).float()
+    tied = StackedDQN(cfg, shape, one.expand(3, -1), tied=3)
+    alone = StackedDQN(cfg, shape, one)
+    for _ in range(3):
+        tied.update(obs, actions, rewards, next_obs, terminal)
+        alone.update(obs.reshape(1, 24, 9), actions.reshape(1, 24), rewards.reshape(1, 24),
+                     next_obs.reshape(1, 24, 9), terminal.reshape(1, 24))
+    for row in tied.params:
+        torch.testing.assert_close(row, alone.params[0], rtol=0, atol=1e-6)
+    assert not torch.equal(alone.params[0], one[0])
+    with pytest.raises(ValueError, match="tied"):
+        StackedDQN(cfg, shape, init_params(shape, gen, 4), tied=3)
+
+
+def test_parameter_sharing_trains_one_network_per_team(tmp_path):
+    from agents.policy import load_networks
+
+    config = TrainConfig(agents=3, episodes=3, parameter_sharing=True, dqn=DQNConfig(buffer_size=300))
+    train_runs(config, [0], tmp_path, progress=False)
+    params = load_networks(tmp_path / "n3_s0").params
+    assert torch.equal(params[0], params[1]) and torch.equal(params[0], params[2])
+    unshared = TrainConfig(agents=3, episodes=3, dqn=DQNConfig(buffer_size=300))
+    train_runs(unshared, [0], tmp_path / "own", progress=False)
+    own = load_networks(tmp_path / "own" / "n3_s0").params
+    assert not torch.equal(own[0], own[1])

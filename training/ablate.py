@@ -530,6 +530,8 @@ def add_ablate_parser(commands: argparse._SubParsersAction) -> None:
                         help="training episodes per run, unless a variant sets its own (default 5000)")
     parser.add_argument("--eval-episodes", type=int, default=None,
                         help="episodes per seed and transfer cell (default: the study's eval_episodes)")
+    parser.add_argument("--noises", default=None,
+                        help="noise levels of the tables, e.g. 0,0.1 (default: the study's noises)")
     parser.add_argument("--variants", default="",
                         help="comma-separated variants to run (default all declared ones; the eval "
                              "variants' base variants are trained too)")
@@ -555,6 +557,14 @@ def build_plan(args: argparse.Namespace) -> Plan:
         if not 1 <= args.eval_episodes <= 100_000:
             raise ValueError(f"--eval-episodes: expected an integer in 1..100000, got {args.eval_episodes}")
         study = replace(study, eval_episodes=args.eval_episodes)
+    if args.noises is not None:
+        try:
+            noises = sorted(float(p) for p in args.noises.split(","))
+        except ValueError:
+            noises = [-1.0]
+        if not all(0.0 <= p <= 1.0 for p in noises):
+            raise ValueError(f"--noises: expected probabilities in [0, 1] like '0,0.1', got {args.noises!r}")
+        study = replace(study, noises=tuple(noises))
     if args.workers < 1:
         raise ValueError(f"--workers: expected an integer >= 1, got {args.workers}")
     seeds = tuple(parse_seeds(args.seeds))

@@ -40,6 +40,9 @@ class TrainConfig:
                                   "coulomb (the box glides on; docs/momentum.md)")
     observe_velocity: bool = documented(False, "append the box's velocity (3 numbers in (-1, 1)) to "
                                           "the agents' observation")
+    parameter_sharing: bool = documented(
+        False, "one network per team, trained on every agent's minibatch, each agent exploring on "
+               "its own; off: every agent its own network [paper]")
     truncation_terminal: bool = documented(
         False, "store a 500-step truncation as terminal (no bootstrap); off: it bootstraps (SPEC.md)")
     obstacle_offset: float = documented(
@@ -57,7 +60,7 @@ class TrainConfig:
             raise ValueError(f"on_contact: expected one of {ON_CONTACT}, got {self.on_contact!r}")
         if self.momentum not in MOMENTUM:
             raise ValueError(f"momentum: expected one of {MOMENTUM}, got {self.momentum!r}")
-        for name in ("observe_velocity", "truncation_terminal", "walls_sensed"):
+        for name in ("observe_velocity", "parameter_sharing", "truncation_terminal", "walls_sensed"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: expected true or false, got {getattr(self, name)!r}")
         if (isinstance(self.obstacle_offset, bool) or not isinstance(self.obstacle_offset, (int, float))
@@ -113,8 +116,8 @@ class TrainConfig:
                 "walls_sensed": self.walls_sensed}
 
 
-ENV_SETTINGS_SINCE_V1 = ("momentum", "observe_velocity", "truncation_terminal", "obstacle_offset",
-                         "walls_sensed")
+ENV_SETTINGS_SINCE_V1 = ("momentum", "observe_velocity", "parameter_sharing", "truncation_terminal",
+                         "obstacle_offset", "walls_sensed")
 _TYPES = {"int": int, "float": float, "str": str, "bool": bool}
 _CHOICES = {"physics": PHYSICS, "on_contact": ON_CONTACT, "angle_encoding": ANGLE_ENCODINGS,
             "momentum": MOMENTUM, "init": INITS}

@@ -14,7 +14,8 @@ method of `_Lockstep` each; `plan` first draws each run's random numbers):
    s' is the pose the step reached, terminal is contact or success only,
    so a 500-step truncation bootstraps (SPEC.md);
 4. learn: each agent updates on its own minibatch of 32 (once the run has
-   taken `learning_starts` steps);
+   taken `learning_starts` steps); with `parameter_sharing` the N agents
+   are one network, updated with the mean gradient of their N minibatches;
 5. sync: every `target_update_every` steps of the run, target <- online;
 6. bookkeep: at an episode end, the metrics row, recordings, checkpoints.
 
@@ -236,8 +237,11 @@ class _Lockstep:
         self.env = BatchedBoxPushing(len(runs), n, **config.env_options())
         self.shape = NetShape(obs_size=self.env.obs_size, hidden=cfg.hidden, n_actions=N_ACTIONS)
         # Initial weights draw from each run's own torch generator, run after run.
-        params = torch.cat([init_params(self.shape, run.torch_gen, n, cfg.init) for run in runs])
-        self.net = StackedDQN(cfg, self.shape, params)
+        # With parameter_sharing the N agents of a run are one network: one draw, N tied copies.
+        draws = 1 if config.parameter_sharing else n
+        params = torch.cat([init_params(self.shape, run.torch_gen, draws, cfg.init).expand(n, -1)
+                            for run in runs])
+        self.net = StackedDQN(cfg, self.shape, params, tied=n if config.parameter_sharing else 1)
         self.replay = RunReplay(len(runs), n, cfg.buffer_size, self.shape.obs_size)
         for k, (run, state) in enumerate(zip(runs, states)):
             run.dir.mkdir(parents=True, exist_ok=True)
