@@ -275,10 +275,9 @@ class KinematicDynamics:
         # Substeps after the box stopped add nothing but their cost; the first always counts.
         moving = (seg != 0.0).any(axis=-1)
         moving[:, 0] = True
-        rows, cols = np.nonzero(moving)
-        hit_obstacle, hit_wall = swept_contact(layout, seg_start[rows, cols], seg[rows, cols])
-        np.logical_or.at(obstacle, near[rows], hit_obstacle)
-        np.logical_or.at(wall, near[rows], hit_wall)
+        hit_obstacle, hit_wall = np.zeros_like(moving), np.zeros_like(moving)
+        hit_obstacle[moving], hit_wall[moving] = swept_contact(layout, seg_start[moving], seg[moving])
+        obstacle[near], wall[near] = hit_obstacle.any(axis=1), hit_wall.any(axis=1)
         return obstacle, wall
 
 
