@@ -252,6 +252,23 @@ def test_a_second_writer_of_a_run_is_refused(sweep_copy, capsys):
     assert snapshot(sweep_copy) == before
 
 
+def test_a_sweep_job_whose_run_is_in_use_fails_in_one_line_and_the_others_go_on(tmp_path):
+    from agents.dqn import DQNConfig
+    from training.config import TrainConfig
+    from training.sweep import sweep
+
+    config = TrainConfig(episodes=2, checkpoint_every=2, dqn=DQNConfig(buffer_size=200))
+    logs = []
+    with run_dir_lock(tmp_path / "n2_s0"):
+        outcomes = {o.agents: o for o in sweep(config, [2, 3], [0], tmp_path, workers=1, log=logs.append)}
+    assert outcomes[2].error == (f"out: run directory {tmp_path / 'n2_s0'} is in use by another boxpush "
+                                 "train or resume; wait for it to finish, or choose another --out")
+    assert outcomes[3].error is None and (tmp_path / "n3_s0" / "networks.pt").exists()
+    assert list((tmp_path / "n2_s0").iterdir()) == []
+    assert [line for line in logs if "FAILED" in line] == [
+        f"sweep: 2 agents, seeds [0]: FAILED: {outcomes[2].error} [{outcomes[2].wall_s:.0f} s]"]
+
+
 def test_the_lock_dies_with_its_process(tmp_path):
     holder = subprocess.Popen(
         [sys.executable, "-c", "import sys, time; from training.run_lock import run_dir_lock\n"

@@ -79,7 +79,9 @@ def run_job(job: SweepJob) -> JobOutcome:
     try:
         train_runs(job.config, list(job.seeds), job.out_dir, progress=False, resume=job.resume)
         error = None
-    except Exception:  # reported by the sweep, which goes on with the other jobs
+    except (ValueError, OSError) as err:  # a refused run or a refusing system: its one line
+        error = str(err)
+    except Exception:  # a bug: reported with where it happened; the sweep goes on with the others
         error = traceback.format_exc(limit=4)
     return JobOutcome(job.config.agents, job.seeds, error, time.perf_counter() - started)
 
@@ -153,7 +155,7 @@ def sweep(base: TrainConfig, team_sizes: list[int], seeds: list[int], out_dir: P
         f"episodes, {base.physics}) on {'Ray at ' + ray_address if ray_address else f'{workers} workers'}")
 
     def report(outcome: JobOutcome) -> None:
-        status = "done" if outcome.error is None else "FAILED\n" + outcome.error
+        status = "done" if outcome.error is None else "FAILED: " + outcome.error
         log(f"sweep: {outcome.agents} agents, seeds {list(outcome.seeds)}: {status} "
             f"[{outcome.wall_s:.0f} s]")
 
