@@ -24,7 +24,7 @@ LAST = 200  # episodes of the training success [paper: the tables' networks are 
 
 def main(sweep_dir: str) -> int:
     eps_end = DQNConfig().eps_end
-    print(f"Final epsilon per team size, `{sweep_dir}` (annealed: epsilon {eps_end:g}).", "")
+    print(f"Final epsilon per team size, `{sweep_dir}` (annealed: epsilon {eps_end:g}).\n")
     print("| agents | runs | episodes | env steps per run | final epsilon | eps_end reached at episode "
           f"| success, last {LAST} (lowest seed) | success, the {LAST} before |")
     print("|---|---|---|---|---|---|---|---|")

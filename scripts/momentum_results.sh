@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The momentum experiments of issue 11 (docs/momentum.md) end to end, as committed:
-#   bash scripts/momentum_results.sh viscous|coulomb [TRAIN_EPISODES] [EPISODES] [CROSS_EPISODES]
-# trains the kinematic grid (team sizes 3-6 x seeds 0-9) with ground friction MODEL into
-# runs/momentum-MODEL (TRAIN_EPISODES per run: 5000 for viscous, 8000 for coulomb, where 5000
-# episodes end before epsilon has annealed), evaluates the transfer tables at 0/10/30/50 % noise
+#   bash scripts/momentum_results.sh viscous|coulomb [TRAIN_EPISODES] [SEEDS] [EPISODES] [CROSS_EPISODES]
+# trains the kinematic grid (team sizes 3-6 x SEEDS) with ground friction MODEL into
+# runs/momentum-MODEL (TRAIN_EPISODES per run: 5000 for viscous; 8000 for coulomb, where 5000
+# episodes end before epsilon has annealed; SEEDS: 0-9 for viscous, 0-4 for coulomb, which the
+# session's time allowed), evaluates the transfer tables at 0/10/30/50 % noise
 # with EPISODES per network (default 200) under MODEL, the cross-dynamics tables at 0/10 % noise
 # with CROSS_EPISODES (default 200): the momentum networks run with momentum none (cross_none),
 # and the committed momentum-none networks (assets/pretrained/kinematic) run with MODEL; writes
@@ -13,17 +14,18 @@ set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 model=${1:-viscous}
 case "$model" in
-  viscous) default_train=5000 ;;
-  coulomb) default_train=8000 ;;
+  viscous) default_train=5000; default_seeds=0-9 ;;
+  coulomb) default_train=8000; default_seeds=0-4 ;;
   *) echo "model: expected viscous or coulomb, got '$model'" >&2; exit 2 ;;
 esac
 train_episodes=${2:-$default_train}
-episodes=${3:-200}
-cross_episodes=${4:-200}
+seeds=${3:-$default_seeds}
+episodes=${4:-200}
+cross_episodes=${5:-200}
 runs=runs/momentum-$model
 docs=docs/results/momentum-$model
 boxpush=.venv/bin/boxpush
-$boxpush sweep --agents 3,4,5,6 --seeds 0-9 --episodes "$train_episodes" --momentum "$model" \
+$boxpush sweep --agents 3,4,5,6 --seeds "$seeds" --episodes "$train_episodes" --momentum "$model" \
   --workers 1 --out "$runs"
 # evaluate refuses to replace a table it wrote before: a rerun keeps the finished ones.
 [ -f "$runs/transfer.csv" ] || $boxpush evaluate "$runs" --episodes "$episodes" --out "$runs"
