@@ -141,6 +141,17 @@ def test_evaluate_out_that_is_a_file_is_refused_before_work(sweep_copy, tmp_path
     assert blocker.read_text() == "not a directory" and snapshot(sweep_copy) == before
 
 
+def test_a_broken_timings_json_is_refused_before_work(sweep_copy, tmp_path, capsys, no_work):
+    out = tmp_path / "e"
+    out.mkdir()
+    (out / "timings.json").write_text("[{")
+    line = refused(capsys, ["evaluate", str(sweep_copy), "--out", str(out)])
+    assert f"{out / 'timings.json'} is not valid JSON" in line
+    line = refused(capsys, ["sweep", "--agents", "2", "--seeds", "0", "--out", str(out)])
+    assert f"{out / 'timings.json'} is not valid JSON" in line
+    assert snapshot(out) == {"timings.json": b"[{"}
+
+
 def test_evaluate_bad_run_agents_is_refused_before_work(sweep_copy, tmp_path, capsys, no_work):
     line = refused(capsys, ["evaluate", str(sweep_copy), "--run-agents", "3,4,5,0",
                             "--out", str(tmp_path / "e")])

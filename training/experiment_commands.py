@@ -10,7 +10,7 @@ from sim.atomic import check_writable_dir
 from sim.batched import MAX_TEAM_SIZE
 from sim.dynamics import MOMENTUM, ON_CONTACT
 from training.config import MAX_SEED, add_config_flags, config_from_args, parse_seeds
-from training.timings import record_timing
+from training.timings import read_timings, record_timing
 
 # Most episodes per network set that `evaluate` plays at once [assumed]: all of a cell's
 # episodes step in one batch, so this bounds its memory (100x the paper's 1000).
@@ -78,6 +78,7 @@ def sweep_main(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise ValueError(f"--workers: expected an integer >= 1, got {args.workers}")
     check_writable_dir(args.out, "--out")
+    read_timings(args.out)  # a broken timings.json fails now, not after the sweep
     args.agents = sizes[0]  # the config's own field; each job sets its team size
     base = config_from_args(args)
     started = time.perf_counter()
@@ -139,6 +140,7 @@ def evaluate_main(args: argparse.Namespace) -> int:
         raise ValueError(f"--seed: expected an integer in 0..{MAX_SEED}, got {args.seed}")
     out = check_writable_dir(args.out, "--out")
     refuse_results(out, TRANSFER_FILES, args.force)
+    read_timings(out)  # a broken timings.json fails now, not after the evaluation
     if not Path(args.sweep_dir).is_dir():
         raise ValueError(f"sweep_dir: {args.sweep_dir!r} is not a directory")
     runs = discover_runs(args.sweep_dir, needs="networks.pt")
