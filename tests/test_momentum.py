@@ -380,3 +380,49 @@ def test_train_config_records_momentum_only_when_set():
     assert TrainConfig.from_dict(data).momentum == "coulomb"
     with pytest.raises(ValueError, match="momentum"):
         TrainConfig(momentum="sticky")
+
+
+# --- a run's recorded settings ------------------------------------------------------------------
+
+def replayed_poses(regions: np.ndarray, momentum: str) -> np.ndarray:
+    """Poses of the kinematic box under `momentum` when agents push from `regions` (T, n)."""
+    # continue mode: the replay goes on through a contact the other model may meet earlier
+    env = BatchedBoxPushing(1, regions.shape[1], momentum=momentum, on_contact="continue",
+                            autoreset=False)
+    env.reset()
+    return np.array([START] + [env.step(r[None] - 1).poses[0] for r in regions])
+
+
+def test_render_and_evaluate_use_the_runs_recorded_momentum_unless_a_flag_overrides(tmp_path, monkeypatch):
+    from render.recording import Recording
+    from training.cli import main as boxpush
+    from training.config import TrainConfig
+    from training.transfer import evaluate_cell
+    from training.trainer import train_runs
+
+    train_runs(TrainConfig(agents=3, episodes=4, momentum="coulomb"), [0], tmp_path, progress=False)
+    run = tmp_path / "n3_s0"
+    for flags, model in (([], "coulomb"), (["--momentum", "none"], "none")):
+        saved = tmp_path / f"episode_{model}.npz"
+        assert boxpush(["render", str(run), "--trace", str(tmp_path / "t.png"), "--noise", "0.5",
+                        "--save-recording", str(saved), *flags]) == 0
+        rec = Recording.load(saved)
+        assert rec.meta["momentum"] == model
+        # The rendered episode is the recorded pushes replayed under that model, not the other.
+        np.testing.assert_allclose(rec.poses, replayed_poses(rec.regions, model), atol=1e-9)
+        other = "none" if model == "coulomb" else "coulomb"
+        assert not np.allclose(rec.poses, replayed_poses(rec.regions, other), atol=1e-3)
+    # evaluate: the env of every cell is built with the recorded coulomb, or with the override.
+    import training.transfer as transfer
+
+    built = []
+
+    class Recorded(BatchedBoxPushing):
+        def __init__(self, *args, **kwargs):
+            built.append(kwargs["momentum"])
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(transfer, "BatchedBoxPushing", Recorded)
+    evaluate_cell([run], 3, 0.1, "kinematic", 5)
+    evaluate_cell([run], 3, 0.1, "kinematic", 5, env_overrides={"momentum": "none"})
+    assert built == ["coulomb", "none"]
