@@ -387,3 +387,16 @@ def test_parameter_sharing_trains_one_network_per_team(tmp_path):
     train_runs(unshared, [0], tmp_path / "own", progress=False)
     own = load_networks(tmp_path / "own" / "n3_s0").params
     assert not torch.equal(own[0], own[1])
+
+
+def test_the_papers_triangles_are_its_table_2_cells():
+    """Table 2 (noise 10 %), SPEC.md: diagonal 94.2, 99.9, 88.8, 94.6; below it 65.0, 80.6, 90.6,
+    99.2, 97.9, 96.0; above it 5.7, 0.0, 0.1, 0.0, 0.1, 0.0."""
+    from training.ablate_report import paper_triangles
+
+    diag, down, up = paper_triangles(0.1, [3, 4, 5, 6])
+    assert diag == pytest.approx((94.2 + 99.9 + 88.8 + 94.6) / 400)
+    assert down == pytest.approx((65.0 + 80.6 + 90.6 + 99.2 + 97.9 + 96.0) / 600)
+    assert up == pytest.approx((5.7 + 0.0 + 0.1 + 0.0 + 0.1 + 0.0) / 600)
+    assert paper_triangles(0.1, [3, 4]) == pytest.approx((0.9705, 0.65, 0.057))
+    assert paper_triangles(0.0, [3, 4]) is None  # the paper has no noise-0 table

@@ -17,13 +17,16 @@ from training.transfer import load_paper_results, paper_table
 BASELINE = "baseline"  # the variant the differences are taken from, when the study has it
 
 
-def paper_triangles(noise: float) -> tuple[float, float, float] | None:
-    """(diagonal, down, up) of the paper's table at `noise` as fractions, or None (no table)."""
+def paper_triangles(noise: float, sizes: list[int]) -> tuple[float, float, float] | None:
+    """(diagonal, down, up) of the paper's table at `noise` over the cells of `sizes`, as
+    fractions, or None (no table at that noise)."""
     table = paper_table(load_paper_results(), noise)
     if table is None:
         return None
     parts = {"diag": [], "down": [], "up": []}
     for (n, m), value in table.items():
+        if n not in sizes or m not in sizes:
+            continue
         parts["diag" if n == m else "down" if n > m else "up"].append(value / 100)
     return tuple(float(np.mean(parts[k])) for k in ("diag", "down", "up"))
 
@@ -67,7 +70,7 @@ def write_ablation_report(plan, results: dict, interactions: list[dict]) -> Path
     lines += ["## The table (noise 10 %)", "",
               "| variant | kind | based on | diag_10 | down_10 | up_10 | down - up | greedy_seeds | "
               "train success | success return | final epsilon | episodes |", "|---" * 12 + "|"]
-    paper10 = paper_triangles(0.1)
+    paper10 = paper_triangles(0.1, sizes)
     lines.append(f"| **paper** | | | {100 * paper10[0]:.1f} | {100 * paper10[1]:.1f} | "
                  f"{100 * paper10[2]:.1f} | {100 * (paper10[1] - paper10[2]):+.1f} | | | ~700 | | 5000 |")
     for row in rows:
@@ -86,7 +89,7 @@ def write_ablation_report(plan, results: dict, interactions: list[dict]) -> Path
               "| variant | " + " | ".join(f"{p} {round(100 * n)}" for n in study.noises
                                         for p in ("diag", "down", "up")) + " |",
               "|---" * (1 + 3 * len(study.noises)) + "|"]
-    paper = {n: paper_triangles(n) for n in study.noises}
+    paper = {n: paper_triangles(n, sizes) for n in study.noises}
     lines.append("| **paper** | " + " | ".join(
         "" if paper[n] is None else f"{100 * paper[n][i]:.1f}"
         for n in study.noises for i in range(3)) + " |")
