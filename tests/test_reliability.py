@@ -121,6 +121,36 @@ def test_sweep_refuses_unfinished_runs_with_other_settings_before_any_job(sweep_
     assert snapshot(sweep_copy) == before
 
 
+ONE_VARIANT_STUDY = """
+name = "one"
+team_sizes = [2]
+noises = [0.0]
+eval_episodes = 2
+
+[[variant]]
+name = "baseline"
+kind = "train"
+hypothesis = "SPEC as today."
+"""
+
+
+def test_ablate_refuses_to_replay_a_table_played_with_other_settings(tmp_path, capsys):
+    study, out = tmp_path / "one.toml", tmp_path / "study"
+    study.write_text(ONE_VARIANT_STUDY)
+    args = ["ablate", str(study), "--out", str(out), "--seeds", "0", "--episodes", "2",
+            "--no-interactions"]
+    assert main(args) == 0
+    capsys.readouterr()
+    table = out / "tables" / "baseline" / "default"
+    before = snapshot(table)
+    line = refused(capsys, [*args, "--eval-episodes", "3"])
+    assert f"{table / 'meta.json'}: " in line and "eval_episodes (table 2 vs now 3)" in line
+    assert "--force" in line
+    assert snapshot(table) == before
+    assert main([*args, "--eval-episodes", "3", "--force"]) == 0
+    assert '"eval_episodes": 3' in (table / "meta.json").read_text()
+
+
 def test_config_differences_name_nested_fields():
     saved = {"episodes": 8, "physics": "kinematic", "dqn": {"gamma": 0.99, "hidden": 16}}
     wanted = {"episodes": 8, "physics": "pymunk", "dqn": {"gamma": 0.9, "hidden": 16}, "agents": 3}

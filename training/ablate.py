@@ -274,6 +274,7 @@ class Plan:
     networks: dict = field(default_factory=dict)  # {train variant: existing sweep dir}
     only: tuple[str, ...] = ()  # variants to run (all runnable ones when empty)
     interactions: bool = True
+    force: bool = False  # replay a stored table played with other settings, replacing it
 
     def runs_dir(self, name: str) -> Path:
         return Path(self.networks[name]) if name in self.networks else self.out / "runs" / name
@@ -334,6 +335,7 @@ def evaluate_table(plan: Plan, train: Variant, eval_name: str, options: dict,
     stored = read_table(directory, meta)
     if stored is not None:
         return stored
+    refuse_other_table(directory, meta, plan.force)
     runs = discover_runs(plan.runs_dir(train.name), needs="networks.pt")
     wanted = {n: [p for p in runs.get(n, []) if int(p.name.split("_s")[1]) in plan.seeds]
               for n in plan.study.team_sizes}
@@ -354,6 +356,23 @@ def evaluate_table(plan: Plan, train: Variant, eval_name: str, options: dict,
                                                    indent=2) + "\n")
     log(f"ablate: {eval_name} on {train.name}: {len(cells)} cells in {wall:.0f} s")
     return cells, wall
+
+
+def refuse_other_table(directory: Path, meta: dict, force: bool) -> None:
+    """A ValueError naming the differing fields if `directory` holds a table played with other
+    settings, unless `force`: a result is never replaced silently."""
+    path = directory / "meta.json"
+    if force or not (path.exists() and (directory / "transfer.csv").exists()):
+        return
+    try:
+        saved = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        saved = {}
+    saved = saved if isinstance(saved, dict) else {}
+    differing = [f"{key} (table {saved.get(key)!r} vs now {value!r})" for key, value in meta.items()
+                 if saved.get(key) != value]
+    raise ValueError(f"{path}: this table was played with other settings: {', '.join(differing)}; "
+                     "pass --force to replay and replace it, or choose another --out")
 
 
 def read_table(directory: Path, meta: dict) -> tuple[list, float] | None:
@@ -540,6 +559,8 @@ def add_ablate_parser(commands: argparse._SubParsersAction) -> None:
                              "(their config.json must be the variant's); repeatable")
     parser.add_argument("--no-interactions", action="store_true",
                         help="skip the train variant x eval variant table")
+    parser.add_argument("--force", action="store_true",
+                        help="replay and replace stored tables that were played with other settings")
     workers = parser.add_mutually_exclusive_group()
     workers.add_argument("--workers", type=int, default=1,
                          help="local training processes, each single-threaded (default 1: in this one)")
@@ -587,7 +608,7 @@ def build_plan(args: argparse.Namespace) -> Plan:
         networks[name] = path
     out = check_writable_dir(args.out, "--out")
     return Plan(study, Path(out), seeds, args.episodes, args.workers, args.ray_address, networks, only,
-                not args.no_interactions)
+                not args.no_interactions, args.force)
 
 
 def ablate_main(args: argparse.Namespace) -> int:
