@@ -11,7 +11,6 @@ beside the success over the 200 episodes before them (has learning levelled off?
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import numpy as np
 

@@ -122,6 +122,7 @@ def ground_friction(layout: Layout, model: str) -> GroundFriction:
 
 
 def validate_momentum(momentum: object) -> str:
+    """`momentum` if it names a model of MOMENTUM, else a ValueError naming the setting."""
     if momentum not in MOMENTUM:
         raise ValueError(f"momentum: expected one of {MOMENTUM}, got {momentum!r}")
     return str(momentum)

@@ -6,6 +6,10 @@ static circle, the walls static segments. A step gives the resting box the
 impulses of the agents' pushes, each at its region's contact point in its
 push direction (sim.regions), then integrates `pymunk_substeps` substeps of
 `pymunk_dt` [s] (more where it may reach the obstacle or a wall: below).
+The paragraphs below describe momentum "none", the default; with momentum
+"viscous" or "coulomb" the box keeps its velocity between steps and ground
+friction slows it (`_GroundFriction`, `PymunkDynamics._momentum_rows`,
+sim.dynamics and docs/momentum.md).
 Viscous ground friction (the space's damping) slows the box to
 `pymunk_rest_fraction` of its push velocity by the end of the step, and
 static friction then holds it at rest (the velocity left is removed), so

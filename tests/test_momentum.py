@@ -397,8 +397,8 @@ def test_render_and_evaluate_use_the_runs_recorded_momentum_unless_a_flag_overri
     from render.recording import Recording
     from training.cli import main as boxpush
     from training.config import TrainConfig
-    from training.transfer import evaluate_cell
     from training.trainer import train_runs
+    from training.transfer import evaluate_cell
 
     train_runs(TrainConfig(agents=3, episodes=4, momentum="coulomb"), [0], tmp_path, progress=False)
     run = tmp_path / "n3_s0"
