@@ -19,7 +19,9 @@ WALL_NAMES = ("top", "bottom", "left")
 # [px] = push_distance + radians(push_rotation) * half diagonal of the box is
 # the farthest a box point moves per push; both counts are bounded by
 # MAX_WORK_PER_PUSH below. The ranges hold the paper's values with room on
-# both sides (the arena 600 x 480 fits 16 times each way).
+# both sides (the arena 600 x 480 fits 16 times each way). Measured at the
+# bounds with 64 agents on one region (docs/reliability.md): a kinematic step
+# 0.5 s and 67 MB, a pymunk step 0.7 s.
 FIELD_RANGES: dict[str, tuple[float, float]] = {
     "arena_width": (0.0, 10_000.0), "arena_height": (0.0, 10_000.0),  # [px]
     "box_width": (0.0, 10_000.0), "box_length": (0.0, 10_000.0),  # [px]
@@ -43,8 +45,9 @@ FIELD_RANGES: dict[str, tuple[float, float]] = {
 # [s] range of a pymunk step, pymunk_dt * pymunk_substeps: the viscous damping
 # per second, rest_fraction ** (1 / duration), stays a normal float in it.
 STEP_DURATION_RANGE = (0.01, 100.0)
-# Most swept-contact samples, and most pymunk substeps, one push may cost.
-MAX_WORK_PER_PUSH = 10_000
+# Most swept-contact samples, and most pymunk substeps, one push may cost
+# (the defaults cost 38 of each); a pymunk substep costs about ten samples.
+MAX_WORK_PER_PUSH = {"contact_resolution": 10_000, "pymunk_max_move": 1_000}
 
 
 @dataclass(frozen=True)
@@ -187,12 +190,12 @@ class Layout:
                              f"expected in [{lo:g}, {hi:g}] s")
         path = self.push_distance + math.radians(self.push_rotation) * math.hypot(
             self.half_width, self.half_length)
-        for name in ("contact_resolution", "pymunk_max_move"):
+        for name, most in MAX_WORK_PER_PUSH.items():
             work = path / getattr(self, name)
-            if work > MAX_WORK_PER_PUSH:
+            if work > most:
                 raise ValueError(f"layout.{name}: a push moves a box point up to {path:g} px, "
                                  f"{work:.0f} times {name} = {getattr(self, name)!r}; expected at "
-                                 f"most {MAX_WORK_PER_PUSH} (bounded time and memory per step)")
+                                 f"most {most} (bounded time and memory per step)")
 
     @property
     def half_width(self) -> float:

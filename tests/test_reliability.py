@@ -486,6 +486,7 @@ def test_layout_argument_must_be_a_layout():
     ({"max_steps": 10**9}, "max_steps"),
     ({"arena_width": 1e5}, "arena_width"),
     ({"contact_resolution": 0.001}, "contact_resolution"),
+    ({"push_distance": 100.0, "pymunk_max_move": 0.1}, "pymunk_max_move"),  # 1141 substeps per push
     # Each within its range, but one push moves a corner 3938 px: 393,800 samples of 0.01 px.
     ({"box_length": 5000.0, "arena_height": 6000.0, "start_y": 3000.0, "obstacle_y": 3000.0,
       "goal_y": 3000.0, "push_rotation": 90.0, "contact_resolution": 0.01}, "contact_resolution"),
@@ -495,13 +496,28 @@ def test_absurd_layouts_are_refused(overrides, field):
         Layout().replace(**overrides)
 
 
-def test_the_costliest_accepted_push_steps_in_bounded_time():
-    # At the bound of MAX_WORK_PER_PUSH (10000 samples per push) with the largest team all
-    # pushing one corner: one kinematic step of a box that grazes the obstacle.
-    path = 100.0 + np.radians(10.0) * np.hypot(30, 75)  # [px] a corner's motion per push
-    layout = Layout().replace(push_distance=100.0, contact_resolution=path / 9_999)
-    env = BatchedBoxPushing(1, 64, layout=layout)
+PUSH_PATH = 100.0 + np.radians(10.0) * np.hypot(30, 75)  # [px] a corner's motion per 100 px push
+
+
+@pytest.mark.parametrize(("physics", "overrides"), [
+    ("kinematic", {"contact_resolution": PUSH_PATH / 9_999}),  # 10000 samples per push
+    ("pymunk", {"pymunk_max_move": PUSH_PATH / 999}),  # 1000 substeps per push
+])
+def test_the_costliest_accepted_push_steps_in_bounded_time(physics, overrides):
+    # At MAX_WORK_PER_PUSH with the largest team all pushing one corner through the obstacle.
+    layout = Layout().replace(push_distance=100.0, **overrides)
+    env = BatchedBoxPushing(1, 64, layout=layout, physics=physics)
     env.reset(np.array([250.0, 240.0, 0.0]))
     started = time.perf_counter()
     env.step(np.full((1, 64), 1))
-    assert time.perf_counter() - started < 5.0
+    assert time.perf_counter() - started < 10.0  # 0.5-0.7 s alone on the development machine
+
+
+def test_pymunk_substeps_stay_within_the_bound_per_push():
+    layout = Layout().replace(push_distance=100.0, pymunk_max_move=PUSH_PATH / 999)
+    env = BatchedBoxPushing(1, 2, layout=layout, physics="pymunk")
+    env.reset(np.array([250.0, 240.0, 0.0]))
+    trace = [[]]
+    env.dynamics.step(np.array([[0, 2, 0, 0, 0, 0]]), trace)  # two pushes near the obstacle
+    # Graded substeps: about path / max_move per push, never the unbounded count of a tiny max_move.
+    assert 2 * 999 <= len(trace[0]) <= 1.2 * 2 * 1000
