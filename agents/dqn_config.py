@@ -66,6 +66,11 @@ class DQNConfig:
                      "train_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"dqn.{name}: expected an integer >= 1, got {getattr(self, name)!r}")
+        # Sizes [assumed] that keep a run's memory bounded: its replay holds 80 + 8 N bytes per
+        # transition (agents.dqn.RunReplay), 112 MB for 10^6 (500x the paper's 2000) and 4 agents.
+        for name, most in (("hidden", 1024), ("buffer_size", 1_000_000), ("batch_size", 4096)):
+            if getattr(self, name) > most:
+                raise ValueError(f"dqn.{name}: expected an integer in 1..{most}, got {getattr(self, name)!r}")
         if self.learning_starts < 1:
             raise ValueError(f"dqn.learning_starts: expected >= 1, got {self.learning_starts!r}")
         for name in ("gamma", "eps_start", "eps_end", "adam_beta1", "adam_beta2"):

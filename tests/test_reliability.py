@@ -250,8 +250,12 @@ def test_report_on_a_missing_dir_or_a_file(tmp_path, capsys):
     (["evaluate", "{sweep}", "--episodes", "1000000000"], "--episodes"),
     (["scripted", "--episodes", "1000000000"], "--episodes"),
     (["train", "--learning-rate", "1e300"], "learning_rate"),
+    (["train", "--buffer-size", "100000000000"], "dqn.buffer_size"),
+    (["train", "--hidden", "100000000"], "dqn.hidden"),
+    (["train", "--batch-size", "100000000"], "dqn.batch_size"),
+    (["train", "--episodes", "100000000000000000000"], "episodes"),
 ], ids=["train-agents", "train-seeds", "train-seed", "sweep-agents", "sweep-seeds", "evaluate-episodes",
-        "scripted-episodes", "learning-rate-1e300"])
+        "scripted-episodes", "learning-rate-1e300", "buffer-size", "hidden", "batch-size", "episodes"])
 def test_huge_values_are_refused_before_any_allocation(argv, flag, sweep_copy, tmp_path, capsys, no_work):
     argv = [a.format(sweep=sweep_copy) for a in argv]
     if argv[0] != "scripted":

@@ -24,6 +24,8 @@ MAX_SEED = 2**63 - 1  # torch.Generator.manual_seed takes a signed 64-bit intege
 # Most runs (seeds) one command trains [assumed]: each holds its replay memories and env
 # row in memory at once, so this bounds the allocation (100x the paper's 10 seeds).
 MAX_SEEDS = 1000
+# Most episodes per run [assumed]: its metrics rows stay in memory (2000x the paper's 5000).
+MAX_EPISODES = 10_000_000
 
 
 @dataclass(frozen=True)
@@ -76,6 +78,8 @@ class TrainConfig:
                 raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
         if self.agents > MAX_TEAM_SIZE:
             raise ValueError(f"agents: expected a team size in 1..{MAX_TEAM_SIZE}, got {self.agents}")
+        if self.episodes > MAX_EPISODES:
+            raise ValueError(f"episodes: expected an integer in 1..{MAX_EPISODES}, got {self.episodes}")
         if isinstance(self.record_every, bool) or not isinstance(self.record_every, int) or (
                 self.record_every < 0):
             raise ValueError(f"record_every: expected an integer >= 0, got {self.record_every!r}")

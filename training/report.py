@@ -59,7 +59,8 @@ def read_transfer(path: Path) -> list[dict]:
             for key in ("noise", "success", "ci_low", "ci_high"):
                 row[key] = float(row[key])
         except (TypeError, ValueError):
-            raise ValueError(f"{path}: line {line}: column {key!r} is {row[key]!r}, expected a number") from None
+            raise ValueError(f"{path}: line {line}: column {key!r} is {row[key]!r}, "
+                             "expected a number") from None
     return rows
 
 
