@@ -78,7 +78,7 @@ def interrupted_message(args: argparse.Namespace, argv: list[str]) -> str:
     """What a Ctrl-C leaves and how to go on: every file written so far is complete (sim.atomic)."""
     if args.command == "train":
         words = list(argv)
-        if not any(w == "--out" or w.startswith("--out=") for w in words):
+        if args.out is not None and not any(w == "--out" or w.startswith("--out=") for w in words):
             words += ["--out", args.out]  # the default runs/<timestamp> train_main chose
         if "--resume" not in words:
             words.append("--resume")
