@@ -152,3 +152,25 @@ def test_targets_sync_at_the_configured_interval(tmp_path, monkeypatch, every):
     config = TrainConfig(agents=2, episodes=2, dqn=DQNConfig(buffer_size=300, target_update_every=every))
     train_runs(config, [0], tmp_path, progress=False)
     assert len(syncs) == sum(1 for t in steps if t % every == 0) and len(syncs) > 0
+
+
+@pytest.mark.parametrize(("part", "name", "change", "got"), [
+    ("net", "params", lambda t: t[:, :-1], "(3, 278) torch.float32"),
+    ("net", "adam_steps", lambda t: t.to(torch.int32), "(3,) torch.int32"),
+    ("net", "target", lambda t: t.tolist(), "list"),
+    ("replay", "data", lambda t: t.double(), "(300, 20) torch.float64"),
+    ("replay", "actions", lambda t: t[:, :2], "(300, 2) torch.int64"),
+])
+def test_resume_names_the_checkpoint_and_the_tensor_of_the_wrong_shape_or_dtype(tmp_path, part, name,
+                                                                                 change, got):
+    config = TrainConfig(agents=3, episodes=2, checkpoint_every=1, dqn=DQNConfig(buffer_size=300))
+    train_runs(config, [0], tmp_path, progress=False)
+    path = run_dir(tmp_path, 3, 0) / "checkpoint.pt"
+    state = torch.load(path, weights_only=True)
+    expected = state[part][name]
+    state[part][name] = change(expected)
+    torch.save(state, path)
+    want = f"checkpoint {path}: {part}.{name} is {got}, expected {tuple(expected.shape)} {expected.dtype}"
+    with pytest.raises(ValueError) as err:
+        train_runs(config, [0], tmp_path, progress=False, resume=True)
+    assert str(err.value) == want
