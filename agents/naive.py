@@ -18,6 +18,20 @@ class DuelingQ(nn.Module):
         self.body = nn.Linear(obs_size, hidden)
         self.head = nn.Linear(hidden, 1 + n_actions)
 
+    def load_flat(self, row: torch.Tensor) -> DuelingQ:
+        """Take one learner's flat parameters [P] in the agents.dqn layout (W stored (in, out),
+        the transpose of nn.Linear.weight); returns self."""
+        from agents.dqn import NetShape
+
+        v = NetShape(self.body.in_features, self.body.out_features, self.head.out_features - 1).views(
+            row.unsqueeze(0))
+        with torch.no_grad():
+            self.body.weight.copy_(v["w1"][0].T)
+            self.body.bias.copy_(v["b1"][0])
+            self.head.weight.copy_(v["w2"][0].T)
+            self.head.bias.copy_(v["b2"][0])
+        return self
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         out = self.head(torch.relu(self.body(x)))
         adv = out[:, 1:]

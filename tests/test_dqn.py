@@ -8,15 +8,6 @@ from agents.dqn import DQNConfig, NetShape, RunReplay, StackedDQN, epsilon, init
 from agents.naive import DuelingQ
 
 
-def load_flat(module, shape, row):
-    v = shape.views(row.unsqueeze(0))
-    with torch.no_grad():
-        module.body.weight.copy_(v["w1"][0].T)
-        module.body.bias.copy_(v["b1"][0])
-        module.head.weight.copy_(v["w2"][0].T)
-        module.head.bias.copy_(v["b2"][0])
-
-
 def module_flat(module, shape):
     flat = torch.empty(1, shape.n_params)
     v = shape.views(flat)
@@ -45,8 +36,8 @@ def test_batched_update_equals_separate_nn_module_adam_learners():
     nets, targets, optims = [], [], []
     for k in range(g):
         net, tgt = DuelingQ(), DuelingQ()
-        load_flat(net, shape, stacked.params[k])
-        load_flat(tgt, shape, stacked.target[k])
+        net.load_flat(stacked.params[k])
+        tgt.load_flat(stacked.target[k])
         nets.append(net)
         targets.append(tgt)
         optims.append(torch.optim.Adam(net.parameters(), lr=cfg.learning_rate))
@@ -82,7 +73,7 @@ def test_q_values_match_module():
     q = q_values(shape, params, obs)
     for k in range(3):
         net = DuelingQ()
-        load_flat(net, shape, params[k])
+        net.load_flat(params[k])
         torch.testing.assert_close(q[k], net(obs[k]), rtol=0, atol=1e-6)
     # The dueling head removes mean(A): the mean over actions of Q is V, output column 0.
     v = shape.views(params)

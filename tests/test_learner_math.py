@@ -25,17 +25,6 @@ from agents.naive import DuelingQ
 SHAPE = NetShape()
 
 
-def load_module(module: DuelingQ, row: torch.Tensor) -> DuelingQ:
-    """An nn.Module holding the flat parameters `row` (W stored (in, out): the transpose of nn.Linear)."""
-    v = SHAPE.views(row.unsqueeze(0))
-    with torch.no_grad():
-        module.body.weight.copy_(v["w1"][0].T)
-        module.body.bias.copy_(v["b1"][0])
-        module.head.weight.copy_(v["w2"][0].T)
-        module.head.bias.copy_(v["b2"][0])
-    return module
-
-
 def module_grad_blocks(module: DuelingQ) -> dict[str, torch.Tensor]:
     return {"w1": module.body.weight.grad.T, "b1": module.body.bias.grad,
             "w2": module.head.weight.grad.T, "b2": module.head.bias.grad}
@@ -56,7 +45,7 @@ def test_gradient_equals_autograd_block_by_block():
     loss, grad = td_loss_and_gradient(SHAPE, params, obs, actions, targets)
     grad_blocks = SHAPE.views(grad)
     for k in range(g):
-        module = load_module(DuelingQ(), params[k])
+        module = DuelingQ().load_flat(params[k])
         q = module(obs[k]).gather(1, actions[k][:, None])[:, 0]
         ref_loss = ((targets[k] - q) ** 2).mean()  # eq. (2)
         ref_loss.backward()
@@ -93,7 +82,7 @@ def test_stacked_sgd_equals_separate_modules_with_sgd():
     gen = torch.Generator().manual_seed(2)
     g, lr = 4, 0.01
     params = init_params(SHAPE, gen, g)
-    modules = [load_module(DuelingQ(), params[k]) for k in range(g)]
+    modules = [DuelingQ().load_flat(params[k]) for k in range(g)]
     optims = [torch.optim.SGD(m.parameters(), lr=lr) for m in modules]
     for _ in range(25):
         obs, actions, targets = batch(gen, g, 32)
@@ -105,7 +94,7 @@ def test_stacked_sgd_equals_separate_modules_with_sgd():
             ((targets[k] - q) ** 2).mean().backward()
             optim.step()
     for k, module in enumerate(modules):
-        ref = load_module(DuelingQ(), params[k])  # ours, as a module, to compare tensor by tensor
+        ref = DuelingQ().load_flat(params[k])  # ours, as a module, to compare tensor by tensor
         for ours, theirs in zip(ref.parameters(), module.parameters()):
             torch.testing.assert_close(ours, theirs, rtol=1e-4, atol=1e-5)
 
