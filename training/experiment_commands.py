@@ -55,7 +55,8 @@ def add_sweep_parser(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
         "sweep", conflict_handler="resolve", help="train the grid of team sizes x seeds",
         description="Train every team size x seed, one job per team size (its seeds together). "
-                    "Finished runs are skipped; a killed sweep resumes exactly.")
+                    "Finished runs are skipped; a killed sweep resumes exactly. A run in --out that "
+                    "was started with other settings is refused, naming the differing fields.")
     add_config_flags(parser)
     parser.add_argument("--agents", default="3,4,5,6", help="team sizes (default 3,4,5,6)")
     parser.add_argument("--seeds", default="0-9", help="seeds of each team size (default 0-9)")
