@@ -204,7 +204,8 @@ def test_evaluate_refuses_a_run_whose_name_disagrees_with_its_networks(sweep_cop
     ["evaluate", "{sweep}", "--out", "{file}/sub"],
     ["report", "{sweep}", "--out", "{file}", "--force"],
     ["render", "--policy", "scripted", "--trace", "{file}/trace.png"],
-], ids=["train", "train-below", "sweep", "evaluate", "report", "render"])
+    ["compare", "--out", "{file}"],
+], ids=["train", "train-below", "sweep", "evaluate", "report", "render", "compare"])
 def test_a_file_in_the_way_of_out_is_one_line(argv, sweep_copy, tmp_path, capsys, no_work):
     blocker = tmp_path / "a_file"
     blocker.write_text("in the way")

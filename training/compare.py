@@ -30,7 +30,7 @@ import numpy as np
 
 from agents.rollout import TeamPolicy, noisy_actions, run_episodes
 from agents.scripted import ScriptedTeam
-from sim.atomic import atomic_path, write_text
+from sim.atomic import atomic_path, check_writable_dir, write_text
 from sim.batched import BatchedBoxPushing
 from sim.dynamics import MOMENTUM, clearance
 from sim.geometry import box_vertices
@@ -233,7 +233,7 @@ def compare_main(args: argparse.Namespace) -> int:
     if args.episodes < 1 or args.random_episodes < 1:
         raise ValueError(f"episodes/random_episodes: expected >= 1, got "
                          f"{args.episodes}/{args.random_episodes}")
-    out_dir = Path(args.out)
+    out_dir = check_writable_dir(args.out, "--out")
     out_dir.mkdir(parents=True, exist_ok=True)
     layout = Layout()
     policies = {"scripted": (args.agents, lambda lay: ScriptedTeam(lay, args.agents).act)}
