@@ -1,44 +1,50 @@
 #!/usr/bin/env bash
 # The momentum experiments of issue 11 (docs/momentum.md) end to end, as committed:
-#   bash scripts/momentum_results.sh viscous|coulomb [TRAIN_EPISODES] [SEEDS] [EPISODES] [CROSS_EPISODES]
-# trains the kinematic grid (team sizes 3-6 x SEEDS) with ground friction MODEL into
-# runs/momentum-MODEL (TRAIN_EPISODES per run: 5000 for viscous; 8000 for coulomb, where 5000
-# episodes end before epsilon has annealed; SEEDS: 0-9 for viscous, 0-4 for coulomb, which the
-# session's time allowed), evaluates the transfer tables at 0/10/30/50 % noise
-# with EPISODES per network (default 200) under MODEL, the cross-dynamics tables at 0/10 % noise
-# with CROSS_EPISODES (default 200): the momentum networks run with momentum none (cross_none),
-# and the committed momentum-none networks (assets/pretrained/kinematic) run with MODEL; writes
-# docs/results/momentum-MODEL and copies every run's networks to assets/pretrained/momentum-MODEL.
-# A killed run of this script resumes: finished runs and transfer tables are kept.
+#   bash scripts/momentum_results.sh viscous|coulomb [EPISODES] [NOISE]
+# trains the kinematic grid with ground friction MODEL into runs/momentum-MODEL, one sweep per
+# team size with the seeds and episodes the committed grid has (below: the session's time allowed
+# no more seeds; coulomb sizes train until epsilon has annealed, which 5000 episodes of its short
+# episodes do not reach), evaluates the transfer table at NOISE (default 0.1; the issue's full set
+# is 0,0.1,0.3,0.5) with EPISODES per network (default 100) under MODEL, the cross-dynamics tables
+# at 10 % noise: the momentum networks run with momentum none (cross_none), and the committed
+# momentum-none networks (assets/pretrained/kinematic) run with MODEL (none_networks_with_MODEL);
+# writes docs/results/momentum-MODEL (REPORT.md, tables, final_epsilon.md) and copies every run's
+# networks to assets/pretrained/momentum-MODEL. A killed run of this script resumes: finished runs
+# and transfer tables are kept. A run of E episodes equals a shorter run of the same seed run on
+# to E (epsilon follows the env steps, not the episode count); the committed coulomb 4- and
+# 6-agent runs were run on that way from 5000 and 8000 episodes.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 model=${1:-viscous}
+episodes=${2:-100}
+noise=${3:-0.1}
 case "$model" in
-  viscous) default_train=5000; default_seeds=0-9 ;;
-  coulomb) default_train=8000; default_seeds=0-4 ;;
+  # team size:seeds:episodes
+  viscous) grid="3:0-4:5000 4:0-4:5000 5:0-9:5000 6:0-9:5000" ;;
+  coulomb) grid="3:0-2:5000 4:0-2:7000 5:0-2:6500 6:0-4:11000" ;;
   *) echo "model: expected viscous or coulomb, got '$model'" >&2; exit 2 ;;
 esac
-train_episodes=${2:-$default_train}
-seeds=${3:-$default_seeds}
-episodes=${4:-200}
-cross_episodes=${5:-200}
 runs=runs/momentum-$model
 docs=docs/results/momentum-$model
 boxpush=.venv/bin/boxpush
-$boxpush sweep --agents 3,4,5,6 --seeds "$seeds" --episodes "$train_episodes" --momentum "$model" \
-  --workers 1 --out "$runs"
+for cell in $grid; do
+  IFS=: read -r n seeds train_episodes <<< "$cell"
+  $boxpush sweep --agents "$n" --seeds "$seeds" --episodes "$train_episodes" --momentum "$model" \
+    --workers 1 --out "$runs"
+done
 # evaluate refuses to replace a table it wrote before: a rerun keeps the finished ones.
-[ -f "$runs/transfer.csv" ] || $boxpush evaluate "$runs" --episodes "$episodes" --out "$runs"
-[ -f "$runs/cross_none/transfer.csv" ] || $boxpush evaluate "$runs" --momentum none \
-  --noise 0,0.1 --episodes "$cross_episodes" --out "$runs/cross_none"
+[ -f "$runs/transfer.csv" ] || $boxpush evaluate "$runs" --noise "$noise" --episodes "$episodes" \
+  --out "$runs"
+[ -f "$runs/cross_none/transfer.csv" ] || $boxpush evaluate "$runs" --momentum none --noise 0.1 \
+  --episodes "$episodes" --out "$runs/cross_none"
 none_nets="$runs/none_networks_with_$model"
 [ -f "$none_nets/transfer.csv" ] || $boxpush evaluate assets/pretrained/kinematic \
-  --momentum "$model" --noise 0,0.1 --episodes "$cross_episodes" --out "$none_nets"
+  --momentum "$model" --noise 0.1 --episodes "$episodes" --out "$none_nets"
 $boxpush report "$runs" --out "$docs" --force
-cp "$runs/transfer.csv" "$runs/transfer.md" "$runs/timings.json" "$docs/"
+cp "$runs/transfer.csv" "$runs/transfer.md" "$docs/"
 for table in cross_none "none_networks_with_$model"; do
   mkdir -p "$docs/$table"
-  cp "$runs/$table/transfer.csv" "$runs/$table/transfer.md" "$runs/$table/timings.json" "$docs/$table/"
+  cp "$runs/$table/transfer.csv" "$runs/$table/transfer.md" "$docs/$table/"
 done
 .venv/bin/python scripts/final_epsilon.py "$runs" > "$docs/final_epsilon.md"
 for run in "$runs"/n*_s*; do
