@@ -174,3 +174,40 @@ def test_resume_names_the_checkpoint_and_the_tensor_of_the_wrong_shape_or_dtype(
     with pytest.raises(ValueError) as err:
         train_runs(config, [0], tmp_path, progress=False, resume=True)
     assert str(err.value) == want
+
+
+class _NotACheckpoint:
+    """A pickled object of a class of the test: `torch.load(weights_only=True)` refuses it."""
+
+
+@pytest.mark.parametrize(("content", "message"), [
+    (_NotACheckpoint(), "cannot be read (UnpicklingError: "),
+    (torch.zeros(3), "not a boxpush training checkpoint"),
+    ({"kind": "boxpush-networks"}, "not a boxpush training checkpoint"),
+    ("drop rng", "field(s) ['rng'] missing; it is corrupt"),
+])
+def test_resume_refuses_what_is_not_a_whole_checkpoint(tmp_path, content, message):
+    """A checkpoint is never unpickled as arbitrary objects, and every field is checked before use."""
+    config = TrainConfig(agents=2, episodes=2, checkpoint_every=1, dqn=DQNConfig(buffer_size=300))
+    train_runs(config, [0], tmp_path, progress=False)
+    path = run_dir(tmp_path, 2, 0) / "checkpoint.pt"
+    if content == "drop rng":
+        content = torch.load(path, weights_only=True)
+        del content["rng"]
+    torch.save(content, path)
+    with pytest.raises(ValueError) as err:
+        train_runs(config, [0], tmp_path, progress=False, resume=True)
+    assert str(err.value).startswith(f"checkpoint {path}: ")
+    assert message in str(err.value)
+    if "cannot be read" in message:
+        assert str(err.value).endswith("; it is corrupt or not a boxpush checkpoint")
+
+
+def test_resume_after_a_kill_between_the_last_checkpoint_and_the_networks_writes_them(tmp_path):
+    config = TrainConfig(agents=2, episodes=3, checkpoint_every=1, dqn=DQNConfig(buffer_size=300))
+    train_runs(config, [0], tmp_path, progress=False)
+    networks = run_dir(tmp_path, 2, 0) / "networks.pt"
+    expected = torch.load(networks, weights_only=True)["params"]
+    networks.unlink()  # the last checkpoint is written first, then networks.pt
+    train_runs(config, [0], tmp_path, progress=False, resume=True)
+    assert torch.equal(torch.load(networks, weights_only=True)["params"], expected)
