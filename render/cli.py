@@ -92,12 +92,11 @@ def rollout_env_options(args: argparse.Namespace) -> dict:
     defaults for the scripted team), and on top the ones a flag gives."""
     options = {}
     if args.run_dir is not None and args.policy is None:
-        from training.config import TrainConfig
-        from training.run_config import read_run_config
+        from training.run_config import read_train_config
 
         path = Path(args.run_dir) / "config.json"
         if path.exists():
-            options = TrainConfig.from_dict(read_run_config(path)["config"]).env_options()
+            options = read_train_config(path).env_options()
     for name in ("physics", "momentum", "on_contact"):
         if getattr(args, name) is not None:
             options[name] = getattr(args, name)

@@ -197,6 +197,19 @@ def test_evaluate_refuses_a_run_whose_name_disagrees_with_its_networks(sweep_cop
     assert not (tmp_path / "e").exists()
 
 
+@pytest.mark.parametrize("command", ["evaluate", "render"])
+def test_a_run_config_with_an_unknown_setting_is_refused_before_work(command, sweep_copy, tmp_path, capsys,
+                                                                    no_work):
+    path = sweep_copy / "n2_s1" / "config.json"
+    path.write_text(path.read_text().replace('"physics"', '"fysics"'))
+    before = snapshot(sweep_copy)
+    argv = (["evaluate", str(sweep_copy), "--out", str(tmp_path / "e")] if command == "evaluate" else
+            ["render", str(sweep_copy / "n2_s1"), "--trace", str(tmp_path / "t.png")])
+    line = refused(capsys, argv)
+    assert f"{path}: field 'config': unknown setting(s) ['fysics']" in line
+    assert snapshot(sweep_copy) == before and list(tmp_path.iterdir()) == [sweep_copy]
+
+
 @pytest.mark.parametrize("argv", [
     ["train", *TINY_TRAIN, "--out", "{file}"],
     ["train", *TINY_TRAIN, "--out", "{file}/sub"],

@@ -218,10 +218,9 @@ def recorded_momentum(run_dir: str | None) -> str:
     """The momentum model the run at `run_dir` was trained with (its config.json), else "none"."""
     if run_dir is None or not (Path(run_dir) / "config.json").exists():
         return "none"
-    from training.config import TrainConfig
-    from training.run_config import read_run_config
+    from training.run_config import read_train_config
 
-    return TrainConfig.from_dict(read_run_config(Path(run_dir) / "config.json")["config"]).momentum
+    return read_train_config(Path(run_dir) / "config.json").momentum
 
 
 def write_json(path: Path, data: dict) -> None:

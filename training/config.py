@@ -91,9 +91,16 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> TrainConfig:
+        """The config of `to_dict()`'s output; a ValueError naming unknown or bad fields."""
+        if not isinstance(data, dict) or not isinstance(data.get("dqn", {}), dict):
+            raise ValueError(f"expected an object of settings with an object 'dqn', got {data!r}")
         data = dict(data)
-        dqn = DQNConfig(**data.pop("dqn", {}))
-        return cls(**data, dqn=dqn)
+        dqn_data = data.pop("dqn", {})
+        unknown = (sorted(set(data) - {f.name for f in fields(cls)})
+                   + sorted(f"dqn.{k}" for k in set(dqn_data) - {f.name for f in fields(DQNConfig)}))
+        if unknown:
+            raise ValueError(f"unknown setting(s) {unknown}")
+        return cls(**data, dqn=DQNConfig(**dqn_data))
 
     def learning_dict(self) -> dict:
         """The settings a run's results depend on (not how often it checkpoints)."""

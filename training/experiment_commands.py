@@ -170,8 +170,10 @@ def evaluate_main(args: argparse.Namespace) -> int:
 
 
 def check_networks(runs: dict[int, list[Path]]) -> None:
-    """Every run's networks.pt can be read and holds as many networks as its name n{N}_s{seed} says."""
+    """Every run's networks.pt can be read and holds as many networks as its name n{N}_s{seed} says,
+    and the config.json of the runs of one size can be read and agree on the env."""
     from agents.policy import NETWORKS_FILE, load_networks
+    from training.transfer import run_env_options
 
     for n, paths in runs.items():
         for run in paths:
@@ -179,6 +181,7 @@ def check_networks(runs: dict[int, list[Path]]) -> None:
             if nets.n_agents != n:
                 raise ValueError(f"sweep_dir: {run / NETWORKS_FILE} holds {nets.n_agents} agents' "
                                  f"networks, but its directory name {run.name} says {n}")
+        run_env_options(paths)
 
 
 def add_report_parser(commands: argparse._SubParsersAction) -> None:

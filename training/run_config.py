@@ -48,6 +48,16 @@ def read_run_config(path: Path) -> dict:
     return data
 
 
+def read_train_config(path: Path) -> TrainConfig:
+    """The TrainConfig a run at `path` (its config.json) was trained with; a ValueError naming
+    the file and the field when a setting is unknown or out of its range."""
+    settings = read_run_config(path)["config"]
+    try:
+        return TrainConfig.from_dict(settings)
+    except ValueError as err:
+        raise ValueError(f"{path}: field 'config': {err}") from None
+
+
 def check_run_config(path: Path, config: TrainConfig, seed: int) -> None:
     """A ValueError naming `path` and the fields, unless the run there is `config` with `seed`."""
     data = read_run_config(path)

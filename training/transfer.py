@@ -33,7 +33,7 @@ from sim.atomic import write_files
 from sim.batched import BatchedBoxPushing
 from sim.regions import N_ACTIONS
 from training.config import TrainConfig
-from training.run_config import read_run_config
+from training.run_config import read_train_config
 from training.stats import bootstrap_interval
 
 TRANSFER_COLUMNS = ("train_agents", "run_agents", "noise", "physics", "success", "ci_low", "ci_high",
@@ -169,7 +169,7 @@ def run_env_options(runs: list[Path]) -> dict:
     found = {}
     for run in runs:
         path = run / "config.json"
-        config = TrainConfig.from_dict(read_run_config(path)["config"]) if path.exists() else TrainConfig()
+        config = read_train_config(path) if path.exists() else TrainConfig()
         options = config.env_options()
         options.pop("physics")  # evaluation names its own dynamics
         found[run] = options
