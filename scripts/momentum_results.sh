@@ -11,8 +11,8 @@
 # writes docs/results/momentum-MODEL (REPORT.md, tables, final_epsilon.md) and copies every run's
 # networks to assets/pretrained/momentum-MODEL. A killed run of this script resumes: finished runs
 # and transfer tables are kept. A run of E episodes equals a shorter run of the same seed run on
-# to E (epsilon follows the env steps, not the episode count); the committed coulomb 4- and
-# 6-agent runs were run on that way from 5000 and 8000 episodes.
+# to E (epsilon follows the env steps, not the episode count); the committed coulomb 4-, 5- and
+# 6-agent runs were run on that way from 5000, 6500 and 8000 episodes.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 model=${1:-viscous}
@@ -21,7 +21,7 @@ noise=${3:-0.1}
 case "$model" in
   # team size:seeds:episodes
   viscous) grid="3:0-4:5000 4:0-4:5000 5:0-9:5000 6:0-9:5000" ;;
-  coulomb) grid="3:0-2:5000 4:0-2:7000 5:0-2:6500 6:0-4:11000" ;;
+  coulomb) grid="3:0-2:5000 4:0-2:7000 5:0-2:8500 6:0-4:11000" ;;
   *) echo "model: expected viscous or coulomb, got '$model'" >&2; exit 2 ;;
 esac
 runs=runs/momentum-$model
