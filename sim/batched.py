@@ -51,8 +51,9 @@ def velocity_scale(layout: Layout, momentum: str) -> np.ndarray:
     if momentum == "none":
         return np.ones(3)
     gain = ground_friction(layout, momentum).gain  # [1/s], sim.dynamics
-    return 4.0 * gain * np.array([layout.push_distance, layout.push_distance,
-                                  max(layout.push_rotation, 1e-12)])
+    # push_rotation 0: the box never turns, its spin stays 0; any positive unit keeps 0 / unit = 0.
+    spin_unit = layout.push_rotation if layout.push_rotation > 0 else 1.0
+    return 4.0 * gain * np.array([layout.push_distance, layout.push_distance, spin_unit])
 
 
 def observed_velocity(poses: np.ndarray, velocities: np.ndarray, scale: np.ndarray) -> np.ndarray:
