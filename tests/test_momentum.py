@@ -426,3 +426,18 @@ def test_render_and_evaluate_use_the_runs_recorded_momentum_unless_a_flag_overri
     evaluate_cell([run], 3, 0.1, "kinematic", 5)
     evaluate_cell([run], 3, 0.1, "kinematic", 5, env_overrides={"momentum": "none"})
     assert built == ["coulomb", "none"]
+
+
+def test_a_run_that_sees_the_velocity_trains_and_is_evaluated_on_12_numbers(tmp_path):
+    from agents.policy import load_networks
+    from training.config import TrainConfig
+    from training.trainer import train_runs
+    from training.transfer import evaluate_cell
+
+    config = TrainConfig(agents=3, episodes=3, momentum="viscous", observe_velocity=True)
+    train_runs(config, [0], tmp_path, progress=False)
+    run = tmp_path / "n3_s0"
+    assert load_networks(run).shape.obs_size == 12
+    # The transfer env is built from the run's config.json: 12 numbers, as the networks expect.
+    cell = evaluate_cell([run], 4, 0.1, "kinematic", 5)
+    assert cell.episodes == 5 and 0.0 <= cell.success <= 1.0
