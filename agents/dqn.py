@@ -300,7 +300,6 @@ class RunReplay:
     FIELDS = ("data", "actions")
 
     def __init__(self, n_runs: int, n_agents: int, capacity: int, obs_size: int) -> None:
-        self.n_agents = n_agents
         self.capacity = capacity
         self.obs_size = obs_size
         self.data = torch.zeros(n_runs, capacity, 2 * obs_size + 2)
