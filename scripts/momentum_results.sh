@@ -9,7 +9,7 @@
 # at 10 % noise: the momentum networks run with momentum none (cross_none), and the committed
 # momentum-none networks (assets/pretrained/kinematic) run with MODEL (none_networks_with_MODEL);
 # writes docs/results/momentum-MODEL (REPORT.md, tables, final_epsilon.md) and copies every run's
-# networks to assets/pretrained/momentum-MODEL. A killed run of this script resumes: finished runs
+# networks to assets/pretrained/momentum-MODEL; then the 3-seed pymunk check (pymunk_check/). A killed run of this script resumes: finished runs
 # and transfer tables are kept. A run of E episodes equals a shorter run of the same seed run on
 # to E (epsilon follows the env steps, not the episode count); the committed coulomb 4-, 5- and
 # 6-agent runs were run on that way from 5000, 6500 and 8000 episodes.
@@ -50,5 +50,22 @@ done
 for run in "$runs"/n*_s*; do
   mkdir -p "assets/pretrained/momentum-$model/$(basename "$run")"
   cp "$run/networks.pt" "$run/config.json" "assets/pretrained/momentum-$model/$(basename "$run")/"
+done
+# The pymunk check: 3 seeds of 4 agents for 3000 episodes on the rigid-body backend, their
+# same-size success at 10 % noise on pymunk and on the kinematic backend.
+check=$runs-pymunk
+$boxpush sweep --agents 4 --seeds 0-2 --episodes 3000 --physics pymunk --momentum "$model" \
+  --workers 1 --out "$check"
+[ -f "$check/transfer.csv" ] || $boxpush evaluate "$check" --physics pymunk --run-agents 4 \
+  --noise 0.1 --episodes "$episodes" --out "$check"
+[ -f "$check/cross_kinematic/transfer.csv" ] || $boxpush evaluate "$check" --physics kinematic \
+  --run-agents 4 --noise 0.1 --episodes "$episodes" --out "$check/cross_kinematic"
+mkdir -p "$docs/pymunk_check/cross_kinematic"
+cp "$check/transfer.csv" "$check/transfer.md" "$docs/pymunk_check/"
+cp "$check/cross_kinematic/transfer.csv" "$check/cross_kinematic/transfer.md" "$docs/pymunk_check/cross_kinematic/"
+.venv/bin/python scripts/final_epsilon.py "$check" > "$docs/pymunk_check/final_epsilon.md"
+for run in "$check"/n*_s*; do
+  mkdir -p "assets/pretrained/momentum-$model/pymunk/$(basename "$run")"
+  cp "$run/networks.pt" "$run/config.json" "assets/pretrained/momentum-$model/pymunk/$(basename "$run")/"
 done
 echo "results: $docs/REPORT.md; networks: assets/pretrained/momentum-$model/"
