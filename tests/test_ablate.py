@@ -400,3 +400,19 @@ def test_the_papers_triangles_are_its_table_2_cells():
     assert up == pytest.approx((5.7 + 0.0 + 0.1 + 0.0 + 0.1 + 0.0) / 600)
     assert paper_triangles(0.1, [3, 4]) == pytest.approx((0.9705, 0.65, 0.057))
     assert paper_triangles(0.0, [3, 4]) is None  # the paper has no noise-0 table
+
+
+def test_a_moved_study_directory_resumes_and_no_interactions_writes_no_table(tiny, tmp_path, monkeypatch):
+    import shutil
+
+    study, out = tiny
+    moved = tmp_path / "moved"
+    shutil.copytree(out, moved)
+    (moved / "interactions.csv").unlink()
+    monkeypatch.setattr("training.trainer.train_runs", lambda *a, **k: pytest.fail("retrained"))
+    monkeypatch.setattr("training.transfer.evaluate_cell", lambda *a, **k: pytest.fail("replayed"))
+    assert main(["ablate", str(study), "--out", str(moved), *ARGS, "--no-interactions"]) == 0
+    assert not (moved / "interactions.csv").exists()
+    strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in read_rows(moved / "ablations.csv")]
+    assert strip == [{k: v for k, v in r.items() if k != "wall_s"} for r in read_rows(out / "ablations.csv")]
+    assert "Readings interact" not in (moved / "REPORT.md").read_text()

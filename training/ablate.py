@@ -22,7 +22,7 @@ DIR holds:
   transfer.md and meta.json (what they were played with); an existing
   table whose meta.json matches is reused, so a killed study resumes;
 - `ablations.csv`: one row per variant (ABLATION_COLUMNS);
-- `interactions.csv`: every eval variant on every train variant's networks
+- `interactions.csv` (unless --no-interactions): every eval variant on every train variant's networks
   at `interaction_noise`;
 - `REPORT.md` and `figures/`: the tables beside the paper's, heatmaps,
   each variant's difference from the baseline, and DIR/notes.md (the
@@ -317,8 +317,10 @@ def train_variant(plan: Plan, variant: Variant, log=print) -> float:
 
 def table_meta(plan: Plan, train: Variant, options: dict, noises: tuple[float, ...]) -> dict:
     """What a table is played with; a stored table is reused only if its meta.json is this."""
+    runs = plan.runs_dir(train.name)  # relative to DIR when inside it, so DIR can move
     return {"train_variant": train.name, "settings": train.settings, "eval": options,
-            "runs": str(plan.runs_dir(train.name)), "seeds": list(plan.seeds),
+            "runs": str(runs.relative_to(plan.out)) if runs.is_relative_to(plan.out) else str(runs),
+            "seeds": list(plan.seeds),
             "team_sizes": list(plan.study.team_sizes), "noises": list(noises),
             "eval_episodes": plan.study.eval_episodes, "episodes": plan.episodes}
 
@@ -498,7 +500,8 @@ def run_study(plan: Plan, log=print) -> dict:
         results[variant.name] = (cells, variant_row(plan, variant, cells, summary, own_train + wall))
     interactions = run_interactions(plan, log) if plan.interactions else []
     write_bytes(plan.out / "ablations.csv", csv_bytes([row for _, row in results.values()], ABLATION_COLUMNS))
-    write_bytes(plan.out / "interactions.csv", csv_bytes(interactions, INTERACTION_COLUMNS))
+    if plan.interactions:  # with --no-interactions no table is claimed
+        write_bytes(plan.out / "interactions.csv", csv_bytes(interactions, INTERACTION_COLUMNS))
     from training.ablate_report import write_ablation_report
 
     write_ablation_report(plan, results, interactions)
