@@ -185,3 +185,27 @@ def test_update_of_some_rows_equals_update_of_those_learners_alone(rows):
         alone.update(obs, actions, rewards, next_obs, terminal)
     for name in StackedDQN.STATE:
         assert torch.equal(getattr(some, name)[idx], getattr(alone, name)), name
+
+
+def test_sync_target_of_some_rows_copies_only_those():
+    """Runs at different step counts (a resumed run beside a fresh one) sync their targets apart."""
+    gen = torch.Generator().manual_seed(7)
+    net = StackedDQN(DQNConfig(), SHAPE, init_params(SHAPE, gen, 3))
+    net.params += 1.0  # online nets moved away from their targets
+    before = net.target.clone()
+    net.sync_target(torch.tensor([1]))
+    assert torch.equal(net.target[1], net.params[1])
+    assert torch.equal(net.target[[0, 2]], before[[0, 2]])
+    net.sync_target()
+    assert torch.equal(net.target, net.params)
+
+
+def test_adam_step_counts_are_exact_integers():
+    """A float32 count would stop growing at 2^24 updates and freeze Adam's bias correction."""
+    net = StackedDQN(DQNConfig(), SHAPE, init_params(SHAPE, torch.Generator().manual_seed(8), 2))
+    assert net.adam_steps.dtype == torch.int64
+    gen = torch.Generator().manual_seed(9)
+    for _ in range(3):
+        obs, actions, _ = batch(gen, 2, 32)
+        net.update(obs, actions, torch.zeros(2, 32), obs, torch.zeros(2, 32))
+    assert net.adam_steps.tolist() == [3, 3] and net.adam_steps.dtype == torch.int64
