@@ -406,11 +406,12 @@ def test_ctrl_c_is_one_line_with_the_resume_command(tmp_path):
     cmd = [sys.executable, "-m", "training.cli", "train", "--agents", "2", "--episodes", "2000",
            "--checkpoint-every", "2", "--buffer-size", "200", "--no-progress", "--out", str(out)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
+    # Generous: on a loaded machine the child's imports alone took over a minute.
+    deadline = time.monotonic() + 300
     while not (out / "n2_s0" / "checkpoint.pt").exists() and time.monotonic() < deadline:
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130
     assert err.strip().splitlines() == [
         f"boxpush train: interrupted; resume with: boxpush train --agents 2 --episodes 2000 "
