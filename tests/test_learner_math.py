@@ -209,3 +209,17 @@ def test_adam_step_counts_are_exact_integers():
         obs, actions, _ = batch(gen, 2, 32)
         net.update(obs, actions, torch.zeros(2, 32), obs, torch.zeros(2, 32))
     assert net.adam_steps.tolist() == [3, 3] and net.adam_steps.dtype == torch.int64
+
+
+def test_relu_gradient_at_exactly_zero_is_zero_as_in_torch():
+    """A hidden unit with pre-activation exactly 0 (zero input, zero bias) passes no gradient."""
+    params = init_params(SHAPE, torch.Generator().manual_seed(10), 1)
+    SHAPE.views(params)["b1"][0, :4] = 0.0  # units 0-3: pre = 0 for a zero observation
+    obs = torch.zeros(1, 8, 9)
+    actions, targets = torch.arange(8).remainder(6).unsqueeze(0), torch.full((1, 8), 50.0)
+    _, grad = td_loss_and_gradient(SHAPE, params, obs, actions, targets)
+    module = DuelingQ().load_flat(params[0])
+    q = module(obs[0]).gather(1, actions[0][:, None])[:, 0]
+    ((targets[0] - q) ** 2).mean().backward()
+    assert (module.body.bias.grad[:4] == 0).all()
+    torch.testing.assert_close(SHAPE.views(grad)["b1"][0], module.body.bias.grad, rtol=1e-5, atol=1e-7)
