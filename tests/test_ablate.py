@@ -78,6 +78,7 @@ def tiny(tmp_path_factory):
     return study, base / "out"
 
 
+@pytest.mark.slow  # the tiny study trains (about 10 s): CI runs it with the slow checks
 def test_tiny_study_rows_are_the_transfer_cells(tiny):
     """Each row's diag / down / up are the cells of its transfer.csv (sizes 3, 4: down is the
     cell 4 -> 3, up 3 -> 4), and greedy_seeds counts the same-size runs that succeed at noise 0."""
@@ -111,6 +112,7 @@ def test_tiny_study_rows_are_the_transfer_cells(tiny):
     assert inter[1]["up"] == rows["fresh"]["up_10"]
 
 
+@pytest.mark.slow  # the tiny study trains (about 10 s): CI runs it with the slow checks
 def test_the_default_table_is_what_boxpush_evaluate_gives(tiny, tmp_path):
     """`boxpush evaluate` on the variant's runs reproduces its table bit for bit."""
     _, out = tiny
@@ -120,6 +122,7 @@ def test_the_default_table_is_what_boxpush_evaluate_gives(tiny, tmp_path):
     assert (tmp_path / "transfer.csv").read_bytes() == ours
 
 
+@pytest.mark.slow  # the tiny study trains (about 10 s): CI runs it with the slow checks
 def test_fresh_extra_members_change_only_the_upper_triangle(tiny):
     """extra_members = fresh touches only M > N: every other cell equals the default's."""
     _, out = tiny
@@ -130,6 +133,7 @@ def test_fresh_extra_members_change_only_the_upper_triangle(tiny):
             assert a == b
 
 
+@pytest.mark.slow  # the tiny study trains (about 10 s): CI runs it with the slow checks
 def test_a_rerun_retrains_and_replays_nothing(tiny, monkeypatch):
     study, out = tiny
     kept = ("networks.pt", "checkpoint.pt", "metrics.csv", "config.json", "transfer.csv", "meta.json")
@@ -141,6 +145,7 @@ def test_a_rerun_retrains_and_replays_nothing(tiny, monkeypatch):
     assert {p: p.stat().st_mtime_ns for p in before} == before
 
 
+@pytest.mark.slow  # the tiny study trains (about 10 s): CI runs it with the slow checks
 def test_killed_midway_it_resumes_without_retraining_finished_runs(tiny, tmp_path):
     """SIGKILL once the first run (4 agents, trained first) has its networks; the resumed study
     keeps that run's files untouched and ends with the uninterrupted study's ablations.csv."""
@@ -402,6 +407,7 @@ def test_the_papers_triangles_are_its_table_2_cells():
     assert paper_triangles(0.0, [3, 4]) is None  # the paper has no noise-0 table
 
 
+@pytest.mark.slow  # the tiny study trains (about 10 s): CI runs it with the slow checks
 def test_a_moved_study_directory_resumes_and_no_interactions_writes_no_table(tiny, tmp_path, monkeypatch):
     import shutil
 

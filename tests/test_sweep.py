@@ -38,6 +38,7 @@ def test_finished_runs_are_skipped(tmp_path):
     assert len(finished) == 4
 
 
+@pytest.mark.slow  # kills and resumes real processes (about 10 s): CI runs it with the slow checks
 def test_killed_sweep_resumes_to_the_same_results(tmp_path):
     config = replace(TINY, episodes=20, checkpoint_every=3)
     reference = tmp_path / "reference"

@@ -157,6 +157,7 @@ def _train_cmd(out: Path, *extra: str) -> list[str]:
             "--no-progress", "--out", str(out), *extra]
 
 
+@pytest.mark.slow  # kills and resumes real processes (about 10 s): CI runs it with the slow checks
 def test_sigkill_then_resume_equals_uninterrupted_run(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     full = tmp_path / "full"
