@@ -405,7 +405,10 @@ def test_ctrl_c_is_one_line_with_the_resume_command(tmp_path):
     out = tmp_path / "runs"
     cmd = [sys.executable, "-m", "training.cli", "train", "--agents", "2", "--episodes", "2000",
            "--checkpoint-every", "2", "--buffer-size", "200", "--no-progress", "--out", str(out)]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # A shell that starts pytest in the background (nohup ... &) hands SIGINT down ignored, and
+    # Python then installs no KeyboardInterrupt handler: give the child the default disposition.
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # Generous: on a loaded machine the child's imports alone took over a minute.
     deadline = time.monotonic() + 300
     while not (out / "n2_s0" / "checkpoint.pt").exists() and time.monotonic() < deadline:
