@@ -15,6 +15,8 @@ gathers and checkpoints are single tensor operations. W is stored
 The forward and backward passes are written by hand (no autograd): for a
 two-layer net they are six batched matmuls, and skipping the autograd
 graph is most of the speed-up over one `nn.Module` per agent.
+tests/test_learner_math.py checks them against autograd, finite differences,
+plain SGD and torch.optim.Adam.
 """
 
 from __future__ import annotations
