@@ -291,23 +291,28 @@ class StackedDQN:
 
 
 class RunReplay:
-    """Replay memories of the N agents of R runs: a ring buffer of `capacity` per agent.
+    """Replay memories of the agents of R runs: a ring buffer of `capacity` per agent.
 
     The agents of one run see the same state, reward and next state, so
     those are stored once per run, in one row [s (D), s' (D), r, terminal];
     each agent's memory is that sequence with its own action. Every agent
-    samples its own minibatch indices.
+    samples its own minibatch indices. Runs may have different team sizes
+    (`team_sizes`, at most `n_agents`): a smaller team's action columns
+    past its size are padding, never sampled nor saved.
     """
 
     FIELDS = ("data", "actions")
 
-    def __init__(self, n_runs: int, n_agents: int, capacity: int, obs_size: int) -> None:
+    def __init__(self, n_runs: int, n_agents: int, capacity: int, obs_size: int,
+                 team_sizes: np.ndarray | None = None) -> None:
         self.capacity = capacity
         self.obs_size = obs_size
         self.data = torch.zeros(n_runs, capacity, 2 * obs_size + 2)
         self.actions = torch.zeros(n_runs, capacity, n_agents, dtype=torch.int64)
         self.cursor = np.zeros(n_runs, dtype=np.int64)  # next slot to write
         self.size = np.zeros(n_runs, dtype=np.int64)  # transitions held
+        self.team_sizes = (np.full(n_runs, n_agents, dtype=np.int64) if team_sizes is None
+                           else np.asarray(team_sizes, dtype=np.int64).copy())
 
     @property
     def obs(self) -> torch.Tensor:
@@ -336,29 +341,31 @@ class RunReplay:
         self.cursor[runs] = (slot + 1) % self.capacity
         self.size[runs] = np.minimum(self.size[runs] + 1, self.capacity)
 
-    def sample(self, runs: np.ndarray, indices: np.ndarray) -> tuple[torch.Tensor, ...]:
-        """Minibatches for the agents of `runs`; indices [len(runs), N, B] into each run's memory.
+    def sample(self, runs: np.ndarray, agents: np.ndarray, indices: np.ndarray) -> tuple[torch.Tensor, ...]:
+        """Minibatches of G' agents: agent `agents[g]` of run row `runs[g]` draws `indices[g]` [B].
 
-        Returns obs, actions, rewards, next_obs, terminal with learners
-        flattened run-major: learner (k, i) is row k * N + i.
+        Returns obs, actions, rewards, next_obs, terminal, [G', B, ...], in the order given.
         """
-        k, n, b = indices.shape
-        d = self.obs_size
-        flat = torch.from_numpy((runs[:, None, None] * self.capacity + indices).ravel())
-        rows = self.data.view(-1, 2 * d + 2).index_select(0, flat).view(k * n, b, 2 * d + 2)
-        agent = np.broadcast_to(np.arange(n)[None, :, None], (k, n, b)).ravel()
-        acts = self.actions.view(-1).index_select(0, flat * n + torch.from_numpy(agent)).view(k * n, b)
+        g, b = indices.shape
+        d, n = self.obs_size, self.actions.shape[2]
+        flat = torch.from_numpy((runs[:, None] * self.capacity + indices).ravel())
+        rows = self.data.view(-1, 2 * d + 2).index_select(0, flat).view(g, b, 2 * d + 2)
+        agent = torch.from_numpy(np.repeat(agents, b))
+        acts = self.actions.view(-1).index_select(0, flat * n + agent).view(g, b)
         return rows[..., :d], acts, rows[..., 2 * d], rows[..., d:2 * d], rows[..., 2 * d + 1]
 
+    def _run_fields(self, run: int) -> dict[str, torch.Tensor]:
+        """Run `run`'s memory without the padding of a smaller team."""
+        return {"data": self.data[run], "actions": self.actions[run, :, :int(self.team_sizes[run])]}
+
     def state(self, run: int) -> dict:
-        out = {name: getattr(self, name)[run].clone() for name in self.FIELDS}
+        out = {name: value.clone() for name, value in self._run_fields(run).items()}
         out["cursor"], out["size"] = int(self.cursor[run]), int(self.size[run])
         return out
 
     def load(self, run: int, state: dict, where: str) -> None:
         """Set run `run`'s memory from `state` (a `state(run)` of a checkpoint), checking every tensor."""
-        for name in self.FIELDS:
-            expected = getattr(self, name)[run]
+        for name, expected in self._run_fields(run).items():
             expected.copy_(check_tensor(where, f"replay.{name}", state.get(name), expected))
         self.cursor[run], self.size[run] = state["cursor"], state["size"]
 
@@ -366,4 +373,4 @@ class RunReplay:
         idx = torch.from_numpy(runs)
         for name in self.FIELDS:
             setattr(self, name, getattr(self, name)[idx].contiguous())
-        self.cursor, self.size = self.cursor[runs], self.size[runs]
+        self.cursor, self.size, self.team_sizes = self.cursor[runs], self.size[runs], self.team_sizes[runs]

@@ -107,8 +107,8 @@ def stacked_cost(g: int, updates: int) -> float:
     gens = [np.random.default_rng(k) for k in range(runs)]
     start = time.perf_counter()
     for _ in range(updates):
-        idx = np.stack([gens[k].integers(0, replay.size[k], (n, cfg.batch_size)) for k in range(runs)])
-        net.update(*replay.sample(all_runs, idx))
+        idx = np.concatenate([gens[k].integers(0, replay.size[k], (n, cfg.batch_size)) for k in range(runs)])
+        net.update(*replay.sample(np.repeat(all_runs, n), np.tile(np.arange(n), runs), idx))
     return (time.perf_counter() - start) / (updates * runs * n)
 
 

@@ -75,7 +75,13 @@ def validate_team_size(n_agents: object) -> int:
 
 
 class BatchedBoxPushing:
-    """B envs of one team size; actions (B, n) ints 0..5 meaning a1..a6.
+    """B envs of up to n agents each; actions (B, n) ints 0..5 meaning a1..a6.
+
+    By default all n agents of every env push. `team_sizes` (B,) gives env b
+    only its first team_sizes[b] agents, and `set_active` any (B, n) mask:
+    an inactive agent sits out (pushes nothing, its action is ignored). The
+    trainer steps every team size of a grid as one env this way, and the
+    team-pool reading lets a member sit out an episode.
 
     With `autoreset`, an env that terminates or truncates is put back at the
     layout's start pose within the same step: `obs` holds its new first
@@ -93,6 +99,7 @@ class BatchedBoxPushing:
         momentum: str = "none",
         observe_velocity: bool = False,
         layout: Layout | None = None,
+        team_sizes: object = None,
         **layout_overrides: object,
     ) -> None:
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
@@ -119,7 +126,32 @@ class BatchedBoxPushing:
         self._start_obs = self._observe(self._start[None], np.zeros((1, 3)))[0]
         self.steps = np.zeros(self.n_envs, dtype=np.int64)
         self.done = np.zeros(self.n_envs, dtype=bool)
+        self.active: np.ndarray | None = None  # (B, n) bool; None: every agent pushes
+        if team_sizes is not None:
+            self.set_active(self.team_mask(team_sizes))
         self._started = False
+
+    def team_mask(self, team_sizes: object) -> np.ndarray:
+        """(B, n) mask of the first team_sizes[b] agents of each env."""
+        sizes = np.asarray(team_sizes)
+        if (sizes.shape != (self.n_envs,) or not np.issubdtype(sizes.dtype, np.integer)
+                or sizes.min() < 1 or sizes.max() > self.n_agents):
+            raise ValueError(f"team_sizes: expected {self.n_envs} integers in 1..{self.n_agents}, "
+                             f"got {sizes.tolist()}")
+        return np.arange(self.n_agents)[None, :] < sizes[:, None]
+
+    def set_active(self, mask: object) -> None:
+        """Which agents push from now on: (B, n) bool, at least one per env; None for all."""
+        if mask is None:
+            self.active = None
+            return
+        mask = np.asarray(mask)
+        if mask.shape != (self.n_envs, self.n_agents) or mask.dtype != bool:
+            raise ValueError(f"active: expected a ({self.n_envs}, {self.n_agents}) bool mask, "
+                             f"got {mask.dtype} {mask.shape}")
+        if not mask.any(axis=1).all():
+            raise ValueError(f"active: env {int(np.flatnonzero(~mask.any(axis=1))[0])} has no active agent")
+        self.active = mask.copy()
 
     @property
     def poses(self) -> np.ndarray:
@@ -175,6 +207,8 @@ class BatchedBoxPushing:
             raise ValueError(f"envs: expected each env at most once, got {envs.tolist()}")
         self.dynamics.keep(envs)
         self.steps, self.done = self.steps[envs], self.done[envs]
+        if self.active is not None:
+            self.active = self.active[envs]
         self.n_envs = int(envs.size)
 
     def _check_actions(self, actions: object) -> np.ndarray:
@@ -186,6 +220,8 @@ class BatchedBoxPushing:
             raise ValueError(f"actions: expected integers 0..{N_ACTIONS - 1} (a1..a6), "
                              f"got dtype {actions.dtype}")
         bad = (actions < 0) | (actions >= N_ACTIONS)
+        if self.active is not None:  # a member who sits out has no action to check
+            bad &= self.active
         if bad.any():
             env, agent = np.argwhere(bad)[0]
             raise ValueError(f"actions[env {env}, agent_{agent}]: expected an integer in "
@@ -201,7 +237,7 @@ class BatchedBoxPushing:
             raise RuntimeError(f"step() on env {env} after its episode ended: call reset() first")
         layout = self.layout
         prev = self.dynamics.poses
-        moved = self.dynamics.step(action_counts(actions))
+        moved = self.dynamics.step(action_counts(actions, self.active))
         contact = moved.obstacle_contact | moved.wall_contact
         # Success needs the goal line reached with no collision in the step;
         # with on_contact="terminate" an earlier collision already ended it.

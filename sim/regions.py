@@ -57,9 +57,18 @@ def region_distance(a: np.ndarray | int, b: np.ndarray | int) -> np.ndarray:
     return np.minimum(diff, N_ACTIONS - diff)
 
 
-def action_counts(actions: np.ndarray) -> np.ndarray:
-    """(B, n) action indices 0..5 -> (B, 6) number of agents on each region."""
+def action_counts(actions: np.ndarray, active: np.ndarray | None = None) -> np.ndarray:
+    """(B, n) action indices 0..5 -> (B, 6) number of agents on each region.
+
+    With `active` (B, n) bool, only the active agents count: the others sit
+    out (they are counted in a seventh bin that is dropped), so the counts
+    stay integers and equal those of the active agents alone.
+    """
     actions = np.asarray(actions)
     n_envs = actions.shape[0]
-    flat = (actions + N_ACTIONS * np.arange(n_envs)[:, None]).ravel()
-    return np.bincount(flat, minlength=n_envs * N_ACTIONS).reshape(n_envs, N_ACTIONS)
+    if active is None:
+        flat = (actions + N_ACTIONS * np.arange(n_envs)[:, None]).ravel()
+        return np.bincount(flat, minlength=n_envs * N_ACTIONS).reshape(n_envs, N_ACTIONS)
+    bins = N_ACTIONS + 1
+    flat = (np.where(active, actions, N_ACTIONS) + bins * np.arange(n_envs)[:, None]).ravel()
+    return np.bincount(flat, minlength=n_envs * bins).reshape(n_envs, bins)[:, :N_ACTIONS]

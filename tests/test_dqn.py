@@ -118,8 +118,8 @@ def test_replay_ring_buffer_and_per_agent_sampling():
                 obs + 1, np.array([False, True]))
     assert rep.size.tolist() == [4, 4] and rep.cursor.tolist() == [2, 2]
     assert rep.obs[0, :, 0].tolist() == [4, 5, 2, 3]  # the oldest two were overwritten
-    idx = np.array([[[0, 1], [2, 2], [3, 0]], [[1, 1], [0, 0], [2, 3]]])
-    obs, act, rew, nxt, term = rep.sample(np.array([0, 1]), idx)
+    idx = np.array([[0, 1], [2, 2], [3, 0], [1, 1], [0, 0], [2, 3]])  # learner (run k, agent i): row 3 k + i
+    obs, act, rew, nxt, term = rep.sample(np.repeat([0, 1], 3), np.tile([0, 1, 2], 2), idx)
     assert obs.shape == (6, 2, 2) and act.shape == (6, 2)
     assert act[0].tolist() == [4, 5]  # run 0, agent 0, slots 0 and 1: its own actions
     assert act[1].tolist() == [1, 1] and act[5].tolist() == [5, 5]

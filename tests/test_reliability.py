@@ -106,7 +106,7 @@ def test_sweep_refuses_finished_runs_trained_with_other_settings(sweep_copy, cap
     # The fixture's runs have 8 episodes and buffer 300; ask for 6 and 200.
     line = refused(capsys, ["sweep", "--agents", "2,3", "--seeds", "0,1", "--episodes", "6",
                             "--buffer-size", "300", "--out", str(sweep_copy), "--workers", "1"])
-    assert "config.json" in line and "n3_s0" in line  # the largest team is planned first
+    assert "config.json" in line and "n2_s0" in line  # the first run planned: seed 0, smallest team
     assert "episodes (run 8 vs now 6)" in line
     assert snapshot(sweep_copy) == before
 
@@ -319,13 +319,14 @@ def test_a_sweep_job_whose_run_is_in_use_fails_in_one_line_and_the_others_go_on(
     config = TrainConfig(episodes=2, checkpoint_every=2, dqn=DQNConfig(buffer_size=200))
     logs = []
     with run_dir_lock(tmp_path / "n2_s0"):
-        outcomes = {o.agents: o for o in sweep(config, [2, 3], [0], tmp_path, workers=1, log=logs.append)}
-    assert outcomes[2].error == (f"out: run directory {tmp_path / 'n2_s0'} is in use by another boxpush "
-                                 "train or resume; wait for it to finish, or choose another --out")
-    assert outcomes[3].error is None and (tmp_path / "n3_s0" / "networks.pt").exists()
+        (outcome,) = sweep(config, [2, 3], [0], tmp_path, workers=1, log=logs.append)
+    in_use = (f"out: run directory {tmp_path / 'n2_s0'} is in use by another boxpush "
+              "train or resume; wait for it to finish, or choose another --out")
+    assert outcome.failed == {(2, 0): in_use}  # the job's other run trained
+    assert (tmp_path / "n3_s0" / "networks.pt").exists()
     assert list((tmp_path / "n2_s0").iterdir()) == []
     assert [line for line in logs if "FAILED" in line] == [
-        f"sweep: 2 agents, seeds [0]: FAILED: {outcomes[2].error} [{outcomes[2].wall_s:.0f} s]"]
+        f"sweep: n2 s0: FAILED: {in_use} [{outcome.wall_s:.0f} s]"]
 
 
 def test_the_lock_dies_with_its_process(tmp_path):

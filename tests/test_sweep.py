@@ -25,7 +25,8 @@ def snapshot(out: Path) -> dict[str, bytes]:
 def test_finished_runs_are_skipped(tmp_path):
     logs = []
     outcomes = sweep(TINY, [2, 3], [0, 1], tmp_path, workers=1, log=logs.append)
-    assert sorted(o.agents for o in outcomes) == [2, 3] and all(o.error is None for o in outcomes)
+    assert [o.runs for o in outcomes] == [((2, 0), (3, 0), (2, 1), (3, 1))]  # one job, one stack
+    assert all(o.error is None for o in outcomes)
     before = snapshot(tmp_path)
     assert len(before) == 8  # 2 sizes x 2 seeds x (metrics, networks)
     logs.clear()
@@ -33,9 +34,15 @@ def test_finished_runs_are_skipped(tmp_path):
     assert any("4 runs already finished" in line for line in logs)
     assert snapshot(tmp_path) == before
     # One more seed: only it is trained.
-    jobs, finished = plan_jobs(TINY, [2, 3], [0, 1, 2], tmp_path)
-    assert [(j.config.agents, j.seeds, j.resume) for j in jobs] == [(3, (2,), False), (2, (2,), False)]
+    jobs, finished = plan_jobs(TINY, [2, 3], [0, 1, 2], tmp_path, workers=2)
+    assert [(j.runs, j.resume) for j in jobs] == [(((2, 2),), False), (((3, 2),), False)]  # run by run
     assert len(finished) == 4
+
+
+def test_jobs_are_dealt_by_seed_with_every_team_size():
+    jobs, _ = plan_jobs(TINY, [3, 4, 5, 6], list(range(5)), Path("/nonexistent"), workers=2)
+    assert [sorted({s for _, s in j.runs}) for j in jobs] == [[0, 2, 4], [1, 3]]
+    assert all(sorted({n for n, _ in j.runs}) == [3, 4, 5, 6] for j in jobs)
 
 
 @pytest.mark.slow  # kills and resumes real processes (about 10 s): CI runs it with the slow checks
@@ -65,17 +72,18 @@ def test_failing_job_is_reported_and_others_go_on(tmp_path):
     (tmp_path / "n3_s0").mkdir()
     (tmp_path / "n3_s0" / "metrics.csv").write_text("garbage")  # results without a checkpoint
     logs = []
-    outcomes = sweep(TINY, [2, 3], [0], tmp_path, workers=1, log=logs.append)
-    by_size = {o.agents: o for o in outcomes}
-    assert by_size[2].error is None
-    assert "no checkpoint.pt" in by_size[3].error
-    assert any("FAILED" in line for line in logs)
+    (outcome,) = sweep(TINY, [2, 3], [0], tmp_path, workers=1, log=logs.append)
+    assert list(outcome.failed) == [(3, 0)] and "no checkpoint.pt" in outcome.failed[(3, 0)]
+    assert [line.split(":")[:2] for line in logs if "FAILED" in line] == [["sweep", " n3 s0"]]
+    assert any(line.startswith("sweep: n2 s0: done") for line in logs)
     assert (tmp_path / "n2_s0" / "networks.pt").exists()
 
 
 def test_run_job_never_raises(tmp_path):
-    job = SweepJob(TINY, (0,), str(tmp_path / "x"), resume=True)  # nothing to resume
-    assert "resume" in run_job(job).error
+    (tmp_path / "file").write_text("")  # the run dirs would go under a file: an OSError
+    job = SweepJob(TINY, ((2, 0), (3, 0)), str(tmp_path / "file" / "out"), resume=False)
+    outcome = run_job(job)
+    assert set(outcome.failed) == {(2, 0), (3, 0)} and "Not a directory" in outcome.error
 
 
 def test_ray_local_cluster(tmp_path):

@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ from sim.batched import BatchedBoxPushing
 from training.cli import main as cli_main
 from training.config import TrainConfig, parse_seeds
 from training.stats import read_metrics
-from training.trainer import metric_columns, run_dir, train_runs
+from training.trainer import metric_columns, run_dir, train_grid, train_runs
 
 ROOT = Path(__file__).resolve().parents[1]
 # Small enough to be quick, long enough that learning starts, targets sync,
@@ -75,6 +76,19 @@ def test_same_seed_same_bits_and_seeds_together_equal_alone(tmp_path):
     # Different seeds really differ.
     other = run_dir(tmp_path / "together", 3, 0)
     assert (other / "metrics.csv").read_bytes() != (a / "metrics.csv").read_bytes()
+
+
+def test_a_grid_of_team_sizes_in_one_stack_equals_each_run_alone(tmp_path):
+    # The sweep trains every team size of a job as one stack (padding the smaller teams'
+    # agent columns); each run must keep the bits it has alone, metrics and networks.
+    config = tiny_config(episodes=6)
+    grid = [(4, 1), (2, 0), (3, 1)]
+    train_grid(config, grid, tmp_path / "grid", progress=False)
+    for n, seed in grid:
+        train_runs(replace(config, agents=n), [seed], tmp_path / "alone", progress=False)
+        a, b = run_dir(tmp_path / "grid", n, seed), run_dir(tmp_path / "alone", n, seed)
+        assert (a / "metrics.csv").read_bytes() == (b / "metrics.csv").read_bytes(), (n, seed)
+        assert torch.equal(weights(a), weights(b)) and weights(a).shape[0] == n
 
 
 def test_policy_loading_and_team_assembly(tmp_path):

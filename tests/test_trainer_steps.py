@@ -55,7 +55,7 @@ def test_target_net_equals_online_net_after_every_fifth_step_and_differs_between
     def check(team, _):
         params, target = team.net.params, team.net.target
         for k, t in enumerate(team.t):
-            rows = slice(k * team.n, (k + 1) * team.n)
+            rows = slice(int(team.first[k]), int(team.first[k] + team.sizes[k]))
             if t % 5 == 0:
                 assert torch.equal(params[rows], target[rows]), int(t)
                 seen["equal"] += 1
@@ -123,7 +123,7 @@ def test_metrics_rows_of_a_team_that_succeeds(tmp_path, monkeypatch):
     rewards, ended = [], []
 
     def scripted_act(team, plan):
-        return ScriptedTeam(team.env.layout, team.n).act(team.obs, team.env.poses[team.env_rows])
+        return ScriptedTeam(team.env.layout, team.n_max).act(team.obs, team.env.poses[team.env_rows])
 
     monkeypatch.setattr(trainer._Lockstep, "act", scripted_act)
     watch(monkeypatch, BatchedBoxPushing, "step", lambda env, out, *a: (

@@ -285,8 +285,8 @@ class Plan:
 
 def train_variant(plan: Plan, variant: Variant, log=print) -> float:
     """Sweep the variant's grid (finished runs skipped, started ones resumed); its wall time [s]."""
-    from training.sweep import plan_jobs, sweep
-    from training.trainer import train_runs
+    from training.sweep import plan_jobs, plot_sweep_curves, sweep
+    from training.trainer import train_grid
 
     base = train_config(variant, plan.study.team_sizes[0], plan.episodes)
     out = plan.runs_dir(variant.name)
@@ -294,7 +294,7 @@ def train_variant(plan: Plan, variant: Variant, log=print) -> float:
     if variant.name in plan.networks:  # committed networks: check they are this variant's, train nothing
         jobs, _ = plan_jobs(base, list(plan.study.team_sizes), list(plan.seeds), out)
         if jobs:
-            missing = [(j.config.agents, s) for j in jobs for s in j.seeds]
+            missing = [run for j in jobs for run in j.runs]
             raise ValueError(f"--networks: {out} lacks finished runs (team size, seed) {missing} "
                              f"of variant {variant.name!r}")
         return 0.0
@@ -304,7 +304,8 @@ def train_variant(plan: Plan, variant: Variant, log=print) -> float:
         if finished:
             log(f"ablate: {variant.name}: {len(finished)} runs already finished, skipped")
         for job in jobs:
-            train_runs(job.config, list(job.seeds), out, progress=False, resume=job.resume)
+            train_grid(job.config, list(job.runs), out, progress=False, resume=job.resume)
+        plot_sweep_curves(out, list(plan.study.team_sizes), list(plan.seeds))
     else:
         outcomes = sweep(base, list(plan.study.team_sizes), list(plan.seeds), out, workers=plan.workers,
                          ray_address=plan.ray_address, log=lambda m: log(f"ablate: {variant.name}: {m}"))

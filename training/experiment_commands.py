@@ -85,15 +85,15 @@ def sweep_main(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     outcomes = sweep(base, sizes, seeds, Path(args.out), workers=args.workers,
                      ray_address=args.ray_address)
-    failed = [o for o in outcomes if o.error is not None]
+    failed = sum(len(o.failed) for o in outcomes)
+    trained = sum(len(o.runs) for o in outcomes) - failed
     wall = time.perf_counter() - started
     if outcomes:
         record_timing(args.out, "sweep", wall, physics=base.physics, momentum=base.momentum,
                       episodes=base.episodes,
                       team_sizes=sizes, seeds=args.seeds, workers=args.workers,
-                      ray=args.ray_address, failed=len(failed))
-    print(f"sweep: {len(outcomes) - len(failed)} jobs done, {len(failed)} failed, wall {wall:.0f} s",
-          flush=True)
+                      ray=args.ray_address, failed=failed)
+    print(f"sweep: {trained} runs done, {failed} failed, wall {wall:.0f} s", flush=True)
     return 1 if failed else 0
 
 

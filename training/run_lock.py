@@ -13,7 +13,7 @@ from __future__ import annotations
 import fcntl
 import os
 from collections.abc import Iterator
-from contextlib import ExitStack, contextmanager
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -33,10 +33,3 @@ def run_dir_lock(directory: str | os.PathLike) -> Iterator[Path]:
         yield directory
     finally:
         os.close(fd)  # closing the only descriptor releases the lock
-
-
-@contextmanager
-def run_dir_locks(directories: list[Path]) -> Iterator[list[Path]]:
-    """Hold the locks of all `directories` for the block; none is held if one is refused."""
-    with ExitStack() as stack:
-        yield [stack.enter_context(run_dir_lock(d)) for d in directories]

@@ -1,16 +1,21 @@
 """The paper's training grid: team sizes x seeds, on local worker processes or a Ray cluster.
 
-One job trains every unfinished seed of one team size together
-(`training.trainer.train_runs`), single-threaded. Jobs run on `workers`
-local processes, or as Ray tasks when a Ray address is given (`local`
-starts an in-process cluster). A run whose `networks.pt` exists is
+The unfinished runs are dealt into one job per worker, by seed: with W
+workers, job j holds seeds j, j + W, ... of every team size, so each job has
+every team size and about the same number of locksteps (the longest run
+sets a job's length). A job trains all its runs, of every team size, as one
+stack in one single-threaded process (`training.trainer.train_grid`):
+the per-operation cost of a lockstep is paid once per job, not once per team
+size. Jobs run on `workers` local processes, or as Ray tasks when a Ray
+address is given (`local` starts an in-process cluster). A run whose `networks.pt` exists is
 finished and skipped; a run with a checkpoint is resumed exactly, so a
 killed sweep picks up where it stopped. Every run that has a `config.json`
 must have been started with the requested settings, finished or not, or
 the sweep is refused before any work, naming the run and the differing
 fields. A job that fails is reported with its error and the others go on;
 the sweep then exits non-zero. A local worker exits within a second of its
-parent's death (however the parent died), so no orphan trains on.
+parent's death (however the parent died), so no orphan trains on. At the
+end, `OUT/learning_curve_n{N}.png` is drawn per team size from all its seeds.
 """
 
 from __future__ import annotations
@@ -27,48 +32,63 @@ from pathlib import Path
 from agents.policy import NETWORKS_FILE
 from training.config import TrainConfig
 from training.run_config import check_run_config
-from training.trainer import CONFIG, run_dir, train_runs
+from training.trainer import CONFIG, run_dir, train_grid
 
 PARENT_POLL_S = 0.5  # how often a local worker checks that the sweep that started it lives
 
 
 @dataclass(frozen=True)
 class SweepJob:
-    """The unfinished seeds of one team size."""
+    """Unfinished runs (team size, seed), trained as one stack; `config` sets all but the team size."""
 
     config: TrainConfig
-    seeds: tuple[int, ...]
+    runs: tuple[tuple[int, int], ...]
     out_dir: str
     resume: bool  # some of these runs have started: continue them exactly
 
 
 @dataclass(frozen=True)
 class JobOutcome:
-    agents: int
-    seeds: tuple[int, ...]
-    error: str | None  # None on success
+    runs: tuple[tuple[int, int], ...]  # the job's runs
+    failed: dict[tuple[int, int], str]  # {run: its one-line error}: refused runs, or all of a failed job
     wall_s: float
 
+    @property
+    def error(self) -> str | None:
+        """The failures, one line per run; None when every run of the job finished."""
+        if not self.failed:
+            return None
+        return "\n".join(f"n{n}_s{seed}: {text}" for (n, seed), text in sorted(self.failed.items()))
 
-def plan_jobs(base: TrainConfig, team_sizes: list[int], seeds: list[int], out_dir: Path
+
+def describe_runs(runs: tuple[tuple[int, int], ...]) -> str:
+    """'n3 s0,2 | n4 s0,2': the runs of a job, by team size."""
+    sizes = sorted({n for n, _ in runs})
+    return " | ".join(f"n{n} s" + ",".join(str(s) for m, s in runs if m == n) for n in sizes)
+
+
+def plan_jobs(base: TrainConfig, team_sizes: list[int], seeds: list[int], out_dir: Path, workers: int = 1
               ) -> tuple[list[SweepJob], list[tuple[int, int]]]:
-    """Jobs for the runs left to do, largest team first (the longest jobs start first),
-    and the (team size, seed) runs already finished. A ValueError, before any job, for a run
-    (finished or not) whose config.json says it was started with other settings."""
-    jobs, finished = [], []
-    for n in sorted(team_sizes, reverse=True):
-        config = replace(base, agents=n)
-        todo = []
-        for seed in seeds:
+    """At most `workers` jobs for the runs left to do (module docstring), and the (team size, seed)
+    runs already finished. A ValueError, before any job, for a run (finished or not) whose
+    config.json says it was started with other settings."""
+    todo, finished = [], []
+    for seed in seeds:
+        for n in sorted(team_sizes):
             if (run_dir(out_dir, n, seed) / CONFIG).exists():
-                check_run_config(run_dir(out_dir, n, seed) / CONFIG, config, seed)
+                check_run_config(run_dir(out_dir, n, seed) / CONFIG, replace(base, agents=n), seed)
             if (run_dir(out_dir, n, seed) / NETWORKS_FILE).exists():
                 finished.append((n, seed))
             else:
-                todo.append(seed)
-        if todo:
-            started = any(run_dir(out_dir, n, seed).exists() for seed in todo)
-            jobs.append(SweepJob(config, tuple(todo), str(out_dir), started))
+                todo.append((n, seed))
+    # By seed while there are seeds enough for every worker, else run by run.
+    seed_rank = {seed: i for i, seed in enumerate(dict.fromkeys(s for _, s in todo))}
+    by_seed = len(seed_rank) >= workers
+    dealt: list[list[tuple[int, int]]] = [[] for _ in range(workers)]
+    for i, (n, seed) in enumerate(todo):
+        dealt[(seed_rank[seed] if by_seed else i) % workers].append((n, seed))
+    jobs = [SweepJob(base, tuple(runs), str(out_dir), any(run_dir(out_dir, *r).exists() for r in runs))
+            for runs in dealt if runs]
     return jobs, finished
 
 
@@ -76,14 +96,16 @@ def run_job(job: SweepJob) -> JobOutcome:
     """Train one job in this process; any error comes back as text, never as an exception."""
     os.environ["OMP_NUM_THREADS"] = "1"
     started = time.perf_counter()
+    refused: dict[tuple[int, int], str] = {}  # runs that cannot start; the others train
     try:
-        train_runs(job.config, list(job.seeds), job.out_dir, progress=False, resume=job.resume)
-        error = None
-    except (ValueError, OSError) as err:  # a refused run or a refusing system: its one line
-        error = str(err)
+        train_grid(job.config, list(job.runs), job.out_dir, progress=False, resume=job.resume, refused=refused)
+        failed = refused
+    except (ValueError, OSError) as err:  # a refusing system or a refused config: its one line
+        failed = {run: refused.get(run, str(err)) for run in job.runs}
     except Exception:  # a bug: reported with where it happened; the sweep goes on with the others
-        error = traceback.format_exc(limit=4)
-    return JobOutcome(job.config.agents, job.seeds, error, time.perf_counter() - started)
+        text = traceback.format_exc(limit=4)
+        failed = {run: refused.get(run, text) for run in job.runs}
+    return JobOutcome(job.runs, failed, time.perf_counter() - started)
 
 
 def exit_with_parent(parent_pid: int) -> None:
@@ -146,19 +168,31 @@ def sweep(base: TrainConfig, team_sizes: list[int], seeds: list[int], out_dir: P
         raise ValueError(f"workers: expected an integer >= 1, got {workers!r}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    jobs, finished = plan_jobs(base, team_sizes, seeds, out_dir)
+    jobs, finished = plan_jobs(base, team_sizes, seeds, out_dir, workers)
     if finished:
         log(f"sweep: {len(finished)} runs already finished, skipped")
     if not jobs:
         return []
-    log(f"sweep: {len(jobs)} jobs ({sum(len(j.seeds) for j in jobs)} runs of {base.episodes} "
+    log(f"sweep: {len(jobs)} jobs ({sum(len(j.runs) for j in jobs)} runs of {base.episodes} "
         f"episodes, {base.physics}) on {'Ray at ' + ray_address if ray_address else f'{workers} workers'}")
 
     def report(outcome: JobOutcome) -> None:
-        status = "done" if outcome.error is None else "FAILED: " + outcome.error
-        log(f"sweep: {outcome.agents} agents, seeds {list(outcome.seeds)}: {status} "
-            f"[{outcome.wall_s:.0f} s]")
+        done = tuple(run for run in outcome.runs if run not in outcome.failed)
+        for run, text in sorted(outcome.failed.items()):
+            log(f"sweep: {describe_runs((run,))}: FAILED: {text} [{outcome.wall_s:.0f} s]")
+        if done:
+            log(f"sweep: {describe_runs(done)}: done [{outcome.wall_s:.0f} s]")
 
-    if ray_address:
-        return run_ray(jobs, ray_address, workers, report)
-    return run_local(jobs, workers, report)
+    outcomes = run_ray(jobs, ray_address, workers, report) if ray_address else run_local(jobs, workers, report)
+    plot_sweep_curves(out_dir, team_sizes, seeds)
+    return outcomes
+
+
+def plot_sweep_curves(out_dir: Path, team_sizes: list[int], seeds: list[int]) -> None:
+    """`OUT/learning_curve_n{N}.png` of every team size with a finished run, from all its finished seeds."""
+    from training.figures import plot_learning_curves  # matplotlib only here, in the parent
+
+    for n in sorted(team_sizes):
+        dirs = [run_dir(out_dir, n, s) for s in seeds if (run_dir(out_dir, n, s) / NETWORKS_FILE).exists()]
+        if dirs:
+            plot_learning_curves({n: dirs}, out_dir / f"learning_curve_n{n}.png")

@@ -1,11 +1,13 @@
-"""Independent Q-learning (Sec. 3.2) for R seeds of one team size, trained together.
+"""Independent Q-learning (Sec. 3.2) for many runs, of one or several team sizes, trained together.
 
-`train_runs(config, seeds, out_dir)` trains one run per seed. Run r has its
-own env row, its own `np.random.Generator` (exploration and minibatch
-indices) and `torch.Generator` (initial weights), both seeded with its
-seed, its own step and episode counters, and N learners (agent i is
-learner r * N + i of one `StackedDQN`). Per step, in this order (one
-method of `_Lockstep` each; `plan` first draws each run's random numbers):
+`train_grid(config, [(N, seed), ...], out_dir)` trains one run per
+(team size, seed) in one lockstep; `train_runs(config, seeds, out_dir)` is
+the seeds of one team size. Run r has its own env row, its own
+`np.random.Generator` (exploration and minibatch indices) and
+`torch.Generator` (initial weights), both seeded with its seed, its own step
+and episode counters, and N_r learners (consecutive rows of one
+`StackedDQN`, whatever the team sizes). Per step, in this order (one method
+of `_Lockstep` each; `plan` first draws each run's random numbers):
 
 1. act: epsilon from the run's step count; each agent acts greedily on its own
    Q-network or, with probability epsilon, at random;
@@ -21,7 +23,9 @@ method of `_Lockstep` each; `plan` first draws each run's random numbers):
 
 A run that has played its episodes stops acting and learning and is
 dropped from the stacks. Since no arithmetic mixes runs, a seed trained
-with others gives the same bits as that seed alone.
+with others, of its team size or another, gives the same bits as that seed
+alone (tests/test_trainer.py). One stack pays the per-operation cost of a
+lockstep once for all its runs: that is what makes the grid cheap.
 
 Run directory `OUT/n{N}_s{seed}/`:
 - `config.json`: the resolved config, seed and team size;
@@ -46,7 +50,8 @@ import io
 import json
 import math
 import time
-from dataclasses import dataclass
+from contextlib import ExitStack
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import NamedTuple
 
@@ -61,7 +66,7 @@ from sim.batched import BatchedBoxPushing
 from sim.regions import N_ACTIONS, region_distance
 from training.config import CONFIG_VERSION, TrainConfig
 from training.run_config import check_run_config
-from training.run_lock import run_dir_locks
+from training.run_lock import run_dir_lock
 from training.stats import read_metrics
 
 CHECKPOINT = "checkpoint.pt"
@@ -134,7 +139,9 @@ class RunResult:
 class _Run:
     """The host-side state of one run; its learners and replay live in the shared stacks."""
 
-    def __init__(self, seed: int, directory: Path) -> None:
+    def __init__(self, config: TrainConfig, seed: int, directory: Path) -> None:
+        self.config = config  # config.agents is this run's team size
+        self.n = config.agents
         self.seed = seed
         self.dir = directory
         self.rng = np.random.default_rng(seed)
@@ -164,10 +171,11 @@ class _EpisodeAccumulators:
         self.steps += 1
         self.contact |= contact
 
-    def row(self, k: int, episode: int, success: bool, eps: float) -> list:
+    def row(self, k: int, n: int, episode: int, success: bool, eps: float) -> list:
+        """Live run k's metrics row; it has n agents (the columns past n are a smaller team's padding)."""
         loss = float(self.loss_sum[k] / self.loss_n[k]) if self.loss_n[k] else math.nan
         return [episode, float(self.ret[k]), int(success), int(self.contact[k]), int(self.steps[k]), eps,
-                loss, *(int(d) for d in self.distance[k])]
+                loss, *(int(d) for d in self.distance[k, :n])]
 
     def reset(self, k: int) -> None:
         for name in ("ret", "steps", "contact", "distance", "last", "loss_sum", "loss_n"):
@@ -178,28 +186,26 @@ class _EpisodeAccumulators:
             setattr(self, name, getattr(self, name)[rows])
 
 
-def _prepare_dirs(config: TrainConfig, seeds: list[int], out_dir: Path, resume: bool) -> list[dict | None]:
-    """Check every run dir before anything is written; the checkpoints to resume from."""
-    states: list[dict | None] = []
-    for seed in seeds:
-        d = run_dir(out_dir, config.agents, seed)
-        ours = [d / name for name in (CHECKPOINT, NETWORKS, METRICS, CONFIG) if (d / name).exists()]
-        if not resume:
-            if ours:
-                raise ValueError(f"out: run directory {d} already holds {ours[0].name}; pass --resume "
-                                 "to continue it, or choose another --out")
-            states.append(None)
-        elif (d / CHECKPOINT).exists():
-            if (d / CONFIG).exists():  # the checkpoint holds its own copy, checked as it loads
-                check_run_config(d / CONFIG, config, seed)
-            states.append(load_checkpoint(d / CHECKPOINT, config, seed))
-        elif (d / NETWORKS).exists() or (d / METRICS).exists():
-            raise ValueError(f"resume: {d} has results but no {CHECKPOINT}; cannot continue it exactly")
-        else:
-            if (d / CONFIG).exists():
-                check_run_config(d / CONFIG, config, seed)
-            states.append(None)  # killed before its first checkpoint: start it afresh
-    return states
+def _prepare_run(run: _Run, resume: bool) -> dict | None:
+    """Check a run dir before anything is written (its lock held); the checkpoint to resume from."""
+    config, seed, d = run.config, run.seed, run.dir
+    remove_stale_temps(d)  # under the lock, the temp files a killed writer left are stale
+    remove_stale_temps(d / RECORDINGS)
+    ours = [d / name for name in (CHECKPOINT, NETWORKS, METRICS, CONFIG) if (d / name).exists()]
+    if not resume:
+        if ours:
+            raise ValueError(f"out: run directory {d} already holds {ours[0].name}; pass --resume "
+                             "to continue it, or choose another --out")
+        return None
+    if (d / CHECKPOINT).exists():
+        if (d / CONFIG).exists():  # the checkpoint holds its own copy, checked as it loads
+            check_run_config(d / CONFIG, config, seed)
+        return load_checkpoint(d / CHECKPOINT, config, seed)
+    if (d / NETWORKS).exists() or (d / METRICS).exists():
+        raise ValueError(f"resume: {d} has results but no {CHECKPOINT}; cannot continue it exactly")
+    if (d / CONFIG).exists():
+        check_run_config(d / CONFIG, config, seed)
+    return None  # killed before its first checkpoint: start it afresh
 
 
 class _StepPlan(NamedTuple):
@@ -222,82 +228,119 @@ class _StepOutcome(NamedTuple):
 
 
 class _Lockstep:
-    """Every live run of one team size, stepped together: act -> step -> store -> learn -> sync -> bookkeep.
+    """Every live run of one stack, stepped together: act -> step -> store -> learn -> sync -> bookkeep.
 
-    Run k's N agents are learners k*N .. k*N+N-1 of one StackedDQN and its
-    replay is row k of one RunReplay; `env_rows[k]` is its row in the batched
-    env. Finished runs are dropped from every stack, so the others keep
-    their bits (no arithmetic mixes runs).
+    The runs may have different team sizes (a whole grid in one stack): run
+    k's n_k agents are the consecutive learners first[k] .. first[k] + n_k - 1
+    of one StackedDQN, its replay is row k of one RunReplay, and `env_rows[k]`
+    is its row in one batched env of n_max agent columns, where a smaller
+    team's extra columns sit out. Finished runs are dropped from every stack,
+    so the others keep their bits (no arithmetic mixes runs).
     """
 
-    def __init__(self, config: TrainConfig, runs: list[_Run], states: list[dict | None]) -> None:
-        cfg, n = config.dqn, config.agents
-        self.config, self.cfg, self.n = config, cfg, n
+    def __init__(self, base: TrainConfig, runs: list[_Run], states: list[dict | None]) -> None:
+        cfg = base.dqn
+        self.base, self.cfg = base, cfg
         self.runs = runs
-        self.env = BatchedBoxPushing(len(runs), n, **config.env_options())
+        sizes = np.array([run.n for run in runs], dtype=np.int64)
+        self.n_max = int(sizes.max())
+        mixed = bool((sizes != self.n_max).any())
+        self.env = BatchedBoxPushing(len(runs), self.n_max, team_sizes=sizes if mixed else None,
+                                     **base.env_options())
         self.shape = NetShape(obs_size=self.env.obs_size, hidden=cfg.hidden, n_actions=N_ACTIONS)
         # Initial weights draw from each run's own torch generator, run after run.
-        # With parameter_sharing the N agents of a run are one network: one draw, N tied copies.
-        draws = 1 if config.parameter_sharing else n
-        params = torch.cat([init_params(self.shape, run.torch_gen, draws, cfg.init).expand(n, -1)
-                            for run in runs])
-        self.net = StackedDQN(cfg, self.shape, params, tied=n if config.parameter_sharing else 1)
-        self.replay = RunReplay(len(runs), n, cfg.buffer_size, self.shape.obs_size)
+        # With parameter_sharing the N agents of a run are one network: one draw, N tied copies
+        # (train_grid gives such a stack one team size).
+        sharing = base.parameter_sharing
+        params = torch.cat([init_params(self.shape, run.torch_gen, 1 if sharing else run.n, cfg.init)
+                            .expand(run.n, -1) for run in runs])
+        self.net = StackedDQN(cfg, self.shape, params, tied=self.n_max if sharing else 1)
+        self.replay = RunReplay(len(runs), self.n_max, cfg.buffer_size, self.shape.obs_size, sizes)
+        self._set_layout(sizes)
         for k, (run, state) in enumerate(zip(runs, states)):
             run.dir.mkdir(parents=True, exist_ok=True)
             if state is None:
-                info = {"version": CONFIG_VERSION, "seed": run.seed, "n_agents": n,
-                        "config": config.learning_dict(), "checkpoint_every": config.checkpoint_every}
+                info = {"version": CONFIG_VERSION, "seed": run.seed, "n_agents": run.n,
+                        "config": run.config.learning_dict(), "checkpoint_every": run.config.checkpoint_every}
                 write_bytes(run.dir / CONFIG, (json.dumps(info, indent=2) + "\n").encode())
             else:
                 self._resume(k, run, state)
 
         self.env.reset()
-        active = np.array([k for k, run in enumerate(runs) if run.episode < config.episodes], dtype=np.int64)
+        active = np.array([k for k, run in enumerate(runs) if run.episode < base.episodes], dtype=np.int64)
         self.env_rows = active  # env row of each live run
         self.obs = np.repeat(self.env.observe()[:1], len(runs), axis=0)[active]  # all start at the start pose
-        self.net.keep(_learner_rows(active, n))
+        self.net.keep(self._learners(active))
         self.replay.keep(active)
         self.live = [runs[k] for k in active]
+        self._set_layout(sizes[active])
         self.t = np.array([run.steps for run in self.live], dtype=np.int64)  # env steps of each live run
-        self.ep = _EpisodeAccumulators(len(self.live), n)
+        self.ep = _EpisodeAccumulators(len(self.live), self.n_max)
         # Every env row steps each lockstep; the rows of finished runs keep their
         # last actions, and what they do is ignored.
-        self.all_actions = np.zeros((len(runs), n), dtype=np.int64)
-        self.recorder = _EpisodeRecorder(self.env, config.record_every)
+        self.all_actions = np.zeros((len(runs), self.n_max), dtype=np.int64)
+        self.recorder = _EpisodeRecorder(self.env, base.record_every)
         for k, run in enumerate(self.live):
             self.recorder.maybe_begin(int(self.env_rows[k]), run.episode)
         self.steps_done = 0  # env steps of all runs in this call
 
+    def _set_layout(self, sizes: np.ndarray) -> None:
+        """Where each run's learners sit in the stack, for team sizes `sizes` [K] of the runs in order."""
+        self.sizes = sizes
+        self.first = np.cumsum(sizes) - sizes  # [K] each run's first learner
+        self.learner_run = np.repeat(np.arange(sizes.size), sizes)  # [G] the run of each learner
+        self.learner_agent = np.arange(self.learner_run.size) - self.first[self.learner_run]  # [G]
+        self._learner_run_t = torch.from_numpy(self.learner_run)
+        # Team sizes, each with the runs that have it, for per-run means over agents.
+        self.size_groups = [(int(n), np.flatnonzero(sizes == n)) for n in np.unique(sizes)]
+
+    def _learners(self, ks: np.ndarray) -> torch.Tensor:
+        """The learner rows of runs `ks` (in that order), each run's agents in order."""
+        counts = self.sizes[ks]
+        starts = np.repeat(self.first[ks] - (np.cumsum(counts) - counts), counts)
+        return torch.from_numpy(starts + np.arange(int(counts.sum())))
+
     def _resume(self, k: int, run: _Run, state: dict) -> None:
         """Run k continues exactly from its checkpoint."""
         where = f"checkpoint {run.dir / CHECKPOINT}"
-        self.net.load(_learner_rows(np.array([k]), self.n), state["net"], where)
+        self.net.load(self._learners(np.array([k])), state["net"], where)
         self.replay.load(k, state["replay"], where)
         run.rng.bit_generator.state = state["rng"]
         run.torch_gen.set_state(state["torch_rng"])
         run.steps, run.episode, run.rows = state["steps"], state["episode"], state["metrics"]
-        write_bytes(run.dir / METRICS, metrics_bytes(run.rows, self.n))
-        if run.episode >= self.config.episodes:  # killed after its last checkpoint
-            _write_networks(run, state["net"]["params"], self.shape, self.config)
+        write_bytes(run.dir / METRICS, metrics_bytes(run.rows, run.n))
+        if run.episode >= self.base.episodes:  # killed after its last checkpoint
+            _write_networks(run, state["net"]["params"], self.shape)
 
     def plan(self) -> _StepPlan:
         """Epsilon, who learns, and each run's random numbers for this lockstep, in one draw per run."""
         cfg, t = self.cfg, self.t
         # Updates happen after this step for runs with t + 1 >= learning_starts.
         learn = (t + 1 >= cfg.learning_starts) & ((t + 1) % cfg.train_every == 0)
-        batch_n = self.n * cfg.batch_size
-        draws = [run.rng.random(2 * self.n + (batch_n if learn[k] else 0)) for k, run in enumerate(self.live)]
+        b = cfg.batch_size
+        draws = [run.rng.random(2 * run.n + (run.n * b if learn[k] else 0)) for k, run in enumerate(self.live)]
         return _StepPlan(epsilon(cfg, t), learn, draws)
 
+    def _per_agent(self, draws: list[np.ndarray], offset: int, pad: float) -> np.ndarray:
+        """[K, n_max] draws[k][offset:offset + n_k] of each run, `pad` past a smaller team."""
+        n = self.n_max
+        if self.size_groups[0][0] == n:  # one team size: no padding
+            return np.stack([d[offset * n:(offset + 1) * n] for d in draws])
+        out = np.full((len(draws), n), pad)
+        for k, d in enumerate(draws):
+            n_k = int(self.sizes[k])
+            out[k, :n_k] = d[offset * n_k:(offset + 1) * n_k]
+        return out
+
     def act(self, plan: _StepPlan) -> np.ndarray:
-        """1. Epsilon-greedy actions [K, N]: each agent greedy on its own Q-network, or at random."""
-        n = self.n
-        x = torch.from_numpy(self.obs).repeat_interleave(n, dim=0).unsqueeze(1)  # [K*N, 1, D]
-        greedy = self.net.greedy(x).view(len(self.live), n).numpy()
-        u = np.stack([d[:2 * n] for d in plan.draws])
-        explore = u[:, :n] < plan.eps[:, None]
-        return np.where(explore, (u[:, n:] * N_ACTIONS).astype(np.int64), greedy)
+        """1. Epsilon-greedy actions [K, n_max]: each agent greedy on its own Q-network, or at random."""
+        x = torch.from_numpy(self.obs)[self._learner_run_t].unsqueeze(1)  # [G, 1, D]: each learner its run's
+        greedy = np.zeros((len(self.live), self.n_max), dtype=np.int64)
+        greedy[self.learner_run, self.learner_agent] = self.net.greedy(x).view(-1).numpy()
+        # A smaller team's padding never explores (u = 1) and is ignored by the env.
+        explore = self._per_agent(plan.draws, 0, 1.0) < plan.eps[:, None]
+        random_action = (self._per_agent(plan.draws, 1, 0.0) * N_ACTIONS).astype(np.int64)
+        return np.where(explore, random_action, greedy)
 
     def step(self, actions: np.ndarray) -> _StepOutcome:
         """2. One step of every env."""
@@ -308,7 +351,7 @@ class _Lockstep:
         terminated, truncated = out.terminated[rows], out.truncated[rows]
         ended = terminated | truncated
         # truncation_terminal: a 500-step truncation stored as terminal, so it does not bootstrap.
-        stored_terminal = ended if self.config.truncation_terminal else terminated
+        stored_terminal = ended if self.base.truncation_terminal else terminated
         return _StepOutcome(out, out.reward[rows], stored_terminal, ended, recorded)
 
     def store(self, actions: np.ndarray, step: _StepOutcome) -> None:
@@ -330,14 +373,31 @@ class _Lockstep:
         """4. One minibatch of 32 per agent, uniform over its own memory, and one TD step (eq. 2-4)."""
         if not plan.learn.any():
             return
-        n, b = self.n, self.cfg.batch_size
+        b = self.cfg.batch_size
         which = np.flatnonzero(plan.learn)
-        idx = np.stack([(plan.draws[k][2 * n:] * self.replay.size[k]).astype(np.int64) for k in which])
-        batch = self.replay.sample(which, idx.reshape(len(which), n, b))
-        rows = None if plan.learn.all() else _learner_rows(which, n)
-        loss = self.net.update(*batch, rows=rows).view(len(which), n).mean(1).numpy()
-        self.ep.loss_sum[which] += loss
-        self.ep.loss_n[which] += 1
+        idx = np.concatenate([(plan.draws[k][2 * self.sizes[k]:] * self.replay.size[k]).astype(np.int64)
+                              for k in which]).reshape(-1, b)
+        everyone = bool(plan.learn.all())
+        rows = None if everyone else self._learners(which)
+        learners = np.arange(self.learner_run.size) if everyone else rows.numpy()
+        batch = self.replay.sample(self.learner_run[learners], self.learner_agent[learners], idx)
+        loss = self.net.update(*batch, rows=rows)
+        # Each run's loss is the mean over its agents, per team size as a [runs, n] view.
+        position = np.zeros(len(self.live), dtype=np.int64)  # where run k's learners start in `loss`
+        position[which] = np.cumsum(self.sizes[which]) - self.sizes[which]
+        learning = np.zeros(len(self.live), dtype=bool)
+        learning[which] = True
+        for n, ks in self.size_groups:
+            ks = ks[learning[ks]]
+            if ks.size == 0:
+                continue
+            if ks.size * n == loss.shape[0]:
+                per_run = loss.view(ks.size, n).mean(1)
+            else:
+                at = torch.from_numpy((position[ks][:, None] + np.arange(n)).ravel())
+                per_run = loss.index_select(0, at).view(ks.size, n).mean(1)
+            self.ep.loss_sum[ks] += per_run.numpy()
+            self.ep.loss_n[ks] += 1
 
     def sync(self) -> None:
         """5. Target <- online for the runs at a multiple of `target_update_every` steps [paper: 5]."""
@@ -345,86 +405,135 @@ class _Lockstep:
         if due.all():
             self.net.sync_target()
         elif due.any():
-            self.net.sync_target(_learner_rows(np.flatnonzero(due), self.n))
+            self.net.sync_target(self._learners(np.flatnonzero(due)))
 
     def bookkeep(self, plan: _StepPlan, step: _StepOutcome, bar) -> None:
         """6. Episode ends: a metrics row, recordings, checkpoints, final networks; drop finished runs."""
         if not step.ended.any():
             return
-        config, n = self.config, self.n
+        episodes = self.base.episodes
         finished = []
         for k in np.flatnonzero(step.ended):
             run, env_row = self.live[k], int(self.env_rows[k])
-            rows = _learner_rows(np.array([k]), n)
+            rows = self._learners(np.array([k]))
             # Before anything of this episode is saved, so the last checkpoint predates a divergence.
             _check_finite(run, self.net.params[rows], self.ep.loss_sum[k], int(self.ep.loss_n[k]))
-            run.rows.append(self.ep.row(k, run.episode, bool(step.out.success[env_row]), float(plan.eps[k])))
+            run.rows.append(self.ep.row(k, run.n, run.episode, bool(step.out.success[env_row]),
+                                        float(plan.eps[k])))
             if env_row in step.recorded:
                 step.recorded[env_row].save(run.dir / RECORDINGS / f"episode_{run.episode:05d}.npz")
             self.ep.reset(k)
             run.episode += 1
-            self.recorder.maybe_begin(env_row, run.episode if run.episode < config.episodes else -1)
+            self.recorder.maybe_begin(env_row, run.episode if run.episode < episodes else -1)
             run.steps = int(self.t[k])
-            if run.episode % config.checkpoint_every == 0 or run.episode == config.episodes:
-                _save_checkpoint(run, self.net, self.replay, k, rows, config)
-            if run.episode == config.episodes:
-                _write_networks(run, self.net.params[rows], self.shape, config)
+            if run.episode % run.config.checkpoint_every == 0 or run.episode == episodes:
+                _save_checkpoint(run, self.net, self.replay, k, rows)
+            if run.episode == episodes:
+                _write_networks(run, self.net.params[rows], self.shape)
                 finished.append(k)
             if bar is not None:
                 bar.update(1)
         if finished:
             keep = np.array([k for k in range(len(self.live)) if k not in finished], dtype=np.int64)
-            self.net.keep(_learner_rows(keep, n))
+            self.net.keep(self._learners(keep))
             self.replay.keep(keep)
             self.ep.keep(keep)
             self.env_rows, self.obs, self.t = self.env_rows[keep], self.obs[keep], self.t[keep]
             self.live = [self.live[k] for k in keep]
+            self._set_layout(self.sizes[keep])
 
 
 def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progress: bool = True,
                resume: bool = False) -> list[RunResult]:
-    """Train one run per seed of `config.agents` agents together; see the module docstring."""
-    torch.set_num_threads(1)  # tiny matmuls: a second thread only adds overhead
+    """Train one run per seed of `config.agents` agents together; see the module docstring.
+
+    Draws `OUT/learning_curve_n{N}.png` at the end.
+    """
     if not seeds:
         raise ValueError("seeds: expected at least one seed")
     out_dir = Path(out_dir)
-    dirs = [run_dir(out_dir, config.agents, seed) for seed in seeds]
-    if resume and not any(d.exists() for d in dirs):  # checked before the locks create them
+    if resume and not any(run_dir(out_dir, config.agents, seed).exists() for seed in seeds):
         found = sorted(p.name for p in out_dir.glob("n*_s*")) if out_dir.exists() else []
         raise ValueError(f"resume: no run of {config.agents} agents for these seeds in {out_dir} "
                          f"(found {found or 'nothing'})")
-    # One writer per run dir (a second train or resume is refused); under the lock, the
-    # temp files of writes a killed process left are stale and go.
-    with run_dir_locks(dirs):
-        for d in dirs:
-            remove_stale_temps(d)
-            remove_stale_temps(d / RECORDINGS)
-        states = _prepare_dirs(config, seeds, out_dir, resume)
-        runs = [_Run(seed, d) for seed, d in zip(seeds, dirs)]
-        team = _Lockstep(config, runs, states)
-        bar = _progress_bar(runs, config, progress)
-        started, last_shown = time.perf_counter(), 0.0
-        while team.live:
-            plan = team.plan()
-            actions = team.act(plan)
-            step = team.step(actions)
-            team.store(actions, step)
-            team.learn(plan)
-            team.sync()
-            team.bookkeep(plan, step, bar)
-            if bar is not None and time.perf_counter() - last_shown > 0.5:
-                last_shown = time.perf_counter()
-                bar.set_postfix_str(_postfix(runs, config.dqn, team.steps_done / (last_shown - started)))
-        wall = time.perf_counter() - started
-        if bar is not None:
-            bar.set_postfix_str(_postfix(runs, config.dqn, team.steps_done / max(wall, 1e-9)))
-            bar.close()
-    results = [RunResult(run.seed, run.dir, read_metrics(run.dir / METRICS)) for run in runs]
+    results = train_grid(config, [(config.agents, seed) for seed in seeds], out_dir, progress, resume)
     from training.figures import plot_learning_curves  # matplotlib only once a run has finished
 
-    plot_learning_curves({config.agents: [run.dir for run in runs]},
+    plot_learning_curves({config.agents: [r.run_dir for r in results]},
                          out_dir / f"learning_curve_n{config.agents}.png")
-    print(summary_line(results, config.agents, wall, team.steps_done), flush=True)
+    return results
+
+
+def train_grid(base: TrainConfig, runs: list[tuple[int, int]], out_dir: Path | str, progress: bool = True,
+               resume: bool = False, refused: dict | None = None) -> list[RunResult]:
+    """Train runs (team size, seed) of any team sizes together, in one lockstep; `base` sets all but
+    the team size. With `resume`, runs that have started continue exactly and the others start.
+
+    Every run has its own env row, generators and learners, so a run's bits are
+    the same whatever else shares the stack: a grid in one process equals its
+    runs one by one. With parameter_sharing each team size is its own stack
+    (its tied groups must have one size). Returns the results of the runs trained, in `runs`' order.
+
+    A run that cannot start (its dir in use, results without a checkpoint, another config)
+    raises a ValueError before anything is written, or, given a dict `refused`, is left out
+    with its one-line reason in refused[(team size, seed)] while the others train (a sweep job).
+    """
+    torch.set_num_threads(1)  # tiny matmuls: a second thread only adds overhead
+    if not runs:
+        raise ValueError("runs: expected at least one (team size, seed)")
+    if len(set(runs)) != len(runs):
+        raise ValueError(f"runs: each (team size, seed) at most once, got {sorted(runs)}")
+    out_dir = Path(out_dir)
+    candidates = [_Run(replace(base, agents=n), seed, run_dir(out_dir, n, seed)) for n, seed in runs]
+    # One writer per run dir (a second train or resume is refused), for as long as it trains.
+    with ExitStack() as locks:
+        the_runs, states = [], []
+        for run in candidates:
+            held = ExitStack()
+            try:
+                held.enter_context(run_dir_lock(run.dir))
+                states.append(_prepare_run(run, resume))
+            except ValueError as err:
+                held.close()
+                if refused is None:
+                    raise
+                refused[(run.n, run.seed)] = str(err)
+                continue
+            locks.enter_context(held)
+            the_runs.append(run)
+        if not the_runs:
+            return []
+        stacks = ([[k for k, run in enumerate(the_runs) if run.n == n] for n in sorted({r.n for r in the_runs})]
+                  if base.parameter_sharing else [list(range(len(the_runs)))])
+        teams = [_Lockstep(base, [the_runs[k] for k in ks], [states[k] for k in ks]) for ks in stacks]
+        resumed_at = [run.steps for run in the_runs]  # env steps taken before this call
+        bar = _progress_bar(the_runs, base, progress)
+        started, last_shown = time.perf_counter(), 0.0
+        while any(team.live for team in teams):
+            for team in teams:
+                if not team.live:
+                    continue
+                plan = team.plan()
+                actions = team.act(plan)
+                step = team.step(actions)
+                team.store(actions, step)
+                team.learn(plan)
+                team.sync()
+                team.bookkeep(plan, step, bar)
+            if bar is not None and time.perf_counter() - last_shown > 0.5:
+                last_shown = time.perf_counter()
+                steps_done = sum(team.steps_done for team in teams)
+                bar.set_postfix_str(_postfix(the_runs, base.dqn, steps_done / (last_shown - started)))
+        wall = time.perf_counter() - started
+        steps_done = sum(team.steps_done for team in teams)
+        if bar is not None:
+            bar.set_postfix_str(_postfix(the_runs, base.dqn, steps_done / max(wall, 1e-9)))
+            bar.close()
+    results = [RunResult(run.seed, run.dir, read_metrics(run.dir / METRICS)) for run in the_runs]
+    for n in sorted({run.n for run in the_runs}):
+        mine = [k for k, run in enumerate(the_runs) if run.n == n]
+        steps = sum(the_runs[k].steps - resumed_at[k] for k in mine)
+        print(summary_line([results[k] for k in mine], n, wall, steps), flush=True)
     return results
 
 
@@ -473,12 +582,8 @@ def _check_finite(run: _Run, params: torch.Tensor, loss_sum: float, updates: int
                      f"before saving it, {kept}; lower --learning-rate and train into another --out")
 
 
-def _learner_rows(run_rows: np.ndarray, n: int) -> torch.Tensor:
-    return torch.from_numpy((run_rows[:, None] * n + np.arange(n)).ravel())
-
-
-def _save_checkpoint(run: _Run, net: StackedDQN, replay: RunReplay, k: int, rows: torch.Tensor,
-                     config: TrainConfig) -> None:
+def _save_checkpoint(run: _Run, net: StackedDQN, replay: RunReplay, k: int, rows: torch.Tensor) -> None:
+    config = run.config
     state = {
         "kind": CHECKPOINT_KIND, "version": CONFIG_VERSION, "seed": run.seed, "n_agents": config.agents,
         "config": config.learning_dict(), "episode": run.episode, "steps": run.steps,
@@ -492,8 +597,9 @@ def _save_checkpoint(run: _Run, net: StackedDQN, replay: RunReplay, k: int, rows
     write_bytes(run.dir / METRICS, metrics_bytes(run.rows, config.agents))
 
 
-def _write_networks(run: _Run, params: torch.Tensor, shape: NetShape, config: TrainConfig) -> None:
+def _write_networks(run: _Run, params: torch.Tensor, shape: NetShape) -> None:
     """The final online networks of a run that has played all its episodes (agents.policy reads them)."""
+    config = run.config
     data = {"kind": NETWORKS_KIND, "version": CONFIG_VERSION, "n_agents": config.agents, "seed": run.seed,
             "obs_size": shape.obs_size, "hidden": shape.hidden, "n_actions": shape.n_actions,
             "angle_encoding": config.angle_encoding, "params": params.clone()}
@@ -505,8 +611,10 @@ def _progress_bar(runs: list[_Run], config: TrainConfig, progress: bool):
         return None
     from tqdm import tqdm
 
+    sizes = sorted({run.n for run in runs})
+    teams = f"n{sizes[0]}" if len(sizes) == 1 else f"n{sizes[0]}-{sizes[-1]}"
     return tqdm(total=len(runs) * config.episodes, initial=sum(r.episode for r in runs), unit="ep",
-                desc=f"n{config.agents} x {len(runs)} seeds", dynamic_ncols=True)
+                desc=f"{teams} x {len(runs)} runs", dynamic_ncols=True)
 
 
 def _postfix(runs: list[_Run], cfg, steps_per_s: float) -> str:
