@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import random
+import subprocess
 import sys
 import tempfile
 import time
@@ -25,13 +26,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
 from agents.dqn import DQNConfig, NetShape, RunReplay, StackedDQN, init_params  # noqa: E402
 from agents.naive import DuelingQ  # noqa: E402
 from sim.batched import BatchedBoxPushing  # noqa: E402
 from training.config import TrainConfig  # noqa: E402
-from training.trainer import train_runs  # noqa: E402
+from training.stats import read_metrics  # noqa: E402
+from training.trainer import train_grid  # noqa: E402
 
 N_AGENTS = 6
 
@@ -123,36 +126,49 @@ def env_step_cost(b: int, steps: int) -> float:
 
 
 def end_to_end(episodes: int) -> tuple[float, int]:
-    """Seconds per batched env step of train.py with 10 seeds x 6 agents."""
-    config = TrainConfig(agents=N_AGENTS, episodes=episodes, checkpoint_every=10_000)
+    """(wall [s], env steps) of `train.py --agents 6 --seeds 0-9 --episodes E` as a new process:
+    interpreter start, imports, training, checkpoints and the learning-curve plot."""
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
-        results = train_runs(config, list(range(10)), out, progress=False)
+        subprocess.run([sys.executable, str(ROOT / "train.py"), "--agents", str(N_AGENTS), "--seeds", "0-9",
+                        "--episodes", str(episodes), "--out", out, "--no-progress"],
+                       check=True, stdout=subprocess.DEVNULL)
         wall = time.perf_counter() - start
-    steps = int(sum(r.metrics["steps"].sum() for r in results))
+        steps = sum(int(read_metrics(Path(out) / f"n{N_AGENTS}_s{seed}" / "metrics.csv")["steps"].sum())
+                    for seed in range(10))
     return wall, steps
 
 
-def _train_wall(runs: int, episodes: int) -> tuple[float, int]:
-    """(wall [s], locksteps) of train.py with `runs` seeds x 6 agents, start-up and plot included."""
-    config = TrainConfig(agents=N_AGENTS, episodes=episodes, checkpoint_every=10_000)
+def _train_wall(runs: list[tuple[int, int]], episodes: int) -> tuple[float, int]:
+    """(wall [s], locksteps) of training `runs` (team size, seed) as one stack, as a sweep job does."""
+    config = TrainConfig(episodes=episodes, checkpoint_every=10_000)
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
-        results = train_runs(config, list(range(runs)), out, progress=False)
+        results = train_grid(config, runs, out, progress=False)
         wall = time.perf_counter() - start
     # Every live run steps in each lockstep, so there are as many as the longest run's steps.
     return wall, max(int(r.metrics["steps"].sum()) for r in results)
 
 
-def lockstep_cost(runs: int, episodes: int) -> float:
-    """Seconds per lockstep of train.py with `runs` seeds x 6 agents (G = 6 runs learners).
+def lockstep_cost(runs: list[tuple[int, int]], episodes: int) -> float:
+    """Seconds per lockstep of `runs` in one stack (G = their summed team sizes).
 
     A lockstep acts, steps, stores, learns and syncs every live run once. The
-    fixed costs (start-up, the learning-curve plot) cancel in the difference of
-    a run of 2E episodes and one of E, whose first E episodes are the same bits.
+    fixed costs (start-up) cancel in the difference of a run of 2E episodes
+    and one of E, whose first E episodes are the same bits.
     """
     short, long = _train_wall(runs, episodes), _train_wall(runs, 2 * episodes)
     return (long[0] - short[0]) / (long[1] - short[1])
+
+
+# Stacks of the lockstep table: (label, runs). One sweep job of the grid on two workers
+# holds 5 seeds x team sizes 3-6 (G = 90); one worker holding the whole grid, G = 180.
+STACKS = (
+    ("1 seed x 6 agents", [(6, 0)]),
+    ("10 seeds x 6 agents", [(6, s) for s in range(10)]),
+    ("5 seeds x 3-6 agents", [(n, s) for s in range(5) for n in (3, 4, 5, 6)]),
+    ("10 seeds x 3-6 agents", [(n, s) for s in range(10) for n in (3, 4, 5, 6)]),
+)
 
 
 def main() -> None:
@@ -170,21 +186,23 @@ def main() -> None:
 
     g, runs = 60, 10
     naive_step = (naive_cost(g, 10) * g + naive_act_cost(g, 50) + env_step_cost(runs, 200))
-    wall, steps = min((end_to_end(30 if args.quick else 60) for _ in range(1 if args.quick else 2)),
+    wall, steps = min((end_to_end(30 if args.quick else 200) for _ in range(1 if args.quick else 2)),
                       key=lambda x: x[0] / x[1])
     batched_steps = steps / runs  # batched env steps (every run steps together until it finishes)
     per_step = wall / batched_steps
-    print(f"end to end, train.py 10 seeds x 6 agents: {steps / wall:,.0f} env steps/s "
+    print(f"end to end, train.py 10 seeds x 6 agents x {30 if args.quick else 200} episodes, process start "
+          f"included: {wall:.1f} s, {steps / wall:,.0f} env steps/s "
           f"({per_step * 1e3:.2f} ms per batched step, {per_step / g * 1e6:.1f} us per agent update "
           f"incl. acting and env); naive design {naive_step * 1e3:.1f} ms per step "
           f"-> {naive_step / per_step:.0f}x cheaper per agent update end to end")
 
     # How the cost of one lockstep grows with the learners stacked in one process: what a
     # worker gains by holding more runs (e.g. every team size of the grid) at once.
-    print(f"{'G':>5} {'ms per lockstep':>16} {'us per learner':>15}")
-    for runs in (1, 10, 30):
-        cost = min(lockstep_cost(runs, 10 if args.quick else 20) for _ in range(repeats if runs < 30 else 1))
-        print(f"{runs * N_AGENTS:>5} {cost * 1e3:>16.2f} {cost / (runs * N_AGENTS) * 1e6:>15.1f}", flush=True)
+    print(f"{'stack':>22} {'G':>5} {'ms per lockstep':>16} {'us per learner':>15}")
+    for label, runs in STACKS:
+        g = sum(n for n, _ in runs)
+        cost = min(lockstep_cost(runs, 10 if args.quick else 20) for _ in range(repeats if g < 180 else 1))
+        print(f"{label:>22} {g:>5} {cost * 1e3:>16.2f} {cost / g * 1e6:>15.1f}", flush=True)
 
 
 if __name__ == "__main__":

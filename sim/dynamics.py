@@ -36,6 +36,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from sim.agent_bodies import swept_agent_contact
 from sim.geometry import swept_contact
 from sim.layout import Layout
 from sim.regions import push_effects
@@ -186,6 +187,10 @@ class KinematicDynamics:
         self.friction = None if momentum == "none" else ground_friction(layout, momentum)
         self.velocities = np.zeros((n_envs, 3))
         self._reach = math.hypot(layout.half_width, layout.half_length)  # centre to corner [px]
+        if layout.agent_size > 0 and momentum == "coulomb":
+            # Coulomb steps follow a polyline, not the chord that the agents' sweep samples.
+            raise ValueError("layout.agent_size: agent bodies are modelled with momentum 'none' or "
+                             f"'viscous', got momentum {momentum!r}")
 
     def reset(self, poses: np.ndarray, envs: np.ndarray | None = None) -> None:
         # A new array, so poses handed out by an earlier step stay as they were.
@@ -214,11 +219,21 @@ class KinematicDynamics:
         world[:, 2] = motion[:, 2]
         if self.friction is not None:
             return self._glide(world, push_counts)
-        obstacle, wall = swept_contact(self.layout, self.poses, world)
+        obstacle, wall = self._swept_contact(world, push_counts)
         poses = self.poses + world
         poses[:, 2] %= 360.0
         self.poses = poses
         return DynamicsStep(poses, obstacle, wall)
+
+    def _swept_contact(self, motion: np.ndarray, push_counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Contact of the box, and with agent bodies (layout.agent_size > 0) of its pushing
+        agents, along the straight chord `motion` (B, 3) from the current poses."""
+        obstacle, wall = swept_contact(self.layout, self.poses, motion)
+        if self.layout.agent_size > 0:
+            agent_obstacle, agent_wall = swept_agent_contact(self.layout, self.poses, motion, push_counts,
+                                                             clearance(self.layout, self.poses))
+            obstacle, wall = obstacle | agent_obstacle, wall | agent_wall
+        return obstacle, wall
 
     def _glide(self, pushes: np.ndarray, push_counts: np.ndarray) -> DynamicsStep:
         """One momentum step: the pushes' table effects `pushes` (B, 3) (world frame) add their
@@ -231,7 +246,7 @@ class KinematicDynamics:
             # box follows the straight chord in (x, y, theta): swept exactly.
             motion = start * f.viscous_travel
             end = start * f.keep**f.substeps
-            obstacle, wall = swept_contact(self.layout, self.poses, motion)
+            obstacle, wall = self._swept_contact(motion, push_counts)
         else:
             speed = np.hypot(start[:, 0], start[:, 1])
             direction = start[:, :2] / np.where(speed > 0.0, speed, 1.0)[:, None]

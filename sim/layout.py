@@ -41,6 +41,7 @@ FIELD_RANGES: dict[str, tuple[float, float]] = {
     "pymunk_friction": (0.0, 100.0),
     "pymunk_max_move": (0.01, 100.0),  # [px]
     "viscous_speed_left": (0.01, 0.99), "coulomb_speed_left": (0.01, 0.99),
+    "agent_size": (0.0, 100.0),  # [px]
 }
 # [s] range of a pymunk step, pymunk_dt * pymunk_substeps: the viscous damping
 # per second, rest_fraction ** (1 / duration), stays a normal float in it.
@@ -111,6 +112,9 @@ class Layout:
     # Coulomb friction takes a fixed speed per step instead.
     viscous_speed_left: float = 0.5
     coulomb_speed_left: float = 0.5
+    # [px] side of each agent's square body (sim/agent_bodies.py, the agent_bodies reading);
+    # 0: agents are points on the box outline, as the paper draws them (Fig. 4).
+    agent_size: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):

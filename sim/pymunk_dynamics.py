@@ -298,6 +298,9 @@ class PymunkDynamics:
     """B boxes, one pymunk space each, behind the `sim.dynamics.Dynamics` protocol."""
 
     def __init__(self, layout: Layout, n_envs: int, momentum: str = "none") -> None:
+        if layout.agent_size > 0:
+            raise ValueError("layout.agent_size: agent bodies exist on the kinematic backend only "
+                             "(sim/agent_bodies.py); use physics 'kinematic' or agent_size 0")
         self.layout = layout
         self.calibration = calibrate(layout)
         c = self.calibration

@@ -50,6 +50,9 @@ class TrainConfig:
     obstacle_offset: float = documented(
         0.0, "[px] the obstacle moved this far along +y off the start-goal line (layout.obstacle_y)")
     walls_sensed: bool = documented(True, "walls set sector bits s1..s8 [assumed]; off: only the obstacle")
+    agent_size: float = documented(
+        0.0, "[px] agents as squares of this side outside their contact points, queueing outwards; "
+             "an agent touching the obstacle or a wall is a collision (kinematic; 0: points [paper])")
     checkpoint_every: int = documented(100, "episodes of a run between its checkpoints (and one at the end)")
     record_every: int = documented(0, "save every K-th episode of each run as a recording "
                                  "(recordings/episode_NNNNN.npz, for boxpush render --recording); 0: none")
@@ -69,6 +72,9 @@ class TrainConfig:
                 or not -240.0 <= self.obstacle_offset <= 240.0):
             raise ValueError(f"obstacle_offset: expected a number of px in [-240, 240] (inside the "
                              f"arena), got {self.obstacle_offset!r}")
+        if (isinstance(self.agent_size, bool) or not isinstance(self.agent_size, (int, float))
+                or not 0.0 <= self.agent_size <= 100.0):
+            raise ValueError(f"agent_size: expected a number of px in [0, 100], got {self.agent_size!r}")
         if self.angle_encoding not in ANGLE_ENCODINGS:
             raise ValueError(f"angle_encoding: expected one of {ANGLE_ENCODINGS}, "
                              f"got {self.angle_encoding!r}")
@@ -124,11 +130,11 @@ class TrainConfig:
                 "angle_encoding": self.angle_encoding, "momentum": self.momentum,
                 "observe_velocity": self.observe_velocity,
                 "obstacle_y": Layout.obstacle_y + self.obstacle_offset,
-                "walls_sensed": self.walls_sensed}
+                "walls_sensed": self.walls_sensed, "agent_size": float(self.agent_size)}
 
 
 ENV_SETTINGS_SINCE_V1 = ("momentum", "observe_velocity", "parameter_sharing", "truncation_terminal",
-                         "obstacle_offset", "walls_sensed")
+                         "obstacle_offset", "walls_sensed", "agent_size")
 _TYPES = {"int": int, "float": float, "str": str, "bool": bool}
 _CHOICES = {"physics": PHYSICS, "on_contact": ON_CONTACT, "angle_encoding": ANGLE_ENCODINGS,
             "momentum": MOMENTUM, "init": INITS}
