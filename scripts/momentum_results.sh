@@ -20,8 +20,8 @@ episodes=${2:-100}
 noise=${3:-0.1}
 case "$model" in
   # team size:seeds:episodes
-  viscous) grid="3:0-4:5000 4:0-4:5000 5:0-9:5000 6:0-9:5000" ;;
-  coulomb) grid="3:0-2:5000 4:0-2:7000 5:0-2:8500 6:0-4:11000" ;;
+  viscous) grid="3-6:0-9:5000" ;;
+  coulomb) grid="3:0-9:5000 4:0-9:7000 5:0-9:8500 6:0-9:11000" ;;
   *) echo "model: expected viscous or coulomb, got '$model'" >&2; exit 2 ;;
 esac
 runs=runs/momentum-$model
@@ -30,7 +30,7 @@ boxpush=.venv/bin/boxpush
 for cell in $grid; do
   IFS=: read -r n seeds train_episodes <<< "$cell"
   $boxpush sweep --agents "$n" --seeds "$seeds" --episodes "$train_episodes" --momentum "$model" \
-    --workers 1 --out "$runs"
+    --workers 2 --out "$runs"
 done
 # evaluate refuses to replace a table it wrote before: a rerun keeps the finished ones.
 [ -f "$runs/transfer.csv" ] || $boxpush evaluate "$runs" --noise "$noise" --episodes "$episodes" \

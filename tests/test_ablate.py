@@ -177,8 +177,9 @@ def test_the_committed_study_declares_every_reading_of_the_issue():
     study = load_study(ROOT / "studies" / "paper_readings.toml")
     kinds = {v.name: (v.kind, v.status) for v in study.variants}
     assert len(kinds) == 18
-    assert [n for n, (_, s) in kinds.items() if s == "not_implemented"] == [
-        "agent_bodies", "team_pool"]
+    assert [n for n, (_, s) in kinds.items() if s == "not_implemented"] == []
+    assert study.variant("agent_bodies").settings == {"agent_size": 10.0}
+    assert study.variant("team_pool").settings == {"team_pool_min": 3}
     assert {n for n, (k, _) in kinds.items() if k == "eval"} == {
         "noise_non_greedy", "assignment_per_seed", "extra_fresh", "homogeneous"}
     assert all(v.hypothesis for v in study.variants)

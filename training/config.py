@@ -53,6 +53,10 @@ class TrainConfig:
     agent_size: float = documented(
         0.0, "[px] agents as squares of this side outside their contact points, queueing outwards; "
              "an agent touching the obstacle or a wall is a collision (kinematic; 0: points [paper])")
+    team_pool_min: int = documented(
+        0, "beyond the paper: K > 0 makes the N agents a pool; each episode a team of m ~ U{K..N} of "
+           "them, drawn at random, plays, and the others sit out (no push, no memory, no update); 0: "
+           "all N play every episode [paper]")
     checkpoint_every: int = documented(100, "episodes of a run between its checkpoints (and one at the end)")
     record_every: int = documented(0, "save every K-th episode of each run as a recording "
                                  "(recordings/episode_NNNNN.npz, for boxpush render --recording); 0: none")
@@ -82,6 +86,13 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
+        if (isinstance(self.team_pool_min, bool) or not isinstance(self.team_pool_min, int)
+                or not 0 <= self.team_pool_min <= self.agents):
+            raise ValueError(f"team_pool_min: expected an integer in 0..agents ({self.agents}), "
+                             f"got {self.team_pool_min!r}")
+        if self.team_pool_min and self.parameter_sharing:
+            raise ValueError("team_pool_min: a team pool trains each member on its own episodes; "
+                             "it cannot be combined with parameter_sharing")
         if self.agents > MAX_TEAM_SIZE:
             raise ValueError(f"agents: expected a team size in 1..{MAX_TEAM_SIZE}, got {self.agents}")
         if self.episodes > MAX_EPISODES:
@@ -134,7 +145,7 @@ class TrainConfig:
 
 
 ENV_SETTINGS_SINCE_V1 = ("momentum", "observe_velocity", "parameter_sharing", "truncation_terminal",
-                         "obstacle_offset", "walls_sensed", "agent_size")
+                         "obstacle_offset", "walls_sensed", "agent_size", "team_pool_min")
 _TYPES = {"int": int, "float": float, "str": str, "bool": bool}
 _CHOICES = {"physics": PHYSICS, "on_contact": ON_CONTACT, "angle_encoding": ANGLE_ENCODINGS,
             "momentum": MOMENTUM, "init": INITS}

@@ -98,7 +98,8 @@ def run_job(job: SweepJob) -> JobOutcome:
     started = time.perf_counter()
     refused: dict[tuple[int, int], str] = {}  # runs that cannot start; the others train
     try:
-        train_grid(job.config, list(job.runs), job.out_dir, progress=False, resume=job.resume, refused=refused)
+        train_grid(job.config, list(job.runs), job.out_dir, progress=False, resume=job.resume,
+                   refused=refused)
         failed = refused
     except (ValueError, OSError) as err:  # a refusing system or a refused config: its one line
         failed = {run: refused.get(run, str(err)) for run in job.runs}
@@ -183,7 +184,10 @@ def sweep(base: TrainConfig, team_sizes: list[int], seeds: list[int], out_dir: P
         if done:
             log(f"sweep: {describe_runs(done)}: done [{outcome.wall_s:.0f} s]")
 
-    outcomes = run_ray(jobs, ray_address, workers, report) if ray_address else run_local(jobs, workers, report)
+    if ray_address:
+        outcomes = run_ray(jobs, ray_address, workers, report)
+    else:
+        outcomes = run_local(jobs, workers, report)
     plot_sweep_curves(out_dir, team_sizes, seeds)
     return outcomes
 

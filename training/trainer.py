@@ -80,9 +80,10 @@ def run_dir(out_dir: Path | str, n_agents: int, seed: int) -> Path:
     return Path(out_dir) / f"n{n_agents}_s{seed}"
 
 
-def metric_columns(n_agents: int) -> list[str]:
+def metric_columns(n_agents: int, pool: bool = False) -> list[str]:
+    """metrics.csv's header; a team pool's runs add `members`, the bit mask of the agents who played."""
     return (["episode", "return", "success", "contact", "steps", "epsilon", "loss"]
-            + [f"distance_{i}" for i in range(n_agents)])
+            + [f"distance_{i}" for i in range(n_agents)] + (["members"] if pool else []))
 
 
 def torch_bytes(obj: object) -> bytes:
@@ -91,10 +92,10 @@ def torch_bytes(obj: object) -> bytes:
     return buf.getvalue()
 
 
-def metrics_bytes(rows: list[list], n_agents: int) -> bytes:
+def metrics_bytes(rows: list[list], n_agents: int, pool: bool = False) -> bytes:
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(metric_columns(n_agents))
+    writer.writerow(metric_columns(n_agents, pool))
     for row in rows:
         writer.writerow([repr(v) if isinstance(v, float) else v for v in row])
     return buf.getvalue().encode()
@@ -163,9 +164,14 @@ class _EpisodeAccumulators:
         self.loss_sum = np.zeros(k)
         self.loss_n = np.zeros(k, dtype=np.int64)
 
-    def record(self, actions: np.ndarray, reward: np.ndarray, contact: np.ndarray) -> None:
+    def record(self, actions: np.ndarray, reward: np.ndarray, contact: np.ndarray,
+               playing: np.ndarray | None = None) -> None:
+        """One step of every live run; `playing` [K, n] masks the agents who sit out (team pool)."""
         # Fig. 11: each agent's distance between its consecutive push regions.
-        self.distance += np.where(self.steps[:, None] > 0, region_distance(actions, self.last), 0)
+        moved = region_distance(actions, self.last)
+        if playing is not None:
+            moved = np.where(playing, moved, 0)
+        self.distance += np.where(self.steps[:, None] > 0, moved, 0)
         self.last = actions.copy()
         self.ret += reward
         self.steps += 1
@@ -255,7 +261,11 @@ class _Lockstep:
         params = torch.cat([init_params(self.shape, run.torch_gen, 1 if sharing else run.n, cfg.init)
                             .expand(run.n, -1) for run in runs])
         self.net = StackedDQN(cfg, self.shape, params, tied=self.n_max if sharing else 1)
-        self.replay = RunReplay(len(runs), self.n_max, cfg.buffer_size, self.shape.obs_size, sizes)
+        # A team pool's member keeps its own memory of the episodes it plays: one replay row per
+        # learner. Otherwise the agents of a run share one row of (s, r, s'), each its own action.
+        self.pool = base.team_pool_min > 0
+        self.replay = (RunReplay(int(sizes.sum()), 1, cfg.buffer_size, self.shape.obs_size) if self.pool
+                       else RunReplay(len(runs), self.n_max, cfg.buffer_size, self.shape.obs_size, sizes))
         self._set_layout(sizes)
         for k, (run, state) in enumerate(zip(runs, states)):
             run.dir.mkdir(parents=True, exist_ok=True)
@@ -271,9 +281,15 @@ class _Lockstep:
         self.env_rows = active  # env row of each live run
         self.obs = np.repeat(self.env.observe()[:1], len(runs), axis=0)[active]  # all start at the start pose
         self.net.keep(self._learners(active))
-        self.replay.keep(active)
+        self.replay.keep(self._learners(active).numpy() if self.pool else active)
         self.live = [runs[k] for k in active]
         self._set_layout(sizes[active])
+        # Who plays each live run's episode: its whole team, or with a team pool a drawn team.
+        self.playing = np.arange(self.n_max)[None, :] < self.sizes[:, None]  # [K, n_max]
+        if self.pool:
+            self.env.set_active(self.env.team_mask(sizes))
+            for k in range(len(self.live)):
+                self._draw_team(k)
         self.t = np.array([run.steps for run in self.live], dtype=np.int64)  # env steps of each live run
         self.ep = _EpisodeAccumulators(len(self.live), self.n_max)
         # Every env row steps each lockstep; the rows of finished runs keep their
@@ -303,14 +319,36 @@ class _Lockstep:
     def _resume(self, k: int, run: _Run, state: dict) -> None:
         """Run k continues exactly from its checkpoint."""
         where = f"checkpoint {run.dir / CHECKPOINT}"
-        self.net.load(self._learners(np.array([k])), state["net"], where)
-        self.replay.load(k, state["replay"], where)
+        learners = self._learners(np.array([k]))
+        self.net.load(learners, state["net"], where)
+        if not self.pool:
+            self.replay.load(k, state["replay"], where)
+        elif not isinstance(state["replay"], list) or len(state["replay"]) != run.n:
+            raise ValueError(f"{where}: replay is not one memory per member of the pool of {run.n}")
+        else:
+            for g, member_state in zip(learners.tolist(), state["replay"]):
+                self.replay.load(g, member_state, where)
         run.rng.bit_generator.state = state["rng"]
         run.torch_gen.set_state(state["torch_rng"])
         run.steps, run.episode, run.rows = state["steps"], state["episode"], state["metrics"]
-        write_bytes(run.dir / METRICS, metrics_bytes(run.rows, run.n))
+        write_bytes(run.dir / METRICS, metrics_bytes(run.rows, run.n, self.pool))
         if run.episode >= self.base.episodes:  # killed after its last checkpoint
             _write_networks(run, state["net"]["params"], self.shape)
+
+    def _draw_team(self, k: int) -> None:
+        """Team pool: who of live run k's pool plays its next episode, m ~ U{K..N} members drawn at
+        random from the run's own generator (so a resumed run draws the same teams)."""
+        run = self.live[k]
+        m = int(run.rng.integers(self.base.team_pool_min, run.n + 1))
+        self.playing[k] = False
+        self.playing[k, run.rng.permutation(run.n)[:m]] = True
+        mask = self.env.active.copy()
+        mask[self.env_rows[k]] = self.playing[k]
+        self.env.set_active(mask)
+
+    def _replay_state(self, k: int, learners: torch.Tensor) -> object:
+        """Live run k's memory for its checkpoint: one state, or one per member of a pool."""
+        return [self.replay.state(g) for g in learners.tolist()] if self.pool else self.replay.state(k)
 
     def plan(self) -> _StepPlan:
         """Epsilon, who learns, and each run's random numbers for this lockstep, in one draw per run."""
@@ -318,7 +356,8 @@ class _Lockstep:
         # Updates happen after this step for runs with t + 1 >= learning_starts.
         learn = (t + 1 >= cfg.learning_starts) & ((t + 1) % cfg.train_every == 0)
         b = cfg.batch_size
-        draws = [run.rng.random(2 * run.n + (run.n * b if learn[k] else 0)) for k, run in enumerate(self.live)]
+        draws = [run.rng.random(2 * run.n + (run.n * b if learn[k] else 0))
+                 for k, run in enumerate(self.live)]
         return _StepPlan(epsilon(cfg, t), learn, draws)
 
     def _per_agent(self, draws: list[np.ndarray], offset: int, pad: float) -> np.ndarray:
@@ -362,16 +401,25 @@ class _Lockstep:
         success, so a 500-step truncation bootstraps (SPEC.md).
         """
         out, rows = step.out, self.env_rows
-        self.replay.add(np.arange(len(self.live)), self.obs, actions, step.reward, out.final_obs[rows],
-                        step.terminated)
+        if self.pool:  # each member who played stores the step in its own memory
+            learners = np.flatnonzero(self.playing[self.learner_run, self.learner_agent])
+            k = self.learner_run[learners]
+            self.replay.add(learners, self.obs[k], actions[k, self.learner_agent[learners]][:, None],
+                            step.reward[k], out.final_obs[rows][k], step.terminated[k])
+        else:
+            self.replay.add(np.arange(len(self.live)), self.obs, actions, step.reward, out.final_obs[rows],
+                            step.terminated)
         self.obs = out.obs[rows]
-        self.ep.record(actions, step.reward, out.contact[rows])
+        self.ep.record(actions, step.reward, out.contact[rows], self.playing if self.pool else None)
         self.t += 1
         self.steps_done += len(self.live)
 
     def learn(self, plan: _StepPlan) -> None:
         """4. One minibatch of 32 per agent, uniform over its own memory, and one TD step (eq. 2-4)."""
         if not plan.learn.any():
+            return
+        if self.pool:
+            self._learn_pool(plan)
             return
         b = self.cfg.batch_size
         which = np.flatnonzero(plan.learn)
@@ -399,6 +447,28 @@ class _Lockstep:
             self.ep.loss_sum[ks] += per_run.numpy()
             self.ep.loss_n[ks] += 1
 
+    def _learn_pool(self, plan: _StepPlan) -> None:
+        """4. with a team pool: the members who played this step update on their own memories."""
+        b = self.cfg.batch_size
+        learners, indices = [], []
+        for k in np.flatnonzero(plan.learn):
+            n = int(self.sizes[k])
+            for i in np.flatnonzero(self.playing[k, :n]):
+                g = int(self.first[k] + i)
+                draws = plan.draws[k][2 * n + i * b:2 * n + (i + 1) * b]
+                indices.append((draws * self.replay.size[g]).astype(np.int64))
+                learners.append(g)
+        rows = np.array(learners, dtype=np.int64)
+        batch = self.replay.sample(rows, np.zeros_like(rows), np.stack(indices))
+        loss = self.net.update(*batch, rows=torch.from_numpy(rows)).numpy().astype(np.float64)
+        runs = self.learner_run[rows]
+        k_live = len(self.live)
+        counts = np.bincount(runs, minlength=k_live)
+        updated = counts > 0
+        self.ep.loss_sum[updated] += (np.bincount(runs, weights=loss, minlength=k_live)[updated]
+                                      / counts[updated])
+        self.ep.loss_n[updated] += 1
+
     def sync(self) -> None:
         """5. Target <- online for the runs at a multiple of `target_update_every` steps [paper: 5]."""
         due = self.t % self.cfg.target_update_every == 0
@@ -418,8 +488,10 @@ class _Lockstep:
             rows = self._learners(np.array([k]))
             # Before anything of this episode is saved, so the last checkpoint predates a divergence.
             _check_finite(run, self.net.params[rows], self.ep.loss_sum[k], int(self.ep.loss_n[k]))
-            run.rows.append(self.ep.row(k, run.n, run.episode, bool(step.out.success[env_row]),
-                                        float(plan.eps[k])))
+            row = self.ep.row(k, run.n, run.episode, bool(step.out.success[env_row]), float(plan.eps[k]))
+            if self.pool:  # bit i: agent i played
+                row.append(sum(1 << int(i) for i in np.flatnonzero(self.playing[k])))
+            run.rows.append(row)
             if env_row in step.recorded:
                 step.recorded[env_row].save(run.dir / RECORDINGS / f"episode_{run.episode:05d}.npz")
             self.ep.reset(k)
@@ -427,16 +499,19 @@ class _Lockstep:
             self.recorder.maybe_begin(env_row, run.episode if run.episode < episodes else -1)
             run.steps = int(self.t[k])
             if run.episode % run.config.checkpoint_every == 0 or run.episode == episodes:
-                _save_checkpoint(run, self.net, self.replay, k, rows)
+                _save_checkpoint(run, self.net, self._replay_state(k, rows), rows, self.pool)
             if run.episode == episodes:
                 _write_networks(run, self.net.params[rows], self.shape)
                 finished.append(k)
+            elif self.pool:  # after the checkpoint, so a resumed run draws this team again
+                self._draw_team(k)
             if bar is not None:
                 bar.update(1)
         if finished:
             keep = np.array([k for k in range(len(self.live)) if k not in finished], dtype=np.int64)
             self.net.keep(self._learners(keep))
-            self.replay.keep(keep)
+            self.replay.keep(self._learners(keep).numpy() if self.pool else keep)
+            self.playing = self.playing[keep]
             self.ep.keep(keep)
             self.env_rows, self.obs, self.t = self.env_rows[keep], self.obs[keep], self.t[keep]
             self.live = [self.live[k] for k in keep]
@@ -503,7 +578,8 @@ def train_grid(base: TrainConfig, runs: list[tuple[int, int]], out_dir: Path | s
             the_runs.append(run)
         if not the_runs:
             return []
-        stacks = ([[k for k, run in enumerate(the_runs) if run.n == n] for n in sorted({r.n for r in the_runs})]
+        sizes = sorted({run.n for run in the_runs})
+        stacks = ([[k for k, run in enumerate(the_runs) if run.n == n] for n in sizes]
                   if base.parameter_sharing else [list(range(len(the_runs)))])
         teams = [_Lockstep(base, [the_runs[k] for k in ks], [states[k] for k in ks]) for ks in stacks]
         resumed_at = [run.steps for run in the_runs]  # env steps taken before this call
@@ -582,19 +658,20 @@ def _check_finite(run: _Run, params: torch.Tensor, loss_sum: float, updates: int
                      f"before saving it, {kept}; lower --learning-rate and train into another --out")
 
 
-def _save_checkpoint(run: _Run, net: StackedDQN, replay: RunReplay, k: int, rows: torch.Tensor) -> None:
+def _save_checkpoint(run: _Run, net: StackedDQN, replay_state: object, rows: torch.Tensor,
+                     pool: bool) -> None:
     config = run.config
     state = {
         "kind": CHECKPOINT_KIND, "version": CONFIG_VERSION, "seed": run.seed, "n_agents": config.agents,
         "config": config.learning_dict(), "episode": run.episode, "steps": run.steps,
-        "net": net.state(rows), "replay": replay.state(k),
+        "net": net.state(rows), "replay": replay_state,
         "rng": run.rng.bit_generator.state, "torch_rng": run.torch_gen.get_state(),
         "metrics": run.rows,
     }
     # The checkpoint first: metrics.csv and networks.pt are then never ahead of it, and
     # a resume rewrites them from it, so a kill between the writes loses nothing.
     write_bytes(run.dir / CHECKPOINT, torch_bytes(state))
-    write_bytes(run.dir / METRICS, metrics_bytes(run.rows, config.agents))
+    write_bytes(run.dir / METRICS, metrics_bytes(run.rows, config.agents, pool))
 
 
 def _write_networks(run: _Run, params: torch.Tensor, shape: NetShape) -> None:

@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# The training runs of the declared study (studies/paper_readings.toml, issue 13), as committed:
+#   bash scripts/study_runs.sh [SEEDS] [VARIANT ...]
+# trains each train variant's grid (team sizes 3-6 x SEEDS, default 0-4, 5000 episodes) with its
+# settings as `boxpush sweep` flags into runs/ablations/runs/<variant>, the directory that
+# `boxpush ablate studies/paper_readings.toml --out runs/ablations` trains into, so the study then
+# finds them finished and only plays its tables. baseline and momentum_viscous reuse the committed
+# grids (--networks), momentum_coulomb the momentum experiment's grid (scripts/momentum_results.sh).
+# A killed run resumes: finished runs are skipped, started ones continue exactly.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+seeds=${1:-0-4}
+shift || true
+declare -A flags=(
+  [contact_continue]="--on-contact continue"
+  [obstacle_off_40]="--obstacle-offset 40"
+  [angle_sincos]="--angle-encoding sincos"
+  [walls_not_sensed]="--no-walls-sensed"
+  [agent_bodies]="--agent-size 10"
+  [truncation_terminal]="--truncation-terminal"
+  [double_dqn]="--double-dqn"
+  [keras_defaults]="--init glorot --learning-starts 1000"
+  [parameter_sharing]="--parameter-sharing"
+  [obstacle_off_80]="--obstacle-offset 80"
+  [team_pool]="--team-pool-min 3"
+)
+order="contact_continue obstacle_off_40 angle_sincos walls_not_sensed agent_bodies truncation_terminal double_dqn keras_defaults parameter_sharing obstacle_off_80 team_pool"
+for variant in ${@:-$order}; do
+  # shellcheck disable=SC2086  # the flags are words
+  .venv/bin/boxpush sweep --agents 3-6 --seeds "$seeds" --episodes 5000 --workers 2 \
+    --out "runs/ablations/runs/$variant" ${flags[$variant]}
+done

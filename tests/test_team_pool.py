@@ -1,0 +1,78 @@
+"""The team pool (study variant team_pool): a team drawn per episode from a pool of N networks."""
+
+import numpy as np
+import pytest
+import torch
+
+from agents.dqn import DQNConfig
+from training import trainer
+from training.config import TrainConfig
+from training.stats import read_metrics
+from training.trainer import run_dir, train_runs
+
+POOL = TrainConfig(agents=5, episodes=12, checkpoint_every=4, team_pool_min=2,
+                   dqn=DQNConfig(buffer_size=5000, eps_decay_steps=2000))
+
+
+def members_of(mask: float) -> list[int]:
+    return [i for i in range(8) if int(mask) >> i & 1]
+
+
+def test_each_episode_a_drawn_team_plays_and_the_others_store_nothing(tmp_path):
+    train_runs(POOL, [0], tmp_path, progress=False)
+    d = run_dir(tmp_path, 5, 0)
+    m = read_metrics(d / "metrics.csv")
+    teams = [members_of(mask) for mask in m["members"]]
+    assert all(2 <= len(team) <= 5 for team in teams)
+    assert len({tuple(t) for t in teams}) > 3  # the teams really vary
+    for i in range(5):
+        sat_out = np.array([i not in team for team in teams])
+        assert sat_out.any() and (~sat_out).any()
+        assert (m[f"distance_{i}"][sat_out] == 0).all()  # a member who sits out does not move
+        # Its memory holds exactly the steps of the episodes it played (the buffer never fills).
+        replay = torch.load(d / "checkpoint.pt", weights_only=True)["replay"][i]
+        assert replay["size"] == int(m["steps"][~sat_out].sum())
+
+
+def test_a_member_who_sat_out_is_not_updated(tmp_path, monkeypatch):
+    updated = []
+    original = trainer.StackedDQN.update
+
+    def watch(net, *batch, rows=None):
+        updated.append(rows.tolist())
+        return original(net, *batch, rows=rows)
+
+    monkeypatch.setattr(trainer.StackedDQN, "update", watch)
+    config = TrainConfig(agents=4, episodes=4, team_pool_min=1,
+                         dqn=DQNConfig(buffer_size=500, learning_starts=1))  # an update every step
+    train_runs(config, [2], tmp_path, progress=False)
+    m = read_metrics(run_dir(tmp_path, 4, 2) / "metrics.csv")
+    expected = [members_of(mask) for mask, steps in zip(m["members"], m["steps"]) for _ in range(int(steps))]
+    assert updated == expected
+    assert len({tuple(rows) for rows in updated}) > 1
+
+
+def test_a_killed_pool_run_resumes_to_the_same_bits(tmp_path, monkeypatch):
+    train_runs(POOL, [1], tmp_path / "full", progress=False)
+    original = trainer._Lockstep.bookkeep
+
+    def killed_after_six(team, plan, step, bar):
+        original(team, plan, step, bar)
+        if any(run.episode >= 6 for run in team.live):
+            raise KeyboardInterrupt  # after the checkpoint at episode 4
+
+    monkeypatch.setattr(trainer._Lockstep, "bookkeep", killed_after_six)
+    with pytest.raises(KeyboardInterrupt):
+        train_runs(POOL, [1], tmp_path / "killed", progress=False)
+    monkeypatch.setattr(trainer._Lockstep, "bookkeep", original)
+    train_runs(POOL, [1], tmp_path / "killed", progress=False, resume=True)
+    a, b = run_dir(tmp_path / "full", 5, 1), run_dir(tmp_path / "killed", 5, 1)
+    assert (a / "metrics.csv").read_bytes() == (b / "metrics.csv").read_bytes()
+    assert torch.equal(torch.load(a / "networks.pt")["params"], torch.load(b / "networks.pt")["params"])
+
+
+def test_pool_settings_are_checked():
+    with pytest.raises(ValueError, match=r"team_pool_min: expected an integer in 0..agents \(3\)"):
+        TrainConfig(agents=3, team_pool_min=4)
+    with pytest.raises(ValueError, match="team_pool_min: .*parameter_sharing"):
+        TrainConfig(agents=3, team_pool_min=2, parameter_sharing=True)
