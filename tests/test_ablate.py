@@ -139,7 +139,7 @@ def test_a_rerun_retrains_and_replays_nothing(tiny, monkeypatch):
     kept = ("networks.pt", "checkpoint.pt", "metrics.csv", "config.json", "transfer.csv", "meta.json")
     before = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.name in kept}
     assert len(before) == 2 * 4 + 2 * 2  # two runs, two tables
-    monkeypatch.setattr("training.trainer.train_runs", lambda *a, **k: pytest.fail("retrained"))
+    monkeypatch.setattr("training.trainer.train_grid", lambda *a, **k: pytest.fail("retrained"))
     monkeypatch.setattr("training.transfer.evaluate_cell", lambda *a, **k: pytest.fail("replayed"))
     assert main(["ablate", str(study), "--out", str(out), *ARGS]) == 0
     assert {p: p.stat().st_mtime_ns for p in before} == before
@@ -416,10 +416,22 @@ def test_a_moved_study_directory_resumes_and_no_interactions_writes_no_table(tin
     moved = tmp_path / "moved"
     shutil.copytree(out, moved)
     (moved / "interactions.csv").unlink()
-    monkeypatch.setattr("training.trainer.train_runs", lambda *a, **k: pytest.fail("retrained"))
+    monkeypatch.setattr("training.trainer.train_grid", lambda *a, **k: pytest.fail("retrained"))
     monkeypatch.setattr("training.transfer.evaluate_cell", lambda *a, **k: pytest.fail("replayed"))
     assert main(["ablate", str(study), "--out", str(moved), *ARGS, "--no-interactions"]) == 0
     assert not (moved / "interactions.csv").exists()
     strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in read_rows(moved / "ablations.csv")]
     assert strip == [{k: v for k, v in r.items() if k != "wall_s"} for r in read_rows(out / "ablations.csv")]
     assert "Readings interact" not in (moved / "REPORT.md").read_text()
+
+
+def test_networks_of_a_variant_run_longer_are_taken_and_other_settings_refused(tmp_path):
+    from training.ablate import check_networks_dir
+
+    # A variant run on until epsilon annealed keeps its own length (its row states it).
+    train_runs(TrainConfig(agents=3, episodes=3, momentum="coulomb"), [0], tmp_path, progress=False)
+    check_networks_dir(TrainConfig(episodes=2, momentum="coulomb"), "coulomb", tmp_path, [3], [0])
+    with pytest.raises(ValueError, match="momentum"):
+        check_networks_dir(TrainConfig(episodes=2, momentum="viscous"), "viscous", tmp_path, [3], [0])
+    with pytest.raises(ValueError, match=r"lacks finished runs \(team size, seed\) \[\(3, 1\)\]"):
+        check_networks_dir(TrainConfig(episodes=2, momentum="coulomb"), "coulomb", tmp_path, [3], [0, 1])

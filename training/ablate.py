@@ -292,11 +292,7 @@ def train_variant(plan: Plan, variant: Variant, log=print) -> float:
     out = plan.runs_dir(variant.name)
     started = time.perf_counter()
     if variant.name in plan.networks:  # committed networks: check they are this variant's, train nothing
-        jobs, _ = plan_jobs(base, list(plan.study.team_sizes), list(plan.seeds), out)
-        if jobs:
-            missing = [run for j in jobs for run in j.runs]
-            raise ValueError(f"--networks: {out} lacks finished runs (team size, seed) {missing} "
-                             f"of variant {variant.name!r}")
+        check_networks_dir(base, variant.name, out, list(plan.study.team_sizes), list(plan.seeds))
         return 0.0
     out.mkdir(parents=True, exist_ok=True)
     if plan.workers == 1 and not plan.ray_address:  # in this process: no worker start-up
@@ -314,6 +310,28 @@ def train_variant(plan: Plan, variant: Variant, log=print) -> float:
             raise RuntimeError(f"variant {variant.name!r}: {len(failed)} training job(s) failed:\n"
                                + "\n".join(o.error for o in failed))
     return time.perf_counter() - started
+
+
+def check_networks_dir(base: TrainConfig, name: str, out: Path, team_sizes: list[int], seeds: list[int]) -> None:
+    """A ValueError unless `out` holds a finished run of variant `name`'s settings for every team size
+    and seed. Its runs may be longer than --episodes: a variant run on until epsilon annealed (short
+    episodes) keeps its own length, which its row states."""
+    from agents.policy import NETWORKS_FILE
+    from training.run_config import check_run_config, read_run_config
+    from training.trainer import CONFIG, run_dir
+
+    missing = []
+    for n in team_sizes:
+        for seed in seeds:
+            d = run_dir(out, n, seed)
+            if not (d / NETWORKS_FILE).exists() or not (d / CONFIG).exists():
+                missing.append((n, seed))
+                continue
+            episodes = read_run_config(d / CONFIG)["config"]["episodes"]
+            check_run_config(d / CONFIG, replace(base, agents=n, episodes=episodes), seed)
+    if missing:
+        raise ValueError(f"--networks: {out} lacks finished runs (team size, seed) {missing} "
+                         f"of variant {name!r}")
 
 
 def table_meta(plan: Plan, train: Variant, options: dict, noises: tuple[float, ...]) -> dict:
