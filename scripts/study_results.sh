@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# The declared study's tables and report (issue 13), as committed in docs/results/ablations:
+#   bash scripts/study_results.sh [EVAL_EPISODES] [VARIANTS]
+# plays every variant's transfer tables (noises 0/10/30/50 %) and the interaction table on the
+# networks that scripts/study_runs.sh trained (runs/ablations/runs/<variant>), the committed
+# baseline grid and the momentum grids (scripts/momentum_results.sh), with EVAL_EPISODES per seed
+# and cell (default 100; the study declares 1000, which the two shared cores did not allow), writes
+# docs/results/ablations (ablations.csv, interactions.csv, REPORT.md, figures, tables) and copies
+# each trained variant's networks to assets/pretrained/ablations/<variant>/. VARIANTS (comma list)
+# plays only those; stored tables are reused, so a killed or partial run resumes.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+episodes=${1:-100}
+variants=${2:-}
+trained="agent_bodies contact_continue obstacle_off_40 obstacle_off_80 angle_sincos walls_not_sensed
+truncation_terminal keras_defaults double_dqn parameter_sharing team_pool"
+networks=(--networks baseline=assets/pretrained/kinematic --networks momentum_viscous=runs/momentum-viscous
+          --networks momentum_coulomb=runs/momentum-coulomb)
+for variant in $trained; do
+  networks+=(--networks "$variant=runs/ablations/runs/$variant")
+done
+.venv/bin/boxpush ablate studies/paper_readings.toml --out docs/results/ablations --seeds 0-4 \
+  --eval-episodes "$episodes" "${networks[@]}" ${variants:+--variants "$variants"}
+[ -n "$variants" ] && exit 0
+for variant in $trained; do
+  for run in "runs/ablations/runs/$variant"/n*_s[0-4]; do
+    mkdir -p "assets/pretrained/ablations/$variant/$(basename "$run")"
+    cp "$run/networks.pt" "$run/config.json" "assets/pretrained/ablations/$variant/$(basename "$run")/"
+  done
+done
+echo "study: docs/results/ablations/REPORT.md; networks: assets/pretrained/ablations/"
