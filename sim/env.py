@@ -41,6 +41,13 @@ Flat numbers, so tensor-based clients (TorchRL) take every value:
 eqs. (6)-(9) `reward_dis`, `reward_rot`, `reward_col`, `reward_goal`, and
 `region` (1..6, the region the agent pushed from; -1 before the first step).
 
+## Speed
+Under kinematic physics, momentum "none", point agents (layout.agent_size 0)
+and no observed velocity, a step is computed on Python floats by
+sim.scalar_step (issue 12), with the same bits as the batched core
+(tests/test_scalar_step.py); other settings step the batched core
+`sim.batched.BatchedBoxPushing` of one env.
+
 ## Version history
 v0: first release.
 """
@@ -56,6 +63,7 @@ from pettingzoo import ParallelEnv
 from sim.batched import BatchedBoxPushing, validate_team_size
 from sim.regions import N_ACTIONS
 from sim.rewards import REWARD_TERMS
+from sim.scalar_step import ScalarBoxPushing, ScalarStep, supports
 
 # Info keys of the unweighted reward terms, in REWARD_TERMS' order (eqs. 6-9).
 INFO_REWARD_KEYS = ("reward_dis", "reward_rot", "reward_col", "reward_goal")
@@ -103,7 +111,7 @@ class BoxPushingEnv(ParallelEnv):
                              f"got {render_mode!r}")
         self.render_mode = render_mode
         self._renderer = None  # render.scene.SceneRenderer, made by the first render()
-        self._regions: np.ndarray | None = None  # each agent's region (1..6) in the last step
+        self._regions: list[int] | None = None  # each agent's region (1..6) in the last step
         self._return = 0.0  # shared reward so far in the episode, for the status line
         self._window = None  # render.window.Window, opened by the first render() in "human" mode
         self.core = BatchedBoxPushing(1, n_agents, physics=physics, on_contact=on_contact,
@@ -111,7 +119,16 @@ class BoxPushingEnv(ParallelEnv):
                                       momentum=momentum, observe_velocity=observe_velocity,
                                       **layout_overrides)
         self.layout = self.core.layout
+        # The scalar fast path where it covers the settings, else None: the core steps.
+        self._scalar = (ScalarBoxPushing(self.layout, on_contact, angle_encoding)
+                        if supports(physics, momentum, self.layout, observe_velocity) else None)
+        # The box pose and the steps taken in the episode, as Python values: the state that a
+        # step advances. On the scalar path the core only resets (the pose check, the first
+        # observation), so its own pose and step count stay those of the reset.
+        self._pose = tuple(self.core.poses[0].tolist())
+        self._steps = 0
         self.possible_agents = [f"agent_{i}" for i in range(n_agents)]
+        self._agent_set = frozenset(self.possible_agents)
         self.agents: list[str] = []
         # One space object per agent, the same on every call, as PettingZoo expects; held by
         # the instance (not a functools.cache on the method, which would keep every env alive).
@@ -130,14 +147,13 @@ class BoxPushingEnv(ParallelEnv):
         return self._action_spaces[agent]
 
     def _per_agent(self, value: object) -> dict:
-        return {agent: value for agent in self.possible_agents}
+        return dict.fromkeys(self.possible_agents, value)
 
-    def _info(self, pose: np.ndarray, contact: bool, success: bool, terms: np.ndarray,
-              regions: list[int]) -> dict:
-        box_pose = tuple(float(v) for v in pose)
-        named_terms = {key: float(v) for key, v in zip(INFO_REWARD_KEYS, terms)}
-        return {agent: {"box_pose": box_pose, "contact": contact, "success": success,
-                        **named_terms, "region": region}
+    def _info(self, box_pose: tuple[float, float, float], contact: bool, success: bool,
+              terms: tuple[float, ...], regions: list[int]) -> dict:
+        shared = {"box_pose": box_pose, "contact": contact, "success": success,
+                  **dict(zip(INFO_REWARD_KEYS, terms))}
+        return {agent: {**shared, "region": region}
                 for agent, region in zip(self.possible_agents, regions)}
 
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -158,10 +174,11 @@ class BoxPushingEnv(ParallelEnv):
         if pose is not None and np.shape(pose) != (3,):
             raise ValueError(f"options['box_pose']: expected (x, y, theta_deg), got {pose!r}")
         obs = self.core.reset(pose)[0]  # which checks that the pose is three finite numbers
+        self._pose, self._steps = tuple(self.core.poses[0].tolist()), 0
         self.agents = list(self.possible_agents)
         self._started = True
         self._regions, self._return = None, 0.0
-        infos = self._info(self.core.poses[0], False, False, np.zeros(len(REWARD_TERMS)),
+        infos = self._info(self._pose, False, False, (0.0,) * len(REWARD_TERMS),
                            [NO_REGION] * len(self.possible_agents))
         return {agent: obs.copy() for agent in self.agents}, infos
 
@@ -174,33 +191,46 @@ class BoxPushingEnv(ParallelEnv):
             raise RuntimeError("step() after the episode ended: call reset() first")
         if not isinstance(actions, dict):
             raise ValueError(f"actions: expected a dict agent -> action, got {type(actions).__name__}")
-        unknown = sorted(set(actions) - set(self.agents), key=str)
-        if unknown:
-            raise ValueError(f"actions: unknown agent(s) {unknown}; expected {self.agents}")
-        missing = [agent for agent in self.agents if agent not in actions]
-        if missing:
+        # All agents act and end together, so a running episode's agents are all of them.
+        if actions.keys() != self._agent_set:
+            unknown = sorted(set(actions) - set(self.agents), key=str)
+            if unknown:
+                raise ValueError(f"actions: unknown agent(s) {unknown}; expected {self.agents}")
+            missing = [agent for agent in self.agents if agent not in actions]
             raise ValueError(f"actions: missing agent(s) {missing}; every agent acts each step")
-        joint = [parse_action(agent, actions[agent]) for agent in self.possible_agents]
-        out = self.core.step(np.array([joint], dtype=np.int64))
-        obs = out.obs[0]
-        reward = float(out.reward[0])
-        terminated, truncated = bool(out.terminated[0]), bool(out.truncated[0])
-        self._regions = np.array(joint) + 1
-        self._return += reward
-        infos = self._info(out.poses[0], bool(out.contact[0]), bool(out.success[0]),
-                           out.reward_terms[0], [a + 1 for a in joint])
-        observations = {agent: obs.copy() for agent in self.agents}
-        rewards = self._per_agent(reward)
-        terminations = self._per_agent(terminated)
-        truncations = self._per_agent(truncated)
-        if terminated or truncated:
+        joint = []
+        for agent in self.possible_agents:
+            action = actions[agent]
+            # A plain int in range is the common case; parse_action converts or names the rest.
+            joint.append(action if type(action) is int and 0 <= action < N_ACTIONS
+                         else parse_action(agent, action))
+        if self._scalar is None:
+            out = self._batched_step(joint)
+        else:
+            out = self._scalar.step(self._pose, self._steps, joint)
+        self._pose, self._steps = out.pose, out.steps
+        self._regions = [a + 1 for a in joint]
+        self._return += out.reward
+        infos = self._info(out.pose, out.contact, out.success, out.reward_terms, self._regions)
+        observations = {agent: out.obs.copy() for agent in self.agents}
+        rewards = self._per_agent(out.reward)
+        terminations = self._per_agent(out.terminated)
+        truncations = self._per_agent(out.truncated)
+        if out.terminated or out.truncated:
             self.agents = []
         return observations, rewards, terminations, truncations, infos
+
+    def _batched_step(self, joint: list[int]) -> ScalarStep:
+        """The step of the batched core, in the scalar path's Python values."""
+        out = self.core.step(np.array([joint], dtype=np.int64))
+        return ScalarStep(out.obs[0], float(out.reward[0]), bool(out.terminated[0]),
+                          bool(out.truncated[0]), tuple(out.poses[0].tolist()), bool(out.contact[0]),
+                          bool(out.success[0]), tuple(out.reward_terms[0].tolist()), int(out.steps[0]))
 
     def state(self) -> np.ndarray:
         """The box pose (x, y, theta_deg): the whole state under momentum "none"; with momentum
         the velocity the box carries is `box_velocity()`."""
-        return self.core.poses[0].copy()
+        return np.array(self._pose)
 
     def box_velocity(self) -> np.ndarray:
         """(vx, vy [px/s], spin [deg/s]) the box carries into the next step; zero under "none"."""
@@ -221,8 +251,9 @@ class BoxPushingEnv(ParallelEnv):
 
         if self._renderer is None:
             self._renderer = SceneRenderer(self.layout)
-        status = status_text(int(self.core.steps[0]), len(self.possible_agents), self._return)
-        frame = self._renderer.frame(self.core.poses[0], self._regions, status)
+        status = status_text(self._steps, len(self.possible_agents), self._return)
+        regions = None if self._regions is None else np.array(self._regions)
+        frame = self._renderer.frame(np.array(self._pose), regions, status)
         if self.render_mode == "rgb_array":
             return frame
         if self._window is None:
