@@ -54,9 +54,10 @@ def parse_float_list(text: str, name: str) -> list[float]:
 def add_sweep_parser(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
         "sweep", conflict_handler="resolve", help="train the grid of team sizes x seeds",
-        description="Train every team size x seed, one job per team size (its seeds together). "
-                    "Finished runs are skipped; a killed sweep resumes exactly. A run in --out that "
-                    "was started with other settings is refused, naming the differing fields.")
+        description="Train every team size x seed: one job per worker, its runs (every team size, "
+                    "the seeds dealt out) trained together as one stack. Finished runs are skipped; "
+                    "a killed sweep resumes exactly. A run in --out that was started with other "
+                    "settings is refused, naming the differing fields.")
     add_config_flags(parser)
     parser.add_argument("--agents", default="3,4,5,6", help="team sizes (default 3,4,5,6)")
     parser.add_argument("--seeds", default="0-9", help="seeds of each team size (default 0-9)")
@@ -66,6 +67,8 @@ def add_sweep_parser(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--ray-address", default=None,
                         help="run the jobs as Ray tasks on this cluster ('local': in-process); "
                              "needs the extra boxpush[ray]")
+    parser.add_argument("--no-progress", action="store_true",
+                        help="no progress bar (the per-job lines still print)")
     parser.set_defaults(run=sweep_main)
 
 
@@ -84,7 +87,7 @@ def sweep_main(args: argparse.Namespace) -> int:
     base = config_from_args(args)
     started = time.perf_counter()
     outcomes = sweep(base, sizes, seeds, Path(args.out), workers=args.workers,
-                     ray_address=args.ray_address)
+                     ray_address=args.ray_address, progress=not args.no_progress)
     failed = sum(len(o.failed) for o in outcomes)
     trained = sum(len(o.runs) for o in outcomes) - failed
     wall = time.perf_counter() - started

@@ -24,7 +24,7 @@ import os
 import threading
 import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, replace
 from multiprocessing import get_context
 from pathlib import Path
@@ -35,6 +35,7 @@ from training.run_config import check_run_config
 from training.trainer import CONFIG, run_dir, train_grid
 
 PARENT_POLL_S = 0.5  # how often a local worker checks that the sweep that started it lives
+PROGRESS_POLL_S = 2.0  # how often the sweep's progress bar reads its runs' metrics.csv
 
 
 @dataclass(frozen=True)
@@ -125,19 +126,65 @@ def exit_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
-def run_local(jobs: list[SweepJob], workers: int, report) -> list[JobOutcome]:
-    """Jobs on `workers` spawned processes; `report(outcome)` as each finishes."""
+class SweepProgress:
+    """A progress bar of the sweep's episodes, read from its runs' metrics.csv (rewritten at each
+    checkpoint) by the parent while the workers train: episodes, runs finished, last-100 success."""
+
+    def __init__(self, jobs: list[SweepJob], episodes: int, show: bool) -> None:
+        self.dirs = [run_dir(job.out_dir, n, seed) for job in jobs for n, seed in job.runs]
+        self.bar = None
+        if show:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=len(self.dirs) * episodes, unit="ep", desc="sweep", dynamic_ncols=True)
+        self.tick()
+
+    def tick(self) -> None:
+        if self.bar is None:
+            return
+        done, finished, recent = 0, 0, []
+        for d in self.dirs:
+            try:
+                lines = (d / "metrics.csv").read_text().splitlines()[1:]
+            except OSError:  # not written yet
+                continue
+            done += len(lines)
+            finished += (d / NETWORKS_FILE).exists()
+            recent.extend(line.split(",")[2] == "1" for line in lines[-100:])
+        self.bar.n = done
+        success = f"{sum(recent) / len(recent):.0%}" if recent else "-"
+        self.bar.set_postfix_str(f"runs done {finished}/{len(self.dirs)}, "
+                                 f"success(last 100 per run) {success}")
+
+    def log(self, line: str, log) -> None:
+        """A log line that does not break the bar."""
+        if self.bar is not None and log is print:
+            self.bar.write(line)
+        else:
+            log(line)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.tick()
+            self.bar.close()
+
+
+def run_local(jobs: list[SweepJob], workers: int, report, tick=lambda: None) -> list[JobOutcome]:
+    """Jobs on `workers` spawned processes; `report(outcome)` as each finishes, `tick()` between."""
     outcomes = []
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
                              initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
-        futures = [pool.submit(run_job, job) for job in jobs]
-        for future in as_completed(futures):
-            outcomes.append(future.result())
-            report(outcomes[-1])
+        pending = {pool.submit(run_job, job) for job in jobs}
+        while pending:
+            done, pending = wait(pending, timeout=PROGRESS_POLL_S, return_when=FIRST_COMPLETED)
+            for future in done:
+                outcomes.append(future.result())
+                report(outcomes[-1])
+            tick()
     return outcomes
 
 
-def run_ray(jobs: list[SweepJob], address: str, workers: int, report) -> list[JobOutcome]:
+def run_ray(jobs: list[SweepJob], address: str, workers: int, report, tick=lambda: None) -> list[JobOutcome]:
     """Jobs as Ray tasks, one CPU each; `local` starts an in-process cluster of `workers` CPUs."""
     try:
         import ray
@@ -153,18 +200,22 @@ def run_ray(jobs: list[SweepJob], address: str, workers: int, report) -> list[Jo
         pending = {task.remote(job): job for job in jobs}
         outcomes = []
         while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            pending.pop(done[0])
-            outcomes.append(ray.get(done[0]))
-            report(outcomes[-1])
+            done, _ = ray.wait(list(pending), num_returns=1, timeout=PROGRESS_POLL_S)
+            for ref in done:
+                pending.pop(ref)
+                outcomes.append(ray.get(ref))
+                report(outcomes[-1])
+            tick()
         return outcomes
     finally:
         ray.shutdown()
 
 
 def sweep(base: TrainConfig, team_sizes: list[int], seeds: list[int], out_dir: Path | str,
-          workers: int = 2, ray_address: str | None = None, log=print) -> list[JobOutcome]:
-    """Train the grid; returns one outcome per job run (finished runs are skipped)."""
+          workers: int = 2, ray_address: str | None = None, log=print,
+          progress: bool = False) -> list[JobOutcome]:
+    """Train the grid; returns one outcome per job run (finished runs are skipped). With
+    `progress`, a progress bar of the grid's episodes."""
     if workers < 1:
         raise ValueError(f"workers: expected an integer >= 1, got {workers!r}")
     out_dir = Path(out_dir)
@@ -177,17 +228,22 @@ def sweep(base: TrainConfig, team_sizes: list[int], seeds: list[int], out_dir: P
     log(f"sweep: {len(jobs)} jobs ({sum(len(j.runs) for j in jobs)} runs of {base.episodes} "
         f"episodes, {base.physics}) on {'Ray at ' + ray_address if ray_address else f'{workers} workers'}")
 
+    bar = SweepProgress(jobs, base.episodes, progress)
+
     def report(outcome: JobOutcome) -> None:
         done = tuple(run for run in outcome.runs if run not in outcome.failed)
         for run, text in sorted(outcome.failed.items()):
-            log(f"sweep: {describe_runs((run,))}: FAILED: {text} [{outcome.wall_s:.0f} s]")
+            bar.log(f"sweep: {describe_runs((run,))}: FAILED: {text} [{outcome.wall_s:.0f} s]", log)
         if done:
-            log(f"sweep: {describe_runs(done)}: done [{outcome.wall_s:.0f} s]")
+            bar.log(f"sweep: {describe_runs(done)}: done [{outcome.wall_s:.0f} s]", log)
 
-    if ray_address:
-        outcomes = run_ray(jobs, ray_address, workers, report)
-    else:
-        outcomes = run_local(jobs, workers, report)
+    try:
+        if ray_address:
+            outcomes = run_ray(jobs, ray_address, workers, report, bar.tick)
+        else:
+            outcomes = run_local(jobs, workers, report, bar.tick)
+    finally:
+        bar.close()
     plot_sweep_curves(out_dir, team_sizes, seeds)
     return outcomes
 
