@@ -15,6 +15,8 @@ Figures from a shared machine are noisy; take the best of a few repeats.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import random
 import subprocess
 import sys
@@ -144,7 +146,8 @@ def _train_wall(runs: list[tuple[int, int]], episodes: int) -> tuple[float, int]
     config = TrainConfig(episodes=episodes, checkpoint_every=10_000)
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
-        results = train_grid(config, runs, out, progress=False)
+        with contextlib.redirect_stdout(io.StringIO()):  # its summary lines; the table is the output
+            results = train_grid(config, runs, out, progress=False)
         wall = time.perf_counter() - start
     # Every live run steps in each lockstep, so there are as many as the longest run's steps.
     return wall, max(int(r.metrics["steps"].sum()) for r in results)
