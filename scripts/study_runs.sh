@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # The training runs of the declared study (studies/paper_readings.toml, issue 13), as committed:
-#   bash scripts/study_runs.sh [SEEDS] [VARIANT ...]
+#   [WORKERS=N] bash scripts/study_runs.sh [SEEDS] [VARIANT ...]
 # trains each train variant's grid (team sizes 3-6 x SEEDS, default 0-4, 5000 episodes) with its
 # settings as `boxpush sweep` flags into runs/ablations/runs/<variant>, the directory that
 # `boxpush ablate studies/paper_readings.toml --out runs/ablations` trains into, so the study then
 # finds them finished and only plays its tables. baseline and momentum_viscous reuse the committed
 # grids (--networks), momentum_coulomb the momentum experiment's grid (scripts/momentum_results.sh).
-# A killed run resumes: finished runs are skipped, started ones continue exactly.
+# A killed run resumes: finished runs are skipped, started ones continue exactly. WORKERS
+# (default 2) worker processes per sweep; on two cores, two of these scripts with WORKERS=1 on
+# disjoint variants finish sooner than one with 2 (a stack's lockstep costs little more for twice
+# the runs: docs/performance.md).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 seeds=${1:-0-4}
@@ -27,6 +30,6 @@ declare -A flags=(
 order="contact_continue obstacle_off_40 angle_sincos walls_not_sensed agent_bodies truncation_terminal double_dqn keras_defaults parameter_sharing obstacle_off_80 team_pool"
 for variant in ${@:-$order}; do
   # shellcheck disable=SC2086  # the flags are words
-  .venv/bin/boxpush sweep --agents 3-6 --seeds "$seeds" --episodes 5000 --workers 2 \
-    --out "runs/ablations/runs/$variant" ${flags[$variant]}
+  .venv/bin/boxpush sweep --agents 3-6 --seeds "$seeds" --episodes 5000 --workers "${WORKERS:-2}" \
+    --out "runs/ablations/runs/$variant" --no-progress ${flags[$variant]}
 done
