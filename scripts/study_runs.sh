@@ -15,7 +15,7 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 seeds=${1:-0-4}
 shift || true
 declare -A flags=(
-  [contact_continue]="--on-contact continue"
+  [contact_continue]="--on-contact continue --episodes 1000"  # the study file says why 1000
   [obstacle_off_40]="--obstacle-offset 40"
   [angle_sincos]="--angle-encoding sincos"
   [walls_not_sensed]="--no-walls-sensed"
