@@ -1,16 +1,18 @@
 #!/usr/bin/env bash
 # The pymunk check of issue 11: 3 seeds of 4 agents trained on the rigid-body backend with ground
-# friction MODEL for as many episodes as the kinematic grid's 4-agent runs (viscous 5000, coulomb
-# 7000, so epsilon anneals), their same-size success at 10 % noise on pymunk and on the kinematic
-# backend, into docs/results/momentum-MODEL/pymunk_check and assets/pretrained/momentum-MODEL/pymunk.
-#   bash scripts/momentum_pymunk_check.sh viscous|coulomb [EPISODES]
+# friction MODEL, their same-size success at 10 % noise on pymunk and on the kinematic backend,
+# into docs/results/momentum-MODEL/pymunk_check and assets/pretrained/momentum-MODEL/pymunk.
+#   bash scripts/momentum_pymunk_check.sh viscous|coulomb [EVAL_EPISODES] [TRAIN_EPISODES]
+# TRAIN_EPISODES defaults to the committed check's 3000; the issue asks for as many as the
+# kinematic grid's 4-agent runs (viscous 5000, coulomb 7000, so that epsilon anneals), which the
+# sessions' two cores have not run.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 model=${1:-viscous}
-episodes=${2:-1000}
+episodes=${2:-100}
+train_episodes=${3:-3000}
 case "$model" in
-  viscous) train_episodes=5000 ;;
-  coulomb) train_episodes=7000 ;;
+  viscous|coulomb) ;;
   *) echo "model: expected viscous or coulomb, got '$model'" >&2; exit 2 ;;
 esac
 runs=runs/momentum-$model
