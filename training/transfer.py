@@ -121,6 +121,9 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
     index into that run's networks (N + j: its j-th fresh one); success
     (runs * episodes,) bool).
     """
+    # The networks' matmuls are tiny: a second thread only adds its start and sync, which made a
+    # table 4-6x slower on two busy cores (bench: the same cells, the same bits, 3.5 s vs 21.9 s).
+    torch.set_num_threads(1)
     shape: NetShape = nets[0].shape
     n_trained, encoding = nets[0].n_agents, nets[0].angle_encoding
     if any((n.n_agents, n.shape, n.angle_encoding) != (n_trained, shape, encoding) for n in nets):
