@@ -94,3 +94,16 @@ def test_ray_local_cluster(tmp_path):
     outcomes = sweep(TINY, [2, 3], [0], on_ray, workers=2, ray_address="local", log=lambda _: None)
     assert all(o.error is None for o in outcomes)
     assert snapshot(on_ray) == snapshot(local)  # the same bits as on local workers
+
+
+def test_the_progress_bar_counts_the_episodes_the_runs_have_written(tmp_path):
+    from training.sweep import SweepProgress
+
+    job = SweepJob(TINY, ((2, 0), (3, 0)), str(tmp_path), resume=False)
+    (tmp_path / "n2_s0").mkdir()
+    (tmp_path / "n2_s0" / "metrics.csv").write_text("episode,return,success\n0,1.0,1\n1,2.0,0\n2,3.0,1\n")
+    (tmp_path / "n2_s0" / "networks.pt").write_bytes(b"")
+    bar = SweepProgress([job], episodes=6, show=True)  # n3_s0 has written nothing yet
+    assert (bar.bar.n, bar.bar.total) == (3, 12)
+    assert "runs done 1/2" in bar.bar.postfix and "success(last 100 per run) 67%" in bar.bar.postfix
+    bar.close()
