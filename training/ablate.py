@@ -312,7 +312,8 @@ def train_variant(plan: Plan, variant: Variant, log=print) -> float:
     return time.perf_counter() - started
 
 
-def check_networks_dir(base: TrainConfig, name: str, out: Path, team_sizes: list[int], seeds: list[int]) -> None:
+def check_networks_dir(base: TrainConfig, name: str, out: Path, team_sizes: list[int],
+                       seeds: list[int]) -> None:
     """A ValueError unless `out` holds a finished run of variant `name`'s settings for every team size
     and seed. Its runs may be longer than --episodes: a variant run on until epsilon annealed (short
     episodes) keeps its own length, which its row states."""
