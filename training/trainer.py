@@ -247,7 +247,6 @@ class _Lockstep:
     def __init__(self, base: TrainConfig, runs: list[_Run], states: list[dict | None]) -> None:
         cfg = base.dqn
         self.base, self.cfg = base, cfg
-        self.runs = runs
         sizes = np.array([run.n for run in runs], dtype=np.int64)
         self.n_max = int(sizes.max())
         mixed = bool((sizes != self.n_max).any())
