@@ -1,8 +1,9 @@
 """The rigid-body backend: the box as a pymunk body among a static obstacle and walls.
 
 Each env owns one `pymunk.Space`, built afresh on every reset and stepped
-single-threaded: the box is a dynamic 60 x 150 px polygon, the obstacle a
-static circle, the walls static segments. A step gives the resting box the
+single-threaded (by pymunk's C step, cpSpaceStep): the box is a dynamic
+60 x 150 px polygon, the obstacle a static circle, the walls static
+segments. A step gives the resting box the
 impulses of the agents' pushes, each at its region's contact point in its
 push direction (sim.regions), then integrates `pymunk_substeps` substeps of
 `pymunk_dt` [s] (more where it may reach the obstacle or a wall: below).
@@ -58,6 +59,25 @@ fine substeps for the step (1.6 times the substeps of the graded ones,
 6 px in a 1/60 s substep needs about 12 times as many to stay under
 0.5 px); `space.iterations`, `collision_slop` and `collision_bias` (they
 act after the contact is found, not before).
+
+Gliding (the same bits, 4.5 times the throughput). A box whose free path
+reaches nothing meets no contact, so pymunk does nothing to it but, per
+substep, x += v dt and then v *= damping^dt (cpSpaceStep integrates the
+positions, finds no pair, integrates the velocities; no force, gravity or
+bias acts). `PymunkDynamics._glide` does exactly that for all such boxes
+at once in numpy, with the damping factor pymunk computes, and the scene's
+body is brought up to date only when its scene next steps it; the result
+equals the scene's bit for bit (tests/test_pymunk.py, 150 random steps
+with contacts and resets). One condition: a space glided over is not
+stepped, so an arbiter cached from an ended contact (kept
+`collision_persistence` substeps to warm-start the same contact) would
+outlive its time there; a box glides only once its scene has run a whole
+step that began and stayed out of contact (`_Scene.settled`). Coulomb
+friction is a solved joint, so those boxes never glide. Measured
+(bench/env.py, 4 random agents, B = 100): 18.0 k -> 80 k box-steps/s,
+together with the C step. Not done: reusing a space across resets. Most
+resets follow a contact, whose cached arbiter a reused space would keep,
+and rebuilding costs about 5 % of the benchmark.
 """
 
 from __future__ import annotations
@@ -83,6 +103,9 @@ from sim.regions import N_ACTIONS, contact_points, push_directions
 BOX_MASS = 1.0  # [mass unit]; only impulse / mass matters in free space
 # Collision types of the shapes, for the contact handlers.
 BOX, OBSTACLE, WALL = 1, 2, 3
+# Fewest free boxes that _glide integrates together: one numpy pass costs about 70 us whatever
+# their number, a scene's free step 62 us (measured, this machine).
+GLIDE_MIN_BOXES = 2
 # [px] walls are thick: a segment of this radius whose surface lies on the
 # arena edge, so a corner cannot cross a zero-width line within a substep.
 WALL_RADIUS = 50.0
@@ -184,6 +207,9 @@ class _Scene:
         # touching: pairs in contact now; touched: contact seen during this step.
         self.touching = {OBSTACLE: 0, WALL: 0}
         self.touched = {OBSTACLE: False, WALL: False}
+        # settled: the space caches no arbiter (contact) that a later step could warm-start
+        # from, so a free step may be integrated outside it (PymunkDynamics._glide).
+        self.settled, self.began = True, False
         for other in (OBSTACLE, WALL):
             space.on_collision(BOX, other, begin=self._begin, separate=self._separate, data=other)
         self.space, self.body = space, body
@@ -191,6 +217,7 @@ class _Scene:
     def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, other: int) -> None:
         self.touching[other] += 1
         self.touched[other] = True
+        self.began = True
 
     def _separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, other: int) -> None:
         self.touching[other] -= 1
@@ -213,26 +240,32 @@ class _Scene:
         body = self.body
         for other, n in self.touching.items():
             self.touched[other] = n > 0
+        # A step that starts out of contact and makes none leaves no arbiter in the
+        # cache once it has run more substeps than an ended contact's arbiter persists.
+        clear, self.began = not any(self.touched.values()), False
         body.velocity = velocity
         body.angular_velocity = spin
         if self.ground is not None and self.ground.joints:
             self.ground.renew()
-        step = self.space.step
+        # The C step itself: pymunk's Space.step adds about 2 us of bookkeeping per call
+        # (deferred adds and removals, post-step callbacks) that these scenes never use.
+        handle, cp_step = self.space._space, pymunk._chipmunk.lib.cpSpaceStep
         if split > 1:
             ground = self.ground
             for k, dt in enumerate(dts):
                 ground.act(split if k % split == split - 1 else 0)
-                step(dt)
+                cp_step(handle, dt)
                 if trace is not None:
                     trace.append((*body.position, body.angle))
             ground.act(1)
         elif trace is None:
             for dt in dts:
-                step(dt)
+                cp_step(handle, dt)
         else:
             for dt in dts:
-                step(dt)
+                cp_step(handle, dt)
                 trace.append((*body.position, body.angle))
+        self.settled = clear and not self.began and len(dts) > self.space.collision_persistence + 1
         vx, vy = body.velocity
         finite = math.isfinite(vx + vy + body.angular_velocity)
         if self.ground is None:
@@ -322,9 +355,17 @@ class PymunkDynamics:
         self._reach = math.hypot(layout.half_width, layout.half_length)
         self._uniform = (layout.pymunk_dt,) * layout.pymunk_substeps
         self._graded: dict[int, SubstepSchedule] = {}  # by substep count, built on first use
+        # The velocity kept per uniform substep in free space, as pymunk computes it from the
+        # space's damping (cpfpow(damping, dt)); Coulomb friction is a solved joint: no glide.
+        dt = layout.pymunk_dt
+        self._glide_keep = (c.damping**dt if self.friction is None else
+                            (self.friction.keep ** (1 / self.friction.dt))**dt
+                            if self.friction.model == "viscous" else None)
         self.poses = np.tile(np.asarray(layout.start_pose, dtype=np.float64), (n_envs, 1))
         self._scenes = [_Scene(layout, c, pose, self.friction) for pose in self.poses]
         self._angles = np.deg2rad(self.poses[:, 2])  # [rad] body angles, unwrapped
+        # A glided box's body lags its pose until the scene next steps (_advance syncs it).
+        self._stale = np.zeros(n_envs, dtype=bool)
 
     def reset(self, poses: np.ndarray, envs: np.ndarray | None = None) -> None:
         poses = np.asarray(poses, dtype=np.float64)
@@ -337,14 +378,15 @@ class PymunkDynamics:
             self._scenes[i] = _Scene(self.layout, self.calibration, pose, self.friction)
             new[i] = pose[0], pose[1], pose[2] % 360.0
             angles[i] = self._scenes[i].body.angle
-        velocities = self.velocities.copy()
+        velocities, stale = self.velocities.copy(), self._stale.copy()
         velocities[envs_idx] = 0.0  # a new space: the box is at rest
-        self.poses, self._angles, self.velocities = new, angles, velocities
+        stale[envs_idx] = False
+        self.poses, self._angles, self.velocities, self._stale = new, angles, velocities, stale
 
     def keep(self, envs: np.ndarray) -> None:
         """Keep only the boxes (and spaces) of `envs`, in that order."""
         self.poses, self._angles = self.poses[envs], self._angles[envs]
-        self.velocities = self.velocities[envs]
+        self.velocities, self._stale = self.velocities[envs], self._stale[envs]
         self._scenes = [self._scenes[e] for e in envs]
 
     def _split_substeps(self, speed: float) -> tuple[tuple[float, ...], int]:
@@ -358,8 +400,7 @@ class PymunkDynamics:
         return self._split[m], m
 
     def _momentum_rows(self, counts: np.ndarray, local: np.ndarray, spin: np.ndarray,
-                       cos: np.ndarray, sin: np.ndarray,
-                       trace: list[list] | None) -> list[tuple[float, ...]]:
+                       cos: np.ndarray, sin: np.ndarray, trace: list[list] | None) -> np.ndarray:
         """Advance every scene one momentum step: the pushes' velocity `local` (B, 2) [px/s, box
         frame] and `spin` (B,) [rad/s] added to the velocity the box carries."""
         f = self.friction
@@ -376,14 +417,12 @@ class PymunkDynamics:
             turn = f.glide(np.rad2deg(np.abs(spin)), f.spin_loss)[0]
             path = f.glide(linear, f.speed_loss)[0] + np.deg2rad(turn) * self._reach
         gap = box_clearance(self.layout, self.poses[:, 0], self.poses[:, 1], cos, sin)
-        near = (gap < path + self.layout.pymunk_max_move).tolist()
-        vx, vy, spin, speed = vx.tolist(), vy.tolist(), spin.tolist(), speed.tolist()
-        rows = []
-        for i, scene in enumerate(self._scenes):
-            dts, split = self._split_substeps(speed[i]) if near[i] else (self._uniform, 1)
-            rows.append(scene.advance((vx[i], vy[i]), spin[i], dts,
-                                      None if trace is None else trace[i], split))
-        return rows
+        near = gap < path + self.layout.pymunk_max_move
+
+        def schedule(i: int) -> tuple[tuple[float, ...], float, int]:
+            return (*self._split_substeps(speed[i]), 1.0) if near[i] else (self._uniform, 1, 1.0)
+
+        return self._advance(vx, vy, spin, near, schedule, trace)
 
     def _schedule(self, speed: float) -> SubstepSchedule:
         """The coarsest graded schedule (>= pymunk_substeps) in which no box point moving at
@@ -415,7 +454,7 @@ class PymunkDynamics:
             rows = self._rest_to_rest_rows(local, spin, cos, sin, trace)
         else:
             rows = self._momentum_rows(counts, local, spin, cos, sin, trace)
-        state = np.array(rows, dtype=np.float64)  # (B, 9), _Scene.advance
+        state = rows  # (B, 9), _Scene.advance
         bad = ~(np.isfinite(state[:, :3]).all(axis=1) & (state[:, 3] > 0))
         if bad.any():
             env = int(np.flatnonzero(bad)[0])
@@ -433,11 +472,11 @@ class PymunkDynamics:
         return DynamicsStep(poses, state[:, 4] > 0, state[:, 5] > 0)
 
     def _rest_to_rest_rows(self, local: np.ndarray, spin: np.ndarray, cos: np.ndarray,
-                           sin: np.ndarray, trace: list[list] | None) -> list[tuple[float, ...]]:
+                           sin: np.ndarray, trace: list[list] | None) -> np.ndarray:
         """Advance every scene one step of momentum "none": the resting box gets the pushes'
         velocity `local` (B, 2) [px/s, box frame] and `spin` (B,) [rad/s]."""
-        vx = (cos * local[:, 0] - sin * local[:, 1]).tolist()
-        vy = (sin * local[:, 0] + cos * local[:, 1]).tolist()
+        vx = cos * local[:, 0] - sin * local[:, 1]
+        vy = sin * local[:, 0] + cos * local[:, 1]
         # Substeps per env: the layout's where the step's free path (any point
         # moves at most speed * travel) stays clear of the obstacle and the
         # walls, else enough that no point moves more than pymunk_max_move in
@@ -445,15 +484,53 @@ class PymunkDynamics:
         speed = np.hypot(local[:, 0], local[:, 1]) + np.abs(spin) * self._reach  # [px/s]
         gap = box_clearance(self.layout, self.poses[:, 0], self.poses[:, 1], cos, sin)
         near = gap < speed * self.calibration.travel + self.layout.pymunk_max_move
-        near = near.tolist()
-        speed, spin = speed.tolist(), spin.tolist()
-        rows = []
-        for i, scene in enumerate(self._scenes):
+
+        def schedule(i: int) -> tuple[tuple[float, ...], int, float]:
             if near[i]:
-                schedule = self._schedule(speed[i])
-                dts, scale = schedule.dts, schedule.scale
-            else:
-                dts, scale = self._uniform, 1.0
-            rows.append(scene.advance((vx[i] * scale, vy[i] * scale), spin[i] * scale, dts,
-                                      None if trace is None else trace[i]))
-        return rows
+                graded = self._schedule(speed[i])
+                return graded.dts, 1, graded.scale
+            return self._uniform, 1, 1.0
+
+        return self._advance(vx, vy, spin, near, schedule, trace)
+
+    def _advance(self, vx: np.ndarray, vy: np.ndarray, spin: np.ndarray, near: np.ndarray,
+                 schedule, trace: list[list] | None) -> np.ndarray:
+        """(B, 9) states (_Scene.advance) after the boxes get velocity (vx, vy) [px/s] and `spin`
+        [rad/s]: in their scenes with substeps `schedule(i)` -> (dts, split, velocity scale), or,
+        where the free path reaches nothing (not `near`) and the space is settled, glided."""
+        glide = ~near & np.array([scene.settled for scene in self._scenes])
+        if self._glide_keep is None or trace is not None or glide.sum() < GLIDE_MIN_BOXES:
+            glide[:] = False
+        state = np.empty((len(self._scenes), 9))
+        if glide.any():
+            state[glide] = self._glide(np.column_stack([vx[glide], vy[glide], spin[glide]]),
+                                       self.poses[glide, :2], self._angles[glide])
+        stale = self._stale
+        for i in np.flatnonzero(~glide).tolist():
+            scene = self._scenes[i]
+            if stale[i]:
+                scene.body.position = (float(self.poses[i, 0]), float(self.poses[i, 1]))
+                scene.body.angle = float(self._angles[i])
+            dts, split, scale = schedule(i)
+            state[i] = scene.advance((float(vx[i]) * scale, float(vy[i]) * scale),
+                                     float(spin[i]) * scale, dts,
+                                     None if trace is None else trace[i], split)
+        self._stale = glide  # the others' bodies are now in sync
+        return state
+
+    def _glide(self, velocity: np.ndarray, position: np.ndarray, angle: np.ndarray) -> np.ndarray:
+        """(G, 9) states of boxes in free space given `velocity` (G, 3) [px/s, rad/s] at
+        `position` (G, 2) [px] and `angle` (G,) [rad], integrated over the layout's uniform
+        substeps as pymunk does with no contact, bit for bit (x += v dt, then v *= damping^dt
+        per substep, cpSpaceStep), in one numpy pass for all G; the box then rests (momentum
+        "none") or keeps its velocity."""
+        pose = np.column_stack([position, angle])
+        v = velocity.copy()
+        dt, keep = self.layout.pymunk_dt, self._glide_keep
+        for _ in range(self.layout.pymunk_substeps):
+            pose += v * dt
+            v *= keep
+        finite = np.isfinite(v[:, 0] + v[:, 1] + v[:, 2])
+        if self.friction is None:
+            v[:] = 0.0
+        return np.column_stack([pose, finite, np.zeros((len(v), 2)), v])

@@ -228,13 +228,81 @@ def test_bad_config_names_the_field(overrides, match):
         BatchedBoxPushing(1, 2, physics="pymunk", **overrides)
 
 
-def test_non_finite_state_raises():
-    dyn = PymunkDynamics(Layout(), 2)
+@pytest.mark.parametrize("path", ["scene", "glide"])
+def test_non_finite_state_raises(path):
+    dyn = PymunkDynamics(Layout(), 3)
     with pytest.raises(ValueError, match="poses"):
-        dyn.reset(np.array([[120.0, float("inf"), 0.0], [120.0, 240.0, 0.0]]))
-    dyn._scenes[1].body.position = (float("nan"), 240.0)  # a corrupted state
+        dyn.reset(np.array([[120.0, float("inf"), 0.0], [120.0, 240.0, 0.0], [400.0, 240.0, 0.0]]))
+    # A corrupted state, of a box its scene steps (beside the obstacle) or of one glided in
+    # free space with the others (sim.pymunk_dynamics.PymunkDynamics._glide).
+    if path == "scene":
+        dyn.reset(np.array([[120.0, 240.0, 0.0], [250.0, 240.0, 0.0], [400.0, 100.0, 0.0]]))
+        dyn._scenes[1].body.position = (float("nan"), 240.0)
+    else:
+        dyn.reset(np.array([[400.0, 100.0, 0.0], [400.0, 380.0, 0.0], [600.0, 100.0, 0.0]]))
+        dyn.poses[1, 0] = float("nan")
     with pytest.raises(FloatingPointError, match="env 1.*non-finite"):
-        dyn.step(np.array([[0, 1, 1, 0, 0, 0], [0, 1, 1, 0, 0, 0]]))
+        dyn.step(np.array([[0, 1, 1, 0, 0, 0]] * 3))
+
+
+@pytest.mark.parametrize(("momentum", "on_contact"),
+                         [("none", "terminate"), ("none", "continue"), ("viscous", "continue")])
+def test_free_boxes_glide_bit_for_bit_as_their_scenes_step_them(momentum, on_contact):
+    # Boxes whose free path reaches nothing are integrated in one numpy pass (_glide); a
+    # trace makes every scene step its box instead. Random pushes of 4 and 12 agents, contacts
+    # (ending the episode, or not) and resets to random poses: the same bits either way.
+    rng = np.random.default_rng(11)
+    n = 32
+    glided, traced = PymunkDynamics(Layout(), n, momentum), PymunkDynamics(Layout(), n, momentum)
+    free_steps = contacts = 0
+    for t in range(150):
+        counts = rng.multinomial(12 if t % 5 == 0 else 4, [1 / 6] * 6, size=n)
+        fast = glided.step(counts)
+        slow = traced.step(counts, trace=[[] for _ in range(n)])
+        free_steps += int(glided._stale.sum())
+        assert fast.poses.tobytes() == slow.poses.tobytes(), f"step {t}"
+        assert glided.velocities.tobytes() == traced.velocities.tobytes(), f"step {t}"
+        assert (fast.obstacle_contact == slow.obstacle_contact).all()
+        assert (fast.wall_contact == slow.wall_contact).all()
+        hit = fast.obstacle_contact | fast.wall_contact
+        contacts += int(hit.sum())
+        reset = (hit if on_contact == "terminate" else np.zeros(n, bool)) | (rng.random(n) < 0.02)
+        if reset.any():
+            poses = np.column_stack([rng.uniform(100, 700, reset.sum()), rng.uniform(80, 400, reset.sum()),
+                                     rng.uniform(0, 360, reset.sum())])
+            glided.reset(poses, np.flatnonzero(reset))
+            traced.reset(poses, np.flatnonzero(reset))
+    assert free_steps > 0.5 * 150 * n and contacts > 20  # the comparison is not vacuous
+
+
+def test_a_box_glides_only_once_its_space_caches_no_contact():
+    # After a contact pymunk keeps the pair's arbiter (and its impulses, to warm-start a new
+    # contact) for a few substeps: a box is glided only after a whole step of its scene
+    # that started and stayed out of contact (_Scene.settled).
+    dyn = PymunkDynamics(Layout(), 3)
+    dyn.reset(np.array([[400.0, 100.0, 0.0], [250.0, 240.0, 0.0], [600.0, 100.0, 0.0]]))
+    scene, rest = dyn._scenes[1], np.zeros((3, 6), dtype=int)
+    assert scene.settled
+    into = rest.copy()
+    into[1] = [0, 2, 2, 0, 0, 0]
+    assert dyn.step(into).obstacle_contact[1]
+    assert not scene.settled and not dyn._stale[1] and dyn._stale[[0, 2]].all()
+    # Carry the box clear of everything at once (body and pose): its next step is free.
+    dyn.poses[1, :2] = 400.0, 380.0
+    scene.body.position = (400.0, 380.0)
+    dyn.step(rest)
+    assert not dyn._stale[1] and scene.settled  # its scene stepped it: the arbiter expired
+    dyn.step(rest)
+    assert dyn._stale[1]
+    np.testing.assert_array_equal(dyn.poses[1], [400.0, 380.0, 0.0])
+
+
+def test_coulomb_boxes_never_glide():
+    # Coulomb friction is a solved joint, not a factor per substep: every scene steps its box.
+    dyn = PymunkDynamics(Layout(), 4, "coulomb")
+    dyn.reset(np.array([[400.0, 100.0, 0.0], [400.0, 380.0, 0.0], [600.0, 100.0, 0.0], [600.0, 380.0, 0.0]]))
+    dyn.step(np.array([[0, 1, 1, 0, 0, 0]] * 4))
+    assert not dyn._stale.any()
 
 
 def test_bad_push_counts():
