@@ -26,8 +26,9 @@ declare -A flags=(
   [parameter_sharing]="--parameter-sharing"
   [obstacle_off_80]="--obstacle-offset 80"
   [team_pool]="--team-pool-min 3"
+  [viscous_off_40]="--momentum viscous --obstacle-offset 40"  # added after results: a combination
 )
-order="contact_continue obstacle_off_40 angle_sincos walls_not_sensed agent_bodies truncation_terminal double_dqn keras_defaults parameter_sharing obstacle_off_80 team_pool"
+order="contact_continue obstacle_off_40 angle_sincos walls_not_sensed agent_bodies truncation_terminal double_dqn keras_defaults parameter_sharing obstacle_off_80 team_pool viscous_off_40"
 for variant in ${@:-$order}; do
   # shellcheck disable=SC2086  # the flags are words
   .venv/bin/boxpush sweep --agents 3-6 --seeds "$seeds" --episodes 5000 --workers "${WORKERS:-2}" \
