@@ -13,7 +13,7 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 episodes=${1:-100}
 variants=${2:-}
 trained="agent_bodies contact_continue obstacle_off_40 obstacle_off_80 angle_sincos walls_not_sensed
-truncation_terminal keras_defaults double_dqn parameter_sharing team_pool"
+truncation_terminal keras_defaults double_dqn parameter_sharing team_pool viscous_off_40"
 networks=(--networks baseline=assets/pretrained/kinematic --networks momentum_viscous=runs/momentum-viscous
           --networks momentum_coulomb=runs/momentum-coulomb)
 for variant in $trained; do

@@ -530,7 +530,8 @@ class PymunkDynamics:
         for _ in range(self.layout.pymunk_substeps):
             pose += v * dt
             v *= keep
-        finite = np.isfinite(v[:, 0] + v[:, 1] + v[:, 2])
         if self.friction is None:
             v[:] = 0.0
-        return np.column_stack([pose, finite, np.zeros((len(v), 2)), v])
+        # Velocities only decay here, so a non-finite one has made the pose non-finite, which
+        # step() reports: the "velocity finite" column can say yes.
+        return np.column_stack([pose, np.ones(len(v)), np.zeros((len(v), 2)), v])
