@@ -39,7 +39,7 @@ import numpy as np
 from sim.agent_bodies import swept_agent_contact
 from sim.geometry import swept_contact
 from sim.layout import Layout
-from sim.regions import push_effects
+from sim.regions import push_effects, summed_effects
 
 ON_CONTACT = ("terminate", "continue")
 MOMENTUM = ("none", "viscous", "coulomb")
@@ -208,9 +208,7 @@ class KinematicDynamics:
         self.velocities = self.velocities[envs]
 
     def step(self, push_counts: np.ndarray) -> DynamicsStep:
-        # (B, 3) summed force and torque effects; an elementwise sum, not a
-        # BLAS product, so the bits do not depend on the batch size.
-        motion = (push_counts[:, :, None] * self.effects).sum(axis=1)
+        motion = summed_effects(push_counts, self.effects)  # (B, 3) summed pushes
         rad = np.deg2rad(self.poses[:, 2])
         cos, sin = np.cos(rad), np.sin(rad)
         world = np.empty_like(motion)  # translation rotated to the world, turn unchanged

@@ -98,7 +98,7 @@ from sim.dynamics import (
     validate_momentum,
 )
 from sim.layout import Layout
-from sim.regions import N_ACTIONS, contact_points, push_directions
+from sim.regions import N_ACTIONS, contact_points, push_directions, summed_effects
 
 BOX_MASS = 1.0  # [mass unit]; only impulse / mass matters in free space
 # Collision types of the shapes, for the contact handlers.
@@ -447,8 +447,8 @@ class PymunkDynamics:
         # Summed impulses of the step: box-frame velocity, rotated to the world
         # by the angle at the start of the step, and spin. Elementwise sums, so
         # the bits do not depend on the batch size.
-        local = (counts[:, :, None] * self._push_velocity).sum(axis=1)
-        spin = (counts * self._push_spin).sum(axis=1)
+        local = summed_effects(counts, self._push_velocity)
+        spin = summed_effects(counts, self._push_spin[:, None])[:, 0]
         cos, sin = np.cos(self._angles), np.sin(self._angles)
         if self.friction is None:
             rows = self._rest_to_rest_rows(local, spin, cos, sin, trace)

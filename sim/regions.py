@@ -72,3 +72,16 @@ def action_counts(actions: np.ndarray, active: np.ndarray | None = None) -> np.n
     bins = N_ACTIONS + 1
     flat = (np.where(active, actions, N_ACTIONS) + bins * np.arange(n_envs)[:, None]).ravel()
     return np.bincount(flat, minlength=n_envs * bins).reshape(n_envs, bins)[:, :N_ACTIONS]
+
+
+def summed_effects(push_counts: np.ndarray, effects: np.ndarray) -> np.ndarray:
+    """(B, 6) counts x (6, ...) per-push effects -> (B, ...) their sum, sum_k counts[:, k] effects[k].
+
+    Added in the order k = 0..5, as numpy sums the (B, 6, ...) product along its axis 1 (the
+    same bits, for any B: no BLAS kernel, whose rounding changes with the batch), without
+    building that product (half the time at B = 1000).
+    """
+    total = push_counts[:, 0:1] * effects[0]
+    for k in range(1, N_ACTIONS):
+        total = total + push_counts[:, k:k + 1] * effects[k]
+    return total
