@@ -4,13 +4,13 @@
 # plays every variant's transfer tables (noises 0/10/30/50 %) and the interaction table on the
 # networks that scripts/study_runs.sh trained (runs/ablations/runs/<variant>), the committed
 # baseline grid and the momentum grids (scripts/momentum_results.sh), with EVAL_EPISODES per seed
-# and cell (default 100; the study declares 1000, which the two shared cores did not allow), writes
+# and cell (default 1000, as the study declares), the cells in WORKERS processes (default 2), writes
 # docs/results/ablations (ablations.csv, interactions.csv, REPORT.md, figures, tables) and copies
 # each trained variant's networks to assets/pretrained/ablations/<variant>/. VARIANTS (comma list)
 # plays only those; stored tables are reused, so a killed or partial run resumes.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
-episodes=${1:-100}
+episodes=${1:-1000}
 variants=${2:-}
 trained="agent_bodies contact_continue obstacle_off_40 obstacle_off_80 angle_sincos walls_not_sensed
 truncation_terminal keras_defaults double_dqn parameter_sharing team_pool viscous_off_40"
@@ -20,7 +20,7 @@ for variant in $trained; do
   networks+=(--networks "$variant=runs/ablations/runs/$variant")
 done
 .venv/bin/boxpush ablate studies/paper_readings.toml --out docs/results/ablations --seeds 0-4 \
-  --eval-episodes "$episodes" "${networks[@]}" ${variants:+--variants "$variants"}
+  --eval-episodes "$episodes" --workers "${WORKERS:-2}" "${networks[@]}" ${variants:+--variants "$variants"}
 [ -n "$variants" ] && exit 0
 for variant in $trained; do
   for run in "runs/ablations/runs/$variant"/n*_s[0-4]; do

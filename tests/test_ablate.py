@@ -123,6 +123,18 @@ def test_the_default_table_is_what_boxpush_evaluate_gives(tiny, tmp_path):
 
 
 @pytest.mark.slow  # the tiny study trains (about 10 s): CI runs it with the slow checks
+def test_tables_played_in_two_processes_are_the_same_bits(tiny, tmp_path):
+    """--workers 2 plays the cells in two processes: every table byte for byte as in one."""
+    study, out = tiny
+    assert main(["ablate", str(study), "--out", str(tmp_path), *ARGS, "--workers", "2",
+                 "--networks", f"baseline={out / 'runs' / 'baseline'}"]) == 0
+    for table in ("default", "fresh"):
+        ours = (tmp_path / "tables" / "baseline" / table / "transfer.csv").read_bytes()
+        assert ours == (out / "tables" / "baseline" / table / "transfer.csv").read_bytes()
+    assert (tmp_path / "interactions.csv").read_bytes() == (out / "interactions.csv").read_bytes()
+
+
+@pytest.mark.slow  # the tiny study trains (about 10 s): CI runs it with the slow checks
 def test_fresh_extra_members_change_only_the_upper_triangle(tiny):
     """extra_members = fresh touches only M > N: every other cell equals the default's."""
     _, out = tiny

@@ -38,8 +38,13 @@ import io
 import json
 import math
 import re
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import ExitStack
 from dataclasses import dataclass, field, fields, replace
+from functools import partial
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -346,9 +351,11 @@ def table_meta(plan: Plan, train: Variant, options: dict, noises: tuple[float, .
 
 
 def evaluate_table(plan: Plan, train: Variant, eval_name: str, options: dict,
-                   noises: tuple[float, ...], log=print) -> tuple[list, float]:
+                   noises: tuple[float, ...], log=print, pool=None) -> tuple[list, float]:
     """The transfer cells of `train`'s runs played with `options`: read back when stored with the
-    same meta, else played and stored (transfer.csv, transfer.md, meta.json); (cells, wall [s])."""
+    same meta, else played and stored (transfer.csv, transfer.md, meta.json); (cells, wall [s]).
+    With `pool` (an executor) the cells are played in its processes: a cell's random numbers
+    depend only on the cell, so the table has the same bits."""
     from training.figures import discover_runs
     from training.transfer import evaluate_cell, load_paper_results, write_transfer
 
@@ -368,8 +375,12 @@ def evaluate_table(plan: Plan, train: Variant, eval_name: str, options: dict,
     opts = eval_options(options, f"variant {eval_name!r}")
     started = time.perf_counter()
     physics = train_config(train, plan.study.team_sizes[0], plan.episodes).physics  # as trained
-    cells = [evaluate_cell(wanted[n], m, p, physics, plan.study.eval_episodes, options=opts)
-             for n in plan.study.team_sizes for m in plan.study.team_sizes for p in noises]
+    jobs = [(wanted[n], m, p, physics, plan.study.eval_episodes)
+            for n in plan.study.team_sizes for m in plan.study.team_sizes for p in noises]
+    if pool is None:
+        cells = [evaluate_cell(*job, options=opts) for job in jobs]
+    else:
+        cells = list(pool.map(partial(_evaluate_cell_job, options=opts), jobs))
     wall = time.perf_counter() - started
     directory.mkdir(parents=True, exist_ok=True)
     write_transfer(cells, directory, load_paper_results())  # the files boxpush evaluate writes
@@ -378,6 +389,13 @@ def evaluate_table(plan: Plan, train: Variant, eval_name: str, options: dict,
                                                    indent=2) + "\n")
     log(f"ablate: {eval_name} on {train.name}: {len(cells)} cells in {wall:.0f} s")
     return cells, wall
+
+
+def _evaluate_cell_job(job: tuple, options) -> object:
+    """evaluate_cell(*job, options=options) in a pool's process (a picklable top-level function)."""
+    from training.transfer import evaluate_cell
+
+    return evaluate_cell(*job, options=options)
 
 
 def refuse_other_table(directory: Path, meta: dict, force: bool) -> None:
@@ -507,18 +525,28 @@ def run_study(plan: Plan, log=print) -> dict:
             if variant.name not in plan.networks:
                 write_text(plan.runs_dir(variant.name) / "ablate_train.json",
                            json.dumps({"wall_s": train_walls[variant.name]}) + "\n")
-    for variant in study.variants:
-        if not plan.selected(variant):
-            results[variant.name] = (None, variant_row(plan, variant, None, {}, 0.0))
-            continue
-        train = variant if variant.kind == "train" else study.variant(variant.based_on)
-        options = variant.eval if variant.kind == "eval" else {}
-        name = DEFAULT_EVAL if variant.kind == "train" else variant.name
-        cells, wall = evaluate_table(plan, train, name, options, study.noises, log)
-        summary = training_summary(plan, train)
-        own_train = train_walls.get(variant.name, 0.0) if variant.kind == "train" else 0.0
-        results[variant.name] = (cells, variant_row(plan, variant, cells, summary, own_train + wall))
-    interactions = run_interactions(plan, log) if plan.interactions else []
+    with ExitStack() as stack:
+        # --workers > 1: the tables' cells are played in that many processes, too.
+        if plan.workers > 1:
+            from training.sweep import exit_with_parent
+
+            pool = stack.enter_context(ProcessPoolExecutor(
+                plan.workers, mp_context=get_context("spawn"), initializer=exit_with_parent,
+                initargs=(os.getpid(),)))
+        else:
+            pool = None
+        for variant in study.variants:
+            if not plan.selected(variant):
+                results[variant.name] = (None, variant_row(plan, variant, None, {}, 0.0))
+                continue
+            train = variant if variant.kind == "train" else study.variant(variant.based_on)
+            options = variant.eval if variant.kind == "eval" else {}
+            name = DEFAULT_EVAL if variant.kind == "train" else variant.name
+            cells, wall = evaluate_table(plan, train, name, options, study.noises, log, pool)
+            summary = training_summary(plan, train)
+            own_train = train_walls.get(variant.name, 0.0) if variant.kind == "train" else 0.0
+            results[variant.name] = (cells, variant_row(plan, variant, cells, summary, own_train + wall))
+        interactions = run_interactions(plan, log, pool) if plan.interactions else []
     write_bytes(plan.out / "ablations.csv", csv_bytes([row for _, row in results.values()], ABLATION_COLUMNS))
     if plan.interactions:  # with --no-interactions no table is claimed
         write_bytes(plan.out / "interactions.csv", csv_bytes(interactions, INTERACTION_COLUMNS))
@@ -536,8 +564,9 @@ def read_wall(plan: Plan, variant: Variant) -> float:
     return float(json.loads(path.read_text()).get("wall_s", 0.0))
 
 
-def run_interactions(plan: Plan, log=print) -> list[dict]:
-    """Every selected eval variant on the networks of every selected train variant, at one noise."""
+def run_interactions(plan: Plan, log=print, pool=None) -> list[dict]:
+    """Every selected eval variant on the networks of every selected train variant, at one noise
+    (cells played in `pool`'s processes when given)."""
     study, noise = plan.study, plan.study.interaction_noise
     trains = [v for v in study.variants if v.kind == "train" and plan.selected(v)]
     evals = [v for v in study.variants if v.kind == "eval" and plan.selected(v)]
@@ -548,7 +577,7 @@ def run_interactions(plan: Plan, log=print) -> list[dict]:
             name, options = (DEFAULT_EVAL, {}) if ev is None else (ev.name, ev.eval)
             # A variant's own table (played at every noise) is reused; the other pairs play only `noises`.
             own = (ev is None or ev.based_on == train.name) and noise in study.noises
-            cells, _ = evaluate_table(plan, train, name, options, study.noises if own else noises, log)
+            cells, _ = evaluate_table(plan, train, name, options, study.noises if own else noises, log, pool)
             diag, down, up = triangles(cells, noise)
             won, total = greedy_seeds(cells)
             rows.append({"train_variant": train.name, "eval_variant": name, "noise": noise,
@@ -586,7 +615,8 @@ def add_ablate_parser(commands: argparse._SubParsersAction) -> None:
                         help="replay and replace stored tables that were played with other settings")
     workers = parser.add_mutually_exclusive_group()
     workers.add_argument("--workers", type=int, default=1,
-                         help="local training processes, each single-threaded (default 1: in this one)")
+                         help="local training processes, each single-threaded, and as many processes "
+                              "playing the tables' cells (default 1: in this one)")
     workers.add_argument("--ray-address", default=None,
                          help="train as Ray tasks on this cluster ('local': in-process)")
     parser.set_defaults(run=ablate_main)
