@@ -7,7 +7,8 @@
 # and cell (default 1000, as the study declares), the cells in WORKERS processes (default 2), writes
 # docs/results/ablations (ablations.csv, interactions.csv, REPORT.md, figures, tables) and copies
 # each trained variant's networks to assets/pretrained/ablations/<variant>/. VARIANTS (comma list)
-# plays only those; stored tables are reused, so a killed or partial run resumes.
+# plays only those; stored tables are reused, so a killed or partial run resumes. A table stored
+# with other settings (e.g. fewer episodes) is refused unless FORCE=1 replays and replaces it.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 episodes=${1:-1000}
@@ -20,7 +21,7 @@ for variant in $trained; do
   networks+=(--networks "$variant=runs/ablations/runs/$variant")
 done
 .venv/bin/boxpush ablate studies/paper_readings.toml --out docs/results/ablations --seeds 0-4 \
-  --eval-episodes "$episodes" --workers "${WORKERS:-2}" "${networks[@]}" ${variants:+--variants "$variants"}
+  --eval-episodes "$episodes" --workers "${WORKERS:-2}" ${FORCE:+--force} "${networks[@]}" ${variants:+--variants "$variants"}
 [ -n "$variants" ] && exit 0
 for variant in $trained; do
   for run in "runs/ablations/runs/$variant"/n*_s[0-4]; do
