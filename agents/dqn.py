@@ -224,6 +224,15 @@ class StackedDQN:
         self.exp_avg = torch.zeros_like(self.params)
         self.exp_avg_sq = torch.zeros_like(self.params)
         self.adam_steps = torch.zeros(self.params.shape[0], dtype=torch.int64)
+        self._fused_step = None  # update_kernel "numba": agents.numba_update.fused_step
+        if config.update_kernel == "numba":
+            try:
+                from agents import numba_update
+            except ImportError:
+                raise ValueError("dqn.update_kernel: 'numba' needs numba, which is not installed "
+                                 "(pip install -e '.[numba]')") from None
+            numba_update.check_kernel(config, shape, tied)
+            self._fused_step = numba_update.fused_step
         self._refresh()
 
     def _refresh(self) -> None:
@@ -265,6 +274,14 @@ class StackedDQN:
         full = rows is None
         pick = (lambda name: getattr(self, name)) if full else (lambda name: getattr(self, name)[rows])
         params, exp_avg, exp_avg_sq = pick("params"), pick("exp_avg"), pick("exp_avg_sq")
+        if self._fused_step is not None:  # in place on the picked rows, incrementing their Adam steps
+            steps = pick("adam_steps")
+            loss = self._fused_step(self.config, params, pick("target"), exp_avg, exp_avg_sq, steps,
+                                    (obs, actions, rewards, next_obs, terminal))
+            if not full:
+                self.params[rows], self.exp_avg[rows], self.exp_avg_sq[rows] = params, exp_avg, exp_avg_sq
+                self.adam_steps[rows] = steps
+            return loss
         targets = td_targets(self.shape, pick("target"), rewards, next_obs, terminal, self.config.gamma,
                              self._target_views if full else None,
                              params if self.config.double_dqn else None)

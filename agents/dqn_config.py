@@ -18,10 +18,11 @@ def documented(default: object, text: str) -> object:
 
 
 INITS = ("torch", "glorot")
-NOT_NUMBERS = ("double_dqn", "init")  # the settings that are no number
+UPDATE_KERNELS = ("torch", "numba")
+NOT_NUMBERS = ("double_dqn", "init", "update_kernel")  # the settings that are no number
 # Learner settings added after runs were committed: left out of a run's config.json at
 # their defaults (TrainConfig.learning_dict), so those runs still match.
-DQN_SETTINGS_SINCE_V1 = {"double_dqn": False, "init": "torch"}
+DQN_SETTINGS_SINCE_V1 = {"double_dqn": False, "init": "torch", "update_kernel": "torch"}
 
 
 @dataclass(frozen=True)
@@ -48,12 +49,18 @@ class DQNConfig:
                                          "values it (van Hasselt 2016); off: eq. (3)'s max [paper]")
     init: str = documented("torch", "initial weights: torch (nn.Linear's U(+-1/sqrt(fan_in)), biases too) "
                                     "or glorot (Glorot-uniform weights, zero biases: keras' defaults)")
+    update_kernel: str = documented(
+        "torch", "the update's arithmetic: torch (the reference) or numba (one fused kernel, 2-5x "
+                 "faster, equal to rounding, not to the bit; needs the numba extra; paper's network "
+                 "and eq. (3) targets only)")
 
     def __post_init__(self) -> None:
         if not isinstance(self.double_dqn, bool):
             raise ValueError(f"dqn.double_dqn: expected true or false, got {self.double_dqn!r}")
         if self.init not in INITS:
             raise ValueError(f"dqn.init: expected one of {INITS}, got {self.init!r}")
+        if self.update_kernel not in UPDATE_KERNELS:
+            raise ValueError(f"dqn.update_kernel: expected one of {UPDATE_KERNELS}, got {self.update_kernel!r}")
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name in NOT_NUMBERS:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib.util
 import io
 import random
 import subprocess
@@ -127,13 +128,13 @@ def env_step_cost(b: int, steps: int) -> float:
     return (time.perf_counter() - start) / steps
 
 
-def end_to_end(episodes: int) -> tuple[float, int]:
-    """(wall [s], env steps) of `train.py --agents 6 --seeds 0-9 --episodes E` as a new process:
-    interpreter start, imports, training, checkpoints and the learning-curve plot."""
+def end_to_end(episodes: int, kernel: str = "torch") -> tuple[float, int]:
+    """(wall [s], env steps) of `train.py --agents 6 --seeds 0-9 --episodes E --update-kernel K` as a
+    new process: interpreter start, imports, training, checkpoints and the learning-curve plot."""
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
         subprocess.run([sys.executable, str(ROOT / "train.py"), "--agents", str(N_AGENTS), "--seeds", "0-9",
-                        "--episodes", str(episodes), "--out", out, "--no-progress"],
+                        "--episodes", str(episodes), "--out", out, "--no-progress", "--update-kernel", kernel],
                        check=True, stdout=subprocess.DEVNULL)
         wall = time.perf_counter() - start
         steps = sum(int(read_metrics(Path(out) / f"n{N_AGENTS}_s{seed}" / "metrics.csv")["steps"].sum())
@@ -189,15 +190,17 @@ def main() -> None:
 
     g, runs = 60, 10
     naive_step = (naive_cost(g, 10) * g + naive_act_cost(g, 50) + env_step_cost(runs, 200))
-    wall, steps = min((end_to_end(30 if args.quick else 200) for _ in range(1 if args.quick else 2)),
-                      key=lambda x: x[0] / x[1])
-    batched_steps = steps / runs  # batched env steps (every run steps together until it finishes)
-    per_step = wall / batched_steps
-    print(f"end to end, train.py 10 seeds x 6 agents x {30 if args.quick else 200} episodes, process start "
-          f"included: {wall:.1f} s, {steps / wall:,.0f} env steps/s "
-          f"({per_step * 1e3:.2f} ms per batched step, {per_step / g * 1e6:.1f} us per agent update "
-          f"incl. acting and env); naive design {naive_step * 1e3:.1f} ms per step "
-          f"-> {naive_step / per_step:.0f}x cheaper per agent update end to end")
+    kernels = ["torch"] + (["numba"] if importlib.util.find_spec("numba") else [])
+    for kernel in kernels:  # numba: the fused update (agents.numba_update), equal to rounding
+        wall, steps = min((end_to_end(30 if args.quick else 200, kernel)
+                           for _ in range(1 if args.quick else 2)), key=lambda x: x[0] / x[1])
+        batched_steps = steps / runs  # batched env steps (every run steps together until it finishes)
+        per_step = wall / batched_steps
+        print(f"end to end, train.py 10 seeds x 6 agents x {30 if args.quick else 200} episodes, "
+              f"--update-kernel {kernel}, process start included: {wall:.1f} s, {steps / wall:,.0f} env "
+              f"steps/s ({per_step * 1e3:.2f} ms per batched step, {per_step / g * 1e6:.1f} us per agent "
+              f"update incl. acting and env); naive design {naive_step * 1e3:.1f} ms per step "
+              f"-> {naive_step / per_step:.0f}x cheaper per agent update end to end", flush=True)
 
     # How the cost of one lockstep grows with the learners stacked in one process: what a
     # worker gains by holding more runs (e.g. every team size of the grid) at once.

@@ -188,7 +188,9 @@ def test_killed_midway_it_resumes_without_retraining_finished_runs(tiny, tmp_pat
 def test_the_committed_study_declares_every_reading_of_the_issue():
     study = load_study(ROOT / "studies" / "paper_readings.toml")
     kinds = {v.name: (v.kind, v.status) for v in study.variants}
-    assert len(kinds) == 18
+    assert len(kinds) == 19  # the issue's 18, and one combination added after results
+    assert [v.name for v in study.variants if v.added_after_results] == ["viscous_off_40"]
+    assert study.variant("viscous_off_40").settings == {"momentum": "viscous", "obstacle_offset": 40.0}
     assert [n for n, (_, s) in kinds.items() if s == "not_implemented"] == []
     assert study.variant("agent_bodies").settings == {"agent_size": 10.0}
     assert study.variant("team_pool").settings == {"team_pool_min": 3}

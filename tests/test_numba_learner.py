@@ -1,22 +1,27 @@
-"""bench/numba_learner.py's fused Numba update against StackedDQN.update (torch), issue 12.
+"""update_kernel "numba" (agents.numba_update's fused kernel) against the torch update, issue 12.
 
 The two sum in different orders, so they agree to rounding, not to the bit;
-ATOL (in the bench) says how close, and why that still catches a wrong term.
+ATOL (in agents.numba_update) says how close, and why that still catches a
+wrong term. A run trained with the kernel is bit-reproducible on its own, and
+config.json records the kernel, so a resume with the other is refused.
 """
 
 from __future__ import annotations
 
 import importlib.util
 import sys
+from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
-pytest.importorskip("numba")
+from agents.dqn import DQNConfig, NetShape, StackedDQN, init_params
+from training.config import TrainConfig
 
-from agents.dqn import DQNConfig, NetShape, StackedDQN, init_params  # noqa: E402
-
+HAS_NUMBA = importlib.util.find_spec("numba") is not None
+needs_numba = pytest.mark.skipif(not HAS_NUMBA, reason="the numba extra is not installed")
 BENCH = Path(__file__).resolve().parents[1] / "bench" / "numba_learner.py"
 
 
@@ -24,34 +29,78 @@ BENCH = Path(__file__).resolve().parents[1] / "bench" / "numba_learner.py"
 def bench():
     spec = importlib.util.spec_from_file_location("numba_learner", BENCH)
     module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # Numba's cache looks the module up by name
+    sys.modules[spec.name] = module
     spec.loader.exec_module(module)
     return module
 
 
-def test_fused_update_matches_torch_after_20_updates(bench):
+@needs_numba
+@pytest.mark.parametrize("rows", [None, torch.tensor([0, 3, 4, 9, 11])])
+def test_fused_update_matches_torch_after_20_updates(bench, rows):
+    from agents.numba_update import ATOL
+
     setup = bench.Setup(12)
-    by_torch, by_numba = setup.net(), setup.net()
+    by_torch, by_numba = setup.net(), setup.net("numba")
     for step in range(20):
         batch = setup.minibatch()
-        loss_torch, loss_numba = by_torch.update(*batch), bench.numba_update(by_numba, *batch)
+        if rows is not None:  # some learners only (e.g. runs still filling their memory)
+            batch = tuple(x[rows] for x in batch)
+        loss_torch, loss_numba = by_torch.update(*batch, rows=rows), by_numba.update(*batch, rows=rows)
         torch.testing.assert_close(loss_numba, loss_torch, rtol=1e-5, atol=1e-6)
         if (step + 1) % setup.config.target_update_every == 0:  # eq. (3)'s target net moves too
             by_torch.sync_target()
             by_numba.sync_target()
     assert torch.equal(by_numba.adam_steps, by_torch.adam_steps)
     assert not torch.equal(by_numba.params, setup.init)  # it did learn
+    if rows is not None:  # the others are left exactly as they were
+        others = torch.tensor([g for g in range(12) if g not in rows.tolist()])
+        assert torch.equal(by_numba.params[others], setup.init[others])
+        assert (by_numba.adam_steps[others] == 0).all() and (by_numba.adam_steps[rows] == 20).all()
     for name in ("params", "exp_avg", "target"):
         torch.testing.assert_close(getattr(by_numba, name), getattr(by_torch, name),
-                                   rtol=0.0, atol=bench.ATOL, msg=name)
+                                   rtol=0.0, atol=ATOL, msg=name)
     torch.testing.assert_close(by_numba.exp_avg_sq, by_torch.exp_avg_sq, rtol=1e-4, atol=1e-9)
 
 
-@pytest.mark.parametrize("change", [{"double_dqn": True}, {"hidden": 8}, {"tied": 2}])
-def test_fused_update_refuses_what_it_does_not_compute(bench, change):
+@needs_numba
+@pytest.mark.parametrize(("change", "match"), [({"double_dqn": True}, "double_dqn"),
+                                               ({"hidden": 8}, "paper's network"),
+                                               ({"tied": 2}, "parameter_sharing")])
+def test_the_kernel_refuses_what_it_does_not_compute(change, match):
     config = DQNConfig(**{k: v for k, v in change.items() if k != "tied"})
     shape = NetShape(hidden=config.hidden)
-    net = StackedDQN(config, shape, init_params(shape, torch.Generator().manual_seed(0), 4),
-                     tied=change.get("tied", 1))
-    with pytest.raises(ValueError, match="fused_update"):
-        bench.kernel_args(net, (), None)
+    with pytest.raises(ValueError, match=f"update_kernel.*{match}"):
+        StackedDQN(replace(config, update_kernel="numba"), shape,
+                   init_params(shape, torch.Generator().manual_seed(0), 4), tied=change.get("tied", 1))
+
+
+@pytest.mark.parametrize("change", [{"parameter_sharing": True}, {"angle_encoding": "sincos"},
+                                    {"observe_velocity": True}])
+def test_a_config_the_kernel_cannot_train_is_refused_naming_the_field(change):
+    name = next(iter(change))
+    with pytest.raises(ValueError, match=f"update_kernel.*{name}"):
+        TrainConfig(**change, dqn=DQNConfig(update_kernel="numba"))
+    with pytest.raises(ValueError, match="dqn.update_kernel: expected one of"):
+        DQNConfig(update_kernel="cuda")
+
+
+@needs_numba
+def test_a_numba_run_repeats_bit_for_bit_and_records_its_kernel(tmp_path):
+    from agents.policy import load_networks
+    from training.run_config import read_run_config
+    from training.trainer import train_runs
+
+    config = TrainConfig(agents=3, episodes=12, dqn=DQNConfig(update_kernel="numba"))
+    runs = {name: tmp_path / name / "n3_s0" for name in ("a", "b", "c")}
+    first = train_runs(config, [0], tmp_path / "a", progress=False)[0]
+    again = train_runs(config, [0], tmp_path / "b", progress=False)[0]
+    assert torch.equal(load_networks(runs["a"]).params, load_networks(runs["b"]).params)
+    assert all(np.array_equal(first.metrics[k], again.metrics[k]) for k in first.metrics)
+    assert read_run_config(runs["a"] / "config.json")["config"]["dqn"]["update_kernel"] == "numba"
+    train_runs(replace(config, dqn=DQNConfig()), [0], tmp_path / "c", progress=False)
+    by_numba, by_torch = load_networks(runs["a"]).params, load_networks(runs["c"]).params
+    assert not torch.equal(by_numba, by_torch)  # another sum order: another run
+    assert (by_numba - by_torch).abs().max() < 0.05  # but a close one after 12 episodes
+    with pytest.raises(ValueError, match="update_kernel"):  # a resume with the other kernel
+        train_runs(replace(config, dqn=DQNConfig(), episodes=20), [0], tmp_path / "a", progress=False,
+                   resume=True)

@@ -12,7 +12,7 @@ import argparse
 import math
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 
-from agents.dqn_config import DQN_SETTINGS_SINCE_V1, INITS, DQNConfig, documented
+from agents.dqn_config import DQN_SETTINGS_SINCE_V1, INITS, UPDATE_KERNELS, DQNConfig, documented
 from sim.batched import MAX_TEAM_SIZE
 from sim.dynamics import MOMENTUM, ON_CONTACT
 from sim.layout import Layout
@@ -102,6 +102,15 @@ class TrainConfig:
             raise ValueError(f"record_every: expected an integer >= 0, got {self.record_every!r}")
         if not isinstance(self.dqn, DQNConfig):
             raise ValueError(f"dqn: expected a DQNConfig, got {self.dqn!r}")
+        if self.dqn.update_kernel == "numba":  # agents.numba_update: one network per agent, 9 inputs
+            for name, fine in (("parameter_sharing", not self.parameter_sharing),
+                               ("angle_encoding", self.angle_encoding == "paper"),
+                               ("observe_velocity", not self.observe_velocity),
+                               ("dqn.double_dqn", not self.dqn.double_dqn), ("dqn.hidden", self.dqn.hidden == 16)):
+                if not fine:
+                    raise ValueError(f"dqn.update_kernel: 'numba' is compiled for the paper's learner "
+                                     f"(one 9 -> 16 -> 7 network per agent, eq. (3) targets), which "
+                                     f"{name} changes; use update_kernel 'torch'")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -148,7 +157,7 @@ ENV_SETTINGS_SINCE_V1 = ("momentum", "observe_velocity", "parameter_sharing", "t
                          "obstacle_offset", "walls_sensed", "agent_size", "team_pool_min")
 _TYPES = {"int": int, "float": float, "str": str, "bool": bool}
 _CHOICES = {"physics": PHYSICS, "on_contact": ON_CONTACT, "angle_encoding": ANGLE_ENCODINGS,
-            "momentum": MOMENTUM, "init": INITS}
+            "momentum": MOMENTUM, "init": INITS, "update_kernel": UPDATE_KERNELS}
 
 
 def add_config_flags(parser: argparse.ArgumentParser, cls: type = TrainConfig) -> None:

@@ -1,0 +1,241 @@
+"""The whole learner update as one Numba kernel: `DQNConfig.update_kernel = "numba"` (issue 12).
+
+`fused_update` does for every learner g, in one call and one pass over g:
+the target net's forward pass on s' and the TD target y (eq. 3), the online
+forward pass on s, the loss mean_b (y - Q(s, a))^2 (eq. 2), its gradient by
+hand (eq. 4) and one Adam step: the steps of `agents.dqn`'s `td_targets`,
+`td_loss_and_gradient` and `adam_step`, in float32, in place on numpy views
+of the StackedDQN tensors (`tensor.numpy()` shares memory). It covers the
+default learner only: double_dqn=False (eq. 3's max), tied=1 (no parameter
+sharing) and the paper's 9 -> 16 -> 7 network, whose sizes are compile-time
+constants here; `check_kernel_config` refuses the rest by name.
+
+torch (agents.dqn) stays the reference: the kernel sums in another order, so
+the two agree to rounding, not to the bit (ATOL below; tests/test_numba_learner.py).
+A run trained with the kernel is bit-reproducible on its own (same seed, same
+bits) but is not the same run as with torch, so config.json records the kernel
+and a resume with the other is refused. Timings: bench/numba_learner.py.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from numba import njit
+
+from agents.dqn import NetShape
+
+# The network's sizes as literals, not read from NetShape: Numba freezes globals into
+# the compiled (and cached) kernel, and the cache is invalidated by this file's changes
+# only. Constant sizes let LLVM unroll and vectorize the short loops (an earlier,
+# sample-by-sample version of this kernel went from 18.6 to 10.6 us per learner with them).
+OBS_SIZE, HIDDEN, N_OUT = 9, 16, 7  # N_OUT: V and 6 advantages
+N_ACTIONS = N_OUT - 1
+B1 = OBS_SIZE * HIDDEN  # offsets in a flat row [W1 (D x H), b1 (H), W2 (H x O), b2 (O)]; W1 at 0
+W2 = B1 + HIDDEN
+B2 = W2 + HIDDEN * N_OUT
+N_PARAMS = B2 + N_OUT
+KERNEL_SHAPE = NetShape(OBS_SIZE, HIDDEN, N_ACTIONS)
+assert {name: start for name, (start, _) in KERNEL_SHAPE.offsets.items()} == {
+    "w1": 0, "b1": B1, "w2": W2, "b2": B2} and KERNEL_SHAPE.n_params == N_PARAMS
+
+# Parameter agreement asserted by tests/test_numba_learner.py (G = 12, 20 updates). The two
+# sum in different orders, so they differ by rounding (about 6e-8 there); Adam divides a
+# gradient by its own root mean square, which blows rounding up where a gradient is near 0
+# (up to 4e-7 seen after one update). A wrong term would move a step by O(lr) = 1e-3.
+ATOL = 1e-5
+
+
+@njit(cache=True, fastmath=False)
+def forward_lanes(x_t, net, g, batch, pre_t, hidden_t, out_t):
+    """The forward pass (agents.dqn.forward) of a whole minibatch under learner g's row of `net`.
+
+    x_t [D, B] (the minibatch transposed) -> pre_t, hidden_t [H, B] and out_t
+    [O, B] (row 0 V, rows 1..A the advantages). The batch is the innermost
+    loop: its samples are independent, so LLVM vectorizes over them without
+    fastmath, and each sum still adds its terms in order.
+    """
+    zero = np.float32(0.0)
+    for h in range(HIDDEN):
+        for b in range(batch):
+            pre_t[h, b] = zero
+        for i in range(OBS_SIZE):
+            w = net[g, i * HIDDEN + h]
+            for b in range(batch):
+                pre_t[h, b] += x_t[i, b] * w
+        bias = net[g, B1 + h]
+        for b in range(batch):
+            pre_t[h, b] += bias
+            hidden_t[h, b] = max(pre_t[h, b], zero)
+    for o in range(N_OUT):
+        for b in range(batch):
+            out_t[o, b] = zero
+        for h in range(HIDDEN):
+            w = net[g, W2 + h * N_OUT + o]
+            for b in range(batch):
+                out_t[o, b] += hidden_t[h, b] * w
+        bias = net[g, B2 + o]
+        for b in range(batch):
+            out_t[o, b] += bias
+
+
+@njit(cache=True, fastmath=False)
+def fused_update(obs, actions, rewards, next_obs, terminal,
+                 params, target, exp_avg, exp_avg_sq, adam_steps, loss_out,
+                 gamma, learning_rate, beta1, beta2, eps):
+    """One TD step and Adam step for each of G learners, in place; the loss before the step into loss_out.
+
+    obs, next_obs [G, B, D] float32; actions [G, B] int64; rewards, terminal
+    [G, B] float32; params, target, exp_avg, exp_avg_sq [G, P] float32 in
+    NetShape's flat layout; adam_steps [G] int64, incremented; loss_out [G]
+    float32. gamma and eps are float32 (torch multiplies float32 tensors by
+    them in float32); learning_rate, beta1 and beta2 are float64, as
+    agents.dqn.adam_step computes the bias corrections in float64 and then
+    casts them. double_dqn=False only: the target is eq. (3)'s max.
+    """
+    n_learners, batch, _ = obs.shape
+    zero, one = np.float32(0.0), np.float32(1.0)
+    n_actions_f = np.float32(N_ACTIONS)
+    d_loss_scale = np.float32(-2.0 / batch)
+    keep1, keep2 = np.float32(1.0 - beta1), np.float32(1.0 - beta2)  # lerp weight, addcmul value
+    beta2_f = np.float32(beta2)
+
+    # Scratch, made once per call. The forward pass wants the batch innermost
+    # ([., B]: vectorized over samples); the gradient sums over the batch, so it
+    # wants the outputs innermost ([B, .] and the accumulators: vectorized over
+    # outputs, with every sum still in order b = 0..B-1).
+    x_t = np.empty((OBS_SIZE, batch), dtype=np.float32)
+    pre_t = np.empty((HIDDEN, batch), dtype=np.float32)
+    hidden_t = np.empty((HIDDEN, batch), dtype=np.float32)
+    out_t = np.empty((N_OUT, batch), dtype=np.float32)
+    d_out_t = np.empty((N_OUT, batch), dtype=np.float32)
+    d_pre_t = np.empty((HIDDEN, batch), dtype=np.float32)
+    hidden_bh = np.empty((batch, HIDDEN), dtype=np.float32)
+    d_pre_bh = np.empty((batch, HIDDEN), dtype=np.float32)
+    targets = np.empty(batch, dtype=np.float32)
+    acc_h = np.empty(HIDDEN, dtype=np.float32)
+    grad = np.empty(N_PARAMS, dtype=np.float32)
+
+    for g in range(n_learners):
+        # Eq. (3): y = r + gamma (1 - terminal) max_a' Q_target(s', a'); a terminal s' has no future.
+        for i in range(OBS_SIZE):
+            for b in range(batch):
+                x_t[i, b] = next_obs[g, b, i]
+        forward_lanes(x_t, target, g, batch, pre_t, hidden_t, out_t)
+        for b in range(batch):
+            adv_sum = zero
+            for o in range(1, N_OUT):
+                adv_sum += out_t[o, b]
+            adv_mean = adv_sum / n_actions_f
+            best = (out_t[1, b] - adv_mean) + out_t[0, b]  # Q = (A - mean A) + V, torch's order
+            for o in range(2, N_OUT):
+                best = max(best, (out_t[o, b] - adv_mean) + out_t[0, b])
+            targets[b] = rewards[g, b] + gamma * (one - terminal[g, b]) * best
+
+        # Online forward pass on s and the loss of eq. (2), mean_b (y - Q(s, a))^2.
+        for i in range(OBS_SIZE):
+            for b in range(batch):
+                x_t[i, b] = obs[g, b, i]
+        forward_lanes(x_t, params, g, batch, pre_t, hidden_t, out_t)
+        loss = zero
+        for b in range(batch):
+            adv_sum = zero
+            for o in range(1, N_OUT):
+                adv_sum += out_t[o, b]
+            adv_mean = adv_sum / n_actions_f
+            taken = actions[g, b]
+            td_error = targets[b] - ((out_t[1 + taken, b] - adv_mean) + out_t[0, b])
+            loss += td_error * td_error
+            # Eq. (4): dL/dQ(s, a) = -2 (y - Q) / B on the taken action only; through
+            # Q = V + A - mean(A): dV = dQ_a, dA_j = [j = a] dQ_a - dQ_a / A.
+            d_q = td_error * d_loss_scale
+            d_mean = d_q / n_actions_f
+            d_out_t[0, b] = d_q
+            for j in range(N_ACTIONS):
+                d_out_t[1 + j, b] = (d_q if j == taken else zero) - d_mean
+        loss_out[g] = loss / np.float32(batch)
+
+        # Eq. (4) through the head into the hidden layer: d_pre = d_out W2^T, zero where the ReLU was off.
+        for h in range(HIDDEN):
+            for b in range(batch):
+                d_pre_t[h, b] = zero
+            for o in range(N_OUT):
+                w = params[g, W2 + h * N_OUT + o]
+                for b in range(batch):
+                    d_pre_t[h, b] += d_out_t[o, b] * w
+            for b in range(batch):
+                if pre_t[h, b] <= zero:
+                    d_pre_t[h, b] = zero
+        for b in range(batch):
+            for h in range(HIDDEN):
+                hidden_bh[b, h] = hidden_t[h, b]
+                d_pre_bh[b, h] = d_pre_t[h, b]
+        # The parameter gradient, sums over the batch: dW2 = hidden^T d_out, db2 = sum_b d_out,
+        # dW1 = x^T d_pre, db1 = sum_b d_pre.
+        for o in range(N_OUT):
+            bias_sum = zero
+            for h in range(HIDDEN):
+                acc_h[h] = zero
+            for b in range(batch):
+                d = d_out_t[o, b]
+                bias_sum += d
+                for h in range(HIDDEN):
+                    acc_h[h] += hidden_bh[b, h] * d
+            grad[B2 + o] = bias_sum
+            for h in range(HIDDEN):
+                grad[W2 + h * N_OUT + o] = acc_h[h]
+        for h in range(HIDDEN):
+            acc_h[h] = zero
+        for b in range(batch):
+            for h in range(HIDDEN):
+                acc_h[h] += d_pre_bh[b, h]
+        for h in range(HIDDEN):
+            grad[B1 + h] = acc_h[h]
+        for i in range(OBS_SIZE):
+            for h in range(HIDDEN):
+                acc_h[h] = zero
+            for b in range(batch):
+                x = x_t[i, b]
+                for h in range(HIDDEN):
+                    acc_h[h] += x * d_pre_bh[b, h]
+            for h in range(HIDDEN):
+                grad[i * HIDDEN + h] = acc_h[h]
+
+        # Adam as torch.optim.Adam (agents.dqn.adam_step): bias corrections in float64 per learner.
+        adam_steps[g] += 1
+        step = np.float64(adam_steps[g])
+        step_size = np.float32(learning_rate / (1.0 - beta1 ** step))
+        bias2_sqrt = np.float32(np.sqrt(1.0 - beta2 ** step))
+        for k in range(N_PARAMS):
+            m = exp_avg[g, k] + keep1 * (grad[k] - exp_avg[g, k])  # lerp_(grad, 1 - beta1)
+            v = exp_avg_sq[g, k] * beta2_f + keep2 * grad[k] * grad[k]  # mul_(beta2).addcmul_
+            exp_avg[g, k] = m
+            exp_avg_sq[g, k] = v
+            params[g, k] -= (m * step_size) / (np.sqrt(v) / bias2_sqrt + eps)
+
+
+def check_kernel(config, shape: NetShape, tied: int) -> None:
+    """A ValueError naming the setting if `fused_update` does not compute this learner."""
+    if config.double_dqn:
+        raise ValueError("dqn.update_kernel: 'numba' computes eq. (3)'s max target only, got "
+                         "double_dqn true; use update_kernel 'torch'")
+    if tied != 1:
+        raise ValueError("dqn.update_kernel: 'numba' trains one network per agent, got "
+                         "parameter_sharing; use update_kernel 'torch'")
+    if shape != KERNEL_SHAPE:
+        raise ValueError(f"dqn.update_kernel: 'numba' is compiled for the paper's network {KERNEL_SHAPE} "
+                         f"(angle_encoding 'paper', no observe_velocity, hidden 16), got {shape}; "
+                         f"use update_kernel 'torch'")
+
+
+def fused_step(config, params: torch.Tensor, target: torch.Tensor, exp_avg: torch.Tensor,
+               exp_avg_sq: torch.Tensor, adam_steps: torch.Tensor,
+               batch: tuple[torch.Tensor, ...]) -> torch.Tensor:
+    """`StackedDQN.update` of the learners whose state these [G, .] tensors are, in place, by
+    `fused_update` on the minibatch (obs, actions, rewards, next_obs, terminal); the loss [G]."""
+    loss = np.empty(params.shape[0], dtype=np.float32)
+    fused_update(*(x.numpy() for x in batch), params.numpy(), target.numpy(), exp_avg.numpy(),
+                 exp_avg_sq.numpy(), adam_steps.numpy(), loss, np.float32(config.gamma),
+                 float(config.learning_rate), float(config.adam_beta1), float(config.adam_beta2),
+                 np.float32(config.adam_eps))
+    return torch.from_numpy(loss)
