@@ -401,8 +401,8 @@ class PymunkDynamics:
 
     def _momentum_rows(self, counts: np.ndarray, local: np.ndarray, spin: np.ndarray,
                        cos: np.ndarray, sin: np.ndarray, trace: list[list] | None) -> np.ndarray:
-        """Advance every scene one momentum step: the pushes' velocity `local` (B, 2) [px/s, box
-        frame] and `spin` (B,) [rad/s] added to the velocity the box carries."""
+        """The (B, 9) states (`_advance`) of one momentum step: the pushes' velocity `local` (B, 2)
+        [px/s, box frame] and `spin` (B,) [rad/s] added to the velocity the box carries."""
         f = self.friction
         vx = cos * local[:, 0] - sin * local[:, 1] + self.velocities[:, 0]
         vy = sin * local[:, 0] + cos * local[:, 1] + self.velocities[:, 1]
@@ -419,7 +419,7 @@ class PymunkDynamics:
         gap = box_clearance(self.layout, self.poses[:, 0], self.poses[:, 1], cos, sin)
         near = gap < path + self.layout.pymunk_max_move
 
-        def schedule(i: int) -> tuple[tuple[float, ...], float, int]:
+        def schedule(i: int) -> tuple[tuple[float, ...], int, float]:
             return (*self._split_substeps(speed[i]), 1.0) if near[i] else (self._uniform, 1, 1.0)
 
         return self._advance(vx, vy, spin, near, schedule, trace)
@@ -473,8 +473,8 @@ class PymunkDynamics:
 
     def _rest_to_rest_rows(self, local: np.ndarray, spin: np.ndarray, cos: np.ndarray,
                            sin: np.ndarray, trace: list[list] | None) -> np.ndarray:
-        """Advance every scene one step of momentum "none": the resting box gets the pushes'
-        velocity `local` (B, 2) [px/s, box frame] and `spin` (B,) [rad/s]."""
+        """The (B, 9) states (`_advance`) of one step of momentum "none": the resting box gets
+        the pushes' velocity `local` (B, 2) [px/s, box frame] and `spin` (B,) [rad/s]."""
         vx = cos * local[:, 0] - sin * local[:, 1]
         vy = sin * local[:, 0] + cos * local[:, 1]
         # Substeps per env: the layout's where the step's free path (any point
