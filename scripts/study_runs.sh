@@ -29,8 +29,16 @@ declare -A flags=(
   [viscous_off_40]="--momentum viscous --obstacle-offset 40"  # added after results: a combination
 )
 order="contact_continue obstacle_off_40 angle_sincos walls_not_sensed agent_bodies truncation_terminal double_dqn keras_defaults parameter_sharing obstacle_off_80 team_pool viscous_off_40"
+# Team sizes:episodes of a variant whose runs need longer to anneal epsilon (the study's rule);
+# the others train 3-6 agents for 5000 episodes.
+declare -A grids=(
+  [viscous_off_40]="3-5:5000 6:6000"  # at 5000, a 6-agent seed ended at epsilon 0.023
+)
 for variant in ${@:-$order}; do
-  # shellcheck disable=SC2086  # the flags are words
-  .venv/bin/boxpush sweep --agents 3-6 --seeds "$seeds" --episodes 5000 --workers "${WORKERS:-2}" \
-    --out "runs/ablations/runs/$variant" --no-progress ${flags[$variant]}
+  for cell in ${grids[$variant]:-3-6:5000}; do
+    IFS=: read -r sizes episodes <<< "$cell"
+    # shellcheck disable=SC2086  # the flags are words
+    .venv/bin/boxpush sweep --agents "$sizes" --seeds "$seeds" --episodes "$episodes" \
+      --workers "${WORKERS:-2}" --out "runs/ablations/runs/$variant" --no-progress ${flags[$variant]}
+  done
 done
