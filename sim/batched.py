@@ -18,6 +18,7 @@ from sim.geometry import reached_goal
 from sim.layout import Layout
 from sim.regions import N_ACTIONS, action_counts
 from sim.rewards import reward_terms, total_reward
+from sim.scalar_step import ScalarBoxPushing, supports
 from sim.sensors import observation_size, observe
 
 
@@ -35,6 +36,11 @@ class BatchStep(NamedTuple):
     reward_terms: np.ndarray  # (B, 4) unweighted R_dis, R_rot, R_col, R_goal
     steps: np.ndarray  # (B,) steps taken in the episode, this one included
 
+
+# Batches of at most this many envs step row by row on Python floats (sim.scalar_step) where
+# that covers the settings: the same bits, and cheaper up to here (10 envs: about 120 against
+# 225 us a step; equal near 20).
+ROWS_MAX_ENVS = 16
 
 # Largest team [assumed]: ten times the paper's largest (6); a step's swept contact test and
 # pymunk substeps grow with the summed pushes, so this bounds one step's time and memory.
@@ -121,6 +127,12 @@ class BatchedBoxPushing:
         self.obs_size = observation_size(angle_encoding) + (VELOCITY_SIZE if observe_velocity else 0)
         self.autoreset = autoreset
         self.dynamics = make_dynamics(physics, self.layout, self.n_envs, momentum)
+        # The row-by-row step of a small batch (ROWS_MAX_ENVS), one scalar stepper per env (each
+        # keeps its last pose's goal distance and angle); None: the vectorised step.
+        self._rows = ([ScalarBoxPushing(self.layout, on_contact, angle_encoding) for _ in range(self.n_envs)]
+                      if self.n_envs <= ROWS_MAX_ENVS and supports(physics, momentum, self.layout,
+                                                                     observe_velocity) else None)
+        self._row_poses: list[tuple[float, float, float]] | None = None  # the rows' poses as tuples
         self._velocity_scale = velocity_scale(self.layout, momentum)
         self._start = np.asarray(self.layout.start_pose, dtype=np.float64)
         self._start_obs = self._observe(self._start[None], np.zeros((1, 3)))[0]
@@ -186,6 +198,7 @@ class BatchedBoxPushing:
                                  f"{self.n_envs} envs, got {poses.tolist()}")
             poses[:, 2] %= 360.0
         self.dynamics.reset(poses)
+        self._row_poses = None
         self.steps[:] = 0
         self.done[:] = False
         self._started = True
@@ -206,6 +219,9 @@ class BatchedBoxPushing:
         if np.unique(envs).size != envs.size:
             raise ValueError(f"envs: expected each env at most once, got {envs.tolist()}")
         self.dynamics.keep(envs)
+        if self._rows is not None:
+            self._rows = [self._rows[e] for e in envs.tolist()]
+            self._row_poses = None
         self.steps, self.done = self.steps[envs], self.done[envs]
         if self.active is not None:
             self.active = self.active[envs]
@@ -236,17 +252,22 @@ class BatchedBoxPushing:
             env = int(np.flatnonzero(self.done)[0])
             raise RuntimeError(f"step() on env {env} after its episode ended: call reset() first")
         layout = self.layout
-        prev = self.dynamics.poses
-        moved = self.dynamics.step(action_counts(actions, self.active))
-        contact = moved.obstacle_contact | moved.wall_contact
-        # Success needs the goal line reached with no collision in the step;
-        # with on_contact="terminate" an earlier collision already ended it.
-        success = reached_goal(layout, moved.poses) & ~contact
+        if self._rows is not None:
+            poses, obstacle, wall, success, terms, final_obs = self._step_rows(actions)
+            contact = obstacle | wall
+        else:
+            prev = self.dynamics.poses
+            moved = self.dynamics.step(action_counts(actions, self.active))
+            poses, obstacle, wall = moved.poses, moved.obstacle_contact, moved.wall_contact
+            contact = obstacle | wall
+            # Success needs the goal line reached with no collision in the step;
+            # with on_contact="terminate" an earlier collision already ended it.
+            success = reached_goal(layout, poses) & ~contact
+            terms = reward_terms(layout, prev, poses, contact, success)
+            final_obs = self._observe(poses, self.dynamics.velocities)
         self.steps += 1
         terminated = success | (contact & (self.on_contact == "terminate"))
         truncated = ~terminated & (self.steps >= layout.max_steps)
-        terms = reward_terms(layout, prev, moved.poses, contact, success)
-        final_obs = self._observe(moved.poses, self.dynamics.velocities)
         steps = self.steps.copy()
         ended = terminated | truncated
         obs = final_obs
@@ -254,11 +275,30 @@ class BatchedBoxPushing:
             if ended.any():
                 envs = np.flatnonzero(ended)
                 self.dynamics.reset(np.tile(self._start, (envs.size, 1)), envs)
+                if self._row_poses is not None:
+                    start = tuple(self._start.tolist())
+                    for e in envs.tolist():
+                        self._row_poses[e] = start
                 self.steps[envs] = 0
                 obs = final_obs.copy()
                 obs[envs] = self._start_obs
         else:
             self.done |= ended
         return BatchStep(obs, total_reward(layout, terms), terminated, truncated, final_obs,
-                         moved.poses, contact, moved.obstacle_contact, moved.wall_contact,
-                         success, terms, steps)
+                         poses, contact, obstacle, wall, success, terms, steps)
+
+    def _step_rows(self, actions: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The step of a small batch row by row (sim.scalar_step, the same bits): the poses
+        reached, obstacle and wall contact, success, the reward terms and the observation."""
+        if self._row_poses is None:
+            self._row_poses = [tuple(pose) for pose in self.dynamics.poses.tolist()]
+        acts, steps = actions.tolist(), self.steps.tolist()
+        if self.active is not None:  # only the members who play push
+            acts = [[a for a, on in zip(row, mask) if on] for row, mask in zip(acts, self.active.tolist())]
+        outs = [row.step(pose, n, a) for row, pose, n, a in zip(self._rows, self._row_poses, steps, acts)]
+        self._row_poses = [out.pose for out in outs]
+        poses = np.array(self._row_poses)
+        self.dynamics.poses = poses
+        return (poses, np.array([out.obstacle_contact for out in outs]),
+                np.array([out.wall_contact for out in outs]), np.array([out.success for out in outs]),
+                np.array([out.reward_terms for out in outs]), np.stack([out.obs for out in outs]))

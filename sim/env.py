@@ -225,7 +225,8 @@ class BoxPushingEnv(ParallelEnv):
         out = self.core.step(np.array([joint], dtype=np.int64))
         return ScalarStep(out.obs[0], float(out.reward[0]), bool(out.terminated[0]),
                           bool(out.truncated[0]), tuple(out.poses[0].tolist()), bool(out.contact[0]),
-                          bool(out.success[0]), tuple(out.reward_terms[0].tolist()), int(out.steps[0]))
+                          bool(out.success[0]), tuple(out.reward_terms[0].tolist()), int(out.steps[0]),
+                          bool(out.obstacle_contact[0]), bool(out.wall_contact[0]))
 
     def state(self) -> np.ndarray:
         """The box pose (x, y, theta_deg): the whole state under momentum "none"; with momentum

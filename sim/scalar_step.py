@@ -53,6 +53,8 @@ class ScalarStep(NamedTuple):
     success: bool
     reward_terms: tuple[float, float, float, float]  # unweighted R_dis, R_rot, R_col, R_goal
     steps: int  # steps taken in the episode, this one included
+    obstacle_contact: bool
+    wall_contact: bool
 
 
 def supports(physics: str, momentum: str, layout: Layout, observe_velocity: bool) -> bool:
@@ -159,7 +161,7 @@ class ScalarBoxPushing:
             angle = [alpha / 180.0 - 1.0]
         obs = np.array(SECTOR_BITS[mask] + angle, dtype=np.float32)
         return ScalarStep(obs, reward, terminated, truncated, new_pose, contact, success,
-                          (r_dis, r_rot, r_col, r_goal), steps)
+                          (r_dis, r_rot, r_col, r_goal), steps, obstacle, wall)
 
     def _goal_distance_and_angle(self, x: float, y: float, theta: float) -> tuple[float, float]:
         """The box centre's distance to the goal [px] (eq. 6) and the goal angle [deg] in

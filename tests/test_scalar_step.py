@@ -29,6 +29,7 @@ class Pair:
         self.env = BoxPushingEnv(n_agents=n_agents, **settings)
         assert self.env._scalar is not None  # the fast path is the one under test
         self.core = BatchedBoxPushing(1, n_agents, autoreset=False, **settings)
+        self.core._rows = None  # the vectorised step (a batch of one would step as a row)
 
     def reset(self, pose=None) -> None:
         obs, _ = self.env.reset(options=None if pose is None else {"box_pose": pose})
@@ -132,3 +133,33 @@ def test_10000_random_steps_are_the_batched_cores(monkeypatch):
                                       {"agent_size": 4.0}, {"observe_velocity": True}])
 def test_other_settings_step_the_batched_core(settings):
     assert BoxPushingEnv(**settings)._scalar is None
+
+
+@pytest.mark.parametrize("settings", [{}, {"on_contact": "continue"}, {"angle_encoding": "sincos"},
+                                      {"walls_sensed": False}, {"obstacle_y": 280.0},
+                                      {"team_sizes": np.array([3, 4, 5, 6, 6, 3, 4, 5])}])
+def test_a_small_batch_steps_row_by_row_with_the_vectorised_bits(settings):
+    # BatchedBoxPushing of at most ROWS_MAX_ENVS envs steps each row on the scalar path; against
+    # the vectorised step every field of every step is the same, through auto-resets, successes
+    # (half the envs start near the goal), a reset to given poses and a keep().
+    rows = BatchedBoxPushing(8, 6, **settings)
+    vectorised = BatchedBoxPushing(8, 6, **settings)
+    vectorised._rows = None
+    assert rows._rows is not None
+    rng = np.random.default_rng(1)
+    near_goal = np.array([[600.0, 240.0, 0.0], [120.0, 240.0, 0.0]] * 4)
+    rows.reset(near_goal), vectorised.reset(near_goal)
+    successes = 0
+    for t in range(1200):
+        actions = rng.integers(0, 6, size=(rows.n_envs, 6))
+        actions[rng.random(rows.n_envs) < 0.5] = 1  # every agent a2: straight at the goal
+        a, b = rows.step(actions), vectorised.step(actions)
+        for name, x, y in zip(a._fields, a, b):
+            x, y = np.asarray(x), np.asarray(y)
+            assert (x.dtype, x.shape, x.tobytes()) == (y.dtype, y.shape, y.tobytes()), (t, name)
+        successes += int(a.success.sum())
+        if t == 300:
+            rows.reset(near_goal), vectorised.reset(near_goal)
+        if t == 600:
+            rows.keep(np.array([0, 2, 3, 5])), vectorised.keep(np.array([0, 2, 3, 5]))
+    assert successes >= 8  # the near-goal envs of both resets reached the goal
