@@ -4,14 +4,16 @@
 # plays every variant's transfer tables (noises 0/10/30/50 %) and the interaction table on the
 # networks that scripts/study_runs.sh trained (runs/ablations/runs/<variant>), the committed
 # baseline grid and the momentum grids (scripts/momentum_results.sh), with EVAL_EPISODES per seed
-# and cell (default 1000, as the study declares), the cells in WORKERS processes (default 2), writes
+# and cell (default 100: the declared 1000 would take hours on two cores, agent_bodies' and
+# contact_continue's long episodes most; docs/ablations.md), the cells in WORKERS processes
+# (default 2), writes
 # docs/results/ablations (ablations.csv, interactions.csv, REPORT.md, figures, tables) and copies
 # each trained variant's networks to assets/pretrained/ablations/<variant>/. VARIANTS (comma list)
 # plays only those; stored tables are reused, so a killed or partial run resumes. A table stored
 # with other settings (e.g. fewer episodes) is refused unless FORCE=1 replays and replaces it.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
-episodes=${1:-1000}
+episodes=${1:-100}
 variants=${2:-}
 trained="agent_bodies contact_continue obstacle_off_40 obstacle_off_80 angle_sincos walls_not_sensed
 truncation_terminal keras_defaults double_dqn parameter_sharing team_pool viscous_off_40"
