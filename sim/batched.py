@@ -38,8 +38,8 @@ class BatchStep(NamedTuple):
 
 
 # Batches of at most this many envs step row by row on Python floats (sim.scalar_step) where
-# that covers the settings: the same bits, and cheaper up to here (10 envs: about 120 against
-# 225 us a step; equal near 20).
+# that covers the settings: the same bits, and cheaper up to here (10 envs, random actions:
+# about 185 against 225 us a step; each row costs 12 us, so the two meet near 20).
 ROWS_MAX_ENVS = 16
 
 # Largest team [assumed]: ten times the paper's largest (6); a step's swept contact test and
