@@ -37,8 +37,8 @@ import csv
 import io
 import json
 import math
-import re
 import os
+import re
 import time
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import ExitStack
@@ -357,7 +357,7 @@ def evaluate_table(plan: Plan, train: Variant, eval_name: str, options: dict,
     With `pool` (an executor) the cells are played in its processes: a cell's random numbers
     depend only on the cell, so the table has the same bits."""
     from training.figures import discover_runs
-    from training.transfer import evaluate_cell, load_paper_results, write_transfer
+    from training.transfer import load_paper_results, write_transfer
 
     directory = plan.out / "tables" / train.name / eval_name
     meta = table_meta(plan, train, options, noises)
@@ -377,10 +377,7 @@ def evaluate_table(plan: Plan, train: Variant, eval_name: str, options: dict,
     physics = train_config(train, plan.study.team_sizes[0], plan.episodes).physics  # as trained
     jobs = [(wanted[n], m, p, physics, plan.study.eval_episodes)
             for n in plan.study.team_sizes for m in plan.study.team_sizes for p in noises]
-    if pool is None:
-        cells = [evaluate_cell(*job, options=opts) for job in jobs]
-    else:
-        cells = list(pool.map(partial(_evaluate_cell_job, options=opts), jobs))
+    cells = list((map if pool is None else pool.map)(partial(_evaluate_cell_job, options=opts), jobs))
     wall = time.perf_counter() - started
     directory.mkdir(parents=True, exist_ok=True)
     write_transfer(cells, directory, load_paper_results())  # the files boxpush evaluate writes
@@ -392,7 +389,7 @@ def evaluate_table(plan: Plan, train: Variant, eval_name: str, options: dict,
 
 
 def _evaluate_cell_job(job: tuple, options) -> object:
-    """evaluate_cell(*job, options=options) in a pool's process (a picklable top-level function)."""
+    """evaluate_cell(*job, options=options), here or in a pool's process (picklable: top level)."""
     from training.transfer import evaluate_cell
 
     return evaluate_cell(*job, options=options)
