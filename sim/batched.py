@@ -17,7 +17,7 @@ from sim.dynamics import ON_CONTACT, ground_friction, make_dynamics, validate_mo
 from sim.geometry import reached_goal
 from sim.layout import Layout
 from sim.regions import N_ACTIONS, action_counts
-from sim.rewards import reward_terms, total_reward
+from sim.rewards import goal_polar, reward_terms, total_reward
 from sim.scalar_step import ScalarBoxPushing, supports
 from sim.sensors import observation_size, observe
 
@@ -136,6 +136,9 @@ class BatchedBoxPushing:
         self._velocity_scale = velocity_scale(self.layout, momentum)
         self._start = np.asarray(self.layout.start_pose, dtype=np.float64)
         self._start_obs = self._observe(self._start[None], np.zeros((1, 3)))[0]
+        self._start_goal = goal_polar(self.layout, self._start)
+        # The vectorised step's goal_polar of the current poses: the next step's "before" (eq. 6-7).
+        self._goal: tuple[np.ndarray, np.ndarray] | None = None
         self.steps = np.zeros(self.n_envs, dtype=np.int64)
         self.done = np.zeros(self.n_envs, dtype=bool)
         self.active: np.ndarray | None = None  # (B, n) bool; None: every agent pushes
@@ -174,9 +177,11 @@ class BatchedBoxPushing:
         """(B, D) observation of the current poses."""
         return self._observe(self.dynamics.poses, self.dynamics.velocities)
 
-    def _observe(self, poses: np.ndarray, velocities: np.ndarray) -> np.ndarray:
-        """The paper's observation of `poses`, and with observe_velocity the box's velocity."""
-        obs = observe(self.layout, poses, self.angle_encoding)
+    def _observe(self, poses: np.ndarray, velocities: np.ndarray, theta: np.ndarray | None = None
+                 ) -> np.ndarray:
+        """The paper's observation of `poses` (goal angles `theta` if known), and with
+        observe_velocity the box's velocity."""
+        obs = observe(self.layout, poses, self.angle_encoding, theta)
         if not self.observe_velocity:
             return obs
         seen = observed_velocity(poses, velocities, self._velocity_scale)
@@ -199,6 +204,7 @@ class BatchedBoxPushing:
             poses[:, 2] %= 360.0
         self.dynamics.reset(poses)
         self._row_poses = None
+        self._goal = goal_polar(self.layout, self.dynamics.poses) if self._rows is None else None
         self.steps[:] = 0
         self.done[:] = False
         self._started = True
@@ -222,6 +228,8 @@ class BatchedBoxPushing:
         if self._rows is not None:
             self._rows = [self._rows[e] for e in envs.tolist()]
             self._row_poses = None
+        if self._goal is not None:
+            self._goal = (self._goal[0][envs], self._goal[1][envs])
         self.steps, self.done = self.steps[envs], self.done[envs]
         if self.active is not None:
             self.active = self.active[envs]
@@ -256,15 +264,16 @@ class BatchedBoxPushing:
             poses, obstacle, wall, success, terms, final_obs = self._step_rows(actions)
             contact = obstacle | wall
         else:
-            prev = self.dynamics.poses
             moved = self.dynamics.step(action_counts(actions, self.active))
             poses, obstacle, wall = moved.poses, moved.obstacle_contact, moved.wall_contact
             contact = obstacle | wall
             # Success needs the goal line reached with no collision in the step;
             # with on_contact="terminate" an earlier collision already ended it.
             success = reached_goal(layout, poses) & ~contact
-            terms = reward_terms(layout, prev, poses, contact, success)
-            final_obs = self._observe(poses, self.dynamics.velocities)
+            goal = goal_polar(layout, poses)
+            terms = reward_terms(layout, self._goal, goal, contact, success)
+            final_obs = self._observe(poses, self.dynamics.velocities, goal[1])
+            self._goal = goal
         self.steps += 1
         terminated = success | (contact & (self.on_contact == "terminate"))
         truncated = ~terminated & (self.steps >= layout.max_steps)
@@ -275,6 +284,9 @@ class BatchedBoxPushing:
             if ended.any():
                 envs = np.flatnonzero(ended)
                 self.dynamics.reset(np.tile(self._start, (envs.size, 1)), envs)
+                if self._goal is not None:
+                    for now, start in zip(self._goal, self._start_goal):
+                        now[envs] = start
                 if self._row_poses is not None:
                     start = tuple(self._start.tolist())
                     for e in envs.tolist():

@@ -11,18 +11,24 @@ from sim.sensors import goal_angle
 REWARD_TERMS = ("distance", "rotation", "collision", "goal")
 
 
+def goal_polar(layout: Layout, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(..., 3) poses -> (distance box centre -> goal [px], goal angle [deg]): what eqs. (6)-(7)
+    compare across a step. The batched env keeps them of its current poses for the next step."""
+    poses = np.asarray(poses, dtype=np.float64)
+    return np.hypot(poses[..., 0] - layout.goal_x, poses[..., 1] - layout.goal_y), goal_angle(layout, poses)
+
+
 def reward_terms(
     layout: Layout,
-    prev_poses: np.ndarray,
-    poses: np.ndarray,
+    before: tuple[np.ndarray, np.ndarray],
+    after: tuple[np.ndarray, np.ndarray],
     contact: np.ndarray,
     success: np.ndarray,
 ) -> np.ndarray:
-    """(B, 4) unweighted R_dis, R_rot, R_col, R_goal of one step."""
-    both = np.stack([prev_poses, poses])  # (2, B, 3): before and after the step
-    d_old, d_new = np.hypot(both[..., 0] - layout.goal_x, both[..., 1] - layout.goal_y)
+    """(B, 4) unweighted R_dis, R_rot, R_col, R_goal of one step, from `goal_polar` of the poses
+    before and after it."""
+    (d_old, alpha1), (d_new, alpha2) = before, after
     r_dis = (d_old - d_new) * layout.distance_coef  # eq. (6)
-    alpha1, alpha2 = goal_angle(layout, both)
     turn = np.deg2rad(alpha2 - alpha1)
     r_rot = np.cos(turn) - layout.rotation_offset  # eq. (7)
     r_col = np.where(contact, layout.collision_reward, 0.0)  # eq. (8)

@@ -47,11 +47,16 @@ def _obstacle_interval(layout: Layout, poses: np.ndarray):
 
 
 def _wall_intervals(layout: Layout, poses: np.ndarray):
-    """Bearing intervals (start, width, visible), each (B, n_walls), of the walls clipped to range."""
+    """Bearing intervals (start, width, visible), each (n_walls, B), of the walls clipped to range.
+
+    Walls first, boxes innermost: numpy then runs every operation as one loop
+    over B (3.5x faster at B = 1000 than (B, n_walls) arrays, whose broadcasts
+    loop over the 3 walls), and each element is computed as before.
+    """
     segments = _wall_segments(layout)  # (F, 2, 2)
-    dx, dy = (segments[:, 1] - segments[:, 0]).T  # (F,) each
-    ax = segments[:, 0, 0] - poses[:, 0:1]  # (B, F) wall start from the box centre
-    ay = segments[:, 0, 1] - poses[:, 1:2]
+    dx, dy = (segments[:, 1] - segments[:, 0]).T[:, :, None]  # (F, 1) each
+    ax = segments[:, 0, 0:1] - poses[:, 0]  # (F, B) wall start from the box centre
+    ay = segments[:, 0, 1:2] - poses[:, 1]
     # |a + t d|^2 = R^2 solved for t, then clipped to the segment [0, 1].
     qa = dx * dx + dy * dy
     qb = ax * dx + ay * dy
@@ -67,7 +72,7 @@ def _wall_intervals(layout: Layout, poses: np.ndarray):
     # the centre subtends less than 180 deg, so it is the short way round.
     sweep = np.arctan2(lo_x * hi_y - lo_y * hi_x, lo_x * hi_x + lo_y * hi_y)
     start = np.arctan2(lo_y, lo_x) + np.minimum(sweep, 0.0)
-    return np.rad2deg(start) - poses[:, 2:3], np.rad2deg(np.abs(sweep)), visible
+    return np.rad2deg(start) - poses[:, 2], np.rad2deg(np.abs(sweep)), visible
 
 
 def _sector_masks(start: np.ndarray, width: np.ndarray, visible: np.ndarray) -> np.ndarray:
@@ -75,7 +80,7 @@ def _sector_masks(start: np.ndarray, width: np.ndarray, visible: np.ndarray) -> 
     first = np.floor(start / SECTOR_DEG).astype(np.int64)
     span = np.floor((start + width) / SECTOR_DEG).astype(np.int64) - first
     run = (1 << (np.minimum(span, N_SECTORS - 1) + 1)) - 1  # span + 1 consecutive sectors
-    first %= N_SECTORS  # integer wrap of the bearing to [0, 360)
+    first &= N_SECTORS - 1  # integer wrap of the bearing to [0, 360): first % 8, two's complement
     mask = ((run << first) | (run >> (N_SECTORS - first))) & 0xFF
     return np.where(visible, mask, 0)
 
@@ -83,10 +88,14 @@ def _sector_masks(start: np.ndarray, width: np.ndarray, visible: np.ndarray) -> 
 def sector_bits(layout: Layout, poses: np.ndarray) -> np.ndarray:
     """(B, 3) poses -> (B, 8) bool: s1..s8, obstacle or wall in each sector."""
     poses = np.asarray(poses, dtype=np.float64)
-    mask = _sector_masks(*_obstacle_interval(layout, poses))
-    if layout.walls and layout.walls_sensed:
-        for wall_mask in _sector_masks(*_wall_intervals(layout, poses)).T:
-            mask |= wall_mask
+    start, width, visible = _obstacle_interval(layout, poses)
+    if layout.walls and layout.walls_sensed:  # the obstacle's interval and the walls', (1 + F, B)
+        walls = _wall_intervals(layout, poses)
+        start, width, visible = (np.concatenate([one[None], many]) for one, many in
+                                 zip((start, width, visible), walls))
+        mask = np.bitwise_or.reduce(_sector_masks(start, width, visible), axis=0)
+    else:
+        mask = _sector_masks(start, width, visible)
     bits = np.unpackbits(mask.astype(np.uint8)[:, None], axis=1, bitorder="little")
     return bits.astype(bool)
 
@@ -116,9 +125,11 @@ def observation_size(encoding: str) -> int:
     return N_SECTORS + (1 if encoding == "paper" else 2)
 
 
-def observe(layout: Layout, poses: np.ndarray, encoding: str = "paper") -> np.ndarray:
-    """(B, 3) poses -> (B, 9) float32 state shared by every agent (Sec. 4.2)."""
-    angle = encode_angle(goal_angle(layout, poses), encoding)
+def observe(layout: Layout, poses: np.ndarray, encoding: str = "paper",
+            theta: np.ndarray | None = None) -> np.ndarray:
+    """(B, 3) poses -> (B, 9) float32 state shared by every agent (Sec. 4.2); `theta`: their
+    goal_angle, if the caller has it already."""
+    angle = encode_angle(goal_angle(layout, poses) if theta is None else theta, encoding)
     obs = np.empty((angle.shape[0], N_SECTORS + angle.shape[1]), dtype=np.float32)
     obs[:, :N_SECTORS] = sector_bits(layout, poses)
     obs[:, N_SECTORS:] = angle

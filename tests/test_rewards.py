@@ -5,7 +5,7 @@ import pytest
 
 from sim import BoxPushingEnv
 from sim.layout import Layout
-from sim.rewards import reward_terms, total_reward
+from sim.rewards import goal_polar, reward_terms, total_reward
 
 FORWARD_4 = {"agent_0": 1, "agent_1": 2, "agent_2": 1, "agent_3": 2}  # a2 a3 a2 a3: +20 px
 
@@ -51,8 +51,8 @@ def test_rotation_step():
 
 def test_total_is_the_weighted_sum():
     lay = Layout()
-    terms = reward_terms(lay, np.array([[120.0, 240.0, 0.0]]), np.array([[130.0, 250.0, 10.0]]),
-                         np.array([True]), np.array([False]))
+    terms = reward_terms(lay, goal_polar(lay, np.array([[120.0, 240.0, 0.0]])),
+                         goal_polar(lay, np.array([[130.0, 250.0, 10.0]])), np.array([True]), np.array([False]))
     w = np.array([0.6, 0.1, 0.1, 0.2])
     assert total_reward(lay, terms)[0] == pytest.approx(terms[0] @ w)
     assert terms[0, 2] == -900.0 and terms[0, 3] == 0.0
