@@ -299,6 +299,17 @@ class StackedDQN:
             self.adam_steps[rows] = steps
         return loss
 
+    def update_from_replay(self, replay: RunReplay, runs: np.ndarray, agents: np.ndarray,
+                           indices: np.ndarray, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """`update` on the minibatches `replay.sample(runs, agents, indices)`: learner i (row
+        rows[i], or i) draws agent agents[i]'s transitions indices[i] [B] of run row runs[i].
+        With the numba kernel the minibatch is gathered by a kernel too (the same values)."""
+        if self._fused_step is None:
+            return self.update(*replay.sample(runs, agents, indices), rows=rows)
+        from agents.numba_update import sample
+
+        return self.update(*sample(replay, runs, agents, indices), rows=rows)
+
     def sync_target(self, rows: torch.Tensor | None = None) -> None:
         """Copy the online nets of `rows` (all when None) to their target nets [paper: every 5 steps]."""
         if rows is None:

@@ -214,6 +214,43 @@ def fused_update(obs, actions, rewards, next_obs, terminal,
             params[g, k] -= (m * step_size) / (np.sqrt(v) / bias2_sqrt + eps)
 
 
+@njit(cache=True)
+def gather_minibatch(data, actions, runs, agents, indices, obs, acts, rewards, next_obs, terminal):
+    """`RunReplay.sample` as one kernel: learner g's minibatch is transitions indices[g] [B] of
+    replay row runs[g] with agent agents[g]'s actions, copied into the [G, B, ...] outputs.
+
+    data [R, C, 2D + 2] float32 rows (s, s', r, terminal) and actions [R, C, N] int64 are the
+    replay's tensors as numpy views; the indices are in range (the trainer draws them below
+    each memory's size), as Numba does not check.
+    """
+    n_learners, batch = indices.shape
+    d = obs.shape[2]
+    for g in range(n_learners):
+        run, agent = runs[g], agents[g]
+        for b in range(batch):
+            j = indices[g, b]
+            for i in range(d):
+                obs[g, b, i] = data[run, j, i]
+                next_obs[g, b, i] = data[run, j, d + i]
+            rewards[g, b] = data[run, j, 2 * d]
+            terminal[g, b] = data[run, j, 2 * d + 1]
+            acts[g, b] = actions[run, j, agent]
+
+
+def sample(replay, runs: np.ndarray, agents: np.ndarray, indices: np.ndarray) -> tuple[torch.Tensor, ...]:
+    """`replay.sample(runs, agents, indices)` by `gather_minibatch`: the same values, as
+    contiguous tensors (obs, actions, rewards, next_obs, terminal)."""
+    g, b = indices.shape
+    d = replay.obs_size
+    obs, next_obs = np.empty((g, b, d), dtype=np.float32), np.empty((g, b, d), dtype=np.float32)
+    acts = np.empty((g, b), dtype=np.int64)
+    rewards, terminal = np.empty((g, b), dtype=np.float32), np.empty((g, b), dtype=np.float32)
+    gather_minibatch(replay.data.numpy(), replay.actions.numpy(), np.asarray(runs, dtype=np.int64),
+                     np.asarray(agents, dtype=np.int64), np.asarray(indices, dtype=np.int64),
+                     obs, acts, rewards, next_obs, terminal)
+    return tuple(torch.from_numpy(x) for x in (obs, acts, rewards, next_obs, terminal))
+
+
 def check_kernel(config, shape: NetShape, tied: int) -> None:
     """A ValueError naming the setting if `fused_update` does not compute this learner."""
     if config.double_dqn:

@@ -9,6 +9,7 @@ on it, so they agree step for step.
 
 from __future__ import annotations
 
+import importlib.util
 from typing import NamedTuple
 
 import numpy as np
@@ -72,6 +73,11 @@ def observed_velocity(poses: np.ndarray, velocities: np.ndarray, scale: np.ndarr
     return np.tanh(local / scale)
 
 
+def numba_installed() -> bool:
+    """Whether the compiled step (sim.numba_step) can run: numba is an optional extra."""
+    return importlib.util.find_spec("numba") is not None
+
+
 def validate_team_size(n_agents: object) -> int:
     """Team sizes are integers in 1..MAX_TEAM_SIZE."""
     if (isinstance(n_agents, bool) or not isinstance(n_agents, (int, np.integer))
@@ -127,11 +133,16 @@ class BatchedBoxPushing:
         self.obs_size = observation_size(angle_encoding) + (VELOCITY_SIZE if observe_velocity else 0)
         self.autoreset = autoreset
         self.dynamics = make_dynamics(physics, self.layout, self.n_envs, momentum)
-        # The row-by-row step of a small batch (ROWS_MAX_ENVS), one scalar stepper per env (each
-        # keeps its last pose's goal distance and angle); None: the vectorised step.
+        # The compiled step (sim.numba_step, the same bits) where numba is installed and it covers
+        # the settings, its constants made at the first step (so an env that never steps, such as
+        # BoxPushingEnv's core on its scalar path, never imports numba); else the row-by-row step
+        # of a small batch (ROWS_MAX_ENVS), one scalar stepper per env (each keeps its last pose's
+        # goal distance and angle); else None, None: the vectorised step.
+        supported = supports(physics, momentum, self.layout, observe_velocity)
+        self._compiled = supported and numba_installed()
+        self._kernel = None  # sim.numba_step.StepConstants, once made
         self._rows = ([ScalarBoxPushing(self.layout, on_contact, angle_encoding) for _ in range(self.n_envs)]
-                      if self.n_envs <= ROWS_MAX_ENVS and supports(physics, momentum, self.layout,
-                                                                     observe_velocity) else None)
+                      if not self._compiled and supported and self.n_envs <= ROWS_MAX_ENVS else None)
         self._row_poses: list[tuple[float, float, float]] | None = None  # the rows' poses as tuples
         self._velocity_scale = velocity_scale(self.layout, momentum)
         self._start = np.asarray(self.layout.start_pose, dtype=np.float64)
@@ -142,6 +153,7 @@ class BatchedBoxPushing:
         self.steps = np.zeros(self.n_envs, dtype=np.int64)
         self.done = np.zeros(self.n_envs, dtype=bool)
         self.active: np.ndarray | None = None  # (B, n) bool; None: every agent pushes
+        self._all_active = np.ones((self.n_envs, self.n_agents), dtype=bool)  # the compiled step's None
         if team_sizes is not None:
             self.set_active(self.team_mask(team_sizes))
         self._started = False
@@ -231,6 +243,7 @@ class BatchedBoxPushing:
         if self._goal is not None:
             self._goal = (self._goal[0][envs], self._goal[1][envs])
         self.steps, self.done = self.steps[envs], self.done[envs]
+        self._all_active = self._all_active[envs]
         if self.active is not None:
             self.active = self.active[envs]
         self.n_envs = int(envs.size)
@@ -260,7 +273,17 @@ class BatchedBoxPushing:
             env = int(np.flatnonzero(self.done)[0])
             raise RuntimeError(f"step() on env {env} after its episode ended: call reset() first")
         layout = self.layout
-        if self._rows is not None:
+        if self._compiled:
+            from sim import numba_step
+
+            if self._kernel is None:
+                self._kernel = numba_step.StepConstants(layout, self.angle_encoding)
+            poses, obstacle, wall, success, terms, final_obs, self._goal = numba_step.step(
+                self._kernel, self.dynamics.poses, actions,
+                self._all_active if self.active is None else self.active, self._goal)
+            self.dynamics.poses = poses
+            contact = obstacle | wall
+        elif self._rows is not None:
             poses, obstacle, wall, success, terms, final_obs = self._step_rows(actions)
             contact = obstacle | wall
         else:
@@ -314,3 +337,4 @@ class BatchedBoxPushing:
         return (poses, np.array([out.obstacle_contact for out in outs]),
                 np.array([out.wall_contact for out in outs]), np.array([out.success for out in outs]),
                 np.array([out.reward_terms for out in outs]), np.stack([out.obs for out in outs]))
+

@@ -9,6 +9,7 @@ bit for bit, and the flags equal.
 import numpy as np
 import pytest
 
+import sim.batched
 import sim.scalar_step
 from sim import BatchedBoxPushing, BoxPushingEnv
 from sim.env import INFO_REWARD_KEYS
@@ -29,7 +30,8 @@ class Pair:
         self.env = BoxPushingEnv(n_agents=n_agents, **settings)
         assert self.env._scalar is not None  # the fast path is the one under test
         self.core = BatchedBoxPushing(1, n_agents, autoreset=False, **settings)
-        self.core._rows = None  # the vectorised step (a batch of one would step as a row)
+        self.core._rows = None  # the vectorised numpy step, neither rows nor compiled
+        self.core._compiled = False
 
     def reset(self, pose=None) -> None:
         obs, _ = self.env.reset(options=None if pose is None else {"box_pose": pose})
@@ -138,10 +140,11 @@ def test_other_settings_step_the_batched_core(settings):
 @pytest.mark.parametrize("settings", [{}, {"on_contact": "continue"}, {"angle_encoding": "sincos"},
                                       {"walls_sensed": False}, {"obstacle_y": 280.0},
                                       {"team_sizes": np.array([3, 4, 5, 6, 6, 3, 4, 5])}])
-def test_a_small_batch_steps_row_by_row_with_the_vectorised_bits(settings):
-    # BatchedBoxPushing of at most ROWS_MAX_ENVS envs steps each row on the scalar path; against
-    # the vectorised step every field of every step is the same, through auto-resets, successes
-    # (half the envs start near the goal), a reset to given poses and a keep().
+def test_a_small_batch_steps_row_by_row_with_the_vectorised_bits(settings, monkeypatch):
+    # Without numba, BatchedBoxPushing of at most ROWS_MAX_ENVS envs steps each row on the scalar
+    # path; against the vectorised step every field of every step is the same, through
+    # auto-resets, successes (half the envs start near the goal), a reset to given poses and a keep().
+    monkeypatch.setattr(sim.batched, "numba_installed", lambda: False)
     rows = BatchedBoxPushing(8, 6, **settings)
     vectorised = BatchedBoxPushing(8, 6, **settings)
     vectorised._rows = None

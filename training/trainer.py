@@ -219,7 +219,8 @@ class _StepPlan(NamedTuple):
 
     eps: np.ndarray  # [K] epsilon from each run's step count [paper: 1.0 -> 0.005 over 100,000 steps]
     learn: np.ndarray  # [K] bool: the run's agents update after this step
-    draws: list[np.ndarray]  # per run: 2N exploration numbers, then N * B minibatch numbers if learning
+    draws: np.ndarray  # run after run: 2N exploration numbers, then N * B minibatch numbers if learning
+    start: np.ndarray  # [K] where each run's numbers begin in `draws`
 
 
 class _StepOutcome(NamedTuple):
@@ -306,8 +307,12 @@ class _Lockstep:
         self.learner_run = np.repeat(np.arange(sizes.size), sizes)  # [G] the run of each learner
         self.learner_agent = np.arange(self.learner_run.size) - self.first[self.learner_run]  # [G]
         self._learner_run_t = torch.from_numpy(self.learner_run)
+        self._learner_team = sizes[self.learner_run]  # [G] the team size of each learner's run
         # Team sizes, each with the runs that have it, for per-run means over agents.
         self.size_groups = [(int(n), np.flatnonzero(sizes == n)) for n in np.unique(sizes)]
+        if sizes.size:  # the lockstep where every run learns, laid out once
+            self._loss_groups = self._loss_layout(np.arange(sizes.size))
+            self._loss_runs = np.concatenate([ks for _, ks, _ in self._loss_groups[1]])
 
     def _learners(self, ks: np.ndarray) -> torch.Tensor:
         """The learner rows of runs `ks` (in that order), each run's agents in order."""
@@ -354,20 +359,17 @@ class _Lockstep:
         cfg, t = self.cfg, self.t
         # Updates happen after this step for runs with t + 1 >= learning_starts.
         learn = (t + 1 >= cfg.learning_starts) & ((t + 1) % cfg.train_every == 0)
-        b = cfg.batch_size
-        draws = [run.rng.random(2 * run.n + (run.n * b if learn[k] else 0))
-                 for k, run in enumerate(self.live)]
-        return _StepPlan(epsilon(cfg, t), learn, draws)
+        counts = 2 * self.sizes + np.where(learn, self.sizes * cfg.batch_size, 0)
+        draws = np.concatenate([run.rng.random(m) for run, m in zip(self.live, counts.tolist())])
+        return _StepPlan(epsilon(cfg, t), learn, draws, np.cumsum(counts) - counts)
 
-    def _per_agent(self, draws: list[np.ndarray], offset: int, pad: float) -> np.ndarray:
-        """[K, n_max] draws[k][offset:offset + n_k] of each run, `pad` past a smaller team."""
-        n = self.n_max
-        if self.size_groups[0][0] == n:  # one team size: no padding
-            return np.stack([d[offset * n:(offset + 1) * n] for d in draws])
-        out = np.full((len(draws), n), pad)
-        for k, d in enumerate(draws):
-            n_k = int(self.sizes[k])
-            out[k, :n_k] = d[offset * n_k:(offset + 1) * n_k]
+    def _per_agent(self, plan: _StepPlan, offset: int, pad: float) -> np.ndarray:
+        """[K, n_max]: run k's numbers offset * n_k .. (offset + 1) * n_k - 1, `pad` past a smaller team."""
+        at = plan.start[self.learner_run] + offset * self._learner_team + self.learner_agent  # [G]
+        if self.size_groups[0][0] == self.n_max:  # one team size: no padding
+            return plan.draws[at].reshape(len(self.live), self.n_max)
+        out = np.full((len(self.live), self.n_max), pad)
+        out[self.learner_run, self.learner_agent] = plan.draws[at]
         return out
 
     def act(self, plan: _StepPlan) -> np.ndarray:
@@ -376,8 +378,8 @@ class _Lockstep:
         greedy = np.zeros((len(self.live), self.n_max), dtype=np.int64)
         greedy[self.learner_run, self.learner_agent] = self.net.greedy(x).view(-1).numpy()
         # A smaller team's padding never explores (u = 1) and is ignored by the env.
-        explore = self._per_agent(plan.draws, 0, 1.0) < plan.eps[:, None]
-        random_action = (self._per_agent(plan.draws, 1, 0.0) * N_ACTIONS).astype(np.int64)
+        explore = self._per_agent(plan, 0, 1.0) < plan.eps[:, None]
+        random_action = (self._per_agent(plan, 1, 0.0) * N_ACTIONS).astype(np.int64)
         return np.where(explore, random_action, greedy)
 
     def step(self, actions: np.ndarray) -> _StepOutcome:
@@ -421,30 +423,39 @@ class _Lockstep:
             self._learn_pool(plan)
             return
         b = self.cfg.batch_size
-        which = np.flatnonzero(plan.learn)
-        idx = np.concatenate([(plan.draws[k][2 * self.sizes[k]:] * self.replay.size[k]).astype(np.int64)
-                              for k in which]).reshape(-1, b)
         everyone = bool(plan.learn.all())
+        which = None if everyone else np.flatnonzero(plan.learn)
         rows = None if everyone else self._learners(which)
         learners = np.arange(self.learner_run.size) if everyone else rows.numpy()
-        batch = self.replay.sample(self.learner_run[learners], self.learner_agent[learners], idx)
-        loss = self.net.update(*batch, rows=rows)
-        # Each run's loss is the mean over its agents, per team size as a [runs, n] view.
-        position = np.zeros(len(self.live), dtype=np.int64)  # where run k's learners start in `loss`
+        runs = self.learner_run[learners]
+        # Learner g's B numbers follow its run's 2N exploration numbers, agent after agent.
+        at = plan.start[runs] + 2 * self._learner_team[learners] + self.learner_agent[learners] * b
+        idx = (plan.draws[at[:, None] + np.arange(b)] * self.replay.size[runs][:, None]).astype(np.int64)
+        loss = self.net.update_from_replay(self.replay, runs, self.learner_agent[learners], idx, rows)
+        # Each run's loss is the mean over its agents: the losses ordered by team size, then one
+        # [runs, n] view per team size (the same torch mean, so the same bits, as run by run).
+        order, groups = self._loss_groups if everyone else self._loss_layout(which)
+        ordered = loss.index_select(0, order)
+        per_run = torch.cat([ordered[a:a + ks.size * n].view(ks.size, n).mean(1) for n, ks, a in groups])
+        ks = self._loss_runs if everyone else np.concatenate([ks for _, ks, _ in groups])
+        self.ep.loss_sum[ks] += per_run.numpy()
+        self.ep.loss_n[ks] += 1
+
+    def _loss_layout(self, which: np.ndarray) -> tuple[torch.Tensor, list[tuple[int, np.ndarray, int]]]:
+        """For the learners of runs `which` (in order, as `update` returns their losses): their
+        order by team size, and per team size n (its runs ks, where they begin in that order)."""
+        position = np.zeros(self.sizes.size, dtype=np.int64)  # where run k's learners start in the loss
         position[which] = np.cumsum(self.sizes[which]) - self.sizes[which]
-        learning = np.zeros(len(self.live), dtype=bool)
+        learning = np.zeros(self.sizes.size, dtype=bool)
         learning[which] = True
+        order, groups, at = [], [], 0
         for n, ks in self.size_groups:
             ks = ks[learning[ks]]
-            if ks.size == 0:
-                continue
-            if ks.size * n == loss.shape[0]:
-                per_run = loss.view(ks.size, n).mean(1)
-            else:
-                at = torch.from_numpy((position[ks][:, None] + np.arange(n)).ravel())
-                per_run = loss.index_select(0, at).view(ks.size, n).mean(1)
-            self.ep.loss_sum[ks] += per_run.numpy()
-            self.ep.loss_n[ks] += 1
+            if ks.size:
+                order.append((position[ks][:, None] + np.arange(n)).ravel())
+                groups.append((n, ks, at))
+                at += ks.size * n
+        return torch.from_numpy(np.concatenate(order)), groups
 
     def _learn_pool(self, plan: _StepPlan) -> None:
         """4. with a team pool: the members who played this step update on their own memories."""
@@ -454,12 +465,13 @@ class _Lockstep:
             n = int(self.sizes[k])
             for i in np.flatnonzero(self.playing[k, :n]):
                 g = int(self.first[k] + i)
-                draws = plan.draws[k][2 * n + i * b:2 * n + (i + 1) * b]
+                first = plan.start[k] + 2 * n + i * b
+                draws = plan.draws[first:first + b]
                 indices.append((draws * self.replay.size[g]).astype(np.int64))
                 learners.append(g)
         rows = np.array(learners, dtype=np.int64)
-        batch = self.replay.sample(rows, np.zeros_like(rows), np.stack(indices))
-        loss = self.net.update(*batch, rows=torch.from_numpy(rows)).numpy().astype(np.float64)
+        loss = self.net.update_from_replay(self.replay, rows, np.zeros_like(rows), np.stack(indices),
+                                           torch.from_numpy(rows)).numpy().astype(np.float64)
         runs = self.learner_run[rows]
         k_live = len(self.live)
         counts = np.bincount(runs, minlength=k_live)
