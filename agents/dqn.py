@@ -224,7 +224,8 @@ class StackedDQN:
         self.exp_avg = torch.zeros_like(self.params)
         self.exp_avg_sq = torch.zeros_like(self.params)
         self.adam_steps = torch.zeros(self.params.shape[0], dtype=torch.int64)
-        self._fused_step = None  # update_kernel "numba": agents.numba_update.fused_step
+        # update_kernel "numba": agents.numba_update's fused_step and greedy.
+        self._fused_step = self._fused_greedy = None
         if config.update_kernel == "numba":
             try:
                 from agents import numba_update
@@ -232,7 +233,7 @@ class StackedDQN:
                 raise ValueError("dqn.update_kernel: 'numba' needs numba, which is not installed "
                                  "(pip install -e '.[numba]')") from None
             numba_update.check_kernel(config, shape, tied)
-            self._fused_step = numba_update.fused_step
+            self._fused_step, self._fused_greedy = numba_update.fused_step, numba_update.greedy
         self._refresh()
 
     def _refresh(self) -> None:
@@ -258,7 +259,10 @@ class StackedDQN:
 
     # --- acting ---
     def greedy(self, obs: torch.Tensor) -> torch.Tensor:
-        """Greedy actions [G, B] of each learner for its obs [G, B, D] (ties: lowest index)."""
+        """Greedy actions [G, B] of each learner for its obs [G, B, D] (ties: lowest index); with
+        the numba kernel, of the kernel's own forward pass (equal to torch's to rounding)."""
+        if self._fused_greedy is not None:
+            return self._fused_greedy(self.params, obs)
         return greedy_actions(self.shape, self.params, obs, self._views)
 
     # --- learning ---

@@ -214,6 +214,48 @@ def fused_update(obs, actions, rewards, next_obs, terminal,
             params[g, k] -= (m * step_size) / (np.sqrt(v) / bias2_sqrt + eps)
 
 
+@njit(cache=True, fastmath=False)
+def greedy_kernel(obs, params, actions):
+    """argmax_a Q(s, a) (ties: the lowest action) of each learner g for its obs [G, B, D], into
+    actions [G, B]: agents.dqn.greedy_actions by the kernel's own forward pass, the sums in
+    `forward_lanes`' order, so the actions a numba run takes are those of its own Q."""
+    n_learners, batch, _ = obs.shape
+    zero = np.float32(0.0)
+    n_actions_f = np.float32(N_ACTIONS)
+    hidden = np.empty(HIDDEN, dtype=np.float32)
+    out = np.empty(N_OUT, dtype=np.float32)
+    for g in range(n_learners):
+        for b in range(batch):
+            for h in range(HIDDEN):
+                pre = zero
+                for i in range(OBS_SIZE):
+                    pre += obs[g, b, i] * params[g, i * HIDDEN + h]
+                pre += params[g, B1 + h]
+                hidden[h] = max(pre, zero)
+            adv_sum = zero
+            for o in range(N_OUT):
+                acc = zero
+                for h in range(HIDDEN):
+                    acc += hidden[h] * params[g, W2 + h * N_OUT + o]
+                out[o] = acc + params[g, B2 + o]
+                if o > 0:
+                    adv_sum += out[o]
+            adv_mean = adv_sum / n_actions_f
+            best, best_q = 0, (out[1] - adv_mean) + out[0]  # Q = (A - mean A) + V, torch's order
+            for a in range(1, N_ACTIONS):
+                q = (out[1 + a] - adv_mean) + out[0]
+                if q > best_q:
+                    best, best_q = a, q
+            actions[g, b] = best
+
+
+def greedy(params: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+    """`StackedDQN.greedy` by `greedy_kernel`: actions [G, B] for obs [G, B, D]."""
+    actions = np.empty(obs.shape[:2], dtype=np.int64)
+    greedy_kernel(obs.numpy(), params.numpy(), actions)
+    return torch.from_numpy(actions)
+
+
 @njit(cache=True)
 def gather_minibatch(data, actions, runs, agents, indices, obs, acts, rewards, next_obs, terminal):
     """`RunReplay.sample` as one kernel: learner g's minibatch is transitions indices[g] [B] of

@@ -104,3 +104,23 @@ def test_a_numba_run_repeats_bit_for_bit_and_records_its_kernel(tmp_path):
     with pytest.raises(ValueError, match="update_kernel"):  # a resume with the other kernel
         train_runs(replace(config, dqn=DQNConfig(), episodes=20), [0], tmp_path / "a", progress=False,
                    resume=True)
+
+
+@needs_numba
+def test_the_kernels_greedy_actions_are_torchs_away_from_ties():
+    """StackedDQN.greedy with the kernel: torch's argmax wherever the two best Q values differ by
+    more than rounding, and the lowest action of an exact tie (a zero head: all Q equal)."""
+    from agents.dqn import greedy_actions, q_values
+
+    shape = NetShape()
+    params = init_params(shape, torch.Generator().manual_seed(1), 200) * 3.0
+    obs = torch.from_numpy(np.random.default_rng(1).random((200, 5, shape.obs_size), dtype=np.float32))
+    net = StackedDQN(DQNConfig(update_kernel="numba"), shape, params)
+    by_kernel, by_torch = net.greedy(obs), greedy_actions(shape, params, obs)
+    top2 = q_values(shape, params, obs).topk(2, dim=-1).values
+    clear = (top2[..., 0] - top2[..., 1]) > 1e-4
+    assert clear.float().mean() > 0.99 and torch.equal(by_kernel[clear], by_torch[clear])
+    head = shape.offsets["w2"][0]
+    flat = params.clone()
+    flat[:, head:] = 0.0  # W2 and b2 zero: every Q is 0, a tie of all six actions
+    assert (StackedDQN(DQNConfig(update_kernel="numba"), shape, flat).greedy(obs) == 0).all()
