@@ -57,26 +57,21 @@ def forward_lanes(x_t, net, g, batch, pre_t, hidden_t, out_t):
     """
     zero = np.float32(0.0)
     for h in range(HIDDEN):
-        for b in range(batch):
-            pre_t[h, b] = zero
-        for i in range(OBS_SIZE):
-            w = net[g, i * HIDDEN + h]
-            for b in range(batch):
-                pre_t[h, b] += x_t[i, b] * w
         bias = net[g, B1 + h]
         for b in range(batch):
-            pre_t[h, b] += bias
-            hidden_t[h, b] = max(pre_t[h, b], zero)
+            acc = zero
+            for i in range(OBS_SIZE):
+                acc += x_t[i, b] * net[g, i * HIDDEN + h]
+            acc += bias
+            pre_t[h, b] = acc
+            hidden_t[h, b] = max(acc, zero)
     for o in range(N_OUT):
-        for b in range(batch):
-            out_t[o, b] = zero
-        for h in range(HIDDEN):
-            w = net[g, W2 + h * N_OUT + o]
-            for b in range(batch):
-                out_t[o, b] += hidden_t[h, b] * w
         bias = net[g, B2 + o]
         for b in range(batch):
-            out_t[o, b] += bias
+            acc = zero
+            for h in range(HIDDEN):
+                acc += hidden_t[h, b] * net[g, W2 + h * N_OUT + o]
+            out_t[o, b] = acc + bias
 
 
 @njit(cache=True, fastmath=False)
