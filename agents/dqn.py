@@ -224,8 +224,7 @@ class StackedDQN:
         self.exp_avg = torch.zeros_like(self.params)
         self.exp_avg_sq = torch.zeros_like(self.params)
         self.adam_steps = torch.zeros(self.params.shape[0], dtype=torch.int64)
-        # update_kernel "numba": agents.numba_update's fused_step and greedy.
-        self._fused_step = self._fused_greedy = None
+        self._kernel = None  # update_kernel "numba": the module agents.numba_update
         if config.update_kernel == "numba":
             try:
                 from agents import numba_update
@@ -233,7 +232,7 @@ class StackedDQN:
                 raise ValueError("dqn.update_kernel: 'numba' needs numba, which is not installed "
                                  "(pip install -e '.[numba]')") from None
             numba_update.check_kernel(config, shape, tied)
-            self._fused_step, self._fused_greedy = numba_update.fused_step, numba_update.greedy
+            self._kernel = numba_update
         self._refresh()
 
     def _refresh(self) -> None:
@@ -261,8 +260,8 @@ class StackedDQN:
     def greedy(self, obs: torch.Tensor) -> torch.Tensor:
         """Greedy actions [G, B] of each learner for its obs [G, B, D] (ties: lowest index); with
         the numba kernel, of the kernel's own forward pass (equal to torch's to rounding)."""
-        if self._fused_greedy is not None:
-            return self._fused_greedy(self.params, obs)
+        if self._kernel is not None:
+            return self._kernel.greedy(self.params, obs)
         return greedy_actions(self.shape, self.params, obs, self._views)
 
     # --- learning ---
@@ -275,17 +274,12 @@ class StackedDQN:
         float32. `rows` picks the learners updated (all when None); the others
         are left exactly as they were.
         """
+        if self._kernel is not None:
+            return self._update_by_kernel(self._kernel.batch_table(obs, actions, rewards, next_obs, terminal),
+                                          rows)
         full = rows is None
         pick = (lambda name: getattr(self, name)) if full else (lambda name: getattr(self, name)[rows])
         params, exp_avg, exp_avg_sq = pick("params"), pick("exp_avg"), pick("exp_avg_sq")
-        if self._fused_step is not None:  # in place on the picked rows, incrementing their Adam steps
-            steps = pick("adam_steps")
-            loss = self._fused_step(self.config, params, pick("target"), exp_avg, exp_avg_sq, steps,
-                                    (obs, actions, rewards, next_obs, terminal))
-            if not full:
-                self.params[rows], self.exp_avg[rows], self.exp_avg_sq[rows] = params, exp_avg, exp_avg_sq
-                self.adam_steps[rows] = steps
-            return loss
         targets = td_targets(self.shape, pick("target"), rewards, next_obs, terminal, self.config.gamma,
                              self._target_views if full else None,
                              params if self.config.double_dqn else None)
@@ -307,12 +301,23 @@ class StackedDQN:
                            indices: np.ndarray, rows: torch.Tensor | None = None) -> torch.Tensor:
         """`update` on the minibatches `replay.sample(runs, agents, indices)`: learner i (row
         rows[i], or i) draws agent agents[i]'s transitions indices[i] [B] of run row runs[i].
-        With the numba kernel the minibatch is gathered by a kernel too (the same values)."""
-        if self._fused_step is None:
+        The numba kernel reads the transitions from the replay itself (the same values)."""
+        if self._kernel is None:
             return self.update(*replay.sample(runs, agents, indices), rows=rows)
-        from agents.numba_update import sample
+        return self._update_by_kernel(self._kernel.replay_table(replay, runs, agents, indices), rows)
 
-        return self.update(*sample(replay, runs, agents, indices), rows=rows)
+    def _update_by_kernel(self, table: tuple[np.ndarray, ...], rows: torch.Tensor | None) -> torch.Tensor:
+        """`update` by agents.numba_update.fused_step on the minibatches `table` describes, in
+        place on the picked rows (copies when `rows` is given, then written back)."""
+        full = rows is None
+        pick = (lambda name: getattr(self, name)) if full else (lambda name: getattr(self, name)[rows])
+        params, exp_avg, exp_avg_sq, steps = (pick(name) for name in ("params", "exp_avg", "exp_avg_sq",
+                                                                     "adam_steps"))
+        loss = self._kernel.fused_step(self.config, params, pick("target"), exp_avg, exp_avg_sq, steps, table)
+        if not full:
+            self.params[rows], self.exp_avg[rows], self.exp_avg_sq[rows] = params, exp_avg, exp_avg_sq
+            self.adam_steps[rows] = steps
+        return loss
 
     def sync_target(self, rows: torch.Tensor | None = None) -> None:
         """Copy the online nets of `rows` (all when None) to their target nets [paper: every 5 steps]."""

@@ -75,20 +75,21 @@ def forward_lanes(x_t, net, g, batch, pre_t, hidden_t, out_t):
 
 
 @njit(cache=True, fastmath=False)
-def fused_update(obs, actions, rewards, next_obs, terminal,
+def fused_update(data, action_table, runs, agents, indices,
                  params, target, exp_avg, exp_avg_sq, adam_steps, loss_out,
                  gamma, learning_rate, beta1, beta2, eps):
     """One TD step and Adam step for each of G learners, in place; the loss before the step into loss_out.
 
-    obs, next_obs [G, B, D] float32; actions [G, B] int64; rewards, terminal
-    [G, B] float32; params, target, exp_avg, exp_avg_sq [G, P] float32 in
-    NetShape's flat layout; adam_steps [G] int64, incremented; loss_out [G]
-    float32. gamma and eps are float32 (torch multiplies float32 tensors by
+    Learner g's minibatch is the transitions indices[g] [B] of table row runs[g], with agent
+    agents[g]'s actions, read where they lie (`replay_table`, `batch_table`): data [R, C, 2D + 2]
+    float32 rows (s, s', r, terminal) and action_table [R, C, N] int64; the indices are in
+    range, as Numba does not check. params, target, exp_avg, exp_avg_sq [G, P] float32 in
+    NetShape's flat layout; adam_steps [G] int64, incremented; loss_out [G] float32. gamma and eps are float32 (torch multiplies float32 tensors by
     them in float32); learning_rate, beta1 and beta2 are float64, as
     agents.dqn.adam_step computes the bias corrections in float64 and then
     casts them. double_dqn=False only: the target is eq. (3)'s max.
     """
-    n_learners, batch, _ = obs.shape
+    n_learners, batch = indices.shape
     zero, one = np.float32(0.0), np.float32(1.0)
     n_actions_f = np.float32(N_ACTIONS)
     d_loss_scale = np.float32(-2.0 / batch)
@@ -112,10 +113,11 @@ def fused_update(obs, actions, rewards, next_obs, terminal,
     grad = np.empty(N_PARAMS, dtype=np.float32)
 
     for g in range(n_learners):
+        run, agent = runs[g], agents[g]
         # Eq. (3): y = r + gamma (1 - terminal) max_a' Q_target(s', a'); a terminal s' has no future.
-        for i in range(OBS_SIZE):
-            for b in range(batch):
-                x_t[i, b] = next_obs[g, b, i]
+        for b in range(batch):
+            for i in range(OBS_SIZE):
+                x_t[i, b] = data[run, indices[g, b], OBS_SIZE + i]
         forward_lanes(x_t, target, g, batch, pre_t, hidden_t, out_t)
         for b in range(batch):
             adv_sum = zero
@@ -125,12 +127,13 @@ def fused_update(obs, actions, rewards, next_obs, terminal,
             best = (out_t[1, b] - adv_mean) + out_t[0, b]  # Q = (A - mean A) + V, torch's order
             for o in range(2, N_OUT):
                 best = max(best, (out_t[o, b] - adv_mean) + out_t[0, b])
-            targets[b] = rewards[g, b] + gamma * (one - terminal[g, b]) * best
+            row = indices[g, b]
+            targets[b] = data[run, row, 2 * OBS_SIZE] + gamma * (one - data[run, row, 2 * OBS_SIZE + 1]) * best
 
         # Online forward pass on s and the loss of eq. (2), mean_b (y - Q(s, a))^2.
-        for i in range(OBS_SIZE):
-            for b in range(batch):
-                x_t[i, b] = obs[g, b, i]
+        for b in range(batch):
+            for i in range(OBS_SIZE):
+                x_t[i, b] = data[run, indices[g, b], i]
         forward_lanes(x_t, params, g, batch, pre_t, hidden_t, out_t)
         loss = zero
         for b in range(batch):
@@ -138,7 +141,7 @@ def fused_update(obs, actions, rewards, next_obs, terminal,
             for o in range(1, N_OUT):
                 adv_sum += out_t[o, b]
             adv_mean = adv_sum / n_actions_f
-            taken = actions[g, b]
+            taken = action_table[run, indices[g, b], agent]
             td_error = targets[b] - ((out_t[1 + taken, b] - adv_mean) + out_t[0, b])
             loss += td_error * td_error
             # Eq. (4): dL/dQ(s, a) = -2 (y - Q) / B on the taken action only; through
@@ -251,41 +254,21 @@ def greedy(params: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
     return torch.from_numpy(actions)
 
 
-@njit(cache=True)
-def gather_minibatch(data, actions, runs, agents, indices, obs, acts, rewards, next_obs, terminal):
-    """`RunReplay.sample` as one kernel: learner g's minibatch is transitions indices[g] [B] of
-    replay row runs[g] with agent agents[g]'s actions, copied into the [G, B, ...] outputs.
-
-    data [R, C, 2D + 2] float32 rows (s, s', r, terminal) and actions [R, C, N] int64 are the
-    replay's tensors as numpy views; the indices are in range (the trainer draws them below
-    each memory's size), as Numba does not check.
-    """
-    n_learners, batch = indices.shape
-    d = obs.shape[2]
-    for g in range(n_learners):
-        run, agent = runs[g], agents[g]
-        for b in range(batch):
-            j = indices[g, b]
-            for i in range(d):
-                obs[g, b, i] = data[run, j, i]
-                next_obs[g, b, i] = data[run, j, d + i]
-            rewards[g, b] = data[run, j, 2 * d]
-            terminal[g, b] = data[run, j, 2 * d + 1]
-            acts[g, b] = actions[run, j, agent]
+def replay_table(replay, runs: np.ndarray, agents: np.ndarray, indices: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The minibatches `replay.sample(runs, agents, indices)` as `fused_update` reads them: from
+    the replay's own tensors (numpy views), no copy."""
+    return (replay.data.numpy(), replay.actions.numpy(), np.asarray(runs, dtype=np.int64),
+            np.asarray(agents, dtype=np.int64), np.asarray(indices, dtype=np.int64))
 
 
-def sample(replay, runs: np.ndarray, agents: np.ndarray, indices: np.ndarray) -> tuple[torch.Tensor, ...]:
-    """`replay.sample(runs, agents, indices)` by `gather_minibatch`: the same values, as
-    contiguous tensors (obs, actions, rewards, next_obs, terminal)."""
-    g, b = indices.shape
-    d = replay.obs_size
-    obs, next_obs = np.empty((g, b, d), dtype=np.float32), np.empty((g, b, d), dtype=np.float32)
-    acts = np.empty((g, b), dtype=np.int64)
-    rewards, terminal = np.empty((g, b), dtype=np.float32), np.empty((g, b), dtype=np.float32)
-    gather_minibatch(replay.data.numpy(), replay.actions.numpy(), np.asarray(runs, dtype=np.int64),
-                     np.asarray(agents, dtype=np.int64), np.asarray(indices, dtype=np.int64),
-                     obs, acts, rewards, next_obs, terminal)
-    return tuple(torch.from_numpy(x) for x in (obs, acts, rewards, next_obs, terminal))
+def batch_table(obs: torch.Tensor, actions: torch.Tensor, rewards: torch.Tensor, next_obs: torch.Tensor,
+                terminal: torch.Tensor) -> tuple[np.ndarray, ...]:
+    """Given minibatches (obs, next_obs [G, B, D], actions, rewards, terminal [G, B]) as a table
+    of G rows of B transitions each, learner g reading its row in order."""
+    g, b, _ = obs.shape
+    data = torch.cat([obs, next_obs, rewards.unsqueeze(-1), terminal.unsqueeze(-1)], dim=-1).numpy()
+    return (data, actions.unsqueeze(-1).numpy(), np.arange(g, dtype=np.int64), np.zeros(g, dtype=np.int64),
+            np.tile(np.arange(b, dtype=np.int64), (g, 1)))
 
 
 def check_kernel(config, shape: NetShape, tied: int) -> None:
@@ -303,13 +286,11 @@ def check_kernel(config, shape: NetShape, tied: int) -> None:
 
 
 def fused_step(config, params: torch.Tensor, target: torch.Tensor, exp_avg: torch.Tensor,
-               exp_avg_sq: torch.Tensor, adam_steps: torch.Tensor,
-               batch: tuple[torch.Tensor, ...]) -> torch.Tensor:
+               exp_avg_sq: torch.Tensor, adam_steps: torch.Tensor, table: tuple[np.ndarray, ...]) -> torch.Tensor:
     """`StackedDQN.update` of the learners whose state these [G, .] tensors are, in place, by
-    `fused_update` on the minibatch (obs, actions, rewards, next_obs, terminal); the loss [G]."""
+    `fused_update` on the minibatches of `table` (`replay_table` or `batch_table`); the loss [G]."""
     loss = np.empty(params.shape[0], dtype=np.float32)
-    fused_update(*(x.numpy() for x in batch), params.numpy(), target.numpy(), exp_avg.numpy(),
-                 exp_avg_sq.numpy(), adam_steps.numpy(), loss, np.float32(config.gamma),
-                 float(config.learning_rate), float(config.adam_beta1), float(config.adam_beta2),
-                 np.float32(config.adam_eps))
+    fused_update(*table, params.numpy(), target.numpy(), exp_avg.numpy(), exp_avg_sq.numpy(),
+                 adam_steps.numpy(), loss, np.float32(config.gamma), float(config.learning_rate),
+                 float(config.adam_beta1), float(config.adam_beta2), np.float32(config.adam_eps))
     return torch.from_numpy(loss)
