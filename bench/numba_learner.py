@@ -10,10 +10,12 @@ The bench checks that from the same parameters and Adam state the kernel and
 torch agree after 1 and 100 updates (with a target sync every 5 updates, as
 in training), then times both single-threaded, interleaved batch by batch so
 that a load on the machine falls on both alike. Both are timed on the same
-pre-sampled minibatches (sampling excluded); the Numba figure includes
-making the numpy views of the tensors in every call, as a drop-in `update`
-would. Compile time is the first call in a fresh process with an empty
-cache; the cache load is the first call in a second fresh process.
+minibatch indices into a full replay, sampling included, as the trainer calls
+them (`StackedDQN.update_from_replay`: torch gathers the minibatch, then
+updates; the kernel reads it from the replay where it lies); the Numba figure
+includes making the numpy views of the tensors in every call. Compile time is
+the first call in a fresh process with an empty cache; the cache load is the
+first call in a second fresh process.
 """
 
 from __future__ import annotations
@@ -92,16 +94,23 @@ def compare(setup: Setup, updates: int) -> dict[str, float]:
 
 
 def time_interleaved(setup: Setup, updates: int, repeats: int) -> tuple[float, float]:
-    """Best seconds per update call of torch and of the kernel, batches of `updates` alternating."""
-    pool = [setup.minibatch() for _ in range(POOL)]
+    """Best seconds per update call of torch and of the kernel, batches of `updates` alternating.
+
+    Each call is `update_from_replay`, as the trainer makes it: torch samples (gathers) the
+    minibatch, then updates; the kernel reads the minibatch from the replay itself.
+    """
+    runs = np.repeat(np.arange(setup.n_runs), setup.n_agents)
+    agents = np.tile(np.arange(setup.n_agents), setup.n_runs)
+    pool = [setup.rng.integers(0, setup.config.buffer_size, (setup.g, setup.config.batch_size))
+            for _ in range(POOL)]
     by_torch, by_numba = setup.net(), setup.net("numba")
-    by_numba.update(*pool[0])  # compiled (or loaded) before any timing
+    by_numba.update_from_replay(setup.replay, runs, agents, pool[0])  # compiled (or loaded) before timing
     best = {"torch": np.inf, "numba": np.inf}
     for _ in range(repeats):
         for name, net in (("torch", by_torch), ("numba", by_numba)):
             start = time.perf_counter()
             for k in range(updates):
-                net.update(*pool[k % POOL])
+                net.update_from_replay(setup.replay, runs, agents, pool[k % POOL])
             best[name] = min(best[name], (time.perf_counter() - start) / updates)
     return best["torch"], best["numba"]
 
