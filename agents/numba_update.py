@@ -44,6 +44,7 @@ assert {name: start for name, (start, _) in KERNEL_SHAPE.offsets.items()} == {
 # gradient by its own root mean square, which blows rounding up where a gradient is near 0
 # (up to 4e-7 seen after one update). A wrong term would move a step by O(lr) = 1e-3.
 ATOL = 1e-5
+FLOAT32_TINY = np.float32(np.finfo(np.float32).tiny)  # the smallest normal float32, 1.2e-38
 
 
 @njit(cache=True, fastmath=False)
@@ -207,9 +208,13 @@ def fused_update(data, action_table, runs, agents, indices,
         for k in range(N_PARAMS):
             m = exp_avg[g, k] + keep1 * (grad[k] - exp_avg[g, k])  # lerp_(grad, 1 - beta1)
             v = exp_avg_sq[g, k] * beta2_f + keep2 * grad[k] * grad[k]  # mul_(beta2).addcmul_
-            exp_avg[g, k] = m
-            exp_avg_sq[g, k] = v
             params[g, k] -= (m * step_size) / (np.sqrt(v) / bias2_sqrt + eps)
+            # Moments that decay into the subnormal range are stored as 0 (flush to zero): a
+            # parameter whose gradient stays 0 (a dead ReLU unit) has its v shrink by beta2 a step
+            # and spend some 16,000 steps there, where each multiply costs about 100 cycles (23 % of
+            # the kernel late in a grid run). Its step is below 1e-30 either way.
+            exp_avg[g, k] = m if abs(m) >= FLOAT32_TINY else zero
+            exp_avg_sq[g, k] = v if v >= FLOAT32_TINY else zero
 
 
 @njit(cache=True, fastmath=False)

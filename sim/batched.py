@@ -10,6 +10,7 @@ on it, so they agree step for step.
 from __future__ import annotations
 
 import importlib.util
+import os
 from typing import NamedTuple
 
 import numpy as np
@@ -73,9 +74,15 @@ def observed_velocity(poses: np.ndarray, velocities: np.ndarray, scale: np.ndarr
     return np.tanh(local / scale)
 
 
-def numba_installed() -> bool:
-    """Whether the compiled step (sim.numba_step) can run: numba is an optional extra."""
-    return importlib.util.find_spec("numba") is not None
+def compiled_step_enabled() -> bool:
+    """Whether the compiled step (sim.numba_step) may run: numba (an optional extra) is installed
+    and the environment variable BOXPUSH_NUMBA is not 0 (0: the numpy step, the same bits, e.g.
+    to time or check one against the other)."""
+    switch = os.environ.get("BOXPUSH_NUMBA", "1")
+    if switch not in ("0", "1"):
+        raise ValueError(f"BOXPUSH_NUMBA: expected 0 (numpy step) or 1 (compiled where numba is "
+                         f"installed), got {switch!r}")
+    return switch == "1" and importlib.util.find_spec("numba") is not None
 
 
 def validate_team_size(n_agents: object) -> int:
@@ -139,7 +146,7 @@ class BatchedBoxPushing:
         # of a small batch (ROWS_MAX_ENVS), one scalar stepper per env (each keeps its last pose's
         # goal distance and angle); else None, None: the vectorised step.
         supported = supports(physics, momentum, self.layout, observe_velocity)
-        self._compiled = supported and numba_installed()
+        self._compiled = supported and compiled_step_enabled()
         self._kernel = None  # sim.numba_step.StepConstants, once made
         self._rows = ([ScalarBoxPushing(self.layout, on_contact, angle_encoding) for _ in range(self.n_envs)]
                       if not self._compiled and supported and self.n_envs <= ROWS_MAX_ENVS else None)

@@ -124,3 +124,35 @@ def test_the_kernels_greedy_actions_are_torchs_away_from_ties():
     flat = params.clone()
     flat[:, head:] = 0.0  # W2 and b2 zero: every Q is 0, a tie of all six actions
     assert (StackedDQN(DQNConfig(update_kernel="numba"), shape, flat).greedy(obs) == 0).all()
+
+
+@needs_numba
+def test_the_kernel_stores_subnormal_adam_moments_as_zero(bench):
+    """A dead hidden unit (its pre-activation below 0 for every input) has zero gradients; Adam's
+    moments of its parameters decay geometrically into the subnormal range, which the kernel
+    stores as 0 (flush to zero, for speed) where torch keeps the subnormal value. The step
+    either way is below 1e-30, so the parameters still agree with torch's."""
+    from agents.numba_update import ATOL
+
+    setup = bench.Setup(6)
+    w1, b1 = setup.shape.offsets["w1"][0], setup.shape.offsets["b1"][0]
+    hidden = setup.shape.hidden
+    dead = [w1 + i * hidden for i in range(setup.shape.obs_size)] + [b1]  # unit 0's W1 column and bias
+    init = setup.init.clone()
+    init[:, dead[:-1]] = -1.0  # observations are >= 0, so unit 0's pre-activation is < 0 ...
+    init[:, dead[-1]] = -10.0  # ... always
+    nets = []
+    for kernel in ("torch", "numba"):
+        net = StackedDQN(replace(setup.config, update_kernel=kernel), setup.shape, init)
+        net.exp_avg[:, dead] = 1e-39  # subnormal float32 moments
+        net.exp_avg_sq[:, dead] = 1e-39
+        nets.append(net)
+    batch = setup.minibatch()
+    for net in nets:
+        net.update(*batch)
+    by_torch, by_numba = nets
+    assert (by_torch.exp_avg[:, dead] > 0).all() and (by_torch.exp_avg_sq[:, dead] > 0).all()
+    assert (by_numba.exp_avg[:, dead] == 0).all() and (by_numba.exp_avg_sq[:, dead] == 0).all()
+    torch.testing.assert_close(by_numba.params, by_torch.params, rtol=0.0, atol=ATOL)
+    live = [k for k in range(setup.shape.n_params) if k not in dead]
+    assert (by_numba.exp_avg_sq[:, live] > np.finfo(np.float32).tiny).any()  # the others are kept

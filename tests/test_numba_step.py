@@ -101,3 +101,11 @@ def test_a_layout_is_compiled_as_its_own_constants():
     c = BatchedBoxPushing(1, 2)
     c.reset(near)
     assert c.step(np.array([[1, 2]])).success[0]
+
+
+def test_boxpush_numba_0_selects_the_numpy_step_and_a_bad_value_is_named(monkeypatch):
+    monkeypatch.setenv("BOXPUSH_NUMBA", "0")
+    assert not BatchedBoxPushing(4, 3)._compiled
+    monkeypatch.setenv("BOXPUSH_NUMBA", "yes")
+    with pytest.raises(ValueError, match="BOXPUSH_NUMBA: expected 0 .* got 'yes'"):
+        BatchedBoxPushing(4, 3)

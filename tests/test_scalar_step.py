@@ -144,7 +144,7 @@ def test_a_small_batch_steps_row_by_row_with_the_vectorised_bits(settings, monke
     # Without numba, BatchedBoxPushing of at most ROWS_MAX_ENVS envs steps each row on the scalar
     # path; against the vectorised step every field of every step is the same, through
     # auto-resets, successes (half the envs start near the goal), a reset to given poses and a keep().
-    monkeypatch.setattr(sim.batched, "numba_installed", lambda: False)
+    monkeypatch.setattr(sim.batched, "compiled_step_enabled", lambda: False)
     rows = BatchedBoxPushing(8, 6, **settings)
     vectorised = BatchedBoxPushing(8, 6, **settings)
     vectorised._rows = None

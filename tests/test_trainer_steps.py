@@ -1,6 +1,8 @@
 """The trainer's named steps, watched from outside on tiny runs: what is stored, when targets
 sync, the epsilon schedule, whose transitions a learner sees, and the per-episode metrics."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -211,3 +213,40 @@ def test_resume_after_a_kill_between_the_last_checkpoint_and_the_networks_writes
     networks.unlink()  # the last checkpoint is written first, then networks.pt
     train_runs(config, [0], tmp_path, progress=False, resume=True)
     assert torch.equal(torch.load(networks, weights_only=True)["params"], expected)
+
+
+@pytest.mark.parametrize("form", ["text", "list"])
+def test_a_checkpoints_metrics_resume_to_the_same_files(tmp_path, form):
+    """The checkpoint holds metrics.csv's text (each row formatted once); a resume from it, or
+    from the list of rows that checkpoints before 14 Dec 2026 hold, continues to the same bytes."""
+    config = TrainConfig(agents=2, episodes=4, checkpoint_every=2, dqn=DQNConfig(buffer_size=300))
+    whole = tmp_path / "whole"
+    train_runs(config, [0], whole, progress=False)
+    done = run_dir(whole, 2, 0)
+    part = tmp_path / "part"
+    train_runs(replace(config, episodes=2), [0], part, progress=False)
+    path = run_dir(part, 2, 0) / "checkpoint.pt"
+    state = torch.load(path, weights_only=True)
+    assert state["metrics"] == (run_dir(part, 2, 0) / "metrics.csv").read_text()
+    assert state["metrics"].count("\n") == 3 and "nan" in state["metrics"]  # no update in episode 0
+    if form == "list":
+        state["metrics"] = trainer.metrics_rows(state["metrics"], "test")
+        assert isinstance(state["metrics"][0][1], float) and isinstance(state["metrics"][0][4], int)
+    # The run as if its settings had said 4 episodes from the start (its config records them).
+    state["config"] = torch.load(done / "checkpoint.pt", weights_only=True)["config"]
+    torch.save(state, path)
+    (run_dir(part, 2, 0) / "config.json").write_bytes((done / "config.json").read_bytes())
+    train_runs(config, [0], part, progress=False, resume=True)
+    for name in ("metrics.csv", "networks.pt"):
+        assert (run_dir(part, 2, 0) / name).read_bytes() == (done / name).read_bytes(), name
+
+
+def test_a_checkpoint_with_garbled_metrics_is_refused_by_name(tmp_path):
+    config = TrainConfig(agents=2, episodes=2, checkpoint_every=1, dqn=DQNConfig(buffer_size=300))
+    train_runs(config, [0], tmp_path, progress=False)
+    path = run_dir(tmp_path, 2, 0) / "checkpoint.pt"
+    state = torch.load(path, weights_only=True)
+    state["metrics"] = state["metrics"].replace(",", ";")
+    torch.save(state, path)
+    with pytest.raises(ValueError, match=r"checkpoint .*: its metrics are not a metrics.csv text"):
+        train_runs(config, [0], tmp_path, progress=False, resume=True)

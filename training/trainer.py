@@ -92,13 +92,26 @@ def torch_bytes(obj: object) -> bytes:
     return buf.getvalue()
 
 
-def metrics_bytes(rows: list[list], n_agents: int, pool: bool = False) -> bytes:
+# metrics.csv's float columns (return, epsilon, loss); the others are integers.
+FLOAT_METRICS = (1, 5, 6)
+
+
+def metrics_lines(rows: list[list]) -> str:
+    """metrics.csv's lines of `rows`: floats by repr (which reads back to the same float)."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(metric_columns(n_agents, pool))
     for row in rows:
         writer.writerow([repr(v) if isinstance(v, float) else v for v in row])
-    return buf.getvalue().encode()
+    return buf.getvalue()
+
+
+def metrics_rows(text: str, where: str) -> list[list]:
+    """The rows of a metrics.csv text (a checkpoint's copy), with their int and float types."""
+    try:
+        return [[float(v) if i in FLOAT_METRICS else int(v) for i, v in enumerate(line.split(","))]
+                for line in text.splitlines()[1:]]
+    except ValueError:
+        raise ValueError(f"{where}: its metrics are not a metrics.csv text; it is corrupt") from None
 
 
 def load_checkpoint(path: Path, config: TrainConfig, seed: int) -> dict:
@@ -150,6 +163,24 @@ class _Run:
         self.steps = 0  # env steps taken by this run, all episodes
         self.episode = 0  # episodes finished
         self.rows: list[list] = []
+        self._csv = ""  # metrics.csv's text of rows[:self._csv_rows]: each row is formatted once
+        self._csv_rows = 0
+
+    def metrics_text(self, pool: bool) -> str:
+        """metrics.csv of the rows so far (header included)."""
+        if not self._csv:
+            self._csv = ",".join(metric_columns(self.n, pool)) + "\n"
+        self._csv += metrics_lines(self.rows[self._csv_rows:])
+        self._csv_rows = len(self.rows)
+        return self._csv
+
+    def set_metrics(self, metrics: str | list[list], where: str) -> None:
+        """The rows of a checkpoint: metrics.csv's text, or (checkpoints before 14 Dec 2026) a list."""
+        if isinstance(metrics, str):
+            self.rows, self._csv = metrics_rows(metrics, where), metrics
+        else:
+            self.rows, self._csv = metrics, ""
+        self._csv_rows = len(self.rows) if self._csv else 0
 
 
 class _EpisodeAccumulators:
@@ -334,8 +365,9 @@ class _Lockstep:
                 self.replay.load(g, member_state, where)
         run.rng.bit_generator.state = state["rng"]
         run.torch_gen.set_state(state["torch_rng"])
-        run.steps, run.episode, run.rows = state["steps"], state["episode"], state["metrics"]
-        write_bytes(run.dir / METRICS, metrics_bytes(run.rows, run.n, self.pool))
+        run.steps, run.episode = state["steps"], state["episode"]
+        run.set_metrics(state["metrics"], where)
+        write_bytes(run.dir / METRICS, run.metrics_text(self.pool).encode())
         if run.episode >= self.base.episodes:  # killed after its last checkpoint
             _write_networks(run, state["net"]["params"], self.shape)
 
@@ -677,12 +709,12 @@ def _save_checkpoint(run: _Run, net: StackedDQN, replay_state: object, rows: tor
         "config": config.learning_dict(), "episode": run.episode, "steps": run.steps,
         "net": net.state(rows), "replay": replay_state,
         "rng": run.rng.bit_generator.state, "torch_rng": run.torch_gen.get_state(),
-        "metrics": run.rows,
+        "metrics": run.metrics_text(pool),  # metrics.csv's text, the file written next
     }
     # The checkpoint first: metrics.csv and networks.pt are then never ahead of it, and
     # a resume rewrites them from it, so a kill between the writes loses nothing.
     write_bytes(run.dir / CHECKPOINT, torch_bytes(state))
-    write_bytes(run.dir / METRICS, metrics_bytes(run.rows, config.agents, pool))
+    write_bytes(run.dir / METRICS, state["metrics"].encode())
 
 
 def _write_networks(run: _Run, params: torch.Tensor, shape: NetShape) -> None:
