@@ -121,7 +121,9 @@ def greedy_actions(shape: NetShape, params: torch.Tensor, obs: torch.Tensor,
     """argmax_a Q(s, a) [G, B] of each of G networks for its obs [G, B, D] (ties: lowest action).
 
     The one greedy rule of the project: the trainer's epsilon-greedy actions,
-    the greedy team policies and the transfer evaluation all call it.
+    the greedy team policies and the transfer evaluation all call it (a run
+    trained with update_kernel "numba" acts by the kernel's forward pass, the
+    same rule to rounding: agents.numba_update.greedy).
     """
     return q_values(shape, params, obs, views).argmax(-1)
 

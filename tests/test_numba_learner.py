@@ -35,14 +35,18 @@ def bench():
 
 
 @needs_numba
-@pytest.mark.parametrize("rows", [None, torch.tensor([0, 3, 4, 9, 11])])
-def test_fused_update_matches_torch_after_20_updates(bench, rows):
+@pytest.mark.parametrize(("rows", "reward_scale"), [(None, 1.0), (torch.tensor([0, 3, 4, 9, 11]), 1.0),
+                                                    (None, 300.0)])
+def test_fused_update_matches_torch_after_20_updates(bench, rows, reward_scale):
+    """reward_scale 300: rewards of the task's size (a collision is -900 x 0.1, a push about
+    15), so TD errors in the hundreds, as late in a run."""
     from agents.numba_update import ATOL
 
     setup = bench.Setup(12)
     by_torch, by_numba = setup.net(), setup.net("numba")
     for step in range(20):
-        batch = setup.minibatch()
+        obs, actions, rewards, next_obs, terminal = setup.minibatch()
+        batch = (obs, actions, rewards * reward_scale, next_obs, terminal)
         if rows is not None:  # some learners only (e.g. runs still filling their memory)
             batch = tuple(x[rows] for x in batch)
         loss_torch, loss_numba = by_torch.update(*batch, rows=rows), by_numba.update(*batch, rows=rows)
