@@ -60,7 +60,8 @@ class DQNConfig:
         if self.init not in INITS:
             raise ValueError(f"dqn.init: expected one of {INITS}, got {self.init!r}")
         if self.update_kernel not in UPDATE_KERNELS:
-            raise ValueError(f"dqn.update_kernel: expected one of {UPDATE_KERNELS}, got {self.update_kernel!r}")
+            raise ValueError(f"dqn.update_kernel: expected one of {UPDATE_KERNELS}, "
+                             f"got {self.update_kernel!r}")
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name in NOT_NUMBERS:

@@ -85,10 +85,10 @@ def fused_update(data, action_table, runs, agents, indices,
     agents[g]'s actions, read where they lie (`replay_table`, `batch_table`): data [R, C, 2D + 2]
     float32 rows (s, s', r, terminal) and action_table [R, C, N] int64; the indices are in
     range, as Numba does not check. params, target, exp_avg, exp_avg_sq [G, P] float32 in
-    NetShape's flat layout; adam_steps [G] int64, incremented; loss_out [G] float32. gamma and eps are float32 (torch multiplies float32 tensors by
-    them in float32); learning_rate, beta1 and beta2 are float64, as
-    agents.dqn.adam_step computes the bias corrections in float64 and then
-    casts them. double_dqn=False only: the target is eq. (3)'s max.
+    NetShape's flat layout; adam_steps [G] int64, incremented; loss_out [G] float32. gamma
+    and eps are float32 (torch multiplies float32 tensors by them in float32); learning_rate,
+    beta1 and beta2 are float64, as agents.dqn.adam_step computes the bias corrections in
+    float64 and then casts them. double_dqn=False only: the target is eq. (3)'s max.
     """
     n_learners, batch = indices.shape
     zero, one = np.float32(0.0), np.float32(1.0)
@@ -129,7 +129,8 @@ def fused_update(data, action_table, runs, agents, indices,
             for o in range(2, N_OUT):
                 best = max(best, (out_t[o, b] - adv_mean) + out_t[0, b])
             row = indices[g, b]
-            targets[b] = data[run, row, 2 * OBS_SIZE] + gamma * (one - data[run, row, 2 * OBS_SIZE + 1]) * best
+            reward, terminal = data[run, row, 2 * OBS_SIZE], data[run, row, 2 * OBS_SIZE + 1]
+            targets[b] = reward + gamma * (one - terminal) * best
 
         # Online forward pass on s and the loss of eq. (2), mean_b (y - Q(s, a))^2.
         for b in range(batch):
@@ -291,7 +292,8 @@ def check_kernel(config, shape: NetShape, tied: int) -> None:
 
 
 def fused_step(config, params: torch.Tensor, target: torch.Tensor, exp_avg: torch.Tensor,
-               exp_avg_sq: torch.Tensor, adam_steps: torch.Tensor, table: tuple[np.ndarray, ...]) -> torch.Tensor:
+               exp_avg_sq: torch.Tensor, adam_steps: torch.Tensor,
+               table: tuple[np.ndarray, ...]) -> torch.Tensor:
     """`StackedDQN.update` of the learners whose state these [G, .] tensors are, in place, by
     `fused_update` on the minibatches of `table` (`replay_table` or `batch_table`); the loss [G]."""
     loss = np.empty(params.shape[0], dtype=np.float32)

@@ -134,7 +134,8 @@ def end_to_end(episodes: int, kernel: str = "torch") -> tuple[float, int]:
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
         subprocess.run([sys.executable, str(ROOT / "train.py"), "--agents", str(N_AGENTS), "--seeds", "0-9",
-                        "--episodes", str(episodes), "--out", out, "--no-progress", "--update-kernel", kernel],
+                        "--episodes", str(episodes), "--out", out, "--no-progress",
+                        "--update-kernel", kernel],
                        check=True, stdout=subprocess.DEVNULL)
         wall = time.perf_counter() - start
         steps = sum(int(read_metrics(Path(out) / f"n{N_AGENTS}_s{seed}" / "metrics.csv")["steps"].sum())

@@ -32,8 +32,9 @@ def main() -> None:
         if not study.exists():
             continue
         a, b = triangles(cells_of(study), 0.1), triangles(cells_of(checked), 0.1)
+        largest = max(abs(x - y) for x, y in zip(a, b))
         print(f"| {name} | " + " / ".join(f"{100 * x:.1f}" for x in a) + " | "
-              + " / ".join(f"{100 * x:.1f}" for x in b) + f" | {100 * max(abs(x - y) for x, y in zip(a, b)):.1f} |")
+              + " / ".join(f"{100 * x:.1f}" for x in b) + f" | {100 * largest:.1f} |")
 
 
 if __name__ == "__main__":

@@ -51,8 +51,9 @@ def test_rotation_step():
 
 def test_total_is_the_weighted_sum():
     lay = Layout()
-    terms = reward_terms(lay, goal_polar(lay, np.array([[120.0, 240.0, 0.0]])),
-                         goal_polar(lay, np.array([[130.0, 250.0, 10.0]])), np.array([True]), np.array([False]))
+    before = goal_polar(lay, np.array([[120.0, 240.0, 0.0]]))
+    after = goal_polar(lay, np.array([[130.0, 250.0, 10.0]]))
+    terms = reward_terms(lay, before, after, np.array([True]), np.array([False]))
     w = np.array([0.6, 0.1, 0.1, 0.2])
     assert total_reward(lay, terms)[0] == pytest.approx(terms[0] @ w)
     assert terms[0, 2] == -900.0 and terms[0, 3] == 0.0

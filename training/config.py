@@ -106,7 +106,8 @@ class TrainConfig:
             for name, fine in (("parameter_sharing", not self.parameter_sharing),
                                ("angle_encoding", self.angle_encoding == "paper"),
                                ("observe_velocity", not self.observe_velocity),
-                               ("dqn.double_dqn", not self.dqn.double_dqn), ("dqn.hidden", self.dqn.hidden == 16)):
+                               ("dqn.double_dqn", not self.dqn.double_dqn),
+                               ("dqn.hidden", self.dqn.hidden == 16)):
                 if not fine:
                     raise ValueError(f"dqn.update_kernel: 'numba' is compiled for the paper's learner "
                                      f"(one 9 -> 16 -> 7 network per agent, eq. (3) targets), which "
