@@ -50,8 +50,8 @@ def _wall_intervals(layout: Layout, poses: np.ndarray):
     """Bearing intervals (start, width, visible), each (n_walls, B), of the walls clipped to range.
 
     Walls first, boxes innermost: numpy then runs every operation as one loop
-    over B (3.5x faster at B = 1000 than (B, n_walls) arrays, whose broadcasts
-    loop over the 3 walls), and each element is computed as before.
+    over B, where (B, n_walls) arrays' broadcasts looped over the 3 walls (154
+    -> 119 us at B = 1000), and each element is computed as before.
     """
     segments = _wall_segments(layout)  # (F, 2, 2)
     dx, dy = (segments[:, 1] - segments[:, 0]).T[:, :, None]  # (F, 1) each
