@@ -33,7 +33,8 @@ from numba import njit
 from sim.layout import Layout
 from sim.regions import N_ACTIONS, push_effects
 from sim.rewards import reward_weights
-from sim.sensors import N_SECTORS, SECTOR_DEG, _wall_segments
+from sim.scalar_step import interval_mask, segment_rect_distance
+from sim.sensors import N_SECTORS, _wall_segments
 
 # Indices into the float64 array of layout constants (`StepConstants.geo`). Numba freezes
 # module-level ints into the compiled, cached kernels.
@@ -139,30 +140,9 @@ def _wall_gap(geo, walls_present, x, y, theta):
     return nearest
 
 
-@njit(cache=True)
-def _segment_rect_distance(geo, x0, y0, x1, y1, ends):
-    """sim.geometry._segment_rect_distance of the box-frame segment (x0, y0) -> (x1, y1), whose
-    end points lie `ends` px from the rectangle."""
-    hw, hl = geo[HW], geo[HL]
-    dx, dy = x1 - x0, y1 - y0
-    t_in, t_out = -np.inf, np.inf
-    for q, d, half in ((x0, dx, hw), (y0, dy, hl)):  # Liang-Barsky clipping, slab by slab
-        if d == 0.0:
-            if abs(q) > half:
-                t_in, t_out = np.inf, -np.inf
-            continue
-        t1, t2 = (-half - q) / d, (half - q) / d
-        t_in, t_out = max(t_in, min(t1, t2)), min(t_out, max(t1, t2))
-    if max(t_in, 0.0) <= min(t_out, 1.0):
-        return 0.0
-    len2 = max(dx * dx + dy * dy, 1e-300)
-    nearest = ends
-    for cx, cy in ((hw, hl), (-hw, hl), (-hw, -hl), (hw, -hl)):
-        rx, ry = cx - x0, cy - y0
-        t = min(max((rx * dx + ry * dy) / len2, 0.0), 1.0)
-        vx, vy = rx - t * dx, ry - t * dy
-        nearest = min(nearest, math.sqrt(vx * vx + vy * vy))
-    return nearest
+# The scalar path's own functions, compiled: one definition for both.
+_segment_rect_distance = njit(cache=True)(segment_rect_distance)
+_interval_mask = njit(cache=True)(interval_mask)
 
 
 @njit(cache=True)
@@ -247,7 +227,7 @@ def geometry_kernel(geo, effects, walls_present, sensed_walls, poses, actions, a
             far = math.sqrt(max(ox * ox + oy * oy, ax * ax + ay * ay))
             stray = (phi * phi * far + 2 * abs(phi) * math.sqrt(travel2)) / 8.0
             at_ends = min(_rect_distance(geo, q0x, q0y), _rect_distance(geo, q1x, q1y))
-            chord = _segment_rect_distance(geo, q0x, q0y, q1x, q1y, at_ends)
+            chord = _segment_rect_distance(geo[HW], geo[HL], q0x, q0y, q1x, q1y, at_ends)
             obstacle = at_ends <= geo[OBS_R] or (stray == 0.0 and chord <= geo[OBS_R])
             obstacle_maybe[b] = not obstacle and chord - stray <= geo[OBS_R]
         flags[0, b], flags[1, b] = obstacle, wall
@@ -292,16 +272,6 @@ def geometry_kernel(geo, effects, walls_present, sensed_walls, poses, actions, a
             hi_x, hi_y = ax + t_hi * wdx, ay + t_hi * wdy
             y_args[2 + f, b], x_args[2 + f, b] = lo_x * hi_y - lo_y * hi_x, lo_x * hi_x + lo_y * hi_y
             y_args[2 + n_walls + f, b], x_args[2 + n_walls + f, b] = lo_y, lo_x
-
-
-@njit(cache=True)
-def _interval_mask(start, width):
-    """sim.sensors._sector_masks of one visible bearing interval [start, start + width] [deg]."""
-    first = int(math.floor(start / SECTOR_DEG))
-    span = int(math.floor((start + width) / SECTOR_DEG)) - first
-    run = (1 << (min(span, N_SECTORS - 1) + 1)) - 1  # span + 1 consecutive sectors
-    first &= N_SECTORS - 1
-    return ((run << first) | (run >> (N_SECTORS - first))) & 0xFF
 
 
 @njit(cache=True)

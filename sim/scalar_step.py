@@ -213,7 +213,7 @@ class ScalarBoxPushing:
             at_ends = min(self._rect_distance(*q0), self._rect_distance(*q1))
             obstacle = at_ends <= r
             if not obstacle:
-                chord = self._segment_rect_distance(q0, q1, at_ends)
+                chord = segment_rect_distance(hw, hl, *q0, *q1, at_ends)
                 obstacle = stray == 0.0 and chord <= r
                 obstacle_maybe = not obstacle and chord - stray <= r
         if obstacle_maybe or wall_maybe:  # the dense sampling: the vectorised test of this box
@@ -232,35 +232,6 @@ class ScalarBoxPushing:
         """Distance from the box-frame point (qx, qy) to the box rectangle; 0 inside [px]."""
         out_x, out_y = abs(qx) - self.half_width, abs(qy) - self.half_length
         return _hypot(out_x if out_x > 0.0 else 0.0, out_y if out_y > 0.0 else 0.0)
-
-    def _segment_rect_distance(self, q0: tuple[float, float], q1: tuple[float, float],
-                               ends: float) -> float:
-        """sim.geometry._segment_rect_distance of the segment q0 -> q1, whose end points lie
-        `ends` px from the rectangle: 0 if it enters it, else the nearer of `ends` and the
-        corners' distance to the segment."""
-        (x0, y0), (x1, y1) = q0, q1
-        dx, dy = x1 - x0, y1 - y0
-        t_in, t_out = -math.inf, math.inf  # Liang-Barsky clipping, slab by slab
-        for q, d, half in ((x0, dx, self.half_width), (y0, dy, self.half_length)):
-            if d == 0.0:
-                if abs(q) > half:
-                    t_in, t_out = math.inf, -math.inf
-                continue
-            t1, t2 = (-half - q) / d, (half - q) / d
-            t_in, t_out = max(t_in, min(t1, t2)), min(t_out, max(t1, t2))
-        if max(t_in, 0.0) <= min(t_out, 1.0):
-            return 0.0
-        len2 = dx * dx + dy * dy
-        len2 = len2 if len2 > 1e-300 else 1e-300
-        nearest = ends
-        for cx, cy in ((self.half_width, self.half_length), (-self.half_width, self.half_length),
-                       (-self.half_width, -self.half_length), (self.half_width, -self.half_length)):
-            rx, ry = cx - x0, cy - y0
-            t = (rx * dx + ry * dy) / len2
-            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
-            vx, vy = rx - t * dx, ry - t * dy
-            nearest = min(nearest, sqrt(vx * vx + vy * vy))
-        return nearest
 
     def _sector_mask(self, x: float, y: float, theta: float) -> int:
         """sim.sensors.sector_bits of the pose as an int mask, bit k = sector k (Fig. 3)."""
@@ -281,7 +252,7 @@ class ScalarBoxPushing:
                 cos_cut = -1.0 if cos_cut < -1.0 else (1.0 if cos_cut > 1.0 else cos_cut)
                 half = degrees(float(np.arccos(cos_cut)))
             start = degrees(_atan2(dy, dx)) - theta - half
-            mask = _interval_mask(start, 360.0 if d <= r else 2 * half)
+            mask = interval_mask(start, 360.0 if d <= r else 2 * half)
         for sx, sy, wdx, wdy, qa in self.sensed_walls:  # sim.sensors._wall_intervals
             ax, ay = sx - x, sy - y
             qb = ax * wdx + ay * wdy
@@ -299,12 +270,43 @@ class ScalarBoxPushing:
             # Signed angle from the near end to the far end, the short way round.
             sweep = _atan2(lo_x * hi_y - lo_y * hi_x, lo_x * hi_x + lo_y * hi_y)
             start = _atan2(lo_y, lo_x) + (sweep if sweep <= 0.0 else 0.0)
-            mask |= _interval_mask(degrees(start) - theta, degrees(abs(sweep)))
+            mask |= interval_mask(degrees(start) - theta, degrees(abs(sweep)))
         return mask
 
 
-def _interval_mask(start: float, width: float) -> int:
-    """sim.sensors._sector_masks of one visible bearing interval [start, start + width] [deg]."""
+def segment_rect_distance(half_width: float, half_length: float, x0: float, y0: float, x1: float,
+                          y1: float, ends: float) -> float:
+    """sim.geometry._segment_rect_distance of the box-frame segment (x0, y0) -> (x1, y1), whose
+    end points lie `ends` px from the rectangle: 0 if it enters it, else the nearer of `ends`
+    and the corners' distance to the segment. Plain floats, so sim.numba_step compiles this
+    very function."""
+    dx, dy = x1 - x0, y1 - y0
+    t_in, t_out = -math.inf, math.inf  # Liang-Barsky clipping, slab by slab
+    for q, d, half in ((x0, dx, half_width), (y0, dy, half_length)):
+        if d == 0.0:
+            if abs(q) > half:
+                t_in, t_out = math.inf, -math.inf
+            continue
+        t1, t2 = (-half - q) / d, (half - q) / d
+        t_in, t_out = max(t_in, min(t1, t2)), min(t_out, max(t1, t2))
+    if max(t_in, 0.0) <= min(t_out, 1.0):
+        return 0.0
+    len2 = dx * dx + dy * dy
+    len2 = len2 if len2 > 1e-300 else 1e-300
+    nearest = ends
+    for cx, cy in ((half_width, half_length), (-half_width, half_length),
+                   (-half_width, -half_length), (half_width, -half_length)):
+        rx, ry = cx - x0, cy - y0
+        t = (rx * dx + ry * dy) / len2
+        t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+        vx, vy = rx - t * dx, ry - t * dy
+        nearest = min(nearest, sqrt(vx * vx + vy * vy))
+    return nearest
+
+
+def interval_mask(start: float, width: float) -> int:
+    """sim.sensors._sector_masks of one visible bearing interval [start, start + width] [deg]
+    (sim.numba_step compiles this function too)."""
     first = floor(start / SECTOR_DEG)
     span = floor((start + width) / SECTOR_DEG) - first
     run = (1 << (min(span, N_SECTORS - 1) + 1)) - 1  # span + 1 consecutive sectors
