@@ -8,7 +8,7 @@ hand (eq. 4) and one Adam step: the steps of `agents.dqn`'s `td_targets`,
 of the StackedDQN tensors (`tensor.numpy()` shares memory). It covers the
 default learner only: double_dqn=False (eq. 3's max), tied=1 (no parameter
 sharing) and the paper's 9 -> 16 -> 7 network, whose sizes are compile-time
-constants here; `check_kernel_config` refuses the rest by name.
+constants here; `check_kernel` refuses the rest by name.
 
 torch (agents.dqn) stays the reference: the kernel sums in another order, so
 the two agree to rounding, not to the bit (ATOL below; tests/test_numba_learner.py).
@@ -76,6 +76,15 @@ def forward_lanes(x_t, net, g, batch, pre_t, hidden_t, out_t):
 
 
 @njit(cache=True, fastmath=False)
+def advantage_mean(out_t, b):
+    """mean_a A(s_b, a) of `forward_lanes`' output column b, the advantages summed in order."""
+    adv_sum = np.float32(0.0)
+    for o in range(1, N_OUT):
+        adv_sum += out_t[o, b]
+    return adv_sum / np.float32(N_ACTIONS)
+
+
+@njit(cache=True, fastmath=False)
 def fused_update(data, action_table, runs, agents, indices,
                  params, target, exp_avg, exp_avg_sq, adam_steps, loss_out,
                  gamma, learning_rate, beta1, beta2, eps):
@@ -121,10 +130,7 @@ def fused_update(data, action_table, runs, agents, indices,
                 x_t[i, b] = data[run, indices[g, b], OBS_SIZE + i]
         forward_lanes(x_t, target, g, batch, pre_t, hidden_t, out_t)
         for b in range(batch):
-            adv_sum = zero
-            for o in range(1, N_OUT):
-                adv_sum += out_t[o, b]
-            adv_mean = adv_sum / n_actions_f
+            adv_mean = advantage_mean(out_t, b)
             best = (out_t[1, b] - adv_mean) + out_t[0, b]  # Q = (A - mean A) + V, torch's order
             for o in range(2, N_OUT):
                 best = max(best, (out_t[o, b] - adv_mean) + out_t[0, b])
@@ -139,10 +145,7 @@ def fused_update(data, action_table, runs, agents, indices,
         forward_lanes(x_t, params, g, batch, pre_t, hidden_t, out_t)
         loss = zero
         for b in range(batch):
-            adv_sum = zero
-            for o in range(1, N_OUT):
-                adv_sum += out_t[o, b]
-            adv_mean = adv_sum / n_actions_f
+            adv_mean = advantage_mean(out_t, b)
             taken = action_table[run, indices[g, b], agent]
             td_error = targets[b] - ((out_t[1 + taken, b] - adv_mean) + out_t[0, b])
             loss += td_error * td_error
@@ -221,33 +224,23 @@ def fused_update(data, action_table, runs, agents, indices,
 @njit(cache=True, fastmath=False)
 def greedy_kernel(obs, params, actions):
     """argmax_a Q(s, a) (ties: the lowest action) of each learner g for its obs [G, B, D], into
-    actions [G, B]: agents.dqn.greedy_actions by the kernel's own forward pass, the sums in
-    `forward_lanes`' order, so the actions a numba run takes are those of its own Q."""
+    actions [G, B]: agents.dqn.greedy_actions by the kernel's own forward pass (`forward_lanes`),
+    so the actions a numba run takes are those of its own Q."""
     n_learners, batch, _ = obs.shape
-    zero = np.float32(0.0)
-    n_actions_f = np.float32(N_ACTIONS)
-    hidden = np.empty(HIDDEN, dtype=np.float32)
-    out = np.empty(N_OUT, dtype=np.float32)
+    x_t = np.empty((OBS_SIZE, batch), dtype=np.float32)
+    pre_t = np.empty((HIDDEN, batch), dtype=np.float32)
+    hidden_t = np.empty((HIDDEN, batch), dtype=np.float32)
+    out_t = np.empty((N_OUT, batch), dtype=np.float32)
     for g in range(n_learners):
         for b in range(batch):
-            for h in range(HIDDEN):
-                pre = zero
-                for i in range(OBS_SIZE):
-                    pre += obs[g, b, i] * params[g, i * HIDDEN + h]
-                pre += params[g, B1 + h]
-                hidden[h] = max(pre, zero)
-            adv_sum = zero
-            for o in range(N_OUT):
-                acc = zero
-                for h in range(HIDDEN):
-                    acc += hidden[h] * params[g, W2 + h * N_OUT + o]
-                out[o] = acc + params[g, B2 + o]
-                if o > 0:
-                    adv_sum += out[o]
-            adv_mean = adv_sum / n_actions_f
-            best, best_q = 0, (out[1] - adv_mean) + out[0]  # Q = (A - mean A) + V, torch's order
+            for i in range(OBS_SIZE):
+                x_t[i, b] = obs[g, b, i]
+        forward_lanes(x_t, params, g, batch, pre_t, hidden_t, out_t)
+        for b in range(batch):
+            adv_mean = advantage_mean(out_t, b)
+            best, best_q = 0, (out_t[1, b] - adv_mean) + out_t[0, b]  # Q = (A - mean A) + V, torch's order
             for a in range(1, N_ACTIONS):
-                q = (out[1 + a] - adv_mean) + out[0]
+                q = (out_t[1 + a, b] - adv_mean) + out_t[0, b]
                 if q > best_q:
                     best, best_q = a, q
             actions[g, b] = best

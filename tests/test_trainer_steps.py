@@ -13,7 +13,7 @@ from agents.scripted import ScriptedTeam
 from sim.batched import BatchedBoxPushing
 from training.config import TrainConfig
 from training.stats import read_metrics
-from training.trainer import run_dir, train_runs
+from training.trainer import run_dir, train_grid, train_runs
 
 
 def watch(monkeypatch, cls, name, record):
@@ -250,3 +250,54 @@ def test_a_checkpoint_with_garbled_metrics_is_refused_by_name(tmp_path):
     torch.save(state, path)
     with pytest.raises(ValueError, match=r"checkpoint .*: its metrics are not a metrics.csv text"):
         train_runs(config, [0], tmp_path, progress=False, resume=True)
+
+
+def test_each_agent_samples_its_own_numbers_and_the_loss_column_is_their_mean(tmp_path, monkeypatch):
+    """Per lockstep a run draws 2N exploration numbers, then B minibatch numbers per agent, agent
+    after agent: learner i's indices are draws[2N + iB : 2N + (i + 1)B] x the memory's size. A
+    metrics row's loss is the mean over the episode's updates of the mean over agents."""
+    calls = []
+    watch(monkeypatch, StackedDQN, "update_from_replay", lambda net, loss, replay, runs, agents, indices,
+          rows=None: calls.append((indices.copy(), loss.clone())))
+    n, b, cap = 3, 32, 300
+    config = TrainConfig(agents=n, episodes=3, dqn=DQNConfig(buffer_size=cap, learning_starts=1))
+    metrics = train_runs(config, [7], tmp_path, progress=False)[0].metrics
+    rng = np.random.default_rng(7)  # the run's generator, replayed
+    assert len(calls) == int(metrics["steps"].sum())
+    for t, (indices, _) in enumerate(calls):
+        draws = rng.random(2 * n + n * b)
+        expected = (draws[2 * n:].reshape(n, b) * min(t + 1, cap)).astype(np.int64)
+        assert np.array_equal(indices, expected), t
+    first = 0
+    for episode, steps in enumerate(metrics["steps"].astype(int)):
+        per_step = [float(loss.mean()) for _, loss in calls[first:first + steps]]
+        assert metrics["loss"][episode] == pytest.approx(sum(per_step) / steps, rel=1e-6)
+        first += steps
+
+
+def test_a_resumed_run_learning_beside_fresh_ones_keeps_every_runs_bits(tmp_path):
+    """A resumed run is ahead of fresh ones, so for a while only some runs of the stack learn
+    (learning_starts): every run still ends as it does alone."""
+    config = TrainConfig(episodes=2, checkpoint_every=1, dqn=DQNConfig(buffer_size=300, learning_starts=40))
+    alone = {(n, seed): tmp_path / f"alone_{n}" for n, seed in ((2, 0), (3, 1))}
+    for (n, seed), out in alone.items():
+        train_grid(config, [(n, seed)], out, progress=False)
+    mixed = tmp_path / "mixed"
+    train_grid(replace(config, episodes=1), [(2, 0)], mixed, progress=False)  # its first episode
+    done, part = run_dir(alone[(2, 0)], 2, 0), run_dir(mixed, 2, 0)
+    state = torch.load(part / "checkpoint.pt", weights_only=True)
+    assert int(state["steps"]) >= 1
+    state["config"] = torch.load(done / "checkpoint.pt", weights_only=True)["config"]  # episodes 2
+    torch.save(state, part / "checkpoint.pt")
+    (part / "config.json").write_bytes((done / "config.json").read_bytes())
+    learned = []
+    original = trainer._Lockstep.learn
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(trainer._Lockstep, "learn",
+                      lambda team, plan: learned.append(plan.learn.tolist()) or original(team, plan))
+        train_grid(config, [(2, 0), (3, 1)], mixed, progress=False, resume=True)
+    assert [True, False] in learned  # the resumed run learned while the fresh one did not yet
+    for (n, seed), out in alone.items():
+        for name in ("metrics.csv", "networks.pt"):
+            together, by_itself = run_dir(mixed, n, seed) / name, run_dir(out, n, seed) / name
+            assert together.read_bytes() == by_itself.read_bytes(), (n, name)
