@@ -232,16 +232,12 @@ def test_a_bad_eval_variant_is_refused_naming_the_key(change, message):
     assert message in str(err.value) and "'e'" in str(err.value)
 
 
-def test_yaml_and_json_studies_read_as_toml(tmp_path):
-    import tomllib
-    import yaml
-
-    data = tomllib.loads(TINY)
-    (tmp_path / "s.json").write_text(json.dumps(data))
-    (tmp_path / "s.yaml").write_text(yaml.safe_dump(data))
-    (tmp_path / "s.toml").write_text(TINY)
-    studies = [load_study(tmp_path / f"s.{ext}") for ext in ("toml", "json", "yaml")]
-    assert studies[0] == studies[1] == studies[2]
+def test_a_study_that_is_not_toml_is_refused_naming_the_file(tmp_path):
+    """TOML is the one study format: a .json or .yaml file gets one clear error, no import."""
+    for name in ("s.json", "s.yaml"):
+        (tmp_path / name).write_text("{}")
+        with pytest.raises(ValueError, match=rf"{name}: expected a \.toml file"):
+            load_study(tmp_path / name)
 
 
 def test_cli_errors_are_one_line_rc_2(tmp_path, capsys):

@@ -1,7 +1,7 @@
 """`boxpush ablate STUDY --out DIR`: a declared study of the readings that could explain the
 differences from the paper's Tables 2-4.
 
-A study file (TOML, YAML or JSON) declares variants, each with a name, a
+A study file (TOML) declares variants, each with a name, a
 one-line hypothesis and a kind:
 - `train`: `settings` override TrainConfig / DQNConfig fields (any flag of
   `boxpush train`); the variant trains as a sweep (team sizes x seeds,
@@ -108,30 +108,15 @@ class Study:
 
 
 def read_study_file(path: Path) -> dict:
-    """The raw mapping of a .toml, .yaml/.yml or .json study file; a ValueError naming the file."""
+    """The raw mapping of a .toml study file (the one format); a ValueError naming the file."""
     if not path.is_file():
         raise ValueError(f"study: {path} is not a file")
-    suffix = path.suffix.lower()
+    if path.suffix.lower() != ".toml":
+        raise ValueError(f"study: {path}: expected a .toml file")
     try:
-        text = path.read_text()
-        if suffix == ".toml":
-            data = tomllib.loads(text)
-        elif suffix in (".yaml", ".yml"):
-            import yaml
-
-            data = yaml.safe_load(text)
-        elif suffix == ".json":
-            data = json.loads(text)
-        else:
-            raise ValueError(f"study: {path}: expected a .toml, .yaml, .yml or .json file")
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as err:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ValueError(f"study: {path} cannot be parsed ({err})") from None
-    except ImportError:
-        raise ValueError(f"study: {path}: reading YAML needs PyYAML (pip install pyyaml)") from None
-    except Exception as err:  # yaml.YAMLError and its kin
-        if type(err).__module__.startswith("yaml"):
-            raise ValueError(f"study: {path} cannot be parsed ({err})") from None
-        raise
     if not isinstance(data, dict):
         raise ValueError(f"study: {path}: expected a mapping with a list 'variant', got "
                          f"{type(data).__name__}")
@@ -588,7 +573,7 @@ def run_interactions(plan: Plan, log=print, pool=None) -> list[dict]:
 def add_ablate_parser(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
         "ablate", help="a declared study of readings of the paper: train and evaluate each variant",
-        description="Run every variant of STUDY (TOML, YAML or JSON; see docs/ablations.md): train "
+        description="Run every variant of STUDY (a TOML file; see docs/ablations.md): train "
                     "variants as sweeps, then each variant's transfer tables; DIR/ablations.csv, "
                     "DIR/interactions.csv and DIR/REPORT.md. A killed study resumes where it stopped.")
     parser.add_argument("study", help="the study file (e.g. studies/paper_readings.toml)")
