@@ -22,47 +22,13 @@ plain SGD and torch.optim.Adam.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 import torch
 
 from agents.dqn_config import DQNConfig, epsilon  # noqa: F401  (the learner's config and schedule)
-from sim.regions import N_ACTIONS
-
-
-@dataclass(frozen=True)
-class NetShape:
-    """Sizes of one Q-network and where each tensor sits in its flat parameter row."""
-
-    obs_size: int = 9
-    hidden: int = 16
-    n_actions: int = N_ACTIONS
-
-    @property
-    def n_out(self) -> int:
-        return 1 + self.n_actions  # V and the advantages
-
-    @property
-    def offsets(self) -> dict[str, tuple[int, tuple[int, ...]]]:
-        d, h, o = self.obs_size, self.hidden, self.n_out
-        out, start = {}, 0
-        for name, shape in (("w1", (d, h)), ("b1", (h,)), ("w2", (h, o)), ("b2", (o,))):
-            out[name] = (start, shape)
-            start += math.prod(shape)
-        return out
-
-    @property
-    def n_params(self) -> int:
-        start, shape = self.offsets["b2"]
-        return start + math.prod(shape)
-
-    def views(self, flat: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Views [G, *shape] of each tensor inside flat [G, P] parameters (no copy)."""
-        g = flat.shape[0]
-        return {name: flat[:, s:s + math.prod(shape)].view(g, *shape)
-                for name, (s, shape) in self.offsets.items()}
+from agents.net_shape import NetShape, resolve_update_kernel  # noqa: F401  (NetShape: re-exported)
 
 
 def init_params(shape: NetShape, generator: torch.Generator, n: int, init: str = "torch") -> torch.Tensor:
@@ -226,14 +192,16 @@ class StackedDQN:
         self.exp_avg = torch.zeros_like(self.params)
         self.exp_avg_sq = torch.zeros_like(self.params)
         self.adam_steps = torch.zeros(self.params.shape[0], dtype=torch.int64)
-        self._kernel = None  # update_kernel "numba": the module agents.numba_update
-        if config.update_kernel == "numba":
+        # update_kernel "auto" (the default) is the fused kernel where it computes this learner,
+        # torch otherwise (agents.net_shape.resolve_update_kernel); "numba" it cannot is refused.
+        self.kernel = resolve_update_kernel(config, shape, tied)
+        self._kernel = None  # kernel "numba": the module agents.numba_update
+        if self.kernel == "numba":
             try:
                 from agents import numba_update
             except ImportError:
-                raise ValueError("dqn.update_kernel: 'numba' needs numba, which is not installed "
-                                 "(pip install -e '.[numba]')") from None
-            numba_update.check_kernel(config, shape, tied)
+                raise ValueError("dqn.update_kernel: 'numba' needs numba, a dependency of boxpush "
+                                 "that is not installed (pip install -e .)") from None
             self._kernel = numba_update
         self._refresh()
 

@@ -18,10 +18,13 @@ def documented(default: object, text: str) -> object:
 
 
 INITS = ("torch", "glorot")
-UPDATE_KERNELS = ("torch", "numba")
+UPDATE_KERNELS = ("auto", "torch", "numba")
 NOT_NUMBERS = ("double_dqn", "init", "update_kernel")  # the settings that are no number
 # Learner settings added after runs were committed: left out of a run's config.json at
-# their defaults (TrainConfig.learning_dict), so those runs still match.
+# these values (TrainConfig.learning_dict), and a config.json without them reads as these
+# (TrainConfig.from_dict), so those runs still match. update_kernel's is "torch", what every
+# run before the fused default trained with, not its default: a new run's config.json
+# records the kernel it resolved to ("numba" wherever the fused kernel computes the learner).
 DQN_SETTINGS_SINCE_V1 = {"double_dqn": False, "init": "torch", "update_kernel": "torch"}
 
 
@@ -50,9 +53,11 @@ class DQNConfig:
     init: str = documented("torch", "initial weights: torch (nn.Linear's U(+-1/sqrt(fan_in)), biases too) "
                                     "or glorot (Glorot-uniform weights, zero biases: keras' defaults)")
     update_kernel: str = documented(
-        "torch", "the update's arithmetic: torch (the reference) or numba (one fused kernel, 2-5x "
-                 "faster, equal to rounding, not to the bit; needs the numba extra; paper's network "
-                 "and eq. (3) targets only)")
+        "auto", "the update's arithmetic: numba (one fused kernel, 2-5x faster than torch, equal to "
+                "it to rounding, not to the bit; the paper's network, one per agent, and eq. (3) "
+                "targets only), torch (the reference), or auto: numba where it computes the learner, "
+                "torch otherwise (parameter_sharing, angle_encoding sincos, observe_velocity, "
+                "double_dqn, hidden != 16); config.json records the kernel a run resolved to")
 
     def __post_init__(self) -> None:
         if not isinstance(self.double_dqn, bool):

@@ -8,7 +8,8 @@ hand (eq. 4) and one Adam step: the steps of `agents.dqn`'s `td_targets`,
 of the StackedDQN tensors (`tensor.numpy()` shares memory). It covers the
 default learner only: double_dqn=False (eq. 3's max), tied=1 (no parameter
 sharing) and the paper's 9 -> 16 -> 7 network, whose sizes are compile-time
-constants here; `check_kernel` refuses the rest by name.
+constants here; agents.net_shape.fused_kernel_refusal names the rest, which
+update_kernel "auto" (the default) trains with torch and "numba" refuses.
 
 torch (agents.dqn) stays the reference: the kernel sums in another order, so
 the two agree to rounding, not to the bit (ATOL below; tests/test_numba_learner.py).
@@ -23,7 +24,7 @@ import numpy as np
 import torch
 from numba import njit
 
-from agents.dqn import NetShape
+from agents.net_shape import FUSED_SHAPE, NetShape, fused_kernel_refusal
 
 # The network's sizes as literals, not read from NetShape: Numba freezes globals into
 # the compiled (and cached) kernel, and the cache is invalidated by this file's changes
@@ -36,6 +37,7 @@ W2 = B1 + HIDDEN
 B2 = W2 + HIDDEN * N_OUT
 N_PARAMS = B2 + N_OUT
 KERNEL_SHAPE = NetShape(OBS_SIZE, HIDDEN, N_ACTIONS)
+assert KERNEL_SHAPE == FUSED_SHAPE, "agents.net_shape.FUSED_SHAPE must be the network compiled here"
 assert {name: start for name, (start, _) in KERNEL_SHAPE.offsets.items()} == {
     "w1": 0, "b1": B1, "w2": W2, "b2": B2} and KERNEL_SHAPE.n_params == N_PARAMS
 
@@ -272,16 +274,9 @@ def batch_table(obs: torch.Tensor, actions: torch.Tensor, rewards: torch.Tensor,
 
 def check_kernel(config, shape: NetShape, tied: int) -> None:
     """A ValueError naming the setting if `fused_update` does not compute this learner."""
-    if config.double_dqn:
-        raise ValueError("dqn.update_kernel: 'numba' computes eq. (3)'s max target only, got "
-                         "double_dqn true; use update_kernel 'torch'")
-    if tied != 1:
-        raise ValueError("dqn.update_kernel: 'numba' trains one network per agent, got "
-                         "parameter_sharing; use update_kernel 'torch'")
-    if shape != KERNEL_SHAPE:
-        raise ValueError(f"dqn.update_kernel: 'numba' is compiled for the paper's network {KERNEL_SHAPE} "
-                         f"(angle_encoding 'paper', no observe_velocity, hidden 16), got {shape}; "
-                         f"use update_kernel 'torch'")
+    refusal = fused_kernel_refusal(config, shape, tied)
+    if refusal:
+        raise ValueError(refusal)
 
 
 def fused_step(config, params: torch.Tensor, target: torch.Tensor, exp_avg: torch.Tensor,

@@ -5,7 +5,7 @@ to a waypoint, and the team picks, among every way of spreading its n agents
 over the six regions, the one whose predicted next pose lies lowest in that
 field, skipping any move whose swept motion would touch the obstacle or a
 wall. The waypoints pass the obstacle on the roomier side, then aim at the
-goal. It reads the box pose and the layout rather than the 9-number state,
+goal. It reads the box pose and the scenario rather than the 9-number state,
 because 45 deg sectors cannot tell whether the box clears the obstacle.
 """
 
@@ -15,9 +15,10 @@ import itertools
 
 import numpy as np
 
-from sim.geometry import swept_contact
-from sim.layout import Layout
+from sim.batched import world_of
+from sim.kernel import box_sweeps
 from sim.regions import N_ACTIONS, push_effects
+from sim.scenario import Scenario
 
 MAX_SCRIPTED_AGENTS = 12
 # [px] room kept between the box and the obstacle when passing it.
@@ -42,13 +43,14 @@ def counts_to_actions(counts: np.ndarray) -> np.ndarray:
 
 
 class ScriptedTeam:
-    """Greedy field-following team policy for one layout and team size."""
+    """Greedy field-following team policy for one scenario (its first obstacle) and team size."""
 
-    def __init__(self, layout: Layout, n_agents: int) -> None:
-        self.layout = layout
+    def __init__(self, scenario: Scenario, n_agents: int) -> None:
+        self.scenario = scenario
+        self.world = world_of(scenario)
         self.n_agents = n_agents
         self.compositions = team_compositions(n_agents)
-        self.motion = self.compositions @ push_effects(layout)  # (K, 3) box-frame effects
+        self.motion = self.compositions @ push_effects(scenario)  # (K, 3) box-frame effects
         self._actions = counts_to_actions(self.compositions)
 
     def route_length(self, poses: np.ndarray, centres: np.ndarray) -> np.ndarray:
@@ -60,14 +62,14 @@ class ScriptedTeam:
         its back face clears the obstacle. The side comes from the current
         poses (B, 3): the side the box is on, else the one with more room.
         """
-        lay = self.layout
-        pass_gap = lay.half_width + lay.obstacle_radius + CLEARANCE
-        before, after = lay.obstacle_x - pass_gap, lay.obstacle_x + pass_gap
-        room_up = lay.arena_height - lay.obstacle_y
-        side = np.sign(poses[:, 1] - lay.obstacle_y)
-        side = np.where(side == 0, 1.0 if room_up >= lay.obstacle_y else -1.0, side)[:, None]
-        clear_y = lay.obstacle_y + side * (lay.half_length + lay.obstacle_radius + CLEARANCE)
-        goal = np.array([lay.goal_x, lay.goal_y])
+        sc, spot = self.scenario, self.scenario.obstacles[0]
+        pass_gap = sc.box.half_width + spot.radius + CLEARANCE
+        before, after = spot.x - pass_gap, spot.x + pass_gap
+        room_up = sc.arena.height - spot.y
+        side = np.sign(poses[:, 1] - spot.y)
+        side = np.where(side == 0, 1.0 if room_up >= spot.y else -1.0, side)[:, None]
+        clear_y = spot.y + side * (sc.box.half_length + spot.radius + CLEARANCE)
+        goal = np.array([sc.goal.x, sc.goal.y])
         w1 = np.stack(np.broadcast_arrays(before, clear_y), axis=-1)  # (B, 1, 2)
         w2 = np.stack(np.broadcast_arrays(after, clear_y), axis=-1)
         leg2 = np.linalg.norm(w2 - w1, axis=-1)
@@ -94,7 +96,7 @@ class ScriptedTeam:
         motion[..., 1] = sin * self.motion[:, 0] + cos * self.motion[:, 1]
         motion[..., 2] = self.motion[:, 2]
         start = np.repeat(poses, n_moves, axis=0)
-        obstacle, wall = swept_contact(self.layout, start, motion.reshape(-1, 3))
+        obstacle, wall = box_sweeps(self.world, start, motion.reshape(-1, 3))
         safe = ~(obstacle | wall).reshape(n_boxes, n_moves)
         centre = poses[:, None, :2] + motion[..., :2]
         angle = (poses[:, None, 2] + motion[..., 2] + 180.0) % 360.0 - 180.0

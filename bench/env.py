@@ -1,7 +1,8 @@
 """Env throughput: steps/s of BoxPushingEnv and box-steps/s of the batched env.
 
-Run: .venv/bin/python bench/env.py [--physics kinematic|pymunk] [--repeats 3]
-With pymunk, --substeps sets layout.pymunk_substeps (default: the layout's).
+Run: .venv/bin/python bench/env.py [--physics kinematic|pymunk] [--scenario paper] [--repeats 3]
+With pymunk, --substeps sets the scenario's pymunk.substeps (default: the scenario's).
+--json prints the figures as one JSON object instead.
 Actions are uniformly random (the trainer's regime while epsilon is high:
 many contacts and auto-resets). Each figure is the best of --repeats runs.
 """
@@ -9,16 +10,17 @@ many contacts and auto-resets). Each figure is the best of --repeats runs.
 from __future__ import annotations
 
 import argparse
+import json
 import platform
 import time
 
 import numpy as np
 
-from sim import BatchedBoxPushing, BoxPushingEnv
+from sim import BatchedBoxPushing, BoxPushingEnv, Scenario, load_scenario
 
 
-def single_env_steps_per_s(physics: str, n_steps: int, seed: int = 0, **overrides) -> float:
-    env = BoxPushingEnv(n_agents=4, physics=physics, **overrides)
+def single_env_steps_per_s(physics: str, scenario: Scenario, n_steps: int, seed: int = 0) -> float:
+    env = BoxPushingEnv(n_agents=4, physics=physics, scenario=scenario)
     actions = np.random.default_rng(seed).integers(0, 6, size=(n_steps, 4))
     names = env.possible_agents
     env.reset(seed=seed)
@@ -30,9 +32,9 @@ def single_env_steps_per_s(physics: str, n_steps: int, seed: int = 0, **override
     return n_steps / (time.perf_counter() - started)
 
 
-def batched_box_steps_per_s(physics: str, n_envs: int, n_steps: int, seed: int = 0,
-                            **overrides) -> float:
-    env = BatchedBoxPushing(n_envs, 4, physics=physics, **overrides)
+def batched_box_steps_per_s(physics: str, scenario: Scenario, n_envs: int, n_steps: int,
+                            seed: int = 0) -> float:
+    env = BatchedBoxPushing(n_envs, 4, physics=physics, scenario=scenario)
     actions = np.random.default_rng(seed).integers(0, 6, size=(n_steps, n_envs, 4))
     env.reset()
     started = time.perf_counter()
@@ -45,25 +47,33 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--physics", default="kinematic")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--scenario", default="paper", help="a scenario name or .toml path")
     parser.add_argument("--substeps", type=int, default=None, help="pymunk substeps per step")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
-    overrides = {} if args.substeps is None else {"pymunk_substeps": args.substeps}
+    scenario = load_scenario(args.scenario)
+    if args.substeps is not None:
+        scenario = scenario.overlay({"pymunk": {"substeps": args.substeps}}, name=scenario.name)
     config = ""
     if args.physics == "pymunk":
-        from sim.layout import Layout
-
-        lay = Layout(**overrides)
-        config = f", {lay.pymunk_substeps} substeps of {lay.pymunk_dt:.4g} s"
-    print(f"# {args.physics}{config}, 4 agents, random actions, best of {args.repeats}; "
-          f"{platform.processor() or platform.machine()}, numpy {np.__version__}")
-    best = max(single_env_steps_per_s(args.physics, 20_000, **overrides)
-               for _ in range(args.repeats))
-    print(f"single env (PettingZoo API): {best:>12,.0f} steps/s")
+        config = f", {scenario.pymunk.substeps} substeps of {scenario.pymunk.dt:.4g} s"
+    BatchedBoxPushing(1, 4, physics=args.physics, scenario=scenario).reset()  # compiled before timing
+    figures = {"single_env_steps_per_s": max(single_env_steps_per_s(args.physics, scenario, 20_000)
+                                             for _ in range(args.repeats))}
     for n_envs, n_steps in ((1, 5_000), (100, 1_000), (1000, 300)):
-        best = max(batched_box_steps_per_s(args.physics, n_envs, n_steps, **overrides)
-                   for _ in range(args.repeats))
-        print(f"batched, B = {n_envs:>4}:         {best:>12,.0f} box-steps/s "
-              f"({1e6 / best:.2f} us each)")
+        figures[f"batched_{n_envs}_box_steps_per_s"] = max(
+            batched_box_steps_per_s(args.physics, scenario, n_envs, n_steps) for _ in range(args.repeats))
+    machine = f"{platform.processor() or platform.machine()}, numpy {np.__version__}"
+    if args.json:
+        print(json.dumps({"physics": args.physics, "scenario": scenario.name, "machine": machine,
+                          "repeats": args.repeats, **figures}))
+        return
+    print(f"# {args.physics}{config}, scenario {scenario.name}, 4 agents, random actions, best of "
+          f"{args.repeats}; {machine}")
+    print(f"single env (PettingZoo API): {figures['single_env_steps_per_s']:>12,.0f} steps/s")
+    for n_envs in (1, 100, 1000):
+        best = figures[f"batched_{n_envs}_box_steps_per_s"]
+        print(f"batched, B = {n_envs:>4}:         {best:>12,.0f} box-steps/s ({1e6 / best:.2f} us each)")
 
 
 if __name__ == "__main__":

@@ -8,7 +8,9 @@ minibatch of 32 from a full replay of 2000 per agent and take one Adam step
 per agent. The stacked design is what `training.trainer` runs: learners of
 R = G / 6 runs of 6 agents, indices from one generator per run. End to end
 compares one env step of train.py with 10 seeds x 6 agents (acting, env,
-storing, learning) against the naive design doing the same per step.
+storing, learning) against the naive design doing the same per step. The
+stacked learner runs the default update kernel (update_kernel "auto": the
+fused Numba kernel for these settings); end to end also runs --update-kernel torch.
 Figures from a shared machine are noisy; take the best of a few repeats.
 """
 
@@ -16,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import importlib.util
 import io
 import random
 import subprocess
@@ -128,14 +129,15 @@ def env_step_cost(b: int, steps: int) -> float:
     return (time.perf_counter() - start) / steps
 
 
-def end_to_end(episodes: int, kernel: str = "torch") -> tuple[float, int]:
-    """(wall [s], env steps) of `train.py --agents 6 --seeds 0-9 --episodes E --update-kernel K` as a
-    new process: interpreter start, imports, training, checkpoints and the learning-curve plot."""
+def end_to_end(episodes: int, kernel: str | None = None) -> tuple[float, int]:
+    """(wall [s], env steps) of `train.py --agents 6 --seeds 0-9 --episodes E [--update-kernel K]` as a
+    new process: interpreter start, imports, training, checkpoints and the learning-curve plot.
+    Without K, the default kernel (auto: the fused one for these settings)."""
+    flags = [] if kernel is None else ["--update-kernel", kernel]
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
         subprocess.run([sys.executable, str(ROOT / "train.py"), "--agents", str(N_AGENTS), "--seeds", "0-9",
-                        "--episodes", str(episodes), "--out", out, "--no-progress",
-                        "--update-kernel", kernel],
+                        "--episodes", str(episodes), "--out", out, "--no-progress", *flags],
                        check=True, stdout=subprocess.DEVNULL)
         wall = time.perf_counter() - start
         steps = sum(int(read_metrics(Path(out) / f"n{N_AGENTS}_s{seed}" / "metrics.csv")["steps"].sum())
@@ -183,6 +185,8 @@ def main() -> None:
     torch.set_num_threads(1)
     repeats = 1 if args.quick else 3
     print(f"torch {torch.__version__}, {torch.get_num_threads()} thread; best of {repeats}")
+    default_kernel = TrainConfig().resolved_dqn().update_kernel  # update_kernel auto, these settings
+    print(f"stacked: the default update kernel, {default_kernel}")
     print(f"{'G':>5} {'naive us/update':>16} {'stacked us/update':>18} {'ratio':>7}")
     for g in (6, 60, 240):
         naive = min(naive_cost(g, max(2, 600 // g)) for _ in range(repeats))
@@ -191,14 +195,14 @@ def main() -> None:
 
     g, runs = 60, 10
     naive_step = (naive_cost(g, 10) * g + naive_act_cost(g, 50) + env_step_cost(runs, 200))
-    kernels = ["torch"] + (["numba"] if importlib.util.find_spec("numba") else [])
-    for kernel in kernels:  # numba: the fused update (agents.numba_update), equal to rounding
+    for kernel in (None, "torch"):  # None: the default (the fused update, agents.numba_update), then torch
         wall, steps = min((end_to_end(30 if args.quick else 200, kernel)
                            for _ in range(1 if args.quick else 2)), key=lambda x: x[0] / x[1])
         batched_steps = steps / runs  # batched env steps (every run steps together until it finishes)
         per_step = wall / batched_steps
         print(f"end to end, train.py 10 seeds x 6 agents x {30 if args.quick else 200} episodes, "
-              f"--update-kernel {kernel}, process start included: {wall:.1f} s, {steps / wall:,.0f} env "
+              f"{f'--update-kernel {kernel}' if kernel else f'the default kernel ({default_kernel})'}, "
+              f"process start included: {wall:.1f} s, {steps / wall:,.0f} env "
               f"steps/s ({per_step * 1e3:.2f} ms per batched step, {per_step / g * 1e6:.1f} us per agent "
               f"update incl. acting and env); naive design {naive_step * 1e3:.1f} ms per step "
               f"-> {naive_step / per_step:.0f}x cheaper per agent update end to end", flush=True)

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from render.recording import Recording
-from render.scene import SceneRenderer, status_text
 from sim.atomic import atomic_path
+from sim.scene import SceneRenderer, status_text
 
 DEFAULT_FPS = 20.0  # frames per second of a written animation: 20 steps a second
 
@@ -23,7 +23,7 @@ def recording_frames(recording: Recording, scale: float = 1.0) -> list[np.ndarra
     reward so far, and the outcome on the last frame) is always on: its
     step counter keeps consecutive frames distinct, which a GIF needs.
     """
-    renderer = SceneRenderer(recording.layout, scale, status=True)
+    renderer = SceneRenderer(recording.scenario, scale, status=True)
     so_far = np.concatenate([[0.0], np.cumsum(recording.rewards)])
     frames = []
     for t in range(recording.steps + 1):

@@ -14,8 +14,8 @@ from render.failures import (
     classify_all,
 )
 from render.recording import Recording
-from render.scene import BACKGROUND, STATUS_TEXT, SceneRenderer, surface_to_array
 from render.trace import draw_trace, trace_summary
+from sim.scene import BACKGROUND, STATUS_TEXT, SceneRenderer, surface_to_array
 
 COLUMNS = 3
 TITLE_HEIGHT = 24  # [pixels] above each cell
@@ -34,7 +34,7 @@ def gallery_image(recordings: list[Recording], scale: float = 0.5, every: int = 
     if not recordings:
         raise ValueError("recordings: expected at least one episode, got none")
     groups = classify_all(recordings, rules)
-    renderer = SceneRenderer(recordings[0].layout, scale, status=False)
+    renderer = SceneRenderer(recordings[0].scenario, scale, status=False)
     cell_w, cell_h = renderer.size
     rows = -(-(len(FAILURE_CLASSES) + 1) // COLUMNS)
     pitch_x = cell_w + MARGIN

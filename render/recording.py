@@ -3,14 +3,14 @@
 A `Recording` is one episode as arrays: the box poses before and after each
 step, each agent's region (action + 1), the shared reward, the reward terms
 and what the box touched. It is saved as one small `.npz` file (arrays plus
-the layout and free-form metadata as JSON) and loaded back unchanged.
+the scenario and free-form metadata as JSON) and loaded back unchanged.
 
-Two ways to record:
-- `record_episodes(env, policy, noise, rng)`: one episode per env of a
-  `BatchedBoxPushing`, the same loop as `agents.rollout.run_episodes`.
-- `Recorder`: fed the actions and the `BatchStep` of every step of a
-  batched rollout someone else drives (the trainer); it hands back each
-  episode of the envs it watches as it ends, auto-reset included.
+Recording: `Recorder`, fed the actions and the `BatchStep` of every step
+of a batched rollout someone else drives (the trainer, or
+`training.recordings.record_episodes`, which runs a policy the way
+`agents.rollout.run_episodes` does); it hands back each episode of the envs
+it watches as it ends, auto-reset included. Nothing here runs a policy:
+render/ imports only sim.
 
 Nothing here imports pygame, so the trainer can record without a display.
 """
@@ -20,41 +20,30 @@ from __future__ import annotations
 import json
 import os
 import zipfile
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sim.atomic import atomic_path
-from sim.layout import Layout
+from sim.batched import REWARD_TERMS
 from sim.regions import N_ACTIONS
-from sim.rewards import REWARD_TERMS
+from sim.scenario import Scenario, scenario_from_dict, scenario_from_layout
 
 if TYPE_CHECKING:
-    from agents.rollout import TeamPolicy
     from sim.batched import BatchedBoxPushing, BatchStep
 
-FORMAT_VERSION = 1
+# 2: the header holds the scenario; 1 (before scenarios) held the flat layout fields, still read.
+FORMAT_VERSION = 2
 OUTCOMES = ("success", "obstacle", "wall", "timeout", "unfinished")
-
-
-def layout_to_dict(layout: Layout) -> dict:
-    return {f.name: getattr(layout, f.name) for f in fields(layout)}
-
-
-def layout_from_dict(values: dict) -> Layout:
-    values = dict(values)
-    if "walls" in values:
-        values["walls"] = tuple(values["walls"])
-    return Layout().replace(**values)
 
 
 @dataclass(frozen=True)
 class Recording:
     """One episode of T steps, in the simulator's math frame (x right, y up)."""
 
-    layout: Layout
+    scenario: Scenario
     poses: np.ndarray  # (T + 1, 3) x [px], y [px], theta [deg]; row 0 is the start pose
     regions: np.ndarray  # (T, n) int, region 1..6 each agent pushed from in step t
     rewards: np.ndarray  # (T,) shared reward of each step, eq. (10)
@@ -121,7 +110,7 @@ class Recording:
         return "unfinished"
 
     @classmethod
-    def from_steps(cls, layout: Layout, start_pose: np.ndarray, actions: list[np.ndarray],
+    def from_steps(cls, scenario: Scenario, start_pose: np.ndarray, actions: list[np.ndarray],
                    steps: list[BatchStep], env: int = 0, meta: dict | None = None) -> Recording:
         """One env's episode from the actions (B, n) and `BatchStep`s of its steps, in order."""
         if not steps or len(actions) != len(steps):
@@ -130,7 +119,7 @@ class Recording:
         poses = [np.asarray(start_pose, dtype=np.float64)] + [s.poses[env] for s in steps]
         last = steps[-1]
         return cls(
-            layout=layout, poses=np.array(poses),
+            scenario=scenario, poses=np.array(poses),
             regions=np.array([a[env] + 1 for a in actions]).reshape(len(steps), -1),
             rewards=np.array([s.reward[env] for s in steps]),
             obstacle_contact=np.array([s.obstacle_contact[env] for s in steps], dtype=bool),
@@ -142,7 +131,7 @@ class Recording:
     def save(self, path: str | os.PathLike) -> Path:
         """Write as `.npz`, atomically (sim.atomic)."""
         path = Path(path)
-        header = {"version": FORMAT_VERSION, "layout": layout_to_dict(self.layout),
+        header = {"version": FORMAT_VERSION, "scenario": self.scenario.to_dict(),
                   "success": self.success, "truncated": self.truncated, "meta": self.meta}
         arrays = {"poses": self.poses, "regions": self.regions.astype(np.int8),
                   "rewards": self.rewards, "obstacle_contact": self.obstacle_contact,
@@ -161,10 +150,12 @@ class Recording:
                 arrays = {name: data[name] for name in data.files if name != "header"}
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:  # empty, cut or foreign
             raise ValueError(f"{path}: not a boxpush recording ({type(err).__name__}: {err})") from None
-        if header.get("version") != FORMAT_VERSION:
-            raise ValueError(f"{path}: recording format version {header.get('version')!r}, "
-                             f"expected {FORMAT_VERSION}")
-        return cls(layout=layout_from_dict(header["layout"]), poses=arrays["poses"],
+        version = header.get("version")
+        if version not in (1, FORMAT_VERSION):
+            raise ValueError(f"{path}: recording format version {version!r}, expected 1 or {FORMAT_VERSION}")
+        scenario = (scenario_from_dict(header["scenario"]) if version == FORMAT_VERSION
+                    else scenario_from_layout(header["layout"]))
+        return cls(scenario=scenario, poses=arrays["poses"],
                    regions=arrays["regions"], rewards=arrays["rewards"],
                    obstacle_contact=arrays["obstacle_contact"], wall_contact=arrays["wall_contact"],
                    success=header["success"], truncated=header["truncated"],
@@ -176,7 +167,7 @@ class Recorder:
 
     Call `start(poses)` after `env.reset()`, then `add(actions, out)` after
     every `out = env.step(actions)`; `add` returns the episodes that ended in
-    that step. With auto-reset a new episode starts at once from the layout's
+    that step. With auto-reset a new episode starts at once from the scenario's
     start pose; without it an env that ended is no longer recorded.
     """
 
@@ -217,7 +208,7 @@ class Recorder:
             if ended[e]:
                 finished.append(self._finish(e))
                 if self.env.autoreset:
-                    self.begin(e, self.env.layout.start_pose)
+                    self.begin(e, self.env.scenario.start_pose)
                 else:
                     self.stop(e)
         return finished
@@ -229,37 +220,8 @@ class Recorder:
         episode = self._episodes.get(env, 0)
         self._episodes[env] = episode + 1
         meta = self.meta | {"env": env, "episode": episode}
-        return Recording(layout=self.env.layout, poses=np.vstack([self._start[env], *poses]),
+        return Recording(scenario=self.env.scenario, poses=np.vstack([self._start[env], *poses]),
                          regions=np.array(self._actions[env]) + 1, rewards=np.array(rewards),
                          obstacle_contact=np.array(obstacle), wall_contact=np.array(wall),
                          success=success[-1], truncated=truncated[-1], reward_terms=np.array(terms),
                          meta=meta)
-
-
-def record_episodes(env: BatchedBoxPushing, policy: TeamPolicy, noise: float = 0.0,
-                    rng: np.random.Generator | None = None, meta: dict | None = None
-                    ) -> list[Recording]:
-    """One recorded episode per env of `env` (auto-reset), from its start pose, in env order.
-
-    The loop of `agents.rollout.run_episodes`: the same policy, noise and
-    rng calls, so the same seed gives the same episodes.
-    """
-    from agents.rollout import noisy_actions
-
-    if not env.autoreset:
-        raise ValueError("env: record_episodes needs an env built with autoreset=True")
-    rng = rng if rng is not None else np.random.default_rng(0)
-    obs = env.reset()
-    recorder = Recorder(env, meta=meta)
-    recorder.start()
-    done: dict[int, Recording] = {}
-    while len(done) < env.n_envs:
-        actions = noisy_actions(policy(obs, env.poses), noise, rng)
-        out = env.step(actions)
-        for rec in recorder.add(actions, out):
-            env_index = rec.meta["env"]
-            done.setdefault(env_index, rec)
-            # The env keeps running (auto-reset); its next episode is not wanted.
-            recorder.stop(env_index)
-        obs = out.obs
-    return [done[e] for e in range(env.n_envs)]

@@ -11,7 +11,7 @@ import numpy as np
 import pygame
 
 from render.recording import Recording
-from render.scene import BACKGROUND, BOX, SceneRenderer, surface_to_array
+from sim.scene import BACKGROUND, BOX, SceneRenderer, surface_to_array
 
 PATH = (240, 200, 80)  # the centre path
 FIRST_SHADE = 0.3  # weight of the box colour (against the background) of the earliest outline
@@ -56,7 +56,7 @@ def trace_summary(recording: Recording) -> str:
 def trace_image(recording: Recording, every: int = 5, scale: float = 1.0,
                 status: bool = True) -> np.ndarray:
     """(H, W, 3) uint8 trace still; the status strip sums the episode up."""
-    renderer = SceneRenderer(recording.layout, scale, status=status)
+    renderer = SceneRenderer(recording.scenario, scale, status=status)
     surface = renderer.new_surface()
     draw_trace(renderer, surface, recording, every)
     renderer.draw_status(surface, trace_summary(recording))

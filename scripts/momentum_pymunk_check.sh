@@ -19,8 +19,8 @@ runs=runs/momentum-$model
 docs=docs/results/momentum-$model
 boxpush=.venv/bin/boxpush
 check=$runs-pymunk
-$boxpush sweep --agents 4 --seeds 0-2 --episodes "$train_episodes" --physics pymunk --momentum "$model" \
-  --workers 2 --out "$check"
+$boxpush sweep --agents 4 --seeds 0-2 --episodes "$train_episodes" --physics pymunk \
+  --scenario "momentum_$model" --update-kernel torch --workers 2 --out "$check"
 [ -f "$check/transfer.csv" ] || $boxpush evaluate "$check" --physics pymunk --run-agents 4 \
   --noise 0.1 --episodes "$episodes" --out "$check"
 [ -f "$check/cross_kinematic/transfer.csv" ] || $boxpush evaluate "$check" --physics kinematic \

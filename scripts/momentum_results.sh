@@ -28,17 +28,18 @@ docs=docs/results/momentum-$model
 boxpush=.venv/bin/boxpush
 for cell in $grid; do
   IFS=: read -r n seeds train_episodes <<< "$cell"
-  $boxpush sweep --agents "$n" --seeds "$seeds" --episodes "$train_episodes" --momentum "$model" \
-    --workers 2 --out "$runs"
+  # The committed grids were trained with the torch update: --update-kernel torch gives their bits.
+  $boxpush sweep --agents "$n" --seeds "$seeds" --episodes "$train_episodes" --scenario "momentum_$model" \
+    --update-kernel torch --workers 2 --out "$runs"
 done
 # evaluate refuses to replace a table it wrote before: a rerun keeps the finished ones.
 [ -f "$runs/transfer.csv" ] || $boxpush evaluate "$runs" --noise "$noise" --episodes "$episodes" \
   --out "$runs"
-[ -f "$runs/cross_none/transfer.csv" ] || $boxpush evaluate "$runs" --momentum none --noise "$noise" \
+[ -f "$runs/cross_none/transfer.csv" ] || $boxpush evaluate "$runs" --scenario paper --noise "$noise" \
   --episodes "$cross_episodes" --out "$runs/cross_none"
 none_nets="$runs/none_networks_with_$model"
 [ -f "$none_nets/transfer.csv" ] || $boxpush evaluate assets/pretrained/kinematic \
-  --momentum "$model" --noise "$noise" --episodes "$cross_episodes" --out "$none_nets"
+  --scenario "momentum_$model" --noise "$noise" --episodes "$cross_episodes" --out "$none_nets"
 $boxpush report "$runs" --out "$docs" --force
 cp "$runs/transfer.csv" "$runs/transfer.md" "$docs/"
 for table in cross_none "none_networks_with_$model"; do

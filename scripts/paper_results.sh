@@ -12,16 +12,19 @@ physics=${1:-kinematic}
 seeds=${2:-0-9}
 episodes=${3:-1000}
 cross_episodes=${4:-100}
+# The update kernel each committed grid was trained with: the kinematic grid with the default
+# fused kernel, the pymunk grid (3 seeds, before the fused kernel was the default) with torch.
 case "$physics" in
-  kinematic) other=pymunk ;;
-  pymunk) other=kinematic ;;
+  kinematic) other=pymunk; kernel=auto ;;
+  pymunk) other=kinematic; kernel=torch ;;
   *) echo "physics: expected kinematic or pymunk, got '$physics'" >&2; exit 2 ;;
 esac
 bash scripts/setup.sh
 runs=runs/$physics
 docs=docs/results/$physics
 boxpush=.venv/bin/boxpush
-$boxpush sweep --agents 3,4,5,6 --seeds "$seeds" --episodes 5000 --physics "$physics" --out "$runs"
+$boxpush sweep --agents 3,4,5,6 --seeds "$seeds" --episodes 5000 --physics "$physics" \
+  --update-kernel "$kernel" --out "$runs"
 # evaluate refuses to replace its tables: a rerun keeps those a killed run of this script finished.
 [ -f "$runs/transfer.csv" ] || $boxpush evaluate "$runs" --physics "$physics" --episodes "$episodes" --out "$runs"
 [ -f "$runs/cross_$other/transfer.csv" ] || $boxpush evaluate "$runs" --physics "$other" --noise 0,0.1 \

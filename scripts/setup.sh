@@ -9,6 +9,6 @@ fi
 if ! .venv/bin/python -c "import torch" 2>/dev/null; then
   .venv/bin/pip install --quiet "torch==2.13.0"
 fi
-# BOXPUSH_EXTRAS sets the optional extras (default dev,numba: numba compiles the batched env step,
-# sim/numba_step.py, with the same bits as without it), e.g. "dev,numba,ray" (CI tests the Ray path too).
-.venv/bin/pip install --quiet -e ".[${BOXPUSH_EXTRAS:-dev,numba}]"
+# BOXPUSH_EXTRAS sets the optional extras (default dev), e.g. "dev,ray" (CI tests the Ray path too).
+# numba is a dependency; its extra is kept empty, so a list that still names it installs the same.
+.venv/bin/pip install --quiet -e ".[${BOXPUSH_EXTRAS:-dev}]"

@@ -9,24 +9,25 @@
 # A killed run resumes: finished runs are skipped, started ones continue exactly. WORKERS
 # (default 2) worker processes per sweep; on two cores, two of these scripts with WORKERS=1 on
 # disjoint variants finish sooner than one with 2 (a stack's lockstep costs little more for twice
-# the runs: docs/performance.md).
+# the runs: docs/performance.md). The committed runs were trained with the torch update, so the
+# sweeps pass --update-kernel torch to give them again bit for bit.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 seeds=${1:-0-4}
 shift || true
 declare -A flags=(
-  [contact_continue]="--on-contact continue --episodes 1000"  # the study file says why 1000
-  [obstacle_off_40]="--obstacle-offset 40"
-  [angle_sincos]="--angle-encoding sincos"
-  [walls_not_sensed]="--no-walls-sensed"
-  [agent_bodies]="--agent-size 10"
-  [truncation_terminal]="--truncation-terminal"
-  [double_dqn]="--double-dqn"
-  [keras_defaults]="--init glorot --learning-starts 1000"
-  [parameter_sharing]="--parameter-sharing"
-  [obstacle_off_80]="--obstacle-offset 80"
-  [team_pool]="--team-pool-min 3"
-  [viscous_off_40]="--momentum viscous --obstacle-offset 40"  # added after results: a combination
+  [contact_continue]="--scenario contact_continue --episodes 1000"  # the study file says why 1000
+  [obstacle_off_40]="--scenario obstacle_off_40"
+  [angle_sincos]="--scenario angle_sincos"
+  [walls_not_sensed]="--scenario walls_not_sensed"
+  [agent_bodies]="--scenario agent_bodies"
+  [truncation_terminal]="--learner truncation_terminal"
+  [double_dqn]="--learner double_dqn"
+  [keras_defaults]="--learner keras_defaults"
+  [parameter_sharing]="--learner parameter_sharing"
+  [obstacle_off_80]="--scenario obstacle_off_80"
+  [team_pool]="--learner team_pool"
+  [viscous_off_40]="--scenario viscous_off_40"  # added after results: a combination
 )
 order="contact_continue obstacle_off_40 angle_sincos walls_not_sensed agent_bodies truncation_terminal double_dqn keras_defaults parameter_sharing obstacle_off_80 team_pool viscous_off_40"
 # Team sizes:episodes of a variant whose runs need longer to anneal epsilon (the study's rule);
@@ -39,6 +40,7 @@ for variant in ${@:-$order}; do
     IFS=: read -r sizes episodes <<< "$cell"
     # shellcheck disable=SC2086  # the flags are words
     .venv/bin/boxpush sweep --agents "$sizes" --seeds "$seeds" --episodes "$episodes" \
-      --workers "${WORKERS:-2}" --out "runs/ablations/runs/$variant" --no-progress ${flags[$variant]}
+      --workers "${WORKERS:-2}" --out "runs/ablations/runs/$variant" --no-progress --update-kernel torch \
+      ${flags[$variant]}
   done
 done

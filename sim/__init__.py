@@ -1,4 +1,4 @@
-"""The box-pushing world: layout, push regions, dynamics, sensors, rewards and envs.
+"""The box-pushing world: scenarios, push regions, the compiled step, the pymunk backend and envs.
 
 PettingZoo's module convention: `sim.parallel_env(**kw)` and `sim.env(**kw)`
 (AEC) make the task like `pettingzoo.butterfly.pistonball_v6` does, so
@@ -9,10 +9,9 @@ from pettingzoo import AECEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from sim.batched import BatchedBoxPushing, BatchStep
-from sim.dynamics import DynamicsStep, KinematicDynamics, make_dynamics
 from sim.env import BoxPushingEnv
 from sim.gym_view import ENV_ID, BoxPushTeamEnv, register_envs
-from sim.layout import Layout
+from sim.scenario import Scenario, load_scenario
 
 register_envs()
 
@@ -20,14 +19,13 @@ register_envs()
 def parallel_env(max_cycles: int | None = None, **env_kwargs: object) -> BoxPushingEnv:
     """BoxPushingEnv(**env_kwargs), truncated after `max_cycles` steps as PettingZoo's envs are.
 
-    `max_cycles` is another name for the Layout field `max_steps` (500 by default [paper]).
+    `max_cycles` overrides the scenario's `episode.max_steps` (500 by default [paper]).
     """
     if max_cycles is not None:
-        if "max_steps" in env_kwargs:
-            raise ValueError("max_cycles: give max_cycles or max_steps, not both (the same setting)")
         if isinstance(max_cycles, bool) or not isinstance(max_cycles, int) or max_cycles < 1:
             raise ValueError(f"max_cycles: expected an integer >= 1, got {max_cycles!r}")
-        env_kwargs["max_steps"] = max_cycles
+        scenario = load_scenario(env_kwargs.get("scenario"))  # type: ignore[arg-type]
+        env_kwargs["scenario"] = scenario.overlay({"episode": {"max_steps": max_cycles}}, name=scenario.name)
     return BoxPushingEnv(**env_kwargs)
 
 
@@ -38,7 +36,6 @@ def env(max_cycles: int | None = None, **env_kwargs: object) -> AECEnv:
 
 
 __all__ = [
-    "ENV_ID", "BatchStep", "BatchedBoxPushing", "BoxPushTeamEnv", "BoxPushingEnv",
-    "DynamicsStep", "KinematicDynamics", "Layout", "env", "make_dynamics", "parallel_env",
-    "register_envs",
+    "ENV_ID", "BatchStep", "BatchedBoxPushing", "BoxPushTeamEnv", "BoxPushingEnv", "Scenario",
+    "env", "load_scenario", "parallel_env", "register_envs",
 ]

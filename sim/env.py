@@ -10,24 +10,27 @@ each step; the box moves by the summed pushes.
 
 ## Observation space
 `Box(9,)` float32, the same for every agent: s1..s8 sector bits of the
-150 px box sensor and s9 = theta / 180 - 1 (eq. 5). With
-`angle_encoding="sincos"`, s9 is replaced by (sin theta, cos theta): `Box(10,)`.
-With `observe_velocity=True` three numbers in (-1, 1) follow: the box's
-velocity (box frame) and spin, tanh-scaled (sim.batched.observed_velocity).
+150 px box sensor and s9 = theta / 180 - 1 (eq. 5). A scenario whose
+`sensor.angle_encoding` is "sincos" replaces s9 by (sin theta, cos theta):
+`Box(10,)`; with `sensor.observe_velocity` three numbers in (-1, 1) follow:
+the box's velocity (box frame) and spin, tanh-scaled (sim.kernel).
 
-## Momentum
-`momentum="none"` (default, the paper's): the box is at rest between steps.
-`"viscous"` / `"coulomb"`: its velocity carries into the next step and ground
-friction slows it (sim.dynamics, docs/momentum.md). The velocity is part of
-the state but hidden from the agents unless `observe_velocity`.
+## Scenario
+`scenario="paper"` (default, sim/scenarios/paper.toml: SPEC.md's reading), the
+name of another file there (an overlay such as "momentum_viscous"), a path to
+a .toml file, or a `sim.Scenario`. Under a momentum model the box's velocity
+carries into the next step and ground friction slows it (docs/momentum.md);
+the velocity is part of the state but hidden from the agents unless the
+scenario observes it.
 
 ## Reward
 Shared by all agents, eq. (10): 0.6 R_dis + 0.1 R_rot + 0.1 R_col + 0.2 R_goal.
 
 ## Episode end
 Terminated on success (a corner reaches the goal line with no collision in
-the step) or on contact with the obstacle or a wall (unless
-`on_contact="continue"`); truncated after `max_steps` (500) steps.
+the episode) or on contact with the obstacle or a wall (unless the
+scenario's `contact.on_contact` is "continue"); truncated after
+`episode.max_steps` (500) steps.
 
 ## State space
 `Box(3,)` float64: the box pose (x [px], y [px], theta [deg] in [0, 360)),
@@ -42,11 +45,9 @@ eqs. (6)-(9) `reward_dis`, `reward_rot`, `reward_col`, `reward_goal`, and
 `region` (1..6, the region the agent pushed from; -1 before the first step).
 
 ## Speed
-Under kinematic physics, momentum "none", point agents (layout.agent_size 0)
-and no observed velocity, a step is computed on Python floats by
-sim.scalar_step (issue 12), with the same bits as the batched core
-(tests/test_scalar_step.py); other settings step the batched core
-`sim.batched.BatchedBoxPushing` of one env.
+A step is the batched core's compiled step (sim.kernel.step_batch) on one
+env, called on arrays the env keeps, so the env and the batch agree step for
+step.
 
 ## Version history
 v0: first release.
@@ -60,10 +61,9 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from sim.batched import BatchedBoxPushing, validate_team_size
+from sim.batched import REWARD_TERMS, BatchedBoxPushing, validate_team_size
 from sim.regions import N_ACTIONS
-from sim.rewards import REWARD_TERMS
-from sim.scalar_step import ScalarBoxPushing, ScalarStep, supports
+from sim.scenario import Scenario
 
 # Info keys of the unweighted reward terms, in REWARD_TERMS' order (eqs. 6-9).
 INFO_REWARD_KEYS = ("reward_dis", "reward_rot", "reward_col", "reward_goal")
@@ -98,33 +98,21 @@ class BoxPushingEnv(ParallelEnv):
         self,
         n_agents: int = 4,
         physics: str = "kinematic",
-        on_contact: str = "terminate",
+        scenario: str | Scenario | dict | None = None,
         render_mode: str | None = None,
-        angle_encoding: str = "paper",
-        momentum: str = "none",
-        observe_velocity: bool = False,
-        **layout_overrides: object,
     ) -> None:
         n_agents = validate_team_size(n_agents)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: expected None or one of {self.metadata['render_modes']}, "
                              f"got {render_mode!r}")
         self.render_mode = render_mode
-        self._renderer = None  # render.scene.SceneRenderer, made by the first render()
+        self._renderer = None  # sim.scene.SceneRenderer, made by the first render()
         self._regions: list[int] | None = None  # each agent's region (1..6) in the last step
         self._return = 0.0  # shared reward so far in the episode, for the status line
-        self._window = None  # render.window.Window, opened by the first render() in "human" mode
-        self.core = BatchedBoxPushing(1, n_agents, physics=physics, on_contact=on_contact,
-                                      angle_encoding=angle_encoding, autoreset=False,
-                                      momentum=momentum, observe_velocity=observe_velocity,
-                                      **layout_overrides)
-        self.layout = self.core.layout
-        # The scalar fast path where it covers the settings, else None: the core steps.
-        self._scalar = (ScalarBoxPushing(self.layout, on_contact, angle_encoding)
-                        if supports(physics, momentum, self.layout, observe_velocity) else None)
-        # The box pose and the steps taken in the episode, as Python values: the state that a
-        # step advances. On the scalar path the core only resets (the pose check, the first
-        # observation), so its own pose and step count stay those of the reset.
+        self._window = None  # sim.window.Window, opened by the first render() in "human" mode
+        self.core = BatchedBoxPushing(1, n_agents, physics=physics, scenario=scenario, autoreset=False)
+        self.scenario = self.core.scenario
+        # The box pose and the steps taken in the episode, as Python values.
         self._pose = tuple(self.core.poses[0].tolist())
         self._steps = 0
         self.possible_agents = [f"agent_{i}" for i in range(n_agents)]
@@ -204,29 +192,22 @@ class BoxPushingEnv(ParallelEnv):
             # A plain int in range is the common case; parse_action converts or names the rest.
             joint.append(action if type(action) is int and 0 <= action < N_ACTIONS
                          else parse_action(agent, action))
-        if self._scalar is None:
-            out = self._batched_step(joint)
-        else:
-            out = self._scalar.step(self._pose, self._steps, joint)
-        self._pose, self._steps = out.pose, out.steps
+        out = self.core.step(np.array([joint], dtype=np.int64))
+        pose = tuple(out.poses[0].tolist())
+        reward, terminated, truncated = float(out.reward[0]), bool(out.terminated[0]), bool(out.truncated[0])
+        self._pose, self._steps = pose, int(out.steps[0])
         self._regions = [a + 1 for a in joint]
-        self._return += out.reward
-        infos = self._info(out.pose, out.contact, out.success, out.reward_terms, self._regions)
-        observations = {agent: out.obs.copy() for agent in self.agents}
-        rewards = self._per_agent(out.reward)
-        terminations = self._per_agent(out.terminated)
-        truncations = self._per_agent(out.truncated)
-        if out.terminated or out.truncated:
+        self._return += reward
+        infos = self._info(pose, bool(out.contact[0]), bool(out.success[0]),
+                           tuple(out.reward_terms[0].tolist()), self._regions)
+        obs = out.obs[0]
+        observations = {agent: obs.copy() for agent in self.agents}
+        rewards = self._per_agent(reward)
+        terminations = self._per_agent(terminated)
+        truncations = self._per_agent(truncated)
+        if terminated or truncated:
             self.agents = []
         return observations, rewards, terminations, truncations, infos
-
-    def _batched_step(self, joint: list[int]) -> ScalarStep:
-        """The step of the batched core, in the scalar path's Python values."""
-        out = self.core.step(np.array([joint], dtype=np.int64))
-        return ScalarStep(out.obs[0], float(out.reward[0]), bool(out.terminated[0]),
-                          bool(out.truncated[0]), tuple(out.poses[0].tolist()), bool(out.contact[0]),
-                          bool(out.success[0]), tuple(out.reward_terms[0].tolist()), int(out.steps[0]),
-                          bool(out.obstacle_contact[0]), bool(out.wall_contact[0]))
 
     def state(self) -> np.ndarray:
         """The box pose (x, y, theta_deg): the whole state under momentum "none"; with momentum
@@ -235,7 +216,7 @@ class BoxPushingEnv(ParallelEnv):
 
     def box_velocity(self) -> np.ndarray:
         """(vx, vy [px/s], spin [deg/s]) the box carries into the next step; zero under "none"."""
-        return self.core.dynamics.velocities[0].copy()
+        return self.core.velocities[0].copy()
 
     def render(self) -> np.ndarray | None:
         """The scene at the current pose: an (H, W, 3) uint8 frame, or shown in a window.
@@ -248,17 +229,17 @@ class BoxPushingEnv(ParallelEnv):
             warnings.warn("render() with render_mode=None draws nothing; pass "
                           "render_mode='rgb_array' or 'human'", stacklevel=2)
             return None
-        from render.scene import SceneRenderer, status_text  # pygame only when rendering
+        from sim.scene import SceneRenderer, status_text  # pygame only when rendering
 
         if self._renderer is None:
-            self._renderer = SceneRenderer(self.layout)
+            self._renderer = SceneRenderer(self.scenario)
         status = status_text(self._steps, len(self.possible_agents), self._return)
         regions = None if self._regions is None else np.array(self._regions)
         frame = self._renderer.frame(np.array(self._pose), regions, status)
         if self.render_mode == "rgb_array":
             return frame
         if self._window is None:
-            from render.window import Window
+            from sim.window import Window
 
             self._window = Window("boxpush", fps=self.metadata["render_fps"])
         self._window.show(frame)

@@ -16,7 +16,6 @@ episode `is_success` (SB3's `rollout/success_rate` reads it).
 
 from __future__ import annotations
 
-import dataclasses
 import inspect
 
 import gymnasium as gym
@@ -24,15 +23,12 @@ import numpy as np
 from gymnasium import spaces
 
 from sim.env import INFO_REWARD_KEYS, BoxPushingEnv
-from sim.layout import Layout
 from sim.regions import N_ACTIONS
 
 ENV_ID = "boxpush/BoxPush-v0"
 
-# BoxPushingEnv's own parameters and the Layout fields it forwards: every keyword the view takes.
-_ENV_PARAMETERS = {name for name, p in inspect.signature(BoxPushingEnv).parameters.items()
-                   if p.kind is not inspect.Parameter.VAR_KEYWORD}
-_LAYOUT_FIELDS = {field.name for field in dataclasses.fields(Layout)}
+# BoxPushingEnv's own parameters: every keyword the view takes.
+_ENV_PARAMETERS = set(inspect.signature(BoxPushingEnv).parameters)
 
 
 class BoxPushTeamEnv(gym.Env):
@@ -40,11 +36,10 @@ class BoxPushTeamEnv(gym.Env):
                 "render_fps": BoxPushingEnv.metadata["render_fps"]}
 
     def __init__(self, render_mode: str | None = None, **env_kwargs: object) -> None:
-        unknown = sorted(set(env_kwargs) - _ENV_PARAMETERS - _LAYOUT_FIELDS)
+        unknown = sorted(set(env_kwargs) - _ENV_PARAMETERS)
         if unknown:
             raise TypeError(f"BoxPushTeamEnv: unknown keyword argument(s) {unknown}; expected "
-                            f"render_mode, one of {sorted(_ENV_PARAMETERS - {'render_mode'})} "
-                            "or a sim.Layout field")
+                            f"render_mode or one of {sorted(_ENV_PARAMETERS - {'render_mode'})}")
         self.team = BoxPushingEnv(render_mode=render_mode, **env_kwargs)
         self.render_mode = render_mode
         self.n_agents = len(self.team.possible_agents)

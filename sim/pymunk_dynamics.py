@@ -10,7 +10,7 @@ push direction (sim.regions), then integrates `pymunk_substeps` substeps of
 The paragraphs below describe momentum "none", the default; with momentum
 "viscous" or "coulomb" the box keeps its velocity between steps and ground
 friction slows it (`_GroundFriction`, `PymunkDynamics._momentum_rows`,
-sim.dynamics and docs/momentum.md).
+sim.kernel and docs/momentum.md).
 Viscous ground friction (the space's damping) slows the box to
 `pymunk_rest_fraction` of its push velocity by the end of the step, and
 static friction then holds it at rest (the velocity left is removed), so
@@ -41,7 +41,7 @@ checks, per env, whether its free path can reach anything: no box point
 moves faster than s = |v| + |spin| * 80.8 px (half the diagonal) and
 speeds only decay, so no point travels further than s * travel; if the
 box's clearance (`clearance`) is more than that plus `pymunk_max_move`, the
-step keeps the layout's uniform substeps and its bits. Otherwise it runs a
+step keeps the scenario's uniform substeps and its bits. Otherwise it runs a
 graded schedule (`graded_schedule`): n substeps of the same total duration,
 the i-th r^(-i/n) times as long as the first, r = pymunk_rest_fraction, so
 that each covers about the same distance while the velocity decays; n is the
@@ -84,21 +84,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pymunk
 
-from sim.dynamics import (
-    DynamicsStep,
-    GroundFriction,
-    box_clearance,
-    check_finite,
-    clearance,
-    ground_friction,
-    validate_momentum,
-)
-from sim.layout import Layout
+from sim.kernel import clearance, friction_constants
 from sim.regions import N_ACTIONS, contact_points, push_directions, summed_effects
+from sim.scenario import Scenario
 
 BOX_MASS = 1.0  # [mass unit]; only impulse / mass matters in free space
 # Collision types of the shapes, for the contact handlers.
@@ -111,6 +104,66 @@ GLIDE_MIN_BOXES = 2
 WALL_RADIUS = 50.0
 
 
+class DynamicsStep(NamedTuple):
+    poses: np.ndarray  # (B, 3) x [px], y [px], theta [deg] in [0, 360)
+    obstacle_contact: np.ndarray  # (B,) bool, touched the obstacle during the step
+    wall_contact: np.ndarray  # (B,) bool, touched a wall during the step
+
+
+@dataclass(frozen=True)
+class GroundFriction:
+    """A momentum model's calibrated constants (sim.kernel.friction_constants), as pymunk uses them."""
+
+    model: str  # "viscous" or "coulomb"
+    dt: float  # [s] one substep
+    substeps: int  # N substeps in a step
+    gain: float  # [1/s] a push of effect (dx [px], dtheta [deg]) gives velocity gain * effect
+    keep: float  # viscous: fraction of velocity kept per substep (1 under coulomb)
+    speed_loss: float  # coulomb: [px/s] speed friction removes per substep (0 under viscous)
+    spin_loss: float  # coulomb: [deg/s] spin the friction torque removes per substep
+
+    @property
+    def duration(self) -> float:
+        """[s] one step."""
+        return self.dt * self.substeps
+
+    @property
+    def viscous_travel(self) -> float:
+        """[s] viscous: distance [px] a step covers per unit of start velocity [px/s]."""
+        return self.dt * (1.0 - self.keep**self.substeps) / (1.0 - self.keep)
+
+    def glide(self, speed: np.ndarray, loss: float) -> tuple[np.ndarray, np.ndarray]:
+        """Coulomb: (distance, end speed) of one step from speeds `speed` >= 0 losing `loss` per
+        substep, the closed form of dt * sum_i max(s0 - i q, 0) (sim.kernel.coulomb_glide)."""
+        n = self.substeps
+        if loss == 0.0:
+            return speed * self.duration, speed
+        moving = np.minimum(np.ceil(speed / loss), n)
+        distance = self.dt * (moving * speed - loss * moving * (moving - 1.0) / 2.0)
+        return distance, np.maximum(speed - n * loss, 0.0)
+
+
+def ground_friction(scenario: Scenario) -> GroundFriction | None:
+    """The scenario's ground friction; None under momentum "none"."""
+    if scenario.momentum.model == "none":
+        return None
+    gain, keep, speed_loss, spin_loss, _ = friction_constants(scenario)
+    return GroundFriction(scenario.momentum.model, scenario.pymunk.dt, scenario.pymunk.substeps,
+                          gain, keep, speed_loss, spin_loss)
+
+
+def check_finite(poses: np.ndarray, velocities: np.ndarray, before: np.ndarray,
+                 push_counts: np.ndarray) -> None:
+    """A FloatingPointError naming the first env whose pose or velocity is not finite."""
+    bad = ~(np.isfinite(poses).all(axis=1) & np.isfinite(velocities).all(axis=1))
+    if bad.any():
+        env = int(np.flatnonzero(bad)[0])
+        raise FloatingPointError(
+            f"momentum: the box of env {env} reached a non-finite pose {poses[env].tolist()} or "
+            f"velocity {velocities[env].tolist()} from pose {before[env].tolist()} with "
+            f"push_counts {push_counts[env].tolist()}")
+
+
 @dataclass(frozen=True)
 class PushCalibration:
     """The pymunk constants that make one push move and turn the box as the paper's table."""
@@ -121,32 +174,32 @@ class PushCalibration:
     travel: float  # [s] distance [px] the box covers in one step per unit velocity [px/s]
 
 
-def calibrate(layout: Layout) -> PushCalibration:
-    """The impulse, moment and damping of `layout`, derived in closed form (module docstring)."""
-    dt, n = layout.pymunk_dt, layout.pymunk_substeps
-    damping = layout.pymunk_rest_fraction ** (1.0 / (n * dt))
+def calibrate(scenario: Scenario) -> PushCalibration:
+    """The impulse, moment and damping of `scenario`, derived in closed form (module docstring)."""
+    dt, n = scenario.pymunk.dt, scenario.pymunk.substeps
+    damping = scenario.pymunk.rest_fraction ** (1.0 / (n * dt))
     keep = damping**dt  # per substep, as pymunk computes it
     travel = dt * (1.0 - keep**n) / (1.0 - keep)
-    impulse = BOX_MASS * layout.push_distance / travel
-    rotation = math.radians(layout.push_rotation)
-    moment = (BOX_MASS * layout.half_length * layout.push_distance / rotation
+    impulse = BOX_MASS * scenario.pushes.distance / travel
+    rotation = math.radians(scenario.pushes.rotation)
+    moment = (BOX_MASS * scenario.box.half_length * scenario.pushes.distance / rotation
               if rotation > 0 else math.inf)
-    if not (math.isfinite(impulse) and impulse * layout.half_length / moment < math.inf):
-        raise ValueError(f"layout.push_distance: the pymunk impulse of a push, {impulse!r}, "
-                         f"overflows; expected a push_distance far below {layout.push_distance!r}")
+    if not (math.isfinite(impulse) and impulse * scenario.box.half_length / moment < math.inf):
+        raise ValueError(f"scenario.pushes.distance: the pymunk impulse of a push, {impulse!r}, "
+                         f"overflows; expected a push_distance far below {scenario.pushes.distance!r}")
     return PushCalibration(impulse, moment, damping, travel)
 
 
 @dataclass(frozen=True)
 class SubstepSchedule:
-    """A step cut into substeps that grow as the push velocity decays, calibrated as the layout's."""
+    """A step cut into substeps that grow as the push velocity decays, calibrated as the scenario's."""
 
     dts: tuple[float, ...]  # [s] substep lengths; they sum to the step's duration
     scale: float  # factor on the push velocities that keeps the free-space step calibrated
     move: float  # [s] largest distance [px] one substep covers per unit of push speed [px/s]
 
 
-def graded_schedule(layout: Layout, calibration: PushCalibration, substeps: int) -> SubstepSchedule:
+def graded_schedule(scenario: Scenario, calibration: PushCalibration, substeps: int) -> SubstepSchedule:
     """`substeps` substeps, the i-th r^(-i / n) times as long as the first (module docstring).
 
     The velocity decays by r = pymunk_rest_fraction over the step, so each
@@ -154,8 +207,8 @@ def graded_schedule(layout: Layout, calibration: PushCalibration, substeps: int)
     integrates (x += v dt, then v *= damping^dt) and the velocity scaled so
     that a push still moves the box push_distance in free space.
     """
-    duration = layout.pymunk_dt * layout.pymunk_substeps
-    weights = [layout.pymunk_rest_fraction ** (-i / substeps) for i in range(substeps)]
+    duration = scenario.pymunk.dt * scenario.pymunk.substeps
+    weights = [scenario.pymunk.rest_fraction ** (-i / substeps) for i in range(substeps)]
     total = sum(weights)
     dts = tuple(duration * w / total for w in weights)
     travel, velocity, move = 0.0, 1.0, 0.0
@@ -167,38 +220,45 @@ def graded_schedule(layout: Layout, calibration: PushCalibration, substeps: int)
     return SubstepSchedule(dts, scale, move * scale)
 
 
-def penetration(layout: Layout, poses: np.ndarray) -> np.ndarray:
+def penetration(scenario: Scenario, poses: np.ndarray) -> np.ndarray:
     """(..., 3) poses -> (...,) deepest overlap [px] of the box with the obstacle or a wall; 0 if none."""
-    return np.maximum(-clearance(layout, poses), 0.0)
+    return np.maximum(-clearance(scenario, poses), 0.0)
 
 
 class _Scene:
     """One env's space, box body and contact bookkeeping."""
 
-    def __init__(self, layout: Layout, calibration: PushCalibration, pose: np.ndarray,
+    def __init__(self, scenario: Scenario, calibration: PushCalibration, pose: np.ndarray,
                  friction: GroundFriction | None = None) -> None:
         space = pymunk.Space(threaded=False)
         space.damping = calibration.damping
         body = pymunk.Body(BOX_MASS, calibration.moment)
         body.position = (float(pose[0]), float(pose[1]))
         body.angle = math.radians(float(pose[2]))
-        box = pymunk.Poly.create_box(body, (layout.box_width, layout.box_length))
+        box = pymunk.Poly.create_box(body, (scenario.box.width, scenario.box.length))
         box.collision_type = BOX
-        box.friction = layout.pymunk_friction
+        box.friction = scenario.pymunk.friction
         space.add(body, box)
         # momentum "none" brings the box to rest after every step; the others carry it on.
         self.ground = None if friction is None else _GroundFriction(space, body, friction)
-        obstacle = pymunk.Circle(space.static_body, layout.obstacle_radius,
-                                 (layout.obstacle_x, layout.obstacle_y))
-        obstacle.collision_type = OBSTACLE
-        shapes = [obstacle]
-        w, h, r = layout.arena_width, layout.arena_height, WALL_RADIUS
-        reach = math.hypot(layout.box_width, layout.box_length)  # walls run past the corners
-        ends = {"top": ((-reach, h + r), (w + reach, h + r)),
-                "bottom": ((-reach, -r), (w + reach, -r)),
-                "left": ((-r, -reach), (-r, h + reach))}
-        for wall in layout.walls:
-            segment = pymunk.Segment(space.static_body, *ends[wall], r)
+        shapes = []
+        for spot in scenario.obstacles:
+            obstacle = pymunk.Circle(space.static_body, spot.radius, (spot.x, spot.y))
+            obstacle.collision_type = OBSTACLE
+            shapes.append(obstacle)
+        # Each wall a thick segment whose surface lies on the wall's line, on the side away from
+        # the start pose, run on by its radius past both ends so that joined walls leave no gap.
+        r = WALL_RADIUS
+        sx, sy = scenario.start.x, scenario.start.y
+        for x0, y0, x1, y1 in scenario.arena.walls:
+            length = math.hypot(x1 - x0, y1 - y0)
+            ux, uy = (x1 - x0) / length, (y1 - y0) / length
+            nx, ny = -uy, ux
+            if (sx - x0) * nx + (sy - y0) * ny > 0:  # the normal points at the start: turn it
+                nx, ny = -nx, -ny
+            a = (x0 + nx * r - ux * r, y0 + ny * r - uy * r)
+            b = (x1 + nx * r + ux * r, y1 + ny * r + uy * r)
+            segment = pymunk.Segment(space.static_body, a, b, r)
             segment.collision_type = WALL
             shapes.append(segment)
         for shape in shapes:
@@ -277,7 +337,7 @@ class _Scene:
 
 
 class _GroundFriction:
-    """The ground friction of a momentum model on one scene's box (sim.dynamics module docstring).
+    """The ground friction of a momentum model on one scene's box (sim.kernel.friction_constants).
 
     Viscous friction is the space's damping, fraction `keep` of the velocity
     per substep of `dt`, so per second keep^(1 / dt). Coulomb friction is
@@ -328,22 +388,21 @@ class _GroundFriction:
 
 
 class PymunkDynamics:
-    """B boxes, one pymunk space each, behind the `sim.dynamics.Dynamics` protocol."""
+    """B boxes, one pymunk space each, : reset, keep and step(push_counts) -> DynamicsStep."""
 
-    def __init__(self, layout: Layout, n_envs: int, momentum: str = "none") -> None:
-        if layout.agent_size > 0:
-            raise ValueError("layout.agent_size: agent bodies exist on the kinematic backend only "
-                             "(sim/agent_bodies.py); use physics 'kinematic' or agent_size 0")
-        self.layout = layout
-        self.calibration = calibrate(layout)
+    def __init__(self, scenario: Scenario, n_envs: int) -> None:
+        if scenario.agents.size > 0:
+            raise ValueError("scenario.agents.size: agent bodies exist on the kinematic backend only "
+                             "(sim.kernel); use physics 'kinematic' or agents.size 0")
+        self.scenario = scenario
+        self.calibration = calibrate(scenario)
         c = self.calibration
-        self.momentum = validate_momentum(momentum)
-        self.friction = None if momentum == "none" else ground_friction(layout, momentum)
+        self.friction = ground_friction(scenario)
         # A push's impulse: calibrated for a step from rest to rest, or with momentum to
-        # give the velocity gain * push_distance (sim.dynamics); the moment is the same.
+        # give the velocity gain * push_distance (sim.kernel); the moment is the same.
         impulse = c.impulse if self.friction is None else (
-            BOX_MASS * self.friction.gain * layout.push_distance)
-        points, dirs = contact_points(layout), push_directions()
+            BOX_MASS * self.friction.gain * scenario.pushes.distance)
+        points, dirs = contact_points(scenario), push_directions()
         # Per push, box frame: linear impulse / mass [px/s] and angular impulse / moment [rad/s].
         self._push_velocity = dirs * (impulse / BOX_MASS)
         torque_arm = points[:, 0] * dirs[:, 1] - points[:, 1] * dirs[:, 0]  # z of r x d [px]
@@ -352,17 +411,17 @@ class PymunkDynamics:
         self._split: dict[int, tuple[float, ...]] = {}  # momentum: split substeps, by split
         # [px] farthest box point from the centre: no point moves faster than
         # |v| + |spin| * reach, and speeds only decay in free space.
-        self._reach = math.hypot(layout.half_width, layout.half_length)
-        self._uniform = (layout.pymunk_dt,) * layout.pymunk_substeps
+        self._reach = math.hypot(scenario.box.half_width, scenario.box.half_length)
+        self._uniform = (scenario.pymunk.dt,) * scenario.pymunk.substeps
         self._graded: dict[int, SubstepSchedule] = {}  # by substep count, built on first use
         # The velocity kept per uniform substep in free space, as pymunk computes it from the
         # space's damping (cpfpow(damping, dt)); Coulomb friction is a solved joint: no glide.
-        dt = layout.pymunk_dt
+        dt = scenario.pymunk.dt
         self._glide_keep = (c.damping**dt if self.friction is None else
                             (self.friction.keep ** (1 / self.friction.dt))**dt
                             if self.friction.model == "viscous" else None)
-        self.poses = np.tile(np.asarray(layout.start_pose, dtype=np.float64), (n_envs, 1))
-        self._scenes = [_Scene(layout, c, pose, self.friction) for pose in self.poses]
+        self.poses = np.tile(np.asarray(scenario.start_pose, dtype=np.float64), (n_envs, 1))
+        self._scenes = [_Scene(scenario, c, pose, self.friction) for pose in self.poses]
         self._angles = np.deg2rad(self.poses[:, 2])  # [rad] body angles, unwrapped
         # A glided box's body lags its pose until the scene next steps (_advance syncs it).
         self._stale = np.zeros(n_envs, dtype=bool)
@@ -375,7 +434,7 @@ class PymunkDynamics:
                              f"{envs_idx.size} envs, got {poses.tolist()}")
         new, angles = self.poses.copy(), self._angles.copy()
         for i, pose in zip(envs_idx.tolist(), poses):
-            self._scenes[i] = _Scene(self.layout, self.calibration, pose, self.friction)
+            self._scenes[i] = _Scene(self.scenario, self.calibration, pose, self.friction)
             new[i] = pose[0], pose[1], pose[2] % 360.0
             angles[i] = self._scenes[i].body.angle
         velocities, stale = self.velocities.copy(), self._stale.copy()
@@ -394,7 +453,7 @@ class PymunkDynamics:
         substeps in which no box point moving at most `speed` [px/s] covers more than
         pymunk_max_move (speeds only fall in free space): (the substeps, m)."""
         f = self.friction
-        m = max(1, math.ceil(speed * f.dt / self.layout.pymunk_max_move))
+        m = max(1, math.ceil(speed * f.dt / self.scenario.pymunk.max_move))
         if m not in self._split:
             self._split[m] = (f.dt / m,) * (f.substeps * m)
         return self._split[m], m
@@ -410,14 +469,14 @@ class PymunkDynamics:
         check_finite(self.poses, np.column_stack([vx, vy, spin]), self.poses, counts)
         linear = np.hypot(vx, vy)
         speed = linear + np.abs(spin) * self._reach  # [px/s] no box point moves faster
-        # The farthest any point can go in the step in free space [px] (sim.dynamics).
+        # The farthest any point can go in the step in free space [px] (sim.kernel).
         if f.model == "viscous":
             path = speed * f.viscous_travel
         else:
             turn = f.glide(np.rad2deg(np.abs(spin)), f.spin_loss)[0]
             path = f.glide(linear, f.speed_loss)[0] + np.deg2rad(turn) * self._reach
-        gap = box_clearance(self.layout, self.poses[:, 0], self.poses[:, 1], cos, sin)
-        near = gap < path + self.layout.pymunk_max_move
+        gap = clearance(self.scenario, self.poses)
+        near = gap < path + self.scenario.pymunk.max_move
 
         def schedule(i: int) -> tuple[tuple[float, ...], int, float]:
             return (*self._split_substeps(speed[i]), 1.0) if near[i] else (self._uniform, 1, 1.0)
@@ -427,12 +486,12 @@ class PymunkDynamics:
     def _schedule(self, speed: float) -> SubstepSchedule:
         """The coarsest graded schedule (>= pymunk_substeps) in which no box point moving at
         most `speed` [px/s] at the push covers more than pymunk_max_move in a substep."""
-        limit = self.layout.pymunk_max_move
+        limit = self.scenario.pymunk.max_move
         # Each substep covers about 1/n of the step's path, speed * travel.
-        n = max(self.layout.pymunk_substeps, math.ceil(speed * self.calibration.travel / limit))
+        n = max(self.scenario.pymunk.substeps, math.ceil(speed * self.calibration.travel / limit))
         while True:
             if n not in self._graded:
-                self._graded[n] = graded_schedule(self.layout, self.calibration, n)
+                self._graded[n] = graded_schedule(self.scenario, self.calibration, n)
             if speed * self._graded[n].move <= limit:
                 return self._graded[n]
             n += 1 + n // 64
@@ -477,13 +536,13 @@ class PymunkDynamics:
         the pushes' velocity `local` (B, 2) [px/s, box frame] and `spin` (B,) [rad/s]."""
         vx = cos * local[:, 0] - sin * local[:, 1]
         vy = sin * local[:, 0] + cos * local[:, 1]
-        # Substeps per env: the layout's where the step's free path (any point
+        # Substeps per env: the scenario's where the step's free path (any point
         # moves at most speed * travel) stays clear of the obstacle and the
         # walls, else enough that no point moves more than pymunk_max_move in
         # a substep (module docstring: no tunnelling).
         speed = np.hypot(local[:, 0], local[:, 1]) + np.abs(spin) * self._reach  # [px/s]
-        gap = box_clearance(self.layout, self.poses[:, 0], self.poses[:, 1], cos, sin)
-        near = gap < speed * self.calibration.travel + self.layout.pymunk_max_move
+        gap = clearance(self.scenario, self.poses)
+        near = gap < speed * self.calibration.travel + self.scenario.pymunk.max_move
 
         def schedule(i: int) -> tuple[tuple[float, ...], int, float]:
             if near[i]:
@@ -520,14 +579,14 @@ class PymunkDynamics:
 
     def _glide(self, velocity: np.ndarray, position: np.ndarray, angle: np.ndarray) -> np.ndarray:
         """(G, 9) states of boxes in free space given `velocity` (G, 3) [px/s, rad/s] at
-        `position` (G, 2) [px] and `angle` (G,) [rad], integrated over the layout's uniform
+        `position` (G, 2) [px] and `angle` (G,) [rad], integrated over the scenario's uniform
         substeps as pymunk does with no contact, bit for bit (x += v dt, then v *= damping^dt
         per substep, cpSpaceStep), in one numpy pass for all G; the box then rests (momentum
         "none") or keeps its velocity."""
         pose = np.column_stack([position, angle])
         v = velocity.copy()
-        dt, keep = self.layout.pymunk_dt, self._glide_keep
-        for _ in range(self.layout.pymunk_substeps):
+        dt, keep = self.scenario.pymunk.dt, self._glide_keep
+        for _ in range(self.scenario.pymunk.substeps):
             pose += v * dt
             v *= keep
         if self.friction is None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.layout import Layout
+from sim.scenario import Scenario
 
 N_ACTIONS = 6
 
@@ -27,9 +27,9 @@ PUSH_REGIONS = np.array(
 )
 
 
-def contact_points(layout: Layout) -> np.ndarray:
+def contact_points(scenario: Scenario) -> np.ndarray:
     """(6, 2) contact point of each region in the box frame [px]."""
-    return PUSH_REGIONS[:, :2] * np.array([layout.half_width, layout.half_length])
+    return PUSH_REGIONS[:, :2] * np.array([scenario.box.half_width, scenario.box.half_length])
 
 
 def push_directions() -> np.ndarray:
@@ -37,18 +37,18 @@ def push_directions() -> np.ndarray:
     return PUSH_REGIONS[:, 2:].copy()
 
 
-def push_effects(layout: Layout) -> np.ndarray:
+def push_effects(scenario: Scenario) -> np.ndarray:
     """(6, 3) effect of one push per action: (dx, dy) [px] in the box frame, dtheta [deg].
 
     One push moves the box `push_distance` along its direction; its torque
     about the centre, r x F, turns the box `push_rotation` per moment arm of
     half the box length (two pushes with 75 px arms turn 20 deg [paper]).
     """
-    r = contact_points(layout)
+    r = contact_points(scenario)
     d = push_directions()
     torque_arm = r[:, 0] * d[:, 1] - r[:, 1] * d[:, 0]  # z of r x d [px]
-    rotation = torque_arm / layout.half_length * layout.push_rotation
-    return np.column_stack([d * layout.push_distance, rotation])
+    rotation = torque_arm / scenario.box.half_length * scenario.pushes.rotation
+    return np.column_stack([d * scenario.pushes.distance, rotation])
 
 
 def region_distance(a: np.ndarray | int, b: np.ndarray | int) -> np.ndarray:

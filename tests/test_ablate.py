@@ -26,10 +26,9 @@ import torch
 from agents.dqn import NetShape, init_params, td_targets
 from agents.dqn_config import DQNConfig
 from sim.batched import BatchedBoxPushing
-from sim.layout import Layout
-from sim.sensors import sector_bits
+from sim.scenario import load_scenario
 from training import trainer
-from training.ablate import load_study, parse_study
+from training.ablate import load_study, parse_study, train_config
 from training.cli import main
 from training.config import TrainConfig
 from training.trainer import train_runs
@@ -190,10 +189,16 @@ def test_the_committed_study_declares_every_reading_of_the_issue():
     kinds = {v.name: (v.kind, v.status) for v in study.variants}
     assert len(kinds) == 19  # the issue's 18, and one combination added after results
     assert [v.name for v in study.variants if v.added_after_results] == ["viscous_off_40"]
-    assert study.variant("viscous_off_40").settings == {"momentum": "viscous", "obstacle_offset": 40.0}
+    assert study.variant("viscous_off_40").settings == {"scenario": "viscous_off_40"}
     assert [n for n, (_, s) in kinds.items() if s == "not_implemented"] == []
-    assert study.variant("agent_bodies").settings == {"agent_size": 10.0}
-    assert study.variant("team_pool").settings == {"team_pool_min": 3}
+    assert study.variant("agent_bodies").settings == {"scenario": "agent_bodies"}
+    assert study.variant("team_pool").settings == {"learner": "team_pool"}
+    # Each reading is a file whose settings are those the committed runs recorded as flags.
+    viscous_off = load_scenario("viscous_off_40")
+    assert viscous_off.momentum.model == "viscous" and viscous_off.obstacles[0].y == 280.0
+    assert train_config(study.variant("team_pool"), 4, 5000).team_pool_min == 3
+    keras = train_config(study.variant("keras_defaults"), 4, 5000).dqn
+    assert (keras.init, keras.learning_starts) == ("glorot", 1000)
     assert {n for n, (k, _) in kinds.items() if k == "eval"} == {
         "noise_non_greedy", "assignment_per_seed", "extra_fresh", "homogeneous"}
     assert all(v.hypothesis for v in study.variants)
@@ -202,7 +207,8 @@ def test_the_committed_study_declares_every_reading_of_the_issue():
 @pytest.mark.parametrize("change, message", [
     ({"kind": "both"}, "kind: expected one of"),
     ({"settings": {"momentun": "viscous"}}, "unknown field 'momentun'"),
-    ({"settings": {"momentum": "sticky"}}, "momentum: expected one of"),
+    ({"settings": {"scenario": "sticky"}}, "scenario: 'sticky' is neither a file nor one of"),
+    ({"settings": {"learner": "sticky"}}, "learner: 'sticky' is neither a file nor one of"),
     ({"settings": {"init": "zeros"}}, "dqn.init: expected one of"),
     ({"hypothesis": ""}, "hypothesis: expected one non-empty line"),
     ({"colour": 1}, "unknown key(s) ['colour']"),
@@ -220,7 +226,7 @@ def test_a_bad_train_variant_is_refused_naming_the_key(change, message):
     ({"based_on": "nothing"}, "based_on 'nothing' is no train variant"),
     ({"based_on": "v", "eval": {"noise": "gaussian"}}, "eval.noise: expected one of"),
     ({"based_on": "v", "eval": {"team": "same"}}, "unknown option(s) ['team']"),
-    ({"based_on": "v", "settings": {"momentum": "viscous"}}, "not settings"),
+    ({"based_on": "v", "settings": {"scenario": "momentum_viscous"}}, "not settings"),
     ({"based_on": "off"}, "based_on 'off' is not implemented"),
 ])
 def test_a_bad_eval_variant_is_refused_naming_the_key(change, message):
@@ -257,12 +263,24 @@ def test_cli_errors_are_one_line_rc_2(tmp_path, capsys):
 
 # --- the variant settings -----------------------------------------------------------------
 
-def test_new_settings_at_their_defaults_leave_config_json_as_before():
-    """Committed runs' config.json must still match: the new fields appear only when changed."""
+def test_a_config_json_from_before_scenarios_reads_as_the_world_it_was_trained_in():
+    """Committed runs' config.json hold the env settings as flags (on_contact, momentum, ...):
+    they read as the paper's scenario with those laid over it, and equal the config a new run
+    of the same world and learner records (the scenario's content, the resolved kernel)."""
     saved = json.loads((ROOT / "assets/pretrained/kinematic/n3_s0/config.json").read_text())["config"]
-    assert TrainConfig(agents=3).learning_dict() == saved
-    changed = TrainConfig(agents=3, walls_sensed=False, dqn=DQNConfig(double_dqn=True)).learning_dict()
-    assert changed["walls_sensed"] is False and changed["dqn"]["double_dqn"] is True
+    assert "scenario" not in saved and saved["on_contact"] == "terminate"
+    old = TrainConfig.from_dict(saved)
+    assert old.scenario == load_scenario("paper") and old.dqn.update_kernel == "torch"
+    assert old.learning_dict() == TrainConfig(agents=3, dqn=DQNConfig(update_kernel="torch")).learning_dict()
+    assert TrainConfig.from_dict(old.learning_dict()) == old  # the new form reads back the same
+    assert TrainConfig(agents=3).learning_dict()["dqn"]["update_kernel"] == "numba"  # the default
+    momentum = json.loads((ROOT / "assets/pretrained/momentum-viscous/n4_s0/config.json").read_text())
+    assert TrainConfig.from_dict(momentum["config"]).scenario.name == "momentum_viscous"
+    with pytest.raises(ValueError, match="belong to the scenario"):
+        TrainConfig.from_dict({**old.learning_dict(), "momentum": "viscous"})
+    changed = TrainConfig(agents=3, scenario="walls_not_sensed", dqn=DQNConfig(double_dqn=True)).learning_dict()
+    assert changed["scenario"]["sensor"]["walls_sensed"] is False and changed["dqn"]["double_dqn"] is True
+    assert "update_kernel" not in changed["dqn"]  # auto: torch for double DQN, left out as before
 
 
 def test_double_dqn_target_values_the_online_argmax_with_the_target_net():
@@ -310,7 +328,7 @@ def test_truncation_terminal_stores_the_500th_step_as_terminal(tmp_path, monkeyp
 
     monkeypatch.setattr(trainer.RunReplay, "add", add)
     monkeypatch.setattr(BatchedBoxPushing, "step", step)
-    config = TrainConfig(agents=3, episodes=2, on_contact="continue", truncation_terminal=True,
+    config = TrainConfig(agents=3, episodes=2, scenario="contact_continue", truncation_terminal=True,
                          dqn=DQNConfig(buffer_size=600))
     train_runs(config, [4], tmp_path, progress=False)
     truncated = [t for t, _ in ends]
@@ -318,32 +336,40 @@ def test_truncation_terminal_stores_the_500th_step_as_terminal(tmp_path, monkeyp
     assert [bool(s[0]) for s in stored] == [t or d for t, d in ends]
 
 
+def sector_bits(scenario, pose) -> np.ndarray:
+    """s1..s8 of one pose in `scenario`, through the env's public reset."""
+    return BatchedBoxPushing(1, 1, scenario=scenario).reset(pose)[0, :8].astype(bool)
+
+
 def test_walls_not_sensed_leaves_only_the_obstacle_in_the_sector_bits():
     """The box at (120, 60): the bottom wall (y = 0) lies within 150 px, the obstacle (300, 240)
     does not (255 px); rotated to 0 deg the wall is below, sectors 5 and 6 (225..315 deg)."""
-    pose = np.array([[120.0, 60.0, 0.0]])
-    seen = sector_bits(Layout(), pose)[0]
+    pose = (120.0, 60.0, 0.0)
+    seen = sector_bits("paper", pose)
     assert seen[5] and seen[6]
-    assert not sector_bits(Layout(walls_sensed=False), pose)[0].any()
-    near = np.array([[220.0, 240.0, 0.0]])  # obstacle 80 px ahead: sector 0 or 7 still sees it
-    np.testing.assert_array_equal(sector_bits(Layout(walls_sensed=False), near),
-                                  sector_bits(Layout(walls=()), near))
+    assert not sector_bits("walls_not_sensed", pose).any()
+    near = (220.0, 240.0, 0.0)  # obstacle 80 px ahead: sector 0 or 7 still sees it
+    no_walls = load_scenario("paper").overlay({"arena": {"walls": []}})
+    np.testing.assert_array_equal(sector_bits("walls_not_sensed", near), sector_bits(no_walls, near))
 
 
-def test_obstacle_offset_moves_the_obstacle_in_the_trainers_env(tmp_path, monkeypatch):
+def test_a_scenario_overlay_moves_the_obstacle_in_the_trainers_env(tmp_path, monkeypatch):
     made = []
     real = BatchedBoxPushing.__init__
 
     def init(env, *a, **k):
         real(env, *a, **k)
-        made.append(env.layout)
+        made.append(env.scenario)
 
     monkeypatch.setattr(BatchedBoxPushing, "__init__", init)
-    train_runs(TrainConfig(agents=3, episodes=1, obstacle_offset=40.0, walls_sensed=False), [0], tmp_path,
-               progress=False)
-    assert made[0].obstacle_y == 280.0 and made[0].obstacle_x == 300.0 and not made[0].walls_sensed
-    with pytest.raises(ValueError, match="obstacle_offset"):
-        TrainConfig(obstacle_offset=300.0)
+    train_runs(TrainConfig(agents=3, episodes=1, scenario="obstacle_off_40"), [0], tmp_path, progress=False)
+    spot = made[0].obstacles[0]
+    assert (spot.x, spot.y) == (300.0, 280.0) and made[0].sensor.walls_sensed
+    saved = json.loads((tmp_path / "n3_s0" / "config.json").read_text())
+    assert saved["scenario_name"] == "obstacle_off_40"
+    assert saved["config"]["scenario"]["obstacle"][0]["y"] == 280.0  # the content, not only the name
+    with pytest.raises(ValueError, match="scenario: 'obstacle_off_999' is neither a file"):
+        TrainConfig(scenario="obstacle_off_999")
 
 
 def test_team_members_per_reading():
@@ -439,9 +465,10 @@ def test_networks_of_a_variant_run_longer_are_taken_and_other_settings_refused(t
     from training.ablate import check_networks_dir
 
     # A variant run on until epsilon annealed keeps its own length (its row states it).
-    train_runs(TrainConfig(agents=3, episodes=3, momentum="coulomb"), [0], tmp_path, progress=False)
-    check_networks_dir(TrainConfig(episodes=2, momentum="coulomb"), "coulomb", tmp_path, [3], [0])
-    with pytest.raises(ValueError, match="momentum"):
-        check_networks_dir(TrainConfig(episodes=2, momentum="viscous"), "viscous", tmp_path, [3], [0])
+    coulomb, viscous = "momentum_coulomb", "momentum_viscous"
+    train_runs(TrainConfig(agents=3, episodes=3, scenario=coulomb), [0], tmp_path, progress=False)
+    check_networks_dir(TrainConfig(episodes=2, scenario=coulomb), "coulomb", tmp_path, [3], [0])
+    with pytest.raises(ValueError, match="scenario.momentum.model"):
+        check_networks_dir(TrainConfig(episodes=2, scenario=viscous), "viscous", tmp_path, [3], [0])
     with pytest.raises(ValueError, match=r"lacks finished runs \(team size, seed\) \[\(3, 1\)\]"):
-        check_networks_dir(TrainConfig(episodes=2, momentum="coulomb"), "coulomb", tmp_path, [3], [0, 1])
+        check_networks_dir(TrainConfig(episodes=2, scenario=coulomb), "coulomb", tmp_path, [3], [0, 1])

@@ -28,8 +28,10 @@ def random_batch(gen, g, b, d):
 
 
 def test_batched_update_equals_separate_nn_module_adam_learners():
+    """The torch reference against nn.Module + Adam (the fused default kernel agrees with the
+    reference to rounding: tests/test_numba_learner.py)."""
     torch.manual_seed(0)
-    cfg, shape = DQNConfig(), NetShape()
+    cfg, shape = DQNConfig(update_kernel="torch"), NetShape()
     g, updates, sync_every = 7, 40, cfg.target_update_every
     gen = torch.Generator().manual_seed(3)
     stacked = StackedDQN(cfg, shape, init_params(shape, gen, g))
@@ -82,10 +84,11 @@ def test_q_values_match_module():
     torch.testing.assert_close(q.mean(-1), out[..., 0], rtol=0, atol=1e-6)
 
 
+@pytest.mark.parametrize("kernel", ["torch", "numba"])
 @pytest.mark.parametrize("subset", [[0], [2, 5], [1, 3, 4, 6]])
-def test_learner_bits_do_not_depend_on_the_other_learners(subset):
-    """A learner updated alone, in a subset or among all G gives identical bits."""
-    cfg, shape = DQNConfig(), NetShape()
+def test_learner_bits_do_not_depend_on_the_other_learners(subset, kernel):
+    """A learner updated alone, in a subset or among all G gives identical bits, by either kernel."""
+    cfg, shape = DQNConfig(update_kernel=kernel), NetShape()
     g = 7
     gen = torch.Generator().manual_seed(5)
     init = init_params(shape, gen, g)

@@ -145,8 +145,9 @@ def test_dueling_head_mean_q_is_v():
 
 
 def test_update_is_adam_on_the_td_gradient_against_the_target_net():
-    """StackedDQN.update = td_targets (target net) -> gradient (online net) -> one Adam step."""
-    cfg = DQNConfig()
+    """StackedDQN.update = td_targets (target net) -> gradient (online net) -> one Adam step, by
+    the torch reference (the fused default kernel agrees to rounding: tests/test_numba_learner.py)."""
+    cfg = DQNConfig(update_kernel="torch")
     gen = torch.Generator().manual_seed(5)
     g = 3
     net = StackedDQN(cfg, SHAPE, init_params(SHAPE, gen, g))

@@ -3,12 +3,15 @@
 The two sum in different orders, so they agree to rounding, not to the bit;
 ATOL (in agents.numba_update) says how close, and why that still catches a
 wrong term. A run trained with the kernel is bit-reproducible on its own, and
-config.json records the kernel, so a resume with the other is refused.
+config.json records the kernel, so a resume with the other is refused. The
+kernel is the default (update_kernel "auto") wherever it computes the learner
+(issue 20); a config.json without update_kernel is a torch run.
 """
 
 from __future__ import annotations
 
 import importlib.util
+import json
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -19,9 +22,11 @@ import torch
 
 from agents.dqn import DQNConfig, NetShape, StackedDQN, init_params
 from training.config import TrainConfig
+from training.run_config import check_run_config
 
+ROOT = Path(__file__).resolve().parents[1]
 HAS_NUMBA = importlib.util.find_spec("numba") is not None
-needs_numba = pytest.mark.skipif(not HAS_NUMBA, reason="the numba extra is not installed")
+needs_numba = pytest.mark.skipif(not HAS_NUMBA, reason="numba, a dependency, is not installed")
 BENCH = Path(__file__).resolve().parents[1] / "bench" / "numba_learner.py"
 
 
@@ -101,13 +106,18 @@ def test_a_numba_run_repeats_bit_for_bit_and_records_its_kernel(tmp_path):
     assert torch.equal(load_networks(runs["a"]).params, load_networks(runs["b"]).params)
     assert all(np.array_equal(first.metrics[k], again.metrics[k]) for k in first.metrics)
     assert read_run_config(runs["a"] / "config.json")["config"]["dqn"]["update_kernel"] == "numba"
-    train_runs(replace(config, dqn=DQNConfig()), [0], tmp_path / "c", progress=False)
+    torch_config = replace(config, dqn=DQNConfig(update_kernel="torch"))
+    train_runs(torch_config, [0], tmp_path / "c", progress=False)
+    assert "update_kernel" not in read_run_config(runs["c"] / "config.json")["config"]["dqn"]
     by_numba, by_torch = load_networks(runs["a"]).params, load_networks(runs["c"]).params
     assert not torch.equal(by_numba, by_torch)  # another sum order: another run
     assert (by_numba - by_torch).abs().max() < 0.05  # but a close one after 12 episodes
     with pytest.raises(ValueError, match="update_kernel"):  # a resume with the other kernel
-        train_runs(replace(config, dqn=DQNConfig(), episodes=20), [0], tmp_path / "a", progress=False,
-                   resume=True)
+        train_runs(replace(torch_config, episodes=20), [0], tmp_path / "a", progress=False, resume=True)
+    default = replace(config, dqn=DQNConfig())  # auto: the fused kernel, the same run as "numba"
+    assert default.learning_dict() == config.learning_dict()
+    resumed = train_runs(default, [0], tmp_path / "b", progress=False, resume=True)[0]  # finished: read back
+    assert all(np.array_equal(resumed.metrics[k], again.metrics[k]) for k in again.metrics)
 
 
 @needs_numba
@@ -160,3 +170,50 @@ def test_the_kernel_stores_subnormal_adam_moments_as_zero(bench):
     torch.testing.assert_close(by_numba.params, by_torch.params, rtol=0.0, atol=ATOL)
     live = [k for k in range(setup.shape.n_params) if k not in dead]
     assert (by_numba.exp_avg_sq[:, live] > np.finfo(np.float32).tiny).any()  # the others are kept
+
+
+# --- the default kernel (issue 20) ------------------------------------------------------------
+
+def test_a_fresh_config_trains_with_the_fused_kernel_and_records_it():
+    config = TrainConfig()
+    assert config.dqn.update_kernel == "auto"
+    assert config.resolved_dqn().update_kernel == "numba"
+    assert config.learning_dict()["dqn"]["update_kernel"] == "numba"
+    shape = NetShape()
+    assert StackedDQN(DQNConfig(), shape, init_params(shape, torch.Generator(), 2)).kernel == "numba"
+
+
+@pytest.mark.parametrize("change", [{"parameter_sharing": True}, {"angle_encoding": "sincos"},
+                                    {"observe_velocity": True}, {"dqn": DQNConfig(double_dqn=True)},
+                                    {"dqn": DQNConfig(hidden=8)}])
+def test_auto_is_torch_where_the_kernel_does_not_compute_the_learner(change):
+    """The declared rule (agents.net_shape.resolve_update_kernel): torch for the settings the
+    kernel does not compute; config.json then leaves update_kernel out, as every torch run."""
+    config = TrainConfig(**change)
+    assert config.resolved_dqn().update_kernel == "torch"
+    assert "update_kernel" not in config.learning_dict()["dqn"]
+
+
+@pytest.mark.parametrize(("shape", "tied", "kernel"), [(NetShape(), 1, "numba"), (NetShape(), 2, "torch"),
+                                                       (NetShape(hidden=8), 1, "torch"),
+                                                       (NetShape(obs_size=10), 1, "torch")])
+def test_a_learner_on_auto_takes_the_kernel_the_rule_gives(shape, tied, kernel):
+    net = StackedDQN(DQNConfig(), shape, init_params(shape, torch.Generator().manual_seed(0), 4), tied=tied)
+    assert net.kernel == kernel and (net._kernel is not None) == (kernel == "numba")
+
+
+def test_a_committed_run_reads_as_a_torch_run(tmp_path):
+    """Every committed config.json leaves update_kernel out: each reads back as torch and still
+    matches; a new default run is another run, refused with the way on (--update-kernel torch)."""
+    files = [*sorted(ROOT.glob("assets/pretrained/**/config.json")),
+             *sorted(ROOT.glob("docs/results/**/config.json"))]
+    assert len(files) > 100
+    for path in files:
+        data = json.loads(path.read_text())
+        assert "update_kernel" not in data["config"]["dqn"], path
+        config = TrainConfig.from_dict(data["config"])
+        assert config.dqn.update_kernel == "torch" and config.learning_dict() == data["config"], path
+    path = ROOT / "assets/pretrained/kinematic/n3_s0/config.json"
+    check_run_config(path, TrainConfig(agents=3, dqn=DQNConfig(update_kernel="torch")), 0)
+    with pytest.raises(ValueError, match="update_kernel.*--update-kernel torch"):
+        check_run_config(path, TrainConfig(agents=3), 0)

@@ -36,13 +36,13 @@ def test_each_episode_a_drawn_team_plays_and_the_others_store_nothing(tmp_path):
 
 def test_a_member_who_sat_out_is_not_updated(tmp_path, monkeypatch):
     updated = []
-    original = trainer.StackedDQN.update
+    original = trainer.StackedDQN.update_from_replay  # the trainer's one update call, either kernel
 
-    def watch(net, *batch, rows=None):
+    def watch(net, replay, runs, agents, indices, rows=None):
         updated.append(rows.tolist())
-        return original(net, *batch, rows=rows)
+        return original(net, replay, runs, agents, indices, rows)
 
-    monkeypatch.setattr(trainer.StackedDQN, "update", watch)
+    monkeypatch.setattr(trainer.StackedDQN, "update_from_replay", watch)
     config = TrainConfig(agents=4, episodes=4, team_pool_min=1,
                          dqn=DQNConfig(buffer_size=500, learning_starts=1))  # an update every step
     train_runs(config, [2], tmp_path, progress=False)

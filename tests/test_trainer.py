@@ -194,10 +194,11 @@ def test_sigkill_then_resume_equals_uninterrupted_run(tmp_path):
         assert torch.equal(weights(a), weights(b))
 
 
-@pytest.mark.parametrize("on_contact,episodes", [("terminate", 6), ("continue", 2)])
-def test_replay_marks_only_contact_and_success_terminal(tmp_path, on_contact, episodes):
-    # With on_contact="continue" the random early episodes run into the 500-step truncation.
-    config = tiny_config(episodes=episodes, on_contact=on_contact, dqn={"buffer_size": 2000})
+@pytest.mark.parametrize("scenario,episodes", [("paper", 6), ("contact_continue", 2)])
+def test_replay_marks_only_contact_and_success_terminal(tmp_path, scenario, episodes):
+    # When a contact continues, the random early episodes run into the 500-step truncation.
+    config = tiny_config(episodes=episodes, scenario=scenario, dqn={"buffer_size": 2000})
+    on_contact = config.scenario.contact.on_contact
     train_runs(config, [3], tmp_path, progress=False)
     d = run_dir(tmp_path, 3, 3)
     m = read_metrics(d / "metrics.csv")

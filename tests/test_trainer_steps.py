@@ -29,13 +29,13 @@ def watch(monkeypatch, cls, name, record):
 
 
 def test_truncated_transition_stores_the_final_observation_not_the_reset_one(tmp_path, monkeypatch):
-    """on_contact=continue: episodes run 500 steps; the env auto-resets; s' must be the pose reached."""
+    """Contact continues (scenario contact_continue): episodes run 500 steps; the env auto-resets; s' must be the pose reached."""
     steps, stored = [], []
     watch(monkeypatch, BatchedBoxPushing, "step", lambda env, out, *a: steps.append(
         (out.final_obs.copy(), out.obs.copy(), out.truncated.copy(), out.terminated.copy())))
     watch(monkeypatch, RunReplay, "add", lambda rep, _, runs, obs, act, rew, nxt, term: stored.append(
         (obs.copy(), nxt.copy(), term.copy())))
-    config = TrainConfig(agents=3, episodes=2, on_contact="continue", dqn=DQNConfig(buffer_size=600))
+    config = TrainConfig(agents=3, episodes=2, scenario="contact_continue", dqn=DQNConfig(buffer_size=600))
     train_runs(config, [4], tmp_path, progress=False)
     assert len(steps) == len(stored)
     truncations = 0
@@ -105,7 +105,9 @@ def test_each_run_learns_only_from_its_own_transitions(tmp_path, monkeypatch):
 
     watch(monkeypatch, RunReplay, "add", on_add)
     watch(monkeypatch, StackedDQN, "update", on_update)
-    config = TrainConfig(agents=2, episodes=3, dqn=DQNConfig(buffer_size=300))
+    # The torch update (the reference) is the one this watches; tests/test_numba_learner.py checks
+    # that the fused kernel draws each agent's own minibatch numbers from its run's generator.
+    config = TrainConfig(agents=2, episodes=3, dqn=DQNConfig(buffer_size=300, update_kernel="torch"))
     train_runs(config, [0, 1], tmp_path, progress=False)
     only_own = 0
     for obs, nxt, rew, rows in sampled:
@@ -125,7 +127,7 @@ def test_metrics_rows_of_a_team_that_succeeds(tmp_path, monkeypatch):
     rewards, ended = [], []
 
     def scripted_act(team, plan):
-        return ScriptedTeam(team.env.layout, team.n_max).act(team.obs, team.env.poses[team.env_rows])
+        return ScriptedTeam(team.env.scenario, team.n_max).act(team.obs, team.env.poses[team.env_rows])
 
     monkeypatch.setattr(trainer._Lockstep, "act", scripted_act)
     watch(monkeypatch, BatchedBoxPushing, "step", lambda env, out, *a: (

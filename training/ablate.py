@@ -215,7 +215,17 @@ def train_config(variant: Variant, agents: int, episodes: int, where: str = "") 
     train_fields = {f.name for f in fields(TrainConfig)} - {"dqn", "agents"}
     dqn_fields = {f.name for f in fields(DQNConfig)}
     top, dqn = {"agents": agents, "episodes": episodes}, {}
-    for key, value in variant.settings.items():
+    settings = dict(variant.settings)
+    if "learner" in settings:  # a learner overlay (training.learners) under the settings given
+        from training.learners import read_learner
+
+        try:
+            learner = read_learner(settings.pop("learner"))
+        except ValueError as err:
+            raise ValueError(f"{where or variant.name}: settings: {err}") from None
+        dqn.update(learner.pop("dqn"))
+        top.update(learner)
+    for key, value in settings.items():
         if key == "dqn" and isinstance(value, dict):
             dqn.update(value)
         elif key in train_fields:

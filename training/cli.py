@@ -12,11 +12,11 @@ import numpy as np
 from agents.rollout import run_episodes
 from agents.scripted import ScriptedTeam
 from sim.batched import MAX_TEAM_SIZE, BatchedBoxPushing
-from sim.dynamics import MOMENTUM
 from training.ablate import add_ablate_parser
 from training.compare import add_compare_parser
 from training.config import MAX_SEED
 from training.experiment_commands import add_evaluate_parser, add_report_parser, add_sweep_parser
+from training.render_command import add_render_parser
 from training.train_command import add_train_parser
 
 MAX_SCRIPTED_EPISODES = 100_000  # all episodes step in one batched env [assumed]
@@ -33,15 +33,15 @@ def scripted_main(args: argparse.Namespace) -> int:
         raise ValueError(f"--noise: expected a probability in [0, 1], got {args.noise:g}")
     if not 0 <= args.seed <= MAX_SEED:
         raise ValueError(f"--seed: expected an integer in 0..{MAX_SEED}, got {args.seed}")
-    env = BatchedBoxPushing(args.episodes, args.agents, physics=args.physics, momentum=args.momentum)
-    policy = ScriptedTeam(env.layout, args.agents)
+    env = BatchedBoxPushing(args.episodes, args.agents, physics=args.physics, scenario=args.scenario)
+    policy = ScriptedTeam(env.scenario, args.agents)
     started = time.perf_counter()
     stats = run_episodes(env, policy.act, noise=args.noise,
                          rng=np.random.default_rng(args.seed))
     wall = time.perf_counter() - started
     won = stats.success
     mean_won = f"{stats.returns[won].mean():.1f}" if won.any() else "n/a"
-    print(f"scripted policy, {args.agents} agents, {args.physics}, momentum {args.momentum}, "
+    print(f"scripted policy, {args.agents} agents, {args.physics}, scenario {env.scenario.name}, "
           f"noise {args.noise:.0%}, "
           f"{args.episodes} episodes: success {won.mean():.1%}, contact {stats.contact.mean():.1%}, "
           f"mean return {stats.returns.mean():.1f} (successful: {mean_won}), "
@@ -59,13 +59,11 @@ def build_parser() -> argparse.ArgumentParser:
                           help="probability that an agent acts at random (default 0)")
     scripted.add_argument("--seed", type=int, default=0, help="seed of the action noise")
     scripted.add_argument("--physics", default="kinematic", choices=["kinematic", "pymunk"])
-    scripted.add_argument("--momentum", default="none", choices=MOMENTUM,
-                          help="ground friction (docs/momentum.md; default none, the paper's)")
+    scripted.add_argument("--scenario", default="paper", metavar="NAME|PATH",
+                          help="the world (docs/scenarios.md; default paper)")
     scripted.set_defaults(run=scripted_main)
     add_compare_parser(commands)
     add_train_parser(commands)
-    from render.cli import add_render_parser  # the subcommand's logic lives in render/
-
     add_render_parser(commands)
     add_sweep_parser(commands)
     add_evaluate_parser(commands)

@@ -32,9 +32,8 @@ from agents.rollout import TeamPolicy, noisy_actions, run_episodes
 from agents.scripted import ScriptedTeam
 from sim.atomic import atomic_path, check_writable_dir, write_text
 from sim.batched import BatchedBoxPushing
-from sim.dynamics import MOMENTUM, clearance
-from sim.geometry import box_vertices
-from sim.layout import Layout
+from sim.kernel import box_vertices, clearance
+from sim.scenario import Scenario, load_scenario
 
 BACKENDS = ("kinematic", "pymunk")
 NOISE_LEVELS = (0.0, 0.1, 0.3, 0.5)
@@ -55,9 +54,9 @@ class Replay:
 
 
 def record_actions(policy: TeamPolicy, n_agents: int, n_envs: int, physics: str = "kinematic",
-                   noise: float = 0.0, seed: int = 0, momentum: str = "none") -> np.ndarray:
+                   noise: float = 0.0, seed: int = 0, scenario: Scenario | None = None) -> np.ndarray:
     """(T, B, n) the actions `policy` takes closed loop, until every env's episode ends."""
-    env = BatchedBoxPushing(n_envs, n_agents, physics=physics, momentum=momentum)
+    env = BatchedBoxPushing(n_envs, n_agents, physics=physics, scenario=scenario)
     rng = np.random.default_rng(seed)
     obs, running, rows = env.reset(), np.ones(n_envs, dtype=bool), []
     while running.any():
@@ -69,12 +68,10 @@ def record_actions(policy: TeamPolicy, n_agents: int, n_envs: int, physics: str 
     return np.array(rows)
 
 
-def replay(physics: str, actions: np.ndarray, on_contact: str = "terminate",
-           layout: Layout | None = None, momentum: str = "none") -> Replay:
+def replay(physics: str, actions: np.ndarray, scenario: Scenario | None = None) -> Replay:
     """Run `actions` (T, B, n) open loop on one backend."""
     n_steps, n_envs, n_agents = actions.shape
-    env = BatchedBoxPushing(n_envs, n_agents, physics=physics, on_contact=on_contact,
-                            layout=layout, momentum=momentum)
+    env = BatchedBoxPushing(n_envs, n_agents, physics=physics, scenario=scenario)
     env.reset()
     poses = [env.poses.copy()]
     contact = np.zeros((n_steps, n_envs), dtype=bool)
@@ -95,15 +92,15 @@ def replay(physics: str, actions: np.ndarray, on_contact: str = "terminate",
     return Replay(np.array(poses), contact, alive, outcome, end_step)
 
 
-def goal_gap(layout: Layout, run: Replay) -> float | None:
+def goal_gap(scenario: Scenario, run: Replay) -> float | None:
     running = run.outcome == 0
     if not running.any():
         return None
-    reach = box_vertices(layout, run.poses[-1, running])[..., 0].max(axis=-1)
-    return float((layout.goal_x - reach).max())
+    reach = box_vertices(scenario, run.poses[-1, running])[..., 0].max(axis=-1)
+    return float((scenario.goal.success_x - reach).max())
 
 
-def divergence(a: Replay, b: Replay, layout: Layout) -> dict:
+def divergence(a: Replay, b: Replay, scenario: Scenario) -> dict:
     """Pose divergence and agreement of two replays of one action sequence."""
     both = a.alive & b.alive  # (T, B)
     steps_both = np.vstack([np.ones((1, both.shape[1]), dtype=bool), both])  # + reset pose
@@ -130,23 +127,29 @@ def divergence(a: Replay, b: Replay, layout: Layout) -> dict:
                      for name, r in zip(BACKENDS, (a, b))},
         # [px] how far the box of an episode still running at the end of the
         # sequence is from the goal line, worst episode (None if none runs).
-        "running_goal_gap_px": {name: goal_gap(layout, r) for name, r in zip(BACKENDS, (a, b))},
+        "running_goal_gap_px": {name: goal_gap(scenario, r) for name, r in zip(BACKENDS, (a, b))},
     }
 
 
-def compare_sequence(actions: np.ndarray, on_contact: str, momentum: str = "none"
-                     ) -> tuple[dict, dict[str, Replay]]:
-    runs = {physics: replay(physics, actions, on_contact, momentum=momentum) for physics in BACKENDS}
-    return divergence(*runs.values(), Layout()), runs
+def with_contact(scenario: Scenario, on_contact: str) -> Scenario:
+    """`scenario` where a contact does `on_contact` ("terminate" or "continue")."""
+    if scenario.contact.on_contact == on_contact:
+        return scenario
+    return scenario.overlay({"contact": {"on_contact": on_contact}}, name=f"{scenario.name}+{on_contact}")
 
 
-def free_space_sequences(actions: np.ndarray, momentum: str, layout: Layout) -> np.ndarray:
+def compare_sequence(actions: np.ndarray, scenario: Scenario) -> tuple[dict, dict[str, Replay]]:
+    runs = {physics: replay(physics, actions, scenario) for physics in BACKENDS}
+    return divergence(*runs.values(), scenario), runs
+
+
+def free_space_sequences(actions: np.ndarray, scenario: Scenario) -> np.ndarray:
     """The first FREE_STEPS steps of the sequences `actions` (T, B, n) whose kinematic path
     touches nothing and ends every step FREE_CLEARANCE from the obstacle and the walls:
     (FREE_STEPS, B', n)."""
     head = actions[:FREE_STEPS]
-    kinematic = replay("kinematic", head, "continue", layout, momentum)
-    clear = ((clearance(layout, kinematic.poses) > FREE_CLEARANCE).all(axis=0)
+    kinematic = replay("kinematic", head, with_contact(scenario, "continue"))
+    clear = ((clearance(scenario, kinematic.poses) > FREE_CLEARANCE).all(axis=0)
              & ~kinematic.contact.any(axis=0))
     if not clear.any():
         raise ValueError(f"--random-episodes: none of the {head.shape[1]} random sequences stays "
@@ -154,13 +157,12 @@ def free_space_sequences(actions: np.ndarray, momentum: str, layout: Layout) -> 
     return head[:, clear]
 
 
-def success_rates(make_policy, n_agents: int, episodes: int, seed: int,
-                  momentum: str = "none") -> dict:
+def success_rates(make_policy, n_agents: int, episodes: int, seed: int, scenario: Scenario) -> dict:
     """{physics: {noise: success rate}} of one policy run closed loop on each backend."""
     rates = {}
     for physics in BACKENDS:
-        env = BatchedBoxPushing(episodes, n_agents, physics=physics, momentum=momentum)
-        policy = make_policy(env.layout)
+        env = BatchedBoxPushing(episodes, n_agents, physics=physics, scenario=scenario)
+        policy = make_policy(env.scenario)
         rates[physics] = {}
         for noise in NOISE_LEVELS:
             stats = run_episodes(env, policy, noise=noise, rng=np.random.default_rng(seed))
@@ -168,7 +170,7 @@ def success_rates(make_policy, n_agents: int, episodes: int, seed: int,
     return rates
 
 
-def plot(path: Path, layout: Layout, panels: list[tuple[str, dict[str, Replay], int]],
+def plot(path: Path, scenario: Scenario, panels: list[tuple[str, dict[str, Replay], int]],
          divergences: list[tuple[str, dict]]) -> None:
     """PNG: each panel overlays both backends' box paths of one episode; the last, divergence."""
     import matplotlib
@@ -180,9 +182,9 @@ def plot(path: Path, layout: Layout, panels: list[tuple[str, dict[str, Replay], 
     styles = {"kinematic": {"lw": 3.0, "alpha": 0.6}, "pymunk": {"lw": 1.2, "ls": "--"}}
     fig, axes = plt.subplots(1, len(panels) + 1, figsize=(5.2 * (len(panels) + 1), 4.4))
     for ax, (title, runs, episode) in zip(axes, panels):
-        ax.add_patch(plt.Circle((layout.obstacle_x, layout.obstacle_y), layout.obstacle_radius,
-                                color="tab:red"))
-        ax.axvline(layout.goal_x, color="tab:green", lw=1, ls="--")
+        for spot in scenario.obstacles:
+            ax.add_patch(plt.Circle((spot.x, spot.y), spot.radius, color="tab:red"))
+        ax.axvline(scenario.goal.success_x, color="tab:green", lw=1, ls="--")
         for physics, run in runs.items():
             last = int(run.end_step[episode])
             path_xy = run.poses[: last + 1, episode]
@@ -190,11 +192,12 @@ def plot(path: Path, layout: Layout, panels: list[tuple[str, dict[str, Replay], 
                     **styles[physics])
             every = max(1, last // 8)
             for pose in path_xy[::every].tolist() + [path_xy[-1].tolist()]:
-                corners = box_vertices(layout, np.array(pose))
+                corners = box_vertices(scenario, np.array(pose))
                 ax.fill(corners[:, 0], corners[:, 1], fill=False, ec=colours[physics], lw=0.6,
                         alpha=0.6)
-        w, h = layout.arena_width, layout.arena_height
-        ax.plot([w, 0, 0, w], [h, h, 0, 0], color="k", lw=1.5)  # top, left, bottom walls
+        w, h = scenario.arena.width, scenario.arena.height
+        for x0, y0, x1, y1 in scenario.arena.walls:
+            ax.plot([x0, x1], [y0, y1], color="k", lw=1.5)
         ax.set_xlim(-80, w + 80)
         ax.set_ylim(-80, h + 80)
         ax.set_aspect("equal")
@@ -214,13 +217,13 @@ def plot(path: Path, layout: Layout, panels: list[tuple[str, dict[str, Replay], 
     plt.close(fig)
 
 
-def recorded_momentum(run_dir: str | None) -> str:
-    """The momentum model the run at `run_dir` was trained with (its config.json), else "none"."""
+def recorded_scenario(run_dir: str | None) -> Scenario:
+    """The scenario the run at `run_dir` was trained in (its config.json), else the paper's."""
     if run_dir is None or not (Path(run_dir) / "config.json").exists():
-        return "none"
+        return load_scenario("paper")
     from training.run_config import read_train_config
 
-    return read_train_config(Path(run_dir) / "config.json").momentum
+    return read_train_config(Path(run_dir) / "config.json").scenario
 
 
 def write_json(path: Path, data: dict) -> None:
@@ -234,31 +237,31 @@ def compare_main(args: argparse.Namespace) -> int:
                          f"{args.episodes}/{args.random_episodes}")
     out_dir = check_writable_dir(args.out, "--out")
     out_dir.mkdir(parents=True, exist_ok=True)
-    layout = Layout()
-    policies = {"scripted": (args.agents, lambda lay: ScriptedTeam(lay, args.agents).act)}
+    scenario = load_scenario(args.scenario) if args.scenario else recorded_scenario(args.run_dir)
+    policies = {"scripted": (args.agents, lambda world: ScriptedTeam(world, args.agents).act)}
     if args.run_dir is not None:
         from agents.policy import load_policy
 
         trained = load_policy(args.run_dir)
-        policies["trained"] = (trained.n_agents, lambda lay: trained)
-    momentum = args.momentum or recorded_momentum(args.run_dir)
-    report: dict = {"agents": args.agents, "seed": args.seed, "momentum": momentum,
-                    "sequences": {}, "success": {}}
+        policies["trained"] = (trained.n_agents, lambda world: trained)
+    momentum = scenario.momentum.model
+    report: dict = {"agents": args.agents, "seed": args.seed, "scenario": scenario.name,
+                    "momentum": momentum, "sequences": {}, "success": {}}
     panels, series = [], []
     for name, (n_agents, make) in policies.items():
-        actions = record_actions(make(layout), n_agents, 1, momentum=momentum)
-        div, runs = compare_sequence(actions, "terminate", momentum)
+        actions = record_actions(make(scenario), n_agents, 1, scenario=scenario)
+        div, runs = compare_sequence(actions, with_contact(scenario, "terminate"))
         report["sequences"][f"{name} episode"] = div
         panels.append((f"{name} episode ({n_agents} agents), same actions", runs, 0))
         series.append((f"{name} episode", div))
     rng = np.random.default_rng(args.seed)
-    random_actions = rng.integers(0, 6, size=(layout.max_steps, args.random_episodes, args.agents))
+    random_actions = rng.integers(0, 6, size=(scenario.episode.max_steps, args.random_episodes, args.agents))
     if momentum != "none":
-        free = free_space_sequences(random_actions, momentum, layout)
-        div, _ = compare_sequence(free, "continue", momentum)
+        free = free_space_sequences(random_actions, scenario)
+        div, _ = compare_sequence(free, with_contact(scenario, "continue"))
         report["sequences"][f"random {FREE_STEPS}-step sequences in free space"] = div
     for on_contact in ("terminate", "continue"):
-        div, runs = compare_sequence(random_actions, on_contact, momentum)
+        div, runs = compare_sequence(random_actions, with_contact(scenario, on_contact))
         key = f"random actions, on_contact={on_contact}"
         report["sequences"][key] = div
         series.append((key, div))
@@ -267,9 +270,9 @@ def compare_main(args: argparse.Namespace) -> int:
             panels.append((f"random actions, continue: episode {episode} (largest divergence)",
                            runs, episode))
     for name, (n_agents, make) in policies.items():
-        report["success"][name] = success_rates(make, n_agents, args.episodes, args.seed, momentum)
+        report["success"][name] = success_rates(make, n_agents, args.episodes, args.seed, scenario)
     write_json(out_dir / "compare.json", report)
-    plot(out_dir / "compare.png", layout, panels, series)
+    plot(out_dir / "compare.png", scenario, panels, series)
     print_report(report, args.episodes)
     print(f"wrote {out_dir / 'compare.json'} and {out_dir / 'compare.png'} "
           f"[{time.perf_counter() - started:.1f} s]")
@@ -310,9 +313,9 @@ def add_compare_parser(commands: argparse._SubParsersAction) -> None:
     cmd.add_argument("--random-episodes", type=int, default=200,
                      help="random action sequences replayed on both backends (default 200)")
     cmd.add_argument("--seed", type=int, default=0, help="seed of the random actions and noise")
-    cmd.add_argument("--momentum", default=None, choices=MOMENTUM,
-                     help="ground friction on both backends (docs/momentum.md; default: the --run's, "
-                          "else none)")
+    cmd.add_argument("--scenario", default=None, metavar="NAME|PATH",
+                     help="the world on both backends (docs/scenarios.md; default: the --run's, "
+                          "else paper)")
     cmd.add_argument("--run", dest="run_dir", default=None, metavar="DIR",
                      help="a trained run directory (agents.policy.load_policy) to compare too")
     cmd.add_argument("--out", default="runs/compare", help="folder for compare.json/png")

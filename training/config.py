@@ -10,15 +10,12 @@ from __future__ import annotations
 
 import argparse
 import math
-from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 
 from agents.dqn_config import DQN_SETTINGS_SINCE_V1, INITS, UPDATE_KERNELS, DQNConfig, documented
-from sim.batched import MAX_TEAM_SIZE
-from sim.dynamics import MOMENTUM, ON_CONTACT
-from sim.layout import Layout
-from sim.sensors import ANGLE_ENCODINGS
+from sim.batched import MAX_TEAM_SIZE, PHYSICS
+from sim.scenario import Scenario, load_scenario, named_as_shipped, scenario_from_dict
 
-PHYSICS = ("kinematic", "pymunk")
 CONFIG_VERSION = 1
 MAX_SEED = 2**63 - 1  # torch.Generator.manual_seed takes a signed 64-bit integer
 # Most runs (seeds) one command trains [assumed]: each holds its replay memories and env
@@ -35,24 +32,16 @@ class TrainConfig:
     physics: str = documented("kinematic", "box dynamics: kinematic (the paper's) or pymunk (rigid body)")
     agents: int = documented(4, "team size N, each agent with its own DQN")
     episodes: int = documented(5000, "episodes per run (seed) [paper]")
-    on_contact: str = documented(
-        "terminate", "what a contact does: terminate the episode [paper] or continue")
-    angle_encoding: str = documented("paper", "s9 as the paper's theta/180 - 1, or sincos (10 numbers)")
-    momentum: str = documented("none", "ground friction: none (at rest between steps [paper]), viscous or "
-                                  "coulomb (the box glides on; docs/momentum.md)")
-    observe_velocity: bool = documented(False, "append the box's velocity (3 numbers in (-1, 1)) to "
-                                          "the agents' observation")
+    # The world: a name of sim/scenarios/ or a .toml path on the command line, a Scenario here
+    # (a name, a path or a resolved table is read into one); config.json records its content.
+    scenario: Scenario = documented(
+        "paper", "the world: a scenario name (sim/scenarios/NAME.toml: paper, momentum_viscous, "
+                 "obstacle_off_40, ...) or a .toml path (docs/scenarios.md)")
     parameter_sharing: bool = documented(
         False, "one network per team, trained on every agent's minibatch, each agent exploring on "
                "its own; off: every agent its own network [paper]")
     truncation_terminal: bool = documented(
         False, "store a 500-step truncation as terminal (no bootstrap); off: it bootstraps (SPEC.md)")
-    obstacle_offset: float = documented(
-        0.0, "[px] the obstacle moved this far along +y off the start-goal line (layout.obstacle_y)")
-    walls_sensed: bool = documented(True, "walls set sector bits s1..s8 [assumed]; off: only the obstacle")
-    agent_size: float = documented(
-        0.0, "[px] agents as squares of this side outside their contact points, queueing outwards; "
-             "an agent touching the obstacle or a wall is a collision (kinematic; 0: points [paper])")
     team_pool_min: int = documented(
         0, "beyond the paper: K > 0 makes the N agents a pool; each episode a team of m ~ U{K..N} of "
            "them, drawn at random, plays, and the others sit out (no push, no memory, no update); 0: "
@@ -65,23 +54,14 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.physics not in PHYSICS:
             raise ValueError(f"physics: expected one of {PHYSICS}, got {self.physics!r}")
-        if self.on_contact not in ON_CONTACT:
-            raise ValueError(f"on_contact: expected one of {ON_CONTACT}, got {self.on_contact!r}")
-        if self.momentum not in MOMENTUM:
-            raise ValueError(f"momentum: expected one of {MOMENTUM}, got {self.momentum!r}")
-        for name in ("observe_velocity", "parameter_sharing", "truncation_terminal", "walls_sensed"):
+        if not isinstance(self.scenario, Scenario):
+            object.__setattr__(self, "scenario", load_scenario(self.scenario))
+        for name in ("parameter_sharing", "truncation_terminal"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: expected true or false, got {getattr(self, name)!r}")
-        if (isinstance(self.obstacle_offset, bool) or not isinstance(self.obstacle_offset, (int, float))
-                or not -240.0 <= self.obstacle_offset <= 240.0):
-            raise ValueError(f"obstacle_offset: expected a number of px in [-240, 240] (inside the "
-                             f"arena), got {self.obstacle_offset!r}")
-        if (isinstance(self.agent_size, bool) or not isinstance(self.agent_size, (int, float))
-                or not 0.0 <= self.agent_size <= 100.0):
-            raise ValueError(f"agent_size: expected a number of px in [0, 100], got {self.agent_size!r}")
-        if self.angle_encoding not in ANGLE_ENCODINGS:
-            raise ValueError(f"angle_encoding: expected one of {ANGLE_ENCODINGS}, "
-                             f"got {self.angle_encoding!r}")
+        if self.physics == "pymunk" and self.scenario.agents.size > 0:
+            raise ValueError("scenario agents.size: agent bodies exist on the kinematic backend only; "
+                             "use physics 'kinematic' or a scenario without agent bodies")
         for name in ("agents", "episodes", "checkpoint_every"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -102,42 +82,74 @@ class TrainConfig:
             raise ValueError(f"record_every: expected an integer >= 0, got {self.record_every!r}")
         if not isinstance(self.dqn, DQNConfig):
             raise ValueError(f"dqn: expected a DQNConfig, got {self.dqn!r}")
-        if self.dqn.update_kernel == "numba":  # agents.numba_update: one network per agent, 9 inputs
-            for name, fine in (("parameter_sharing", not self.parameter_sharing),
-                               ("angle_encoding", self.angle_encoding == "paper"),
-                               ("observe_velocity", not self.observe_velocity),
-                               ("dqn.double_dqn", not self.dqn.double_dqn),
-                               ("dqn.hidden", self.dqn.hidden == 16)):
-                if not fine:
-                    raise ValueError(f"dqn.update_kernel: 'numba' is compiled for the paper's learner "
-                                     f"(one 9 -> 16 -> 7 network per agent, eq. (3) targets), which "
-                                     f"{name} changes; use update_kernel 'torch'")
+        self.resolved_dqn()  # update_kernel "numba" for a learner the fused kernel does not compute
+
+    def fused_kernel_misfits(self) -> list[str]:
+        """The settings of this config that the fused kernel (agents.numba_update) does not
+        compute: it trains the paper's learner, one 9 -> 16 -> 7 network per agent (9 inputs:
+        angle_encoding "paper", no observe_velocity) with eq. (3)'s max target. The same rule as
+        agents.net_shape.fused_kernel_refusal, in settings; StackedDQN checks the latter."""
+        sensor = self.scenario.sensor
+        return [name for name, fine in (("parameter_sharing", not self.parameter_sharing),
+                                        ("scenario sensor.angle_encoding", sensor.angle_encoding == "paper"),
+                                        ("scenario sensor.observe_velocity", not sensor.observe_velocity),
+                                        ("dqn.double_dqn", not self.dqn.double_dqn),
+                                        ("dqn.hidden", self.dqn.hidden == 16)) if not fine]
+
+    def resolved_dqn(self) -> DQNConfig:
+        """`dqn` with the update kernel the runs train with: "auto" (the default) is "numba", the
+        fused kernel, where it computes the learner (`fused_kernel_misfits` finds nothing) and
+        "torch" otherwise; "numba" where it cannot is a ValueError naming the setting.
+        config.json records this kernel (TrainConfig.learning_dict)."""
+        kernel, misfits = self.dqn.update_kernel, None
+        if kernel != "torch":
+            misfits = self.fused_kernel_misfits()
+        if kernel == "numba" and misfits:
+            raise ValueError(f"dqn.update_kernel: 'numba' is compiled for the paper's learner (one "
+                             f"9 -> 16 -> 7 network per agent, eq. (3) targets), which {misfits[0]} "
+                             f"changes; use update_kernel 'torch' or 'auto'")
+        if kernel == "auto":
+            kernel = "torch" if misfits else "numba"
+        return self.dqn if kernel == self.dqn.update_kernel else replace(self.dqn, update_kernel=kernel)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The settings as plain data, the scenario as its resolved table (no name or description:
+        what the results depend on)."""
+        data = asdict(replace(self, scenario="paper"))
+        data["scenario"] = scenario_table(self.scenario)
+        return data
 
     @classmethod
     def from_dict(cls, data: dict) -> TrainConfig:
-        """The config of `to_dict()`'s output; a ValueError naming unknown or bad fields."""
+        """The config of `to_dict()`'s output; a ValueError naming unknown or bad fields. A
+        learner setting of DQN_SETTINGS_SINCE_V1 left out reads as its value there, as
+        `learning_dict` leaves it out: a config.json without update_kernel is a torch run."""
         if not isinstance(data, dict) or not isinstance(data.get("dqn", {}), dict):
             raise ValueError(f"expected an object of settings with an object 'dqn', got {data!r}")
         data = dict(data)
         dqn_data = data.pop("dqn", {})
+        legacy = {key: data.pop(key) for key in LEGACY_ENV_SETTINGS if key in data}
+        if legacy:
+            if "scenario" in data:
+                raise ValueError(f"setting(s) {sorted(legacy)} belong to the scenario; give them in it")
+            data["scenario"] = legacy_scenario(legacy)
+        elif isinstance(data.get("scenario"), dict):
+            data["scenario"] = named_as_shipped(scenario_from_dict({**data["scenario"], "name": "custom"}))
         unknown = (sorted(set(data) - {f.name for f in fields(cls)})
                    + sorted(f"dqn.{k}" for k in set(dqn_data) - {f.name for f in fields(DQNConfig)}))
         if unknown:
             raise ValueError(f"unknown setting(s) {unknown}")
-        return cls(**data, dqn=DQNConfig(**dqn_data))
+        return cls(**data, dqn=DQNConfig(**{**DQN_SETTINGS_SINCE_V1, **dqn_data}))
 
     def learning_dict(self) -> dict:
-        """The settings a run's results depend on (not how often it checkpoints)."""
-        data = self.to_dict()
+        """The settings a run's results depend on (not how often it checkpoints), with the
+        update kernel resolved (`resolved_dqn`)."""
+        data = replace(self, dqn=self.resolved_dqn()).to_dict()
         data.pop("checkpoint_every")
         data.pop("record_every")
-        # Settings added after runs were committed are left out at their
-        # defaults, so those runs' config.json still match (and read back as
-        # momentum "none", which is how they were trained).
-        for name in ENV_SETTINGS_SINCE_V1:
+        # Learner settings added after runs were committed are left out at their defaults, so
+        # those runs' config.json still match.
+        for name in SETTINGS_SINCE_V1:
             if data[name] == getattr(TrainConfig, name):
                 data.pop(name)
         for name, default in DQN_SETTINGS_SINCE_V1.items():
@@ -145,27 +157,60 @@ class TrainConfig:
                 data["dqn"].pop(name)
         return data
 
-    def env_options(self) -> dict:
-        """The keyword arguments of `BatchedBoxPushing` that this config sets (besides the team)."""
-        return {"physics": self.physics, "on_contact": self.on_contact,
-                "angle_encoding": self.angle_encoding, "momentum": self.momentum,
-                "observe_velocity": self.observe_velocity,
-                "obstacle_y": Layout.obstacle_y + self.obstacle_offset,
-                "walls_sensed": self.walls_sensed, "agent_size": float(self.agent_size)}
+SETTINGS_SINCE_V1 = ("parameter_sharing", "truncation_terminal", "team_pool_min")
+# The env settings of config.json files from before scenarios (they are scenario fields now),
+# with the paper's values: `legacy_scenario` reads them into the scenario they describe.
+LEGACY_ENV_SETTINGS = {"on_contact": "terminate", "angle_encoding": "paper", "momentum": "none",
+                       "observe_velocity": False, "obstacle_offset": 0.0, "walls_sensed": True,
+                       "agent_size": 0.0}
 
 
-ENV_SETTINGS_SINCE_V1 = ("momentum", "observe_velocity", "parameter_sharing", "truncation_terminal",
-                         "obstacle_offset", "walls_sensed", "agent_size", "team_pool_min")
+def scenario_table(scenario: Scenario) -> dict:
+    """A scenario's resolved table without its name and description: the world a run's results
+    depend on, as config.json records it."""
+    table = scenario.to_dict()
+    table.pop("name")
+    table.pop("description")
+    return table
+
+
+def legacy_scenario(settings: dict) -> Scenario:
+    """The scenario of a pre-scenario config.json's env settings: the paper's with those laid
+    over it (momentum "viscous" -> momentum.model, obstacle_offset -> the obstacle's y, ...)."""
+    values = {**LEGACY_ENV_SETTINGS, **settings}
+    paper = load_scenario("paper")
+    spot = paper.obstacles[0]
+    offset = values["obstacle_offset"]
+    if isinstance(offset, bool) or not isinstance(offset, (int, float)):
+        raise ValueError(f"obstacle_offset: expected a number of px, got {offset!r}")
+    scenario = paper.overlay({
+        "contact": {"on_contact": values["on_contact"]},
+        "sensor": {"angle_encoding": values["angle_encoding"], "observe_velocity": values["observe_velocity"],
+                   "walls_sensed": values["walls_sensed"]},
+        "momentum": {"model": values["momentum"]},
+        "agents": {"size": values["agent_size"]},
+        "obstacle": [{"x": spot.x, "y": spot.y + offset, "radius": spot.radius}],
+    }, name="legacy")
+    return named_as_shipped(scenario)  # momentum_viscous, obstacle_off_40, ... where it is one
+
+
 _TYPES = {"int": int, "float": float, "str": str, "bool": bool}
-_CHOICES = {"physics": PHYSICS, "on_contact": ON_CONTACT, "angle_encoding": ANGLE_ENCODINGS,
-            "momentum": MOMENTUM, "init": INITS, "update_kernel": UPDATE_KERNELS}
+_CHOICES = {"physics": PHYSICS, "init": INITS, "update_kernel": UPDATE_KERNELS}
 
 
 def add_config_flags(parser: argparse.ArgumentParser, cls: type = TrainConfig) -> None:
     """One flag per config field, nested dataclasses flattened (their names do not clash)."""
     defaults = cls()
+    if cls is TrainConfig:
+        parser.add_argument("--learner", default=None, metavar="NAME|PATH",
+                            help="a learner reading (agents/learners/NAME.toml: double_dqn, "
+                                 "parameter_sharing, team_pool, ...) laid under the flags given")
     for f in fields(cls):
         value = getattr(defaults, f.name)
+        if f.name == "scenario":  # a name or a path, read by load_scenario
+            parser.add_argument("--scenario", default="paper", metavar="NAME|PATH",
+                                help=f"{f.metadata.get('help', '')} (default paper)")
+            continue
         if is_dataclass(value):
             group = parser.add_argument_group(f"{f.name} ({type(value).__name__})")
             add_config_flags(group, type(value))
@@ -184,13 +229,24 @@ def add_config_flags(parser: argparse.ArgumentParser, cls: type = TrainConfig) -
 
 
 def config_from_args(args: argparse.Namespace, cls: type = TrainConfig) -> object:
-    """The config whose fields are the parsed flags of `add_config_flags`."""
+    """The config whose fields are the parsed flags of `add_config_flags`; with --learner, the
+    learner file's settings where the flag was left at its default."""
     values = {}
     for f in fields(cls):
         default = getattr(cls(), f.name)
-        nested = is_dataclass(default)
+        nested = is_dataclass(default) and f.name != "scenario"
         values[f.name] = config_from_args(args, type(default)) if nested else getattr(args, f.name)
-    return cls(**values)
+    config = cls(**values)
+    learner = getattr(args, "learner", None) if cls is TrainConfig else None
+    if learner is not None:
+        from training.learners import read_learner
+
+        settings = read_learner(learner)
+        dqn = {k: v for k, v in settings.pop("dqn").items()
+               if getattr(config.dqn, k) == getattr(DQNConfig(), k)}
+        top = {k: v for k, v in settings.items() if getattr(config, k) == getattr(TrainConfig(), k)}
+        config = replace(config, **top, dqn=replace(config.dqn, **dqn))
+    return config
 
 
 def parse_seeds(text: str) -> list[int]:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from sim.atomic import check_writable_dir
 from sim.batched import MAX_TEAM_SIZE
-from sim.dynamics import MOMENTUM, ON_CONTACT
+from sim.scenario import load_scenario
 from training.config import MAX_SEED, add_config_flags, config_from_args, parse_seeds
 from training.timings import read_timings, record_timing
 
@@ -92,7 +92,7 @@ def sweep_main(args: argparse.Namespace) -> int:
     trained = sum(len(o.runs) for o in outcomes) - failed
     wall = time.perf_counter() - started
     if outcomes:
-        record_timing(args.out, "sweep", wall, physics=base.physics, momentum=base.momentum,
+        record_timing(args.out, "sweep", wall, physics=base.physics, scenario=base.scenario.name,
                       episodes=base.episodes,
                       team_sizes=sizes, seeds=args.seeds, workers=args.workers,
                       ray=args.ray_address, failed=failed)
@@ -113,10 +113,9 @@ def add_evaluate_parser(commands: argparse._SubParsersAction) -> None:
                         help="episodes per trained network set, i.e. per seed (default 1000)")
     parser.add_argument("--physics", default="kinematic", choices=["kinematic", "pymunk"],
                         help="dynamics to run on; may differ from the training's")
-    parser.add_argument("--momentum", default=None, choices=MOMENTUM,
-                        help="ground friction to run with (default: the runs' own, from config.json)")
-    parser.add_argument("--on-contact", default=None, choices=ON_CONTACT,
-                        help="what a contact does (default: the runs' own, from config.json)")
+    parser.add_argument("--scenario", default=None, metavar="NAME|PATH",
+                        help="the world to run in (default: the runs' own, from config.json), e.g. "
+                             "paper for momentum networks without momentum")
     parser.add_argument("--seed", type=int, default=0, help="seed of assignments and noise")
     parser.add_argument("--out", required=True, help="directory for transfer.csv and transfer.md")
     parser.add_argument("--force", action="store_true",
@@ -151,9 +150,7 @@ def evaluate_main(args: argparse.Namespace) -> int:
     if not runs:
         raise ValueError(f"sweep_dir: no finished runs (n{{N}}_s{{seed}}/networks.pt) in {args.sweep_dir}")
     check_networks(runs)
-    # The runs' recorded env settings, but for those a flag names (None: not given).
-    overrides = {name: getattr(args, name) for name in ("momentum", "on_contact")
-                 if getattr(args, name) is not None}
+    scenario = None if args.scenario is None else load_scenario(args.scenario)  # None: the runs' own
     cells = []
     grid = [(n, m, p) for n in runs for m in sizes for p in noises]
     started = time.perf_counter()
@@ -161,11 +158,12 @@ def evaluate_main(args: argparse.Namespace) -> int:
         for n, m, p in bar:
             bar.set_postfix_str(f"train {n} -> run {m}, noise {p:.0%}")
             cells.append(evaluate_cell(runs[n], m, p, args.physics, args.episodes, seed=args.seed,
-                                       env_overrides=overrides))
+                                       scenario=scenario))
     write_transfer(cells, out, load_paper_results())
     wall = time.perf_counter() - started
     record_timing(args.out, "evaluate", wall, physics=args.physics, cells=len(cells),
-                  episodes=args.episodes, sweep_dir=str(args.sweep_dir), **overrides)
+                  episodes=args.episodes, sweep_dir=str(args.sweep_dir),
+                  **({} if scenario is None else {"scenario": scenario.name}))
     print(f"evaluate: {len(cells)} cells x {args.episodes} episodes x up to "
           f"{max(len(v) for v in runs.values())} networks on {args.physics} in {wall:.0f} s "
           f"-> {out / 'transfer.csv'}", flush=True)
@@ -174,9 +172,9 @@ def evaluate_main(args: argparse.Namespace) -> int:
 
 def check_networks(runs: dict[int, list[Path]]) -> None:
     """Every run's networks.pt can be read and holds as many networks as its name n{N}_s{seed} says,
-    and the config.json of the runs of one size can be read and agree on the env."""
+    and the config.json of the runs of one size can be read and agree on the scenario."""
     from agents.policy import NETWORKS_FILE, load_networks
-    from training.transfer import run_env_options
+    from training.transfer import run_scenario
 
     for n, paths in runs.items():
         for run in paths:
@@ -184,7 +182,7 @@ def check_networks(runs: dict[int, list[Path]]) -> None:
             if nets.n_agents != n:
                 raise ValueError(f"sweep_dir: {run / NETWORKS_FILE} holds {nets.n_agents} agents' "
                                  f"networks, but its directory name {run.name} says {n}")
-        run_env_options(paths)
+        run_scenario(paths)
 
 
 def add_report_parser(commands: argparse._SubParsersAction) -> None:

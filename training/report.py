@@ -14,6 +14,7 @@ from the paper, the likely causes are a person's reading, not a script's.
 from __future__ import annotations
 
 import csv
+import os
 import time
 from pathlib import Path
 
@@ -28,7 +29,7 @@ from training.figures import (
     plot_success_rates,
     plot_transfer_heatmaps,
 )
-from training.run_config import read_run_config
+from training.run_config import read_run_config, read_train_config
 from training.stats import (
     WINDOW,
     episodes_to_convergence,
@@ -162,10 +163,13 @@ def cross_section(directory: Path, sizes: list[int], own: list[dict]) -> list[st
         if not rows:
             continue
         physics = rows[0]["physics"]
-        # The momentum an evaluate --momentum ran with, as its timings.json records it.
-        ran = [t.get("momentum") for t in read_timings(cross_dir) if t.get("command") == "evaluate"]
-        if ran and ran[-1] is not None:
-            physics = f"{physics}, momentum {ran[-1]}"
+        # The scenario an evaluate --scenario ran in, as its timings.json records it (before
+        # scenarios: the momentum an evaluate --momentum ran with).
+        ran = [t for t in read_timings(cross_dir) if t.get("command") == "evaluate"]
+        for key in ("scenario", "momentum"):
+            if ran and ran[-1].get(key) is not None:
+                physics = f"{physics}, {key} {ran[-1][key]}"
+                break
         lines += [f"Run on **{physics}** (`{cross_dir.name}/transfer.csv`), diagonal (same team size) "
                   "success in %, beside the same networks on their own dynamics:", "",
                   "| noise | " + " | ".join(f"{n} agents" for n in sizes) + " | scaling down | scaling up |",
@@ -181,8 +185,14 @@ def cross_section(directory: Path, sizes: list[int], own: list[dict]) -> list[st
 
 
 def render_section(directory: Path, out: Path, runs_by_size: dict[int, list[Path]]) -> list[str]:
-    """A greedy episode of seed 0 per team size (GIF + trace) and a failure gallery."""
-    from training.cli import main as boxpush
+    """A greedy episode of seed 0 per team size (GIF + trace) and a failure gallery: what
+    `boxpush render RUN --out GIF --trace PNG --scale 0.5` and `boxpush render RUN --failures
+    PNG --noise 0.3 --episodes 200` write, by the library calls of that command (no CLI here)."""
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    from render.animation import recording_frames, write_animation, write_image
+    from render.gallery import gallery_image
+    from render.trace import trace_image
+    from training.recordings import record_run
 
     lines = []
     media = out / "figures"
@@ -191,17 +201,17 @@ def render_section(directory: Path, out: Path, runs_by_size: dict[int, list[Path
         if not (run / "networks.pt").exists():
             continue
         gif, trace = media / f"episode_n{n}.gif", media / f"trace_n{n}.png"
-        if boxpush(["render", str(run), "--out", str(gif), "--trace", str(trace), "--scale", "0.5"]):
-            raise ValueError(f"report: rendering {run} failed")
+        recording = record_run(run)[0]
+        write_animation(gif, recording_frames(recording, 0.5), 20.0)
+        write_image(trace, trace_image(recording, 5, 0.5))
         lines += [f"**{n} agents** (`{run.name}`, greedy): ![episode {n}](figures/{gif.name}) "
                   f"![trace {n}](figures/{trace.name})", ""]
     largest = max(runs_by_size)
     run = runs_by_size[largest][0]
     if (run / "networks.pt").exists():
         gallery = media / "failures.png"
-        if boxpush(["render", str(run), "--failures", str(gallery), "--noise", "0.3",
-                    "--episodes", "200"]):
-            raise ValueError(f"report: the failure gallery of {run} failed")
+        recordings = record_run(run, episodes=200, noise=0.3)
+        write_image(gallery, gallery_image(recordings, scale=0.5, every=5))
         lines += [f"Failure gallery (Fig. 8): 200 episodes of `{run.name}` with 30 % random actions, "
                   "one trace per failure class (rules in docs/rendering.md):", "",
                   "![failures](figures/failures.png)", ""]
@@ -231,9 +241,10 @@ def write_report(directory: str | Path, out: str | Path | None = None, media: bo
     plot_success_rates(runs_by_size, figures / "training_success.png")
 
     timings = read_timings(directory)
-    # A momentum model is named where the runs had one (docs/momentum.md).
-    momentum = settings.get("momentum", "none")
-    title = physics if momentum == "none" else f"{physics}, momentum {momentum}"
+    # The scenario is named where the runs had another than the paper's (docs/scenarios.md).
+    world = read_train_config(first_run / "config.json").scenario
+    name = read_run_config(first_run / "config.json").get("scenario_name", world.name)
+    title = physics if name == "paper" else f"{physics}, scenario {name}"
     lines = [f"# boxpush results: {title}", "",
              f"Written by `boxpush report` on {time.strftime('%Y-%m-%d')} from `{directory}`. "
              f"Machine: {machine()}.", ""]

@@ -68,7 +68,16 @@ def check_run_config(path: Path, config: TrainConfig, seed: int) -> None:
     if not isinstance(data["config"], dict):
         raise ValueError(f"{path}: field 'config' is a {type(data['config']).__name__}, "
                          "expected an object of settings")
-    differences = config_differences(data["config"], config.learning_dict())
+    try:  # a config.json from before scenarios reads as the scenario its env settings describe
+        saved = TrainConfig.from_dict(data["config"]).learning_dict()
+    except (ValueError, TypeError):
+        saved = data["config"]  # named setting by setting below
+    differences = config_differences(saved, config.learning_dict())
     if differences:
+        # A config.json without update_kernel is a torch run (TrainConfig.from_dict): one from
+        # before the fused kernel became the default goes on with --update-kernel torch.
+        hint = (" (a config.json without dqn.update_kernel was trained with torch: "
+                "--update-kernel torch goes on with it)"
+                if any(d.startswith("dqn.update_kernel (run None") for d in differences) else "")
         raise ValueError(f"{path}: the run was trained with other settings: "
-                         f"{', '.join(differences)}; use the same settings or another --out")
+                         f"{', '.join(differences)}{hint}; use the same settings or another --out")

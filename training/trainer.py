@@ -135,6 +135,10 @@ def load_checkpoint(path: Path, config: TrainConfig, seed: int) -> dict:
     if state["seed"] != seed:
         raise ValueError(f"checkpoint {path}: seed {state['seed']}, expected {seed}")
     saved, wanted = state["config"], config.learning_dict()
+    try:  # a checkpoint from before scenarios reads as the scenario its env settings describe
+        saved = TrainConfig.from_dict(saved).learning_dict()
+    except (ValueError, TypeError, AttributeError):
+        pass  # named key by key below
     if saved != wanted:
         diff = sorted(k for k in set(saved) | set(wanted) if saved.get(k) != wanted.get(k))
         detail = ", ".join(f"{k}: checkpoint {saved.get(k)!r} vs now {wanted.get(k)!r}" for k in diff)
@@ -277,13 +281,13 @@ class _Lockstep:
     """
 
     def __init__(self, base: TrainConfig, runs: list[_Run], states: list[dict | None]) -> None:
-        cfg = base.dqn
+        cfg = base.resolved_dqn()  # update_kernel "auto" resolved, as config.json records it
         self.base, self.cfg = base, cfg
         sizes = np.array([run.n for run in runs], dtype=np.int64)
         self.n_max = int(sizes.max())
         mixed = bool((sizes != self.n_max).any())
-        self.env = BatchedBoxPushing(len(runs), self.n_max, team_sizes=sizes if mixed else None,
-                                     **base.env_options())
+        self.env = BatchedBoxPushing(len(runs), self.n_max, physics=base.physics, scenario=base.scenario,
+                                     team_sizes=sizes if mixed else None)
         self.shape = NetShape(obs_size=self.env.obs_size, hidden=cfg.hidden, n_actions=N_ACTIONS)
         # Initial weights draw from each run's own torch generator, run after run.
         # With parameter_sharing the N agents of a run are one network: one draw, N tied copies
@@ -302,6 +306,7 @@ class _Lockstep:
             run.dir.mkdir(parents=True, exist_ok=True)
             if state is None:
                 info = {"version": CONFIG_VERSION, "seed": run.seed, "n_agents": run.n,
+                        "scenario_name": run.config.scenario.name,
                         "config": run.config.learning_dict(), "checkpoint_every": run.config.checkpoint_every}
                 write_bytes(run.dir / CONFIG, (json.dumps(info, indent=2) + "\n").encode())
             else:
@@ -722,7 +727,7 @@ def _write_networks(run: _Run, params: torch.Tensor, shape: NetShape) -> None:
     config = run.config
     data = {"kind": NETWORKS_KIND, "version": CONFIG_VERSION, "n_agents": config.agents, "seed": run.seed,
             "obs_size": shape.obs_size, "hidden": shape.hidden, "n_actions": shape.n_actions,
-            "angle_encoding": config.angle_encoding, "params": params.clone()}
+            "angle_encoding": config.scenario.sensor.angle_encoding, "params": params.clone()}
     write_bytes(run.dir / NETWORKS, torch_bytes(data))
 
 

@@ -31,7 +31,9 @@ from agents.rollout import run_episodes
 from agents.teams import assign_networks
 from sim.atomic import write_files
 from sim.batched import BatchedBoxPushing
+from sim.kernel import observation_size
 from sim.regions import N_ACTIONS
+from sim.scenario import Scenario, load_scenario
 from training.config import TrainConfig
 from training.run_config import read_train_config
 from training.stats import bootstrap_interval
@@ -109,13 +111,11 @@ class TransferCell:
 
 def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: str, episodes: int,
                   rng: np.random.Generator, options: EvalOptions = EvalOptions(),
-                  env_options: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Play `episodes` episodes per run with teams of `run_agents` drawn from its networks.
+                  scenario: Scenario | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Play `episodes` episodes per run with teams of `run_agents` drawn from its networks, in
+    `scenario` (the world the runs were trained in; None: the paper's) on `physics`.
 
-    `env_options` are the env settings the runs were trained with
-    (`TrainConfig.env_options`; physics comes from `physics`). Success is
-    the goal reached with no contact in the episode (with on_contact =
-    terminate a contact ends the episode, so that is every success).
+    Success is the goal reached with no contact in the episode (the env's own rule).
 
     Returns (members (runs * episodes, M): the network of each member, as an
     index into that run's networks (N + j: its j-th fresh one); success
@@ -128,6 +128,11 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
     n_trained, encoding = nets[0].n_agents, nets[0].angle_encoding
     if any((n.n_agents, n.shape, n.angle_encoding) != (n_trained, shape, encoding) for n in nets):
         raise ValueError("runs: expected runs of one team size and observation")
+    scenario = load_scenario(scenario)
+    if scenario.sensor.angle_encoding != encoding or observation_size(scenario) != shape.obs_size:
+        raise ValueError(f"scenario: {scenario.name!r} observes {observation_size(scenario)} numbers "
+                         f"(angle {scenario.sensor.angle_encoding}), but the networks take "
+                         f"{shape.obs_size} (angle {encoding})")
     n_runs = len(nets)
     members = np.concatenate([team_members(n_trained, run_agents, episodes, options, rng)
                               for _ in range(n_runs)])
@@ -158,43 +163,39 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
         actions = np.take_along_axis(greedy, local, axis=1)
         return non_greedy_noise(actions, noise, rng) if options.noise == "non_greedy" else actions
 
-    env_kwargs = {**(env_options or {}), "physics": physics, "angle_encoding": encoding}
-    env = BatchedBoxPushing(n_runs * episodes, run_agents, **env_kwargs)
+    env = BatchedBoxPushing(n_runs * episodes, run_agents, physics=physics, scenario=scenario)
     uniform_noise = noise if options.noise == "uniform" else 0.0
     with torch.no_grad():
         stats = run_episodes(env, team, noise=uniform_noise, rng=rng, compact=True, on_keep=keep)
     return members, stats.success & ~stats.contact
 
 
-def run_env_options(runs: list[Path]) -> dict:
-    """The env settings (`TrainConfig.env_options`) the runs were trained with, read from their
-    config.json (defaults for a run without one); a ValueError if the runs disagree."""
+def run_scenario(runs: list[Path]) -> Scenario:
+    """The scenario the runs were trained in, from their config.json (the paper's for a run
+    without one); a ValueError naming the runs if they disagree."""
     found = {}
     for run in runs:
         path = run / "config.json"
-        config = read_train_config(path) if path.exists() else TrainConfig()
-        options = config.env_options()
-        options.pop("physics")  # evaluation names its own dynamics
-        found[run] = options
+        found[run] = read_train_config(path).scenario if path.exists() else TrainConfig().scenario
     first = found[runs[0]]
-    for run, options in found.items():
-        if options != first:
-            raise ValueError(f"runs: {run} was trained with env settings {options}, but {runs[0]} "
-                             f"with {first}; evaluate runs of one setting together")
+    for run, scenario in found.items():
+        if scenario != first:
+            raise ValueError(f"runs: {run} was trained in scenario {scenario.name!r}, but {runs[0]} in "
+                             f"{first.name!r} (another world); evaluate runs of one scenario together")
     return first
 
 
 def evaluate_cell(runs: list[Path], run_agents: int, noise: float, physics: str, episodes: int,
                   seed: int = 0, options: EvalOptions = EvalOptions(),
-                  env_overrides: dict | None = None) -> TransferCell:
-    """Success of teams of `run_agents` drawn from each run's networks (one run per seed), in the
-    env the runs were trained in (`run_env_options`) but for the settings in `env_overrides`
-    (e.g. {"momentum": "none"}: momentum networks run without momentum)."""
+                  scenario: Scenario | None = None) -> TransferCell:
+    """Success of teams of `run_agents` drawn from each run's networks (one run per seed), in
+    `scenario`, by default the world the runs were trained in (`run_scenario`); another one
+    plays them elsewhere (e.g. momentum networks in the paper's scenario)."""
     nets = [load_networks(run) for run in runs]
     n_trained = nets[0].n_agents
     rng = np.random.default_rng([seed, n_trained, run_agents, round(noise * 1000)])
-    _, success = play_transfer(nets, run_agents, noise, physics, episodes, rng, options,
-                               {**run_env_options(runs), **(env_overrides or {})})
+    world = run_scenario(runs) if scenario is None else scenario
+    _, success = play_transfer(nets, run_agents, noise, physics, episodes, rng, options, world)
     per_run = success.reshape(len(runs), episodes).mean(axis=1)
     mean, low, high = bootstrap_interval(per_run)
     return TransferCell(n_trained, run_agents, noise, physics, mean, low, high, episodes, len(runs),

@@ -1,7 +1,9 @@
 """`boxpush render`: roll out a team (trained or scripted), then write a GIF, a trace still, a gallery.
 
-Rendering only reads recordings: the rollout runs first (or recordings are
-loaded from files), then the pictures are drawn from what was recorded.
+Rendering only reads recordings: the rollout runs first (training.recordings,
+or recordings are loaded from files), then render/ draws the pictures from
+what was recorded. The command lives in training/, above render/ and agents/,
+so render/ imports nothing but sim.
 """
 
 from __future__ import annotations
@@ -39,10 +41,8 @@ def add_render_parser(commands: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the action noise (default 0)")
     p.add_argument("--physics", default=None, choices=["kinematic", "pymunk"],
                    help="dynamics (default: the run's, from its config.json; kinematic for scripted)")
-    p.add_argument("--momentum", default=None, choices=["none", "viscous", "coulomb"],
-                   help="ground friction (default: the run's; none for scripted)")
-    p.add_argument("--on-contact", default=None, choices=["terminate", "continue"],
-                   help="what a contact does (default: the run's; terminate for scripted)")
+    p.add_argument("--scenario", default=None, metavar="NAME|PATH",
+                   help="the world (default: the run's, from its config.json; paper for scripted)")
     p.add_argument("--episodes", type=int, default=200,
                    help="rollouts classified for --failures (default 200)")
     p.add_argument("--recordings", default=None,
@@ -57,8 +57,8 @@ def add_render_parser(commands: argparse._SubParsersAction) -> None:
     p.set_defaults(run=render_main)
 
 
-def load_team_policy(args: argparse.Namespace, layout):
-    """(policy, team size, angle encoding) from the run directory or the scripted team."""
+def load_team_policy(args: argparse.Namespace, scenario):
+    """(policy, team size) from the run directory or the scripted team (which plays `scenario`)."""
     if args.policy == "scripted":
         if args.run_dir is not None:
             raise ValueError(f"run_dir: give either a run directory ({args.run_dir!r}) "
@@ -66,7 +66,7 @@ def load_team_policy(args: argparse.Namespace, layout):
         from agents.scripted import ScriptedTeam
 
         n_agents = DEFAULT_AGENTS if args.agents is None else args.agents
-        return ScriptedTeam(layout, n_agents).act, n_agents, "paper"
+        return ScriptedTeam(scenario, n_agents).act, n_agents
     if args.run_dir is None:
         raise ValueError("expected a run directory, or --policy scripted")
     if not Path(args.run_dir).is_dir():
@@ -84,23 +84,24 @@ def load_team_policy(args: argparse.Namespace, layout):
     if args.agents is not None and args.agents != n_agents:
         raise ValueError(f"--agents: the run {args.run_dir} has {n_agents} agents, got {args.agents}; "
                          "a run renders its own team")
-    return policy, n_agents, policy.networks.angle_encoding
+    return policy, n_agents
 
 
-def rollout_env_options(args: argparse.Namespace) -> dict:
-    """The env settings of the rollout: those a run was trained with (its config.json; the
-    defaults for the scripted team), and on top the ones a flag gives."""
-    options = {}
+def rollout_world(args: argparse.Namespace) -> tuple[str, object]:
+    """(physics, scenario) of the rollout: those a run was trained with (its config.json; the
+    paper's kinematic world for the scripted team), or the ones a flag gives."""
+    from sim.scenario import load_scenario
+
+    physics, scenario = "kinematic", load_scenario("paper")
     if args.run_dir is not None and args.policy is None:
-        from training.run_config import read_train_config
+        from training.recordings import trained_world
 
-        path = Path(args.run_dir) / "config.json"
-        if path.exists():
-            options = read_train_config(path).env_options()
-    for name in ("physics", "momentum", "on_contact"):
-        if getattr(args, name) is not None:
-            options[name] = getattr(args, name)
-    return options
+        physics, scenario = trained_world(args.run_dir)
+    if args.physics is not None:
+        physics = args.physics
+    if args.scenario is not None:
+        scenario = load_scenario(args.scenario)
+    return physics, scenario
 
 
 def check_render_args(args: argparse.Namespace) -> None:
@@ -143,26 +144,25 @@ def check_render_args(args: argparse.Namespace) -> None:
 
 def render_main(args: argparse.Namespace) -> int:
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    from render.recording import Recording, record_episodes
+    from render.recording import Recording
     from sim.atomic import is_temp_file
     from sim.batched import BatchedBoxPushing
-    from sim.layout import Layout
+    from training.recordings import record_episodes
 
     check_render_args(args)
-    env_options = rollout_env_options(args)
+    physics, scenario = rollout_world(args)
     meta = {"policy": args.policy or str(args.run_dir), "noise": args.noise, "seed": args.seed,
-            "physics": env_options.get("physics", "kinematic"),
-            "momentum": env_options.get("momentum", "none")}
+            "physics": physics, "scenario": scenario.name}
     needs_rollout = (args.out or args.trace) and not args.recording
     needs_rollout = needs_rollout or (args.failures and not args.recordings)
     if needs_rollout:
-        policy, n_agents, angle_encoding = load_team_policy(args, Layout())
+        policy, n_agents = load_team_policy(args, scenario)
 
     if args.out or args.trace:
         if args.recording:
             recording = Recording.load(args.recording)
         else:
-            env = BatchedBoxPushing(1, n_agents, **{**env_options, "angle_encoding": angle_encoding})
+            env = BatchedBoxPushing(1, n_agents, physics=physics, scenario=scenario)
             recording = record_episodes(env, policy, args.noise, np.random.default_rng(args.seed),
                                         meta=meta)[0]
         print(f"episode: {recording.n_agents} agents, {recording.steps} steps, {recording.outcome}, "
@@ -191,8 +191,7 @@ def render_main(args: argparse.Namespace) -> int:
                 raise ValueError(f"--recordings: no .npz recordings in {args.recordings!r}")
             recordings = [Recording.load(f) for f in files]
         else:
-            env = BatchedBoxPushing(args.episodes, n_agents,
-                                    **{**env_options, "angle_encoding": angle_encoding})
+            env = BatchedBoxPushing(args.episodes, n_agents, physics=physics, scenario=scenario)
             recordings = record_episodes(env, policy, args.noise, np.random.default_rng(args.seed),
                                          meta=meta)
         groups = classify_all(recordings)

@@ -9,7 +9,7 @@ the arena, so it never covers the scene.
 The simulator's math frame (x right, y up [px]) becomes screen pixels in
 one place, `ScreenTransform.to_screen`; everything else draws in the world
 frame through it. Drawing needs no display: surfaces are offscreen, and only
-`render.window` ever initialises one.
+`sim.window` ever initialises one. render/ draws recorded episodes with it.
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ import numpy as np
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import pygame  # noqa: E402 - the prompt variable must be set first
 
-from sim.geometry import box_vertices  # noqa: E402
-from sim.layout import Layout  # noqa: E402
+from sim.kernel import box_vertices  # noqa: E402
 from sim.regions import PUSH_REGIONS, contact_points  # noqa: E402
+from sim.scenario import Scenario  # noqa: E402
 
 BACKGROUND = (24, 24, 32)
 WALL = (255, 255, 255)
@@ -63,12 +63,12 @@ class ScreenTransform:
         return world * self.scale
 
 
-def arena_size(layout: Layout, scale: float = 1.0) -> tuple[int, int]:
+def arena_size(scenario: Scenario, scale: float = 1.0) -> tuple[int, int]:
     """(width, height) of the arena in screen pixels."""
-    return round(layout.arena_width * scale), round(layout.arena_height * scale)
+    return round(scenario.arena.width * scale), round(scenario.arena.height * scale)
 
 
-def agent_squares(layout: Layout, pose: np.ndarray, regions: np.ndarray) -> np.ndarray:
+def agent_squares(scenario: Scenario, pose: np.ndarray, regions: np.ndarray) -> np.ndarray:
     """(n,) regions 1..6 -> (n, 4, 2) world corners of the agent squares.
 
     An agent stands just outside its contact point, behind the push. Agents
@@ -77,7 +77,7 @@ def agent_squares(layout: Layout, pose: np.ndarray, regions: np.ndarray) -> np.n
     regions (a2, a3, a5, a6), so each stays on the face it pushes.
     """
     regions = np.asarray(regions, dtype=np.int64)
-    contacts = contact_points(layout)
+    contacts = contact_points(scenario)
     pushes = PUSH_REGIONS[:, 2:]
     pitch = AGENT_SIZE + AGENT_GAP
     half = AGENT_SIZE / 2
@@ -104,14 +104,14 @@ def agent_squares(layout: Layout, pose: np.ndarray, regions: np.ndarray) -> np.n
 
 
 class SceneRenderer:
-    """Draws the scene of one layout; holds only drawing settings, never simulator state."""
+    """Draws the scene of one scenario; holds only drawing settings, never simulator state."""
 
-    def __init__(self, layout: Layout, scale: float = 1.0, status: bool = True) -> None:
-        self.layout = layout
+    def __init__(self, scenario: Scenario, scale: float = 1.0, status: bool = True) -> None:
+        self.scenario = scenario
         self.scale = scale
         self.status = status
-        self.transform = ScreenTransform(layout.arena_height, scale)
-        self.size = arena_size(layout, scale)
+        self.transform = ScreenTransform(scenario.arena.height, scale)
+        self.size = arena_size(scenario, scale)
         self._font = None
 
     @property
@@ -129,35 +129,34 @@ class SceneRenderer:
         return [tuple(p) for p in self.transform.to_screen(world)]
 
     def draw_static(self, surface: pygame.Surface) -> None:
-        """Walls, goal line, goal and obstacle."""
-        lay, t = self.layout, self.transform
-        w, h = lay.arena_width, lay.arena_height
-        ends = {"top": ((0, h), (w, h)), "bottom": ((0, 0), (w, 0)), "left": ((0, 0), (0, h))}
-        # Inset half a wall width so the whole line lies inside the frame.
+        """Walls, goal line, goal and obstacles."""
+        sc, t = self.scenario, self.transform
+        w, h = sc.arena.width, sc.arena.height
+        # Walls on the frame's edge are drawn half a wall width inside, so the whole line shows.
         inset = (WALL_WIDTH / 2) / self.scale
-        shift = {"top": (0, -inset), "bottom": (0, inset), "left": (inset, 0)}
-        for wall in lay.walls:
-            a, b = (np.add(p, shift[wall]) for p in ends[wall])
-            pygame.draw.line(surface, WALL, *self._points(np.array([a, b])), WALL_WIDTH)
-        # Dotted goal line x = goal_x.
+        for x0, y0, x1, y1 in sc.arena.walls:
+            ends = np.clip(np.array([[x0, y0], [x1, y1]]), [inset, inset], [w - inset, h - inset])
+            pygame.draw.line(surface, WALL, *self._points(ends), WALL_WIDTH)
+        # Dotted success line x = goal.success_x.
         y = 0.0
         while y < h:
-            seg = np.array([[lay.goal_x, y], [lay.goal_x, min(y + DASH, h)]])
+            seg = np.array([[sc.goal.success_x, y], [sc.goal.success_x, min(y + DASH, h)]])
             pygame.draw.line(surface, GOAL, *self._points(seg), max(1, round(self.scale)))
             y += 2 * DASH
-        goal = t.to_screen((lay.goal_x, lay.goal_y))
+        goal = t.to_screen((sc.goal.x, sc.goal.y))
         pygame.draw.circle(surface, GOAL, goal, t.length(GOAL_DOT_RADIUS))
         arm = t.length(GOAL_CROSS)
         thick = max(1, round(2 * self.scale))
         pygame.draw.line(surface, GOAL, goal - (arm, 0), goal + (arm, 0), thick)
         pygame.draw.line(surface, GOAL, goal - (0, arm), goal + (0, arm), thick)
-        pygame.draw.circle(surface, OBSTACLE, t.to_screen((lay.obstacle_x, lay.obstacle_y)),
-                           t.length(lay.obstacle_radius))
+        for obstacle in sc.obstacles:
+            pygame.draw.circle(surface, OBSTACLE, t.to_screen((obstacle.x, obstacle.y)),
+                               t.length(obstacle.radius))
 
     def draw_box(self, surface: pygame.Surface, pose: np.ndarray,
                  color: tuple[int, ...] = BOX, edge: tuple[int, ...] | None = BOX_EDGE,
                  filled: bool = True, width: int = 2) -> None:
-        corners = self._points(box_vertices(self.layout, np.asarray(pose, dtype=np.float64)))
+        corners = self._points(box_vertices(self.scenario, np.asarray(pose, dtype=np.float64)))
         if filled:
             pygame.draw.polygon(surface, color, corners)
             if edge is not None:
@@ -166,7 +165,7 @@ class SceneRenderer:
             pygame.draw.polygon(surface, color, corners, width)
 
     def draw_agents(self, surface: pygame.Surface, pose: np.ndarray, regions: np.ndarray) -> None:
-        for square in agent_squares(self.layout, np.asarray(pose, dtype=np.float64), regions):
+        for square in agent_squares(self.scenario, np.asarray(pose, dtype=np.float64), regions):
             pygame.draw.polygon(surface, AGENT, self._points(square))
 
     def draw_status(self, surface: pygame.Surface, text: str) -> None:
@@ -201,7 +200,7 @@ def surface_to_array(surface: pygame.Surface) -> np.ndarray:
     return np.ascontiguousarray(pygame.surfarray.array3d(surface).transpose(1, 0, 2), dtype=np.uint8)
 
 
-def render_scene(layout: Layout, pose: np.ndarray, regions: np.ndarray | None = None,
+def render_scene(scenario: Scenario, pose: np.ndarray, regions: np.ndarray | None = None,
                  status: str | None = None, scale: float = 1.0) -> np.ndarray:
     """One frame without keeping a renderer; the status strip only when `status` is given."""
-    return SceneRenderer(layout, scale, status=status is not None).frame(pose, regions, status)
+    return SceneRenderer(scenario, scale, status=status is not None).frame(pose, regions, status)

@@ -1,0 +1,741 @@
+"""The kinematic step, written once: per-box functions on floats, compiled by Numba.
+
+One definition serves a batch of B envs (`step_batch`, the trainer's and the
+evaluator's) and a single env (`BoxPushingEnv`, the same function on B = 1).
+A step of one box, in order (the paper's Sec. 4.2):
+
+1. pushes: the agents per region give the summed push (box frame) and turn,
+   rotated to the world by the heading at the start of the step (Table of
+   SPEC.md: 5 px and `pushes.rotation` per push);
+2. motion: momentum "none" moves the box by the pushes and leaves it at
+   rest [paper]; "viscous" and "coulomb" add the pushes' velocity to what the
+   box carries and let ground friction act for the step (closed forms of
+   pymunk's per-substep integration, `friction_constants`);
+3. contact: swept along the motion, for the box and for its pushing agents'
+   bodies (`agents.size` > 0): a box whose clearance exceeds the farthest any
+   of its points moves touches nothing; the others are tested at poses so
+   dense along the motion that no point moves more than `contact.resolution`
+   between two (each pose exact: circle and segment against rectangles);
+4. success: a box corner reaches x >= `goal.success_x` with no contact in
+   the episode so far [paper: "without a collision in that step or before"];
+5. the reward terms of eqs. (6)-(9) and their weighted sum, eq. (10);
+6. the observation (Sec. 4.2): s1..s8 sector bits of the obstacles and the
+   sensed walls within the sensor range (exact bearing intervals, Fig. 3),
+   s9 of eq. (5) (or sin/cos), and with `sensor.observe_velocity` the box's
+   velocity;
+7. episode end: terminated on success or on contact (unless the scenario's
+   contact continues), truncated at `episode.max_steps`; with autoreset the
+   box goes back to the start pose within the same step.
+
+The pymunk backend moves the box itself and hands its poses and contacts to
+`finish_batch`, which runs steps 4-7: one observation and reward for both
+backends.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from sim.regions import N_ACTIONS, PUSH_REGIONS, push_effects
+from sim.scenario import Scenario
+
+N_SECTORS = 8
+SECTOR_DEG = 360.0 / N_SECTORS
+FULL_MASK = (1 << N_SECTORS) - 1
+VELOCITY_SIZE = 3  # vx, vy in the box frame and the spin, appended by sensor.observe_velocity
+MOMENTUM_CODES = {"none": 0, "viscous": 1, "coulomb": 2}
+
+# A world is one float64 array (`World.data`, so that a call of the compiled step passes few
+# arguments): the constants `geo` at these indices, then the (6, 3) push effects, the (6, 4)
+# push regions, the walls (W, 4), the sensed walls (S, 4) and the obstacles (C, 3). Numba
+# freezes module-level ints into the compiled kernels.
+(HW, HL, SENSOR_R, GOAL_X, GOAL_Y, SUCCESS_X, RESOLUTION, DIST_COEF, ROT_OFFSET, COLLISION,
+ GOAL_REWARD, W_DIS, W_ROT, W_COL, W_GOAL, MAX_STEPS, TERMINATE, SINCOS, OBSERVE_VELOCITY,
+ MOMENTUM, DT, SUBSTEPS, GAIN, KEEP, SPEED_LOSS, SPIN_LOSS, VISCOUS_TRAVEL, AGENT_SIZE,
+ SCALE_X, SCALE_Y, SCALE_SPIN, N_WALLS, N_SENSED, N_CIRCLES, START_X, START_Y, START_THETA) = range(37)
+N_GEO = 37
+# Columns of a batch's state (B, N_STATE): the pose, the velocity it carries, the goal distance
+# and angle of the pose (eqs. 6-7 compare them across a step), the steps taken in the episode
+# and whether it touched anything yet.
+X, Y, THETA, VX, VY, SPIN, DISTANCE, ANGLE, STEPS, TOUCHED = range(10)
+N_STATE = 10
+# Columns of a step's output (B, N_OUT): the pose reached, the unweighted reward terms R_dis,
+# R_rot, R_col, R_goal (eqs. 6-9), the reward (eq. 10), the flags (1.0 for true) and the steps
+# taken in the episode, this one included.
+(OUT_X, OUT_Y, OUT_THETA, OUT_DIS, OUT_ROT, OUT_COL, OUT_GOAL, OUT_REWARD, OUT_OBSTACLE, OUT_WALL,
+ OUT_SUCCESS, OUT_TERMINATED, OUT_TRUNCATED, OUT_STEPS) = range(14)
+N_OUT = 14
+
+
+def friction_constants(scenario: Scenario) -> tuple[float, float, float, float, float]:
+    """(gain [1/s], keep, speed_loss [px/s], spin_loss [deg/s], viscous_travel [s]) of the
+    scenario's ground friction (docs/momentum.md).
+
+    A step lasts T = N dt (the pymunk section's clock); a push of effect e gives the velocity
+    gain * e. Viscous: v *= keep per substep, keep^N = f (`viscous_speed_left`); a step moves
+    v0 * dt (1 - f) / (1 - keep). Coulomb: the speed falls by a fixed q per substep until it
+    stops; from rest two pushes move the box 10 px / 20 deg in the first step [paper] under
+    either model, and leave the fraction f of their speed.
+    """
+    dt, n = scenario.pymunk.dt, scenario.pymunk.substeps
+    model = scenario.momentum.model
+    if model == "viscous":
+        f = scenario.momentum.viscous_speed_left
+        keep = f ** (1.0 / n)
+        travel = dt * (1.0 - f) / (1.0 - keep)
+        return 1.0 / travel, keep, 0.0, 0.0, travel
+    if model == "coulomb":
+        lost = 1.0 - scenario.momentum.coulomb_speed_left
+        gain = 1.0 / (dt * n * (1.0 - lost * (n - 1) / (2.0 * n)))
+        return (gain, 1.0, lost * 2.0 * scenario.pushes.distance * gain / n,
+                lost * 2.0 * scenario.pushes.rotation * gain / n, 0.0)
+    return 1.0, 1.0, 0.0, 0.0, 0.0
+
+
+def observation_size(scenario: Scenario) -> int:
+    """9 numbers with the paper's angle, 10 with sin/cos, 3 more with the observed velocity."""
+    angle = 1 if scenario.sensor.angle_encoding == "paper" else 2
+    return N_SECTORS + angle + (VELOCITY_SIZE if scenario.sensor.observe_velocity else 0)
+
+
+class World:
+    """A scenario's constants laid out for the compiled step (made once per scenario)."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        check_start(scenario)
+        geo = np.zeros(N_GEO)
+        gain, keep, speed_loss, spin_loss, travel = friction_constants(scenario)
+        moving = scenario.momentum.model != "none"
+        spin_unit = scenario.pushes.rotation if scenario.pushes.rotation > 0 else 1.0
+        r, s = scenario.reward, scenario.sensor
+        walls = np.array(scenario.arena.walls, dtype=np.float64).reshape(-1, 4)
+        sensed = walls if s.walls_sensed else walls[:0]
+        circles = np.array([(o.x, o.y, o.radius) for o in scenario.obstacles], dtype=np.float64)
+        values = {
+            HW: scenario.box.half_width, HL: scenario.box.half_length, SENSOR_R: s.range,
+            GOAL_X: scenario.goal.x, GOAL_Y: scenario.goal.y, SUCCESS_X: scenario.goal.success_x,
+            RESOLUTION: scenario.contact.resolution, DIST_COEF: r.distance_coef,
+            ROT_OFFSET: r.rotation_offset, COLLISION: r.collision, GOAL_REWARD: r.goal,
+            W_DIS: r.weight_distance, W_ROT: r.weight_rotation, W_COL: r.weight_collision,
+            W_GOAL: r.weight_goal, MAX_STEPS: scenario.episode.max_steps,
+            TERMINATE: scenario.contact.on_contact == "terminate", SINCOS: s.angle_encoding == "sincos",
+            OBSERVE_VELOCITY: s.observe_velocity, MOMENTUM: MOMENTUM_CODES[scenario.momentum.model],
+            DT: scenario.pymunk.dt, SUBSTEPS: scenario.pymunk.substeps, GAIN: gain, KEEP: keep,
+            SPEED_LOSS: speed_loss, SPIN_LOSS: spin_loss, VISCOUS_TRAVEL: travel,
+            AGENT_SIZE: scenario.agents.size,
+            # The unit of the observed velocity: what four pushes give a box at rest [assumed].
+            SCALE_X: 4.0 * gain * scenario.pushes.distance if moving else 1.0,
+            SCALE_Y: 4.0 * gain * scenario.pushes.distance if moving else 1.0,
+            SCALE_SPIN: 4.0 * gain * spin_unit if moving else 1.0,
+            N_WALLS: len(walls), N_SENSED: len(sensed), N_CIRCLES: len(circles),
+            START_X: scenario.start.x, START_Y: scenario.start.y, START_THETA: scenario.start.theta % 360.0,
+        }
+        for index, value in values.items():
+            geo[index] = float(value)
+        effects = push_effects(scenario)  # (6, 3) per push: dx, dy [px, box frame], dtheta [deg]
+        self.data = np.concatenate([geo, effects.ravel(), PUSH_REGIONS.ravel(), walls.ravel(),
+                                    sensed.ravel(), circles.ravel()])
+        self.obs_size = observation_size(scenario)
+        self.start = geo[[START_X, START_Y, START_THETA]].copy()
+        state = np.zeros((1, N_STATE))
+        state[0, :3] = self.start
+        self.start_obs = np.empty((1, self.obs_size), dtype=np.float32)
+        observe_batch(self.data, state, self.start_obs)
+        self.start_obs = self.start_obs[0]
+        self.start_state = state[0]  # the state of a box at reset: the start pose, at rest
+
+
+@njit(cache=True, error_model="numpy")
+def unpack(world):
+    """(geo, effects (6, 3), regions (6, 4), walls (W, 4), sensed walls (S, 4), circles (C, 3))
+    as views of a world's array."""
+    geo = world[:N_GEO]
+    at = N_GEO
+    effects = world[at:at + 3 * N_ACTIONS].reshape((N_ACTIONS, 3))
+    at += 3 * N_ACTIONS
+    regions = world[at:at + 4 * N_ACTIONS].reshape((N_ACTIONS, 4))
+    at += 4 * N_ACTIONS
+    n = int(geo[N_WALLS])
+    walls = world[at:at + 4 * n].reshape((n, 4))
+    at += 4 * n
+    n = int(geo[N_SENSED])
+    sensed = world[at:at + 4 * n].reshape((n, 4))
+    at += 4 * n
+    n = int(geo[N_CIRCLES])
+    circles = world[at:at + 3 * n].reshape((n, 3))
+    return geo, effects, regions, walls, sensed, circles
+
+
+# --- geometry of one pose ---------------------------------------------------------------------
+
+@njit(cache=True, error_model="numpy")
+def rect_point_distance(half_x, half_y, qx, qy):
+    """[px] from the point (qx, qy) to the centred rectangle of half extents (half_x, half_y); 0 inside."""
+    out_x = max(abs(qx) - half_x, 0.0)
+    out_y = max(abs(qy) - half_y, 0.0)
+    return math.hypot(out_x, out_y)
+
+
+@njit(cache=True, error_model="numpy")
+def segment_rect_distance(half_x, half_y, x0, y0, x1, y1):
+    """[px] from the segment (x0, y0) -> (x1, y1) to the centred rectangle: 0 where the
+    segment enters it (Liang-Barsky clipping), else the nearer of its ends' distances and the
+    corners' distances to it (the closest pair of two convex sets has an end of one)."""
+    dx, dy = x1 - x0, y1 - y0
+    t_in, t_out = -math.inf, math.inf
+    if dx == 0.0:
+        if abs(x0) > half_x:
+            t_in, t_out = math.inf, -math.inf
+    else:
+        t1, t2 = (-half_x - x0) / dx, (half_x - x0) / dx
+        t_in, t_out = max(t_in, min(t1, t2)), min(t_out, max(t1, t2))
+    if dy == 0.0:
+        if abs(y0) > half_y:
+            t_in, t_out = math.inf, -math.inf
+    else:
+        t1, t2 = (-half_y - y0) / dy, (half_y - y0) / dy
+        t_in, t_out = max(t_in, min(t1, t2)), min(t_out, max(t1, t2))
+    if max(t_in, 0.0) <= min(t_out, 1.0):
+        return 0.0
+    nearest = min(rect_point_distance(half_x, half_y, x0, y0), rect_point_distance(half_x, half_y, x1, y1))
+    len2 = max(dx * dx + dy * dy, 1e-300)
+    for sx in (-1.0, 1.0):
+        for sy in (-1.0, 1.0):
+            rx, ry = sx * half_x - x0, sy * half_y - y0
+            t = min(max((rx * dx + ry * dy) / len2, 0.0), 1.0)
+            vx, vy = rx - t * dx, ry - t * dy
+            nearest = min(nearest, math.sqrt(vx * vx + vy * vy))
+    return nearest
+
+
+@njit(cache=True, error_model="numpy")
+def body_rects(geo, effects_regions, counts, rects):
+    """The rectangles (box frame: centre x, y, half extents x, y) of the box and of its pushing
+    agents' bodies into `rects` (7, 4); returns how many, and the farthest body point [px].
+
+    The c agents of region k fill one rectangle from the contact point p_k outwards along -d_k
+    (d_k the push direction, a box axis) for c * size, and size wide across (the agent_bodies
+    reading); with agents.size 0 only the box counts.
+    """
+    hw, hl = geo[HW], geo[HL]
+    rects[0, 0], rects[0, 1], rects[0, 2], rects[0, 3] = 0.0, 0.0, hw, hl
+    reach = math.hypot(hw, hl)
+    n = 1
+    size = geo[AGENT_SIZE]
+    if size > 0.0:
+        for k in range(N_ACTIONS):
+            if counts[k] == 0:
+                continue
+            px, py = effects_regions[k, 0] * hw, effects_regions[k, 1] * hl
+            ux, uy = effects_regions[k, 2], effects_regions[k, 3]
+            depth = counts[k] * size
+            cx, cy = px - ux * depth / 2.0, py - uy * depth / 2.0
+            ax, ay = abs(ux), abs(uy)
+            half_x, half_y = (ax * depth + (1.0 - ax) * size) / 2.0, (ay * depth + (1.0 - ay) * size) / 2.0
+            rects[n, 0], rects[n, 1], rects[n, 2], rects[n, 3] = cx, cy, half_x, half_y
+            reach = max(reach, math.hypot(abs(cx) + half_x, abs(cy) + half_y))
+            n += 1
+    return n, reach
+
+
+@njit(cache=True, error_model="numpy")
+def overlap_depth(half_x, half_y, x0, y0, x1, y1):
+    """[px] how far the centred rectangle reaches past the line through (x0, y0), (x1, y1) on the
+    side away from its centre: the depth of a wall it crosses (exact for a wall it spans)."""
+    dx, dy = x1 - x0, y1 - y0
+    length = math.sqrt(dx * dx + dy * dy)
+    nx, ny = -dy / length, dx / length
+    centre_side = -(x0 * nx + y0 * ny)  # signed distance of the centre (0, 0) from the line
+    if centre_side > 0.0:
+        nx, ny = -nx, -ny  # the normal points away from the centre
+    depth = 0.0
+    for sx in (-1.0, 1.0):
+        for sy in (-1.0, 1.0):
+            depth = max(depth, (sx * half_x - x0) * nx + (sy * half_y - y0) * ny)
+    return depth
+
+
+@njit(cache=True, error_model="numpy")
+def gaps_at(walls, circles, rects, n_rects, reach, need, x, y, theta):
+    """(obstacle gap, wall gap) [px] of the bodies `rects` at the pose (x, y, theta): the least
+    distance to an obstacle disc and to a wall segment, minus the depth of the deepest overlap
+    where they overlap; <= 0 is contact (touching counts). A gap beyond `need` may be given as
+    a lower bound (the centre's distance less `reach`, the farthest body point), which is all
+    a caller that asks for `need` uses."""
+    c, s = math.nan, math.nan  # the heading's cosine and sine, computed once a gap needs them
+    obstacle_gap, wall_gap = math.inf, math.inf
+    for i in range(circles.shape[0]):
+        dx, dy = circles[i, 0] - x, circles[i, 1] - y
+        bound = math.sqrt(dx * dx + dy * dy) - circles[i, 2] - reach
+        if bound > need:
+            obstacle_gap = min(obstacle_gap, bound)
+            continue
+        if c != c:
+            rad = math.radians(theta)
+            c, s = math.cos(rad), math.sin(rad)
+        qx, qy = c * dx + s * dy, c * dy - s * dx  # the centre in the box frame
+        for j in range(n_rects):
+            out_x = abs(qx - rects[j, 0]) - rects[j, 2]
+            out_y = abs(qy - rects[j, 1]) - rects[j, 3]
+            d = math.hypot(max(out_x, 0.0), max(out_y, 0.0)) + min(max(out_x, out_y), 0.0)
+            obstacle_gap = min(obstacle_gap, d - circles[i, 2])
+    for i in range(walls.shape[0]):
+        ax, ay = walls[i, 0] - x, walls[i, 1] - y
+        bx, by = walls[i, 2] - x, walls[i, 3] - y
+        ux, uy = bx - ax, by - ay
+        length2 = ux * ux + uy * uy
+        along = -(ax * ux + ay * uy)  # the centre's place along the wall, times its length
+        t = min(max(along / length2, 0.0), 1.0)
+        px, py = ax + t * ux, ay + t * uy  # the wall's point nearest the centre
+        bound = math.sqrt(px * px + py * py) - reach
+        if bound > need:
+            wall_gap = min(wall_gap, bound)
+            continue
+        if c != c:
+            rad = math.radians(theta)
+            c, s = math.cos(rad), math.sin(rad)
+        length = math.sqrt(length2)
+        nx, ny = -uy / length, ux / length  # the wall's unit normal
+        for j in range(n_rects):
+            # The rectangle's centre and half extents along the wall and across it.
+            rx = x + c * rects[j, 0] - s * rects[j, 1]
+            ry = y + s * rects[j, 0] + c * rects[j, 1]
+            across = (rx - walls[i, 0]) * nx + (ry - walls[i, 1]) * ny
+            on = ((rx - walls[i, 0]) * ux + (ry - walls[i, 1]) * uy) / length
+            half_across = rects[j, 2] * abs(c * nx + s * ny) + rects[j, 3] * abs(c * ny - s * nx)
+            half_on = (rects[j, 2] * abs(c * ux + s * uy) + rects[j, 3] * abs(c * uy - s * ux)) / length
+            if on - half_on >= 0.0 and on + half_on <= length:
+                # The rectangle lies within the wall's span: its gap is that to the wall's line,
+                # negative by the depth it reaches across it.
+                d = abs(across) - half_across
+            else:
+                cx, cy = rects[j, 0], rects[j, 1]
+                q0x, q0y = c * ax + s * ay - cx, c * ay - s * ax - cy
+                q1x, q1y = c * bx + s * by - cx, c * by - s * bx - cy
+                d = segment_rect_distance(rects[j, 2], rects[j, 3], q0x, q0y, q1x, q1y)
+                if d == 0.0:
+                    d = -overlap_depth(rects[j, 2], rects[j, 3], q0x, q0y, q1x, q1y)
+            wall_gap = min(wall_gap, d)
+    return obstacle_gap, wall_gap
+
+
+# Most pending intervals of the swept test's bisection: its depth is about log2(travel /
+# resolution), at most 22 for the largest push a scenario admits (MAX_WORK_PER_PUSH).
+SWEEP_STACK = 64
+
+
+@njit(cache=True, error_model="numpy")
+def swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta, dx, dy, turn):
+    """(obstacle, wall): whether the bodies touch an obstacle or a wall anywhere on the
+    straight motion (dx, dy, turn) from (x, y, theta) (module docstring, step 3).
+
+    No body point moves faster than T = |(dx, dy)| + |turn| * reach per unit of the motion's
+    parameter s in [0, 1], so a gap g(s) changes at most T |s - s'| between two poses: on an
+    interval [a, b] whose end gaps satisfy g(a) + g(b) > T (b - a) the gap stays positive.
+    Intervals that this does not clear are halved until a pose touches or the interval is so
+    short that no point moves more than `contact.resolution` across it (a graze shallower than
+    about resolution^2 / (8 r) can then be missed). The ends are always tested exactly.
+    """
+    rate = math.sqrt(dx * dx + dy * dy) + abs(math.radians(turn)) * reach
+    go0, gw0 = gaps_at(walls, circles, rects, n_rects, reach, rate, x, y, theta)
+    go1, gw1 = gaps_at(walls, circles, rects, n_rects, reach, rate, x + dx, y + dy, theta + turn)
+    obstacle = go0 <= 0.0 or go1 <= 0.0
+    wall = gw0 <= 0.0 or gw1 <= 0.0
+    if (obstacle or go0 + go1 > rate) and (wall or gw0 + gw1 > rate):
+        return obstacle, wall  # both gaps stay positive all the way (or contact is found)
+    shortest = geo[RESOLUTION] / rate  # [s] an interval this short is not halved
+    stack = np.empty((SWEEP_STACK, 6))
+    stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3], stack[0, 4], stack[0, 5] = (
+        0.0, 1.0, go0, gw0, go1, gw1)
+    top = 1
+    while top > 0 and not (obstacle and wall):
+        top -= 1
+        a, b = stack[top, 0], stack[top, 1]
+        oa, wa, ob, wb = stack[top, 2], stack[top, 3], stack[top, 4], stack[top, 5]
+        span = rate * (b - a)
+        open_o = not obstacle and oa + ob <= span
+        open_w = not wall and wa + wb <= span
+        if not (open_o or open_w) or b - a <= shortest:
+            continue
+        m = 0.5 * (a + b)
+        om, wm = gaps_at(walls, circles, rects, n_rects, reach, rate, x + m * dx, y + m * dy,
+                         theta + m * turn)
+        obstacle = obstacle or om <= 0.0
+        wall = wall or wm <= 0.0
+        if top + 2 > SWEEP_STACK:
+            raise RuntimeError("swept contact: the bisection ran out of stack")
+        stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3], stack[top, 4], stack[top, 5] = (
+            m, b, om, wm, ob, wb)
+        stack[top + 1, 0], stack[top + 1, 1], stack[top + 1, 2] = a, m, oa
+        stack[top + 1, 3], stack[top + 1, 4], stack[top + 1, 5] = wa, om, wm
+        top += 2
+    return obstacle, wall
+
+
+# --- sensors, goal and reward -------------------------------------------------------------------
+
+@njit(cache=True, error_model="numpy")
+def interval_mask(start, width):
+    """The sectors (bit k: sector k, [45k, 45(k+1)) deg) that the bearing interval
+    [start, start + width] [deg] touches."""
+    first = math.floor(start / SECTOR_DEG)
+    span = math.floor((start + width) / SECTOR_DEG) - first
+    run = (1 << (min(span, N_SECTORS - 1) + 1)) - 1  # span + 1 consecutive sectors
+    first = first % N_SECTORS
+    return ((run << first) | (run >> (N_SECTORS - first))) & FULL_MASK
+
+
+@njit(cache=True, error_model="numpy")
+def octant(u, v):
+    """The sector k (bearing in [45k, 45(k+1)) deg) of the box-frame direction (u, v), by
+    comparisons: the sector boundaries are the axes and the diagonals."""
+    if v >= 0.0 and u > 0.0:
+        return 0 if v < u else 1
+    if v > 0.0:  # u <= 0
+        return 2 if -u < v else 3
+    if u < 0.0:  # v <= 0
+        return 4 if -v < -u else 5
+    if v < 0.0:  # u >= 0
+        return 6 if u < -v else 7
+    return 0  # the zero vector: no bearing (a point at the box centre)
+
+
+@njit(cache=True, error_model="numpy")
+def arc_mask(first_u, first_v, last_u, last_v):
+    """The sectors that the counter-clockwise arc of less than 180 deg from the direction
+    (first_u, first_v) to (last_u, last_v) touches."""
+    first = octant(first_u, first_v)
+    span = (octant(last_u, last_v) - first) % N_SECTORS
+    run = (1 << (span + 1)) - 1  # span + 1 consecutive sectors
+    return ((run << first) | (run >> (N_SECTORS - first))) & FULL_MASK
+
+
+@njit(cache=True, error_model="numpy")
+def sector_mask(geo, sensed_walls, circles, x, y, c, s):
+    """s1..s8 of the box at (x, y) whose x axis is (c, s), as a mask: the bearing interval of
+    each obstacle disc and of each sensed wall clipped to the sensor disc, in the box frame
+    (Fig. 3) [assumed: walls count]. The intervals' ends are found as directions, rotated by
+    the half-angle's cosine and sine, and placed in sectors by `octant`; no arctangent."""
+    big_r = geo[SENSOR_R]
+    mask = 0
+    for i in range(circles.shape[0]):
+        dx, dy = circles[i, 0] - x, circles[i, 1] - y
+        r = circles[i, 2]
+        d = math.hypot(dx, dy)
+        if not d - r < big_r:
+            continue
+        if d <= r:  # the centre inside the obstacle: every bearing
+            return FULL_MASK
+        qx, qy = c * dx + s * dy, c * dy - s * dx  # the obstacle centre in the box frame
+        # Half-angle beta: the tangent lines when the tangent points lie in range, else the
+        # intersection points of the obstacle and the sensor circles.
+        if big_r * big_r >= d * d - r * r:
+            sin_b = min(r / d, 1.0)
+            cos_b = math.sqrt(1.0 - sin_b * sin_b)
+        else:
+            cos_b = min(max((d * d + big_r * big_r - r * r) / (2 * d * big_r), -1.0), 1.0)
+            sin_b = math.sqrt(1.0 - cos_b * cos_b)
+        if cos_b < 0.0:  # an arc wider than 180 deg: the sensor disc lies mostly inside the obstacle
+            start = math.degrees(math.atan2(qy, qx) - math.acos(cos_b))
+            mask |= interval_mask(start, 2.0 * math.degrees(math.acos(cos_b)))
+            continue
+        mask |= arc_mask(qx * cos_b + qy * sin_b, qy * cos_b - qx * sin_b,
+                         qx * cos_b - qy * sin_b, qy * cos_b + qx * sin_b)
+    for i in range(sensed_walls.shape[0]):
+        ax, ay = sensed_walls[i, 0] - x, sensed_walls[i, 1] - y
+        wdx, wdy = sensed_walls[i, 2] - sensed_walls[i, 0], sensed_walls[i, 3] - sensed_walls[i, 1]
+        # |a + t d|^2 = R^2 solved for t, then clipped to the segment [0, 1].
+        qa = wdx * wdx + wdy * wdy
+        qb = ax * wdx + ay * wdy
+        disc = qb * qb - qa * (ax * ax + ay * ay - big_r * big_r)
+        if not disc > 0:
+            continue
+        root = math.sqrt(disc)
+        t_lo = min(max((-qb - root) / qa, 0.0), 1.0)
+        t_hi = min(max((-qb + root) / qa, 0.0), 1.0)
+        if not t_lo < t_hi:
+            continue
+        lo_x, lo_y = ax + t_lo * wdx, ay + t_lo * wdy
+        hi_x, hi_y = ax + t_hi * wdx, ay + t_hi * wdy
+        lo_u, lo_v = c * lo_x + s * lo_y, c * lo_y - s * lo_x  # box frame
+        hi_u, hi_v = c * hi_x + s * hi_y, c * hi_y - s * hi_x
+        # A segment that misses the centre subtends less than 180 deg: the short way round.
+        if lo_u * hi_v - lo_v * hi_u >= 0.0:
+            mask |= arc_mask(lo_u, lo_v, hi_u, hi_v)
+        else:
+            mask |= arc_mask(hi_u, hi_v, lo_u, lo_v)
+    return mask
+
+
+@njit(cache=True, error_model="numpy")
+def goal_polar(geo, x, y, theta):
+    """(distance box centre -> goal point [px] (eq. 6), goal angle [deg] in [0, 360): from the
+    direction box centre -> goal to the box x axis (eqs. 5 and 7))."""
+    to_goal = math.atan2(geo[GOAL_Y] - y, geo[GOAL_X] - x)
+    return math.hypot(x - geo[GOAL_X], y - geo[GOAL_Y]), (theta - math.degrees(to_goal)) % 360.0
+
+
+@njit(cache=True, error_model="numpy")
+def observe_into(geo, sensed_walls, circles, x, y, c, s, alpha, vx, vy, spin, out):
+    """The observation of the box at (x, y), x axis (c, s), goal angle `alpha`, into the row
+    `out`: s1..s8, s9
+    (eq. 5: alpha / 180 - 1) or (sin, cos) of alpha, and with OBSERVE_VELOCITY the tanh of
+    the box-frame velocity over its unit, in (-1, 1)."""
+    mask = sector_mask(geo, sensed_walls, circles, x, y, c, s)
+    for k in range(N_SECTORS):
+        out[k] = (mask >> k) & 1
+    i = N_SECTORS
+    if geo[SINCOS] != 0.0:
+        rad = math.radians(alpha)
+        out[i], out[i + 1] = math.sin(rad), math.cos(rad)
+        i += 2
+    else:
+        out[i] = alpha / 180.0 - 1.0
+        i += 1
+    if geo[OBSERVE_VELOCITY] != 0.0:
+        out[i] = math.tanh((c * vx + s * vy) / geo[SCALE_X])
+        out[i + 1] = math.tanh((-s * vx + c * vy) / geo[SCALE_Y])
+        out[i + 2] = math.tanh(spin / geo[SCALE_SPIN])
+
+
+@njit(cache=True, error_model="numpy")
+def observe_batch(world, state, obs):
+    """The observation of each state's pose (B, N_STATE) into obs (B, D), its goal distance and
+    angle into the state."""
+    geo, _, _, _, sensed, circles = unpack(world)
+    for b in range(state.shape[0]):
+        row = state[b]
+        d, alpha = goal_polar(geo, row[X], row[Y], row[THETA])
+        row[DISTANCE], row[ANGLE] = d, alpha
+        rad = math.radians(row[THETA])
+        observe_into(geo, sensed, circles, row[X], row[Y], math.cos(rad), math.sin(rad), alpha, row[VX],
+                     row[VY], row[SPIN], obs[b])
+
+
+# --- motion ------------------------------------------------------------------------------------
+
+@njit(cache=True, error_model="numpy")
+def coulomb_glide(geo, speed, loss):
+    """(distance, end speed) of one step from `speed` >= 0 losing `loss` per substep: the closed
+    form of dt * sum_i max(s0 - i q, 0) over the N substeps; with loss 0 the speed is kept."""
+    n = geo[SUBSTEPS]
+    if loss == 0.0:
+        return speed * geo[DT] * n, speed
+    moving = min(math.ceil(speed / loss), n)
+    return geo[DT] * (moving * speed - loss * moving * (moving - 1.0) / 2.0), max(speed - n * loss, 0.0)
+
+
+@njit(cache=True, error_model="numpy")
+def move_box(geo, effects, regions, walls, circles, counts, rects, row):
+    """Steps 1-3 of the module docstring for one box: the pose reached, the velocity it carries
+    on, and (obstacle, wall) contact during the step."""
+    x, y, theta = row[X], row[Y], row[THETA]
+    push_x, push_y, turn = 0.0, 0.0, 0.0
+    for k in range(N_ACTIONS):  # summed effects, region by region
+        push_x += counts[k] * effects[k, 0]
+        push_y += counts[k] * effects[k, 1]
+        turn += counts[k] * effects[k, 2]
+    rad = math.radians(theta)
+    c, s = math.cos(rad), math.sin(rad)
+    dx, dy = c * push_x - s * push_y, s * push_x + c * push_y  # the translation rotated to the world
+    n_rects, reach = body_rects(geo, regions, counts, rects)
+    model = geo[MOMENTUM]
+    vx, vy, spin = 0.0, 0.0, 0.0
+    if model == 0.0:
+        obstacle, wall = swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta, dx, dy, turn)
+    else:
+        gain = geo[GAIN]
+        svx, svy, sspin = row[VX] + dx * gain, row[VY] + dy * gain, row[SPIN] + turn * gain
+        if model == 1.0:
+            # Translation and turn scale with the same sum of keep^i: a straight chord in (x, y, theta).
+            travel = geo[VISCOUS_TRAVEL]
+            dx, dy, turn = svx * travel, svy * travel, sspin * travel
+            left = geo[KEEP] ** geo[SUBSTEPS]
+            vx, vy, spin = svx * left, svy * left, sspin * left
+            obstacle, wall = swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta,
+                                           dx, dy, turn)
+        else:
+            speed = math.hypot(svx, svy)
+            ux, uy = (svx / speed, svy / speed) if speed > 0.0 else (0.0, 0.0)
+            sign = 1.0 if sspin > 0.0 else (-1.0 if sspin < 0.0 else 0.0)
+            distance, end_speed = coulomb_glide(geo, speed, geo[SPEED_LOSS])
+            angle, end_spin = coulomb_glide(geo, abs(sspin), geo[SPIN_LOSS])
+            dx, dy, turn = ux * distance, uy * distance, sign * angle
+            vx, vy, spin = ux * end_speed, uy * end_speed, sign * end_spin
+            # Speed and spin fall at their own rates: the path is the polyline of the N substeps,
+            # each straight in (x, y, theta) as pymunk moves the box.
+            path = distance + abs(math.radians(angle)) * reach
+            gap_o, gap_w = gaps_at(walls, circles, rects, n_rects, reach, path, x, y, theta)
+            obstacle, wall = gap_o <= 0.0, gap_w <= 0.0
+            if min(gap_o, gap_w) <= path:
+                px, py, pt = x, y, theta
+                for i in range(int(geo[SUBSTEPS])):
+                    ds = max(speed - i * geo[SPEED_LOSS], 0.0) * geo[DT]
+                    dth = max(abs(sspin) - i * geo[SPIN_LOSS], 0.0) * geo[DT]
+                    if ds == 0.0 and dth == 0.0:
+                        break
+                    hit_o, hit_w = swept_contact(geo, walls, circles, rects, n_rects, reach, px, py, pt,
+                                                 ux * ds, uy * ds, sign * dth)
+                    obstacle, wall = obstacle or hit_o, wall or hit_w
+                    px, py, pt = px + ux * ds, py + uy * ds, pt + sign * dth
+        if not (math.isfinite(x + dx) and math.isfinite(y + dy) and math.isfinite(theta + turn)
+                and math.isfinite(vx) and math.isfinite(vy) and math.isfinite(spin)):
+            raise FloatingPointError("momentum: a box reached a non-finite pose or velocity")
+    return x + dx, y + dy, (theta + turn) % 360.0, vx, vy, spin, obstacle, wall
+
+
+# --- the step of a batch ----------------------------------------------------------------------
+
+@njit(cache=True, error_model="numpy")
+def finish_box(geo, sensed, circles, row, obstacle, wall, obs_row, out_row):
+    """Steps 4-7 of the module docstring for the box whose state `row` holds the pose its step
+    reached (and the goal distance and angle of the pose before): the reward terms, the reward,
+    the flags and the pose into `out_row`, the observation into `obs_row`, the state advanced."""
+    x, y, theta = row[X], row[Y], row[THETA]
+    contact = obstacle or wall
+    touched = row[TOUCHED] != 0.0 or contact
+    rad = math.radians(theta)
+    c, s = math.cos(rad), math.sin(rad)
+    ext_x = geo[HW] * abs(c) + geo[HL] * abs(s)
+    success = x + ext_x >= geo[SUCCESS_X] and not touched
+    distance, alpha = goal_polar(geo, x, y, theta)
+    r_dis = (row[DISTANCE] - distance) * geo[DIST_COEF]  # eq. (6)
+    r_rot = math.cos(math.radians(alpha - row[ANGLE])) - geo[ROT_OFFSET]  # eq. (7)
+    r_col = geo[COLLISION] if contact else 0.0  # eq. (8)
+    r_goal = geo[GOAL_REWARD] if success else 0.0  # eq. (9)
+    row[DISTANCE], row[ANGLE], row[TOUCHED] = distance, alpha, 1.0 if touched else 0.0
+    observe_into(geo, sensed, circles, x, y, c, s, alpha, row[VX], row[VY], row[SPIN], obs_row)
+    row[STEPS] += 1.0
+    terminated = success or (contact and geo[TERMINATE] != 0.0)
+    truncated = not terminated and row[STEPS] >= geo[MAX_STEPS]
+    out_row[OUT_X], out_row[OUT_Y], out_row[OUT_THETA] = x, y, theta
+    out_row[OUT_DIS], out_row[OUT_ROT], out_row[OUT_COL], out_row[OUT_GOAL] = r_dis, r_rot, r_col, r_goal
+    # eq. (10)
+    out_row[OUT_REWARD] = r_dis * geo[W_DIS] + r_rot * geo[W_ROT] + r_col * geo[W_COL] + r_goal * geo[W_GOAL]
+    out_row[OUT_OBSTACLE] = 1.0 if obstacle else 0.0
+    out_row[OUT_WALL] = 1.0 if wall else 0.0
+    out_row[OUT_SUCCESS] = 1.0 if success else 0.0
+    out_row[OUT_TERMINATED] = 1.0 if terminated else 0.0
+    out_row[OUT_TRUNCATED] = 1.0 if truncated else 0.0
+    out_row[OUT_STEPS] = row[STEPS]
+
+
+@njit(cache=True, error_model="numpy")
+def restart(geo, row):
+    """Autoreset of one box: back at the start pose, at rest, no steps, nothing touched."""
+    row[X], row[Y], row[THETA] = geo[START_X], geo[START_Y], geo[START_THETA]
+    row[VX], row[VY], row[SPIN] = 0.0, 0.0, 0.0
+    row[DISTANCE], row[ANGLE] = goal_polar(geo, row[X], row[Y], row[THETA])
+    row[STEPS], row[TOUCHED] = 0.0, 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def step_batch(world, state, actions, obs, out, autoreset):
+    """One kinematic step of every box. `state` (B, N_STATE) is advanced in place; `actions`
+    (B, n) are the agents' regions 0..5, negative for one who sits out; the observation of the
+    pose reached goes into obs (B, D), the rest into out (B, N_OUT). With `autoreset` a box
+    whose episode ended is put back at the start (its obs row stays the final one)."""
+    geo, effects, regions, walls, sensed, circles = unpack(world)
+    counts = np.zeros(N_ACTIONS)
+    rects = np.zeros((1 + N_ACTIONS, 4))
+    for b in range(state.shape[0]):
+        counts[:] = 0.0
+        for i in range(actions.shape[1]):
+            if actions[b, i] >= 0:
+                counts[actions[b, i]] += 1.0
+        row = state[b]
+        x, y, theta, vx, vy, spin, obstacle, wall = move_box(geo, effects, regions, walls, circles, counts,
+                                                             rects, row)
+        row[X], row[Y], row[THETA], row[VX], row[VY], row[SPIN] = x, y, theta, vx, vy, spin
+        finish_box(geo, sensed, circles, row, obstacle, wall, obs[b], out[b])
+        if autoreset and (out[b, OUT_TERMINATED] != 0.0 or out[b, OUT_TRUNCATED] != 0.0):
+            restart(geo, row)
+
+
+@njit(cache=True, error_model="numpy")
+def finish_batch(world, state, contacts, obs, out, autoreset):
+    """Steps 4-7 for boxes another backend (pymunk) has moved: `state` holds the poses and
+    velocities it reached, contacts (B, 2) its obstacle and wall contact."""
+    geo, _, _, _, sensed, circles = unpack(world)
+    for b in range(state.shape[0]):
+        row = state[b]
+        finish_box(geo, sensed, circles, row, contacts[b, 0], contacts[b, 1], obs[b], out[b])
+        if autoreset and (out[b, OUT_TERMINATED] != 0.0 or out[b, OUT_TRUNCATED] != 0.0):
+            restart(geo, row)
+
+
+def box_vertices(scenario: Scenario, poses: np.ndarray) -> np.ndarray:
+    """(..., 3) poses -> (..., 4, 2) world corners [px], counter-clockwise from (+x, +y)."""
+    poses = np.asarray(poses, dtype=np.float64)
+    signs = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
+    local = signs * np.array([scenario.box.half_width, scenario.box.half_length])
+    rad = np.deg2rad(poses[..., 2])[..., None]
+    cos, sin = np.cos(rad), np.sin(rad)
+    x = poses[..., 0:1] + cos * local[:, 0] - sin * local[:, 1]
+    y = poses[..., 1:2] + sin * local[:, 0] + cos * local[:, 1]
+    return np.stack([x, y], axis=-1)
+
+
+def check_start(scenario: Scenario) -> None:
+    """A ValueError unless the start pose lies clear of every obstacle and wall and short of the
+    success line."""
+    pose = scenario.start_pose
+    if pose_clearance(scenario, pose) <= 0.0:
+        raise ValueError(f"scenario start: the start pose {pose} touches an obstacle or a wall")
+    rad = math.radians(scenario.start.theta)
+    ext = scenario.box.half_width * abs(math.cos(rad)) + scenario.box.half_length * abs(math.sin(rad))
+    if scenario.start.x + ext >= scenario.goal.success_x:
+        raise ValueError(f"scenario goal.success_x: the start pose {pose} already reaches the "
+                         f"success line x = {scenario.goal.success_x}")
+
+
+def pose_clearance(scenario: Scenario, pose: tuple[float, float, float]) -> float:
+    """[px] the least gap between the box at `pose` and an obstacle or a wall; <= 0 is contact."""
+    return float(clearance(scenario, np.array([pose], dtype=np.float64))[0])
+
+
+@njit(cache=True, error_model="numpy")
+def _clearances(walls, circles, rects, poses, out):
+    reach = math.hypot(rects[0, 2], rects[0, 3])
+    for b in range(poses.shape[0]):
+        obstacle_gap, wall_gap = gaps_at(walls, circles, rects, 1, reach, math.inf, poses[b, 0], poses[b, 1],
+                                         poses[b, 2])
+        out[b] = min(obstacle_gap, wall_gap)
+
+
+def clearance(scenario: Scenario, poses: np.ndarray) -> np.ndarray:
+    """(..., 3) poses -> (...,) gap [px] between the box and the nearest obstacle or wall;
+    negative where the box overlaps one: minus the depth of the deepest overlap."""
+    poses = np.asarray(poses, dtype=np.float64)
+    flat = np.ascontiguousarray(poses.reshape(-1, 3))
+    box = np.array([[0.0, 0.0, scenario.box.half_width, scenario.box.half_length]])
+    walls = np.array(scenario.arena.walls, dtype=np.float64).reshape(-1, 4)
+    circles = np.array([(o.x, o.y, o.radius) for o in scenario.obstacles], dtype=np.float64)
+    out = np.empty(flat.shape[0])
+    _clearances(walls, circles, box, flat, out)
+    return out.reshape(poses.shape[:-1])
+
+
+@njit(cache=True, error_model="numpy")
+def _box_sweeps(world, starts, motions, hits):
+    geo, _, _, walls, _, circles = unpack(world)
+    rects = np.zeros((1, 4))
+    rects[0, 2], rects[0, 3] = geo[HW], geo[HL]
+    reach = math.hypot(geo[HW], geo[HL])
+    for b in range(starts.shape[0]):
+        obstacle, wall = swept_contact(geo, walls, circles, rects, 1, reach, starts[b, 0], starts[b, 1],
+                                       starts[b, 2], motions[b, 0], motions[b, 1], motions[b, 2])
+        hits[b, 0], hits[b, 1] = obstacle, wall
+
+
+def box_sweeps(world: World, starts: np.ndarray, motions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(obstacle, wall) (K,) bool: whether the box alone, moved from `starts` (K, 3) by `motions`
+    (K, 3) (world translation [px] and turn [deg]), touches an obstacle or a wall on the way."""
+    hits = np.zeros((len(starts), 2), dtype=np.bool_)
+    _box_sweeps(world.data, np.ascontiguousarray(starts, dtype=np.float64),
+                np.ascontiguousarray(motions, dtype=np.float64), hits)
+    return hits[:, 0], hits[:, 1]
