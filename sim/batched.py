@@ -207,6 +207,24 @@ class BatchedBoxPushing:
                              f"0..{N_ACTIONS - 1} (a1..a6), got {actions[env, agent]}")
         return actions
 
+    def advance(self, actions: np.ndarray, final_obs: np.ndarray, out: np.ndarray) -> None:
+        """The step of checked actions (B, n) int64 (negative: the agent sits out) into the
+        caller's arrays: final_obs (B, D) float32 and out (B, N_OUT), the columns of sim.kernel.
+        The single env steps this way on arrays it keeps; `step` checks and wraps it."""
+        if self.backend is None:
+            step_batch(self.world.data, self._state, actions, final_obs, out, self.autoreset)
+            return
+        moved = self.backend.step(action_counts(np.maximum(actions, 0), actions >= 0))
+        self._state[:, kernel.X:kernel.THETA + 1] = moved.poses
+        self._state[:, kernel.VX:kernel.SPIN + 1] = self.backend.velocities
+        contacts = np.column_stack([moved.obstacle_contact, moved.wall_contact])
+        finish_batch(self.world.data, self._state, contacts, final_obs, out, self.autoreset)
+        if self.autoreset:
+            ended = (out[:, kernel.OUT_TERMINATED] != 0.0) | (out[:, kernel.OUT_TRUNCATED] != 0.0)
+            if ended.any():
+                starts = np.tile(self.world.start, (int(ended.sum()), 1))
+                self.backend.reset(starts, np.flatnonzero(ended))
+
     def step(self, actions: object) -> BatchStep:
         if not self._started:
             raise RuntimeError("step() before reset(): call reset() first")
@@ -219,15 +237,7 @@ class BatchedBoxPushing:
             actions = np.where(self.active, actions, -1)  # a member who sits out pushes nothing
         final_obs = np.empty((n, self.obs_size), dtype=np.float32)
         out = np.empty((n, N_OUT))
-        if self.backend is None:
-            step_batch(self.world.data, self._state, actions.astype(np.int64, copy=False), final_obs, out,
-                       self.autoreset)
-        else:
-            moved = self.backend.step(action_counts(actions, self.active))
-            self._state[:, kernel.X:kernel.THETA + 1] = moved.poses
-            self._state[:, kernel.VX:kernel.SPIN + 1] = self.backend.velocities
-            contacts = np.column_stack([moved.obstacle_contact, moved.wall_contact])
-            finish_batch(self.world.data, self._state, contacts, final_obs, out, self.autoreset)
+        self.advance(actions.astype(np.int64, copy=False), final_obs, out)
         flags = out[:, kernel.OUT_OBSTACLE:kernel.OUT_TRUNCATED + 1] != 0.0  # obstacle, wall, success,
         terminated, truncated = flags[:, 3], flags[:, 4]  # terminated, truncated
         ended = terminated | truncated
@@ -237,9 +247,6 @@ class BatchedBoxPushing:
             if ended.any():
                 obs = final_obs.copy()
                 obs[ended] = self.world.start_obs
-                if self.backend is not None:
-                    starts = np.tile(self.world.start, (int(ended.sum()), 1))
-                    self.backend.reset(starts, np.flatnonzero(ended))
         else:
             self.done |= ended
         return BatchStep(obs, out[:, kernel.OUT_REWARD], terminated, truncated, final_obs,

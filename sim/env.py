@@ -62,6 +62,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from sim.batched import REWARD_TERMS, BatchedBoxPushing, validate_team_size
+from sim.kernel import N_OUT
 from sim.regions import N_ACTIONS
 from sim.scenario import Scenario
 
@@ -112,6 +113,11 @@ class BoxPushingEnv(ParallelEnv):
         self._window = None  # sim.window.Window, opened by the first render() in "human" mode
         self.core = BatchedBoxPushing(1, n_agents, physics=physics, scenario=scenario, autoreset=False)
         self.scenario = self.core.scenario
+        # The arrays a step fills (BatchedBoxPushing.advance): one env's actions, observation and
+        # the kernel's output row, kept so that a step allocates nothing but its return values.
+        self._actions = np.zeros((1, n_agents), dtype=np.int64)
+        self._obs = np.zeros((1, self.core.obs_size), dtype=np.float32)
+        self._out = np.zeros((1, N_OUT))
         # The box pose and the steps taken in the episode, as Python values.
         self._pose = tuple(self.core.poses[0].tolist())
         self._steps = 0
@@ -192,15 +198,18 @@ class BoxPushingEnv(ParallelEnv):
             # A plain int in range is the common case; parse_action converts or names the rest.
             joint.append(action if type(action) is int and 0 <= action < N_ACTIONS
                          else parse_action(agent, action))
-        out = self.core.step(np.array([joint], dtype=np.int64))
-        pose = tuple(out.poses[0].tolist())
-        reward, terminated, truncated = float(out.reward[0]), bool(out.terminated[0]), bool(out.truncated[0])
-        self._pose, self._steps = pose, int(out.steps[0])
+        self._actions[0] = joint
+        self.core.advance(self._actions, self._obs, self._out)
+        (x, y, theta, r_dis, r_rot, r_col, r_goal, reward, obstacle, wall, success, terminated,
+         truncated, steps) = self._out[0].tolist()
+        terminated, truncated = terminated != 0.0, truncated != 0.0
+        pose = (x, y, theta)
+        self._pose, self._steps = pose, int(steps)
         self._regions = [a + 1 for a in joint]
         self._return += reward
-        infos = self._info(pose, bool(out.contact[0]), bool(out.success[0]),
-                           tuple(out.reward_terms[0].tolist()), self._regions)
-        obs = out.obs[0]
+        infos = self._info(pose, obstacle != 0.0 or wall != 0.0, success != 0.0, (r_dis, r_rot, r_col, r_goal),
+                           self._regions)
+        obs = self._obs[0]
         observations = {agent: obs.copy() for agent in self.agents}
         rewards = self._per_agent(reward)
         terminations = self._per_agent(terminated)

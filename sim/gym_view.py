@@ -4,7 +4,7 @@ Useful for single-agent baselines on the same task (Stable-Baselines3,
 Gymnasium's wrappers): one policy picks every agent's region. Observation,
 reward, episode end and frames are those of BoxPushingEnv, which the view
 drives; its keyword arguments are BoxPushingEnv's (team size, physics,
-contact mode, angle encoding, any `sim.Layout` field) and an unknown one is
+scenario, render mode) and an unknown one is
 a TypeError naming it, so clients that probe keywords (SB3's
 `make_vec_env` passes `render_mode` and falls back on a TypeError) learn it.
 

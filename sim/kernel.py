@@ -245,7 +245,8 @@ def body_rects(geo, effects_regions, counts, rects):
 @njit(cache=True, error_model="numpy")
 def overlap_depth(half_x, half_y, x0, y0, x1, y1):
     """[px] how far the centred rectangle reaches past the line through (x0, y0), (x1, y1) on the
-    side away from its centre: the depth of a wall it crosses (exact for a wall it spans)."""
+    side away from its centre: the depth of a wall it crosses (exact for a wall it spans; for a
+    wall that ends inside it, more than the depth)."""
     dx, dy = x1 - x0, y1 - y0
     length = math.sqrt(dx * dx + dy * dy)
     nx, ny = -dy / length, dx / length
@@ -463,8 +464,12 @@ def sector_mask(geo, sensed_walls, circles, x, y, c, s):
         hi_x, hi_y = ax + t_hi * wdx, ay + t_hi * wdy
         lo_u, lo_v = c * lo_x + s * lo_y, c * lo_y - s * lo_x  # box frame
         hi_u, hi_v = c * hi_x + s * hi_y, c * hi_y - s * hi_x
-        # A segment that misses the centre subtends less than 180 deg: the short way round.
-        if lo_u * hi_v - lo_v * hi_u >= 0.0:
+        # A segment that misses the centre subtends less than 180 deg: the short way round. One
+        # through the centre lies along two opposite bearings, whose two sectors it sets.
+        cross = lo_u * hi_v - lo_v * hi_u
+        if cross == 0.0 and lo_u * hi_u + lo_v * hi_v < 0.0:
+            mask |= (1 << octant(lo_u, lo_v)) | (1 << octant(hi_u, hi_v))
+        elif cross >= 0.0:
             mask |= arc_mask(lo_u, lo_v, hi_u, hi_v)
         else:
             mask |= arc_mask(hi_u, hi_v, lo_u, lo_v)
@@ -550,6 +555,8 @@ def move_box(geo, effects, regions, walls, circles, counts, rects, row):
     else:
         gain = geo[GAIN]
         svx, svy, sspin = row[VX] + dx * gain, row[VY] + dy * gain, row[SPIN] + turn * gain
+        if not (math.isfinite(svx) and math.isfinite(svy) and math.isfinite(sspin)):
+            raise FloatingPointError("momentum: a box reached a non-finite velocity")
         if model == 1.0:
             # Translation and turn scale with the same sum of keep^i: a straight chord in (x, y, theta).
             travel = geo[VISCOUS_TRAVEL]
@@ -702,6 +709,9 @@ def pose_clearance(scenario: Scenario, pose: tuple[float, float, float]) -> floa
 def _clearances(walls, circles, rects, poses, out):
     reach = math.hypot(rects[0, 2], rects[0, 3])
     for b in range(poses.shape[0]):
+        if not (math.isfinite(poses[b, 0]) and math.isfinite(poses[b, 1]) and math.isfinite(poses[b, 2])):
+            out[b] = math.nan  # no gap of a pose that is not one
+            continue
         obstacle_gap, wall_gap = gaps_at(walls, circles, rects, 1, reach, math.inf, poses[b, 0], poses[b, 1],
                                          poses[b, 2])
         out[b] = min(obstacle_gap, wall_gap)

@@ -185,8 +185,8 @@ def calibrate(scenario: Scenario) -> PushCalibration:
     moment = (BOX_MASS * scenario.box.half_length * scenario.pushes.distance / rotation
               if rotation > 0 else math.inf)
     if not (math.isfinite(impulse) and impulse * scenario.box.half_length / moment < math.inf):
-        raise ValueError(f"scenario.pushes.distance: the pymunk impulse of a push, {impulse!r}, "
-                         f"overflows; expected a push_distance far below {scenario.pushes.distance!r}")
+        raise ValueError(f"scenario pushes.distance: the pymunk impulse of a push, {impulse!r}, "
+                         f"overflows; expected a distance far below {scenario.pushes.distance!r}")
     return PushCalibration(impulse, moment, damping, travel)
 
 
@@ -247,17 +247,16 @@ class _Scene:
             obstacle.collision_type = OBSTACLE
             shapes.append(obstacle)
         # Each wall a thick segment whose surface lies on the wall's line, on the side away from
-        # the start pose, run on by its radius past both ends so that joined walls leave no gap.
+        # the start pose, and ends where the scenario's segment ends (its round caps bulge only
+        # on the far side), so that what the kernel's clearance calls free (a glide) is free here.
         r = WALL_RADIUS
         sx, sy = scenario.start.x, scenario.start.y
         for x0, y0, x1, y1 in scenario.arena.walls:
             length = math.hypot(x1 - x0, y1 - y0)
-            ux, uy = (x1 - x0) / length, (y1 - y0) / length
-            nx, ny = -uy, ux
+            nx, ny = -(y1 - y0) / length, (x1 - x0) / length
             if (sx - x0) * nx + (sy - y0) * ny > 0:  # the normal points at the start: turn it
                 nx, ny = -nx, -ny
-            a = (x0 + nx * r - ux * r, y0 + ny * r - uy * r)
-            b = (x1 + nx * r + ux * r, y1 + ny * r + uy * r)
+            a, b = (x0 + nx * r, y0 + ny * r), (x1 + nx * r, y1 + ny * r)
             segment = pymunk.Segment(space.static_body, a, b, r)
             segment.collision_type = WALL
             shapes.append(segment)
@@ -392,7 +391,7 @@ class PymunkDynamics:
 
     def __init__(self, scenario: Scenario, n_envs: int) -> None:
         if scenario.agents.size > 0:
-            raise ValueError("scenario.agents.size: agent bodies exist on the kinematic backend only "
+            raise ValueError("scenario agents.size: agent bodies exist on the kinematic backend only "
                              "(sim.kernel); use physics 'kinematic' or agents.size 0")
         self.scenario = scenario
         self.calibration = calibrate(scenario)
@@ -412,6 +411,16 @@ class PymunkDynamics:
         # [px] farthest box point from the centre: no point moves faster than
         # |v| + |spin| * reach, and speeds only decay in free space.
         self._reach = math.hypot(scenario.box.half_width, scenario.box.half_length)
+        # Per wall: its start, unit direction, length and the unit normal pointing away from the
+        # start pose (the side its thick shape lies on), for `_near`.
+        walls = np.array(scenario.arena.walls, dtype=np.float64).reshape(-1, 4)
+        along = walls[:, 2:] - walls[:, :2]
+        self._wall_length = np.hypot(along[:, 0], along[:, 1])
+        self._wall_dir = along / self._wall_length[:, None]
+        normal = np.column_stack([-self._wall_dir[:, 1], self._wall_dir[:, 0]])
+        start = np.array([scenario.start.x, scenario.start.y])
+        normal[((start - walls[:, :2]) * normal).sum(axis=1) > 0] *= -1.0
+        self._wall_start, self._wall_normal = walls[:, :2], normal
         self._uniform = (scenario.pymunk.dt,) * scenario.pymunk.substeps
         self._graded: dict[int, SubstepSchedule] = {}  # by substep count, built on first use
         # The velocity kept per uniform substep in free space, as pymunk computes it from the
@@ -448,6 +457,21 @@ class PymunkDynamics:
         self.velocities, self._stale = self.velocities[envs], self._stale[envs]
         self._scenes = [self._scenes[e] for e in envs]
 
+    def _near(self, path: np.ndarray) -> np.ndarray:
+        """(B,) whether a box may reach an obstacle or a wall within `path` [px] of free motion
+        (then its scene steps it in fine substeps), or lies beyond a wall's line, where the
+        wall's thick shape (and its round ends) reach farther than the segment the kernel's
+        clearance measures."""
+        near = clearance(self.scenario, self.poses) < path + self.scenario.pymunk.max_move
+        if len(self._wall_length):
+            rel = self.poses[:, None, :2] - self._wall_start[None]  # (B, W, 2)
+            beyond = (rel * self._wall_normal[None]).sum(-1) > -self._reach
+            on = (rel * self._wall_dir[None]).sum(-1)
+            run_on = self._reach + WALL_RADIUS  # a box corner against a round end
+            spans = (on > -run_on) & (on < self._wall_length[None] + run_on)
+            near |= (beyond & spans).any(axis=1)
+        return near
+
     def _split_substeps(self, speed: float) -> tuple[tuple[float, ...], int]:
         """Momentum: the step's N model substeps each split into the fewest m equal pymunk
         substeps in which no box point moving at most `speed` [px/s] covers more than
@@ -475,8 +499,7 @@ class PymunkDynamics:
         else:
             turn = f.glide(np.rad2deg(np.abs(spin)), f.spin_loss)[0]
             path = f.glide(linear, f.speed_loss)[0] + np.deg2rad(turn) * self._reach
-        gap = clearance(self.scenario, self.poses)
-        near = gap < path + self.scenario.pymunk.max_move
+        near = self._near(path)
 
         def schedule(i: int) -> tuple[tuple[float, ...], int, float]:
             return (*self._split_substeps(speed[i]), 1.0) if near[i] else (self._uniform, 1, 1.0)
@@ -541,8 +564,7 @@ class PymunkDynamics:
         # walls, else enough that no point moves more than pymunk_max_move in
         # a substep (module docstring: no tunnelling).
         speed = np.hypot(local[:, 0], local[:, 1]) + np.abs(spin) * self._reach  # [px/s]
-        gap = clearance(self.scenario, self.poses)
-        near = gap < speed * self.calibration.travel + self.scenario.pymunk.max_move
+        near = self._near(speed * self.calibration.travel)
 
         def schedule(i: int) -> tuple[tuple[float, ...], int, float]:
             if near[i]:

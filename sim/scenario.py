@@ -392,9 +392,12 @@ def shipped_scenarios() -> list[str]:
     return ["paper"] + [n for n in names if n != "paper"]
 
 
-def read_scenario_table(name: str, _seen: tuple[str, ...] = ()) -> dict:
+def read_scenario_table(name: str, _seen: tuple[Path, ...] = ()) -> dict:
     """The table of a scenario file with its `based_on` chain resolved (overlays laid over bases)."""
-    path = scenario_path(name)
+    path = scenario_path(name).resolve()
+    if path in _seen:
+        chain = " -> ".join(str(p) for p in _seen + (path,))
+        raise ValueError(f"scenario {_seen[0]}: based_on forms a cycle ({chain})")
     try:
         data = tomllib.loads(path.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
@@ -405,9 +408,7 @@ def read_scenario_table(name: str, _seen: tuple[str, ...] = ()) -> dict:
         return data
     if not isinstance(base, str):
         raise ValueError(f"scenario {path}: based_on: expected a scenario name, got {base!r}")
-    if base in _seen or base == data["name"]:
-        raise ValueError(f"scenario {path}: based_on {base!r} forms a cycle ({' -> '.join(_seen + (base,))})")
-    table = read_scenario_table(base, _seen + (data["name"],))
+    table = read_scenario_table(base, _seen + (path,))
     table.pop("description", None)
     return merge(table, data)
 

@@ -111,3 +111,98 @@ def test_keep_drops_envs_and_the_rest_go_on_unchanged(backend):
             np.testing.assert_array_equal(kept.steps, out.steps[[3, 1]])
     with pytest.raises(ValueError, match="envs"):
         part.keep(np.array([2]))
+
+
+def test_team_sizes_let_the_other_agents_sit_out():
+    # Every agent on a2; env b has only its first team_sizes[b] agents: 5 px and 10 deg each.
+    env = BatchedBoxPushing(3, 4, team_sizes=np.array([2, 3, 4]))
+    env.reset()
+    actions = np.full((3, 4), 1)
+    actions[0, 2:] = 9  # a member who sits out has no action to check
+    out = env.step(actions)
+    np.testing.assert_allclose(out.poses, [[130, 240, 340], [135, 240, 330], [140, 240, 320]], atol=1e-9)
+    env.set_active(None)  # everyone again
+    with pytest.raises(ValueError, match=r"env 0, agent_2.*got 9"):
+        env.step(actions)
+
+
+@pytest.mark.parametrize(("mask", "match"), [
+    (np.ones((2, 3), dtype=bool), r"\(2, 4\) bool"), (np.ones((2, 4), dtype=int), "bool"),
+    (np.array([[True] * 4, [False] * 4]), "env 1 has no active agent")])
+def test_bad_active_masks(mask, match):
+    with pytest.raises(ValueError, match=match):
+        BatchedBoxPushing(2, 4).set_active(mask)
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"n_envs": 0}, "n_envs"), ({"n_envs": 2.0}, "n_envs"), ({"n_agents": 0}, "n_agents"),
+    ({"n_agents": 65}, r"n_agents: expected an integer in 1\.\.64"), ({"physics": "box2d"}, "physics"),
+    ({"team_sizes": np.array([1, 5])}, "team_sizes"), ({"scenario": "no_such_scenario"}, "no_such_scenario"),
+    ({"scenario": {"box": {"width": 0.0}}}, "box.width"),
+])
+def test_bad_construction(kwargs, match):
+    args = {"n_envs": 2, "n_agents": 4, **kwargs}
+    with pytest.raises(ValueError, match=match):
+        BatchedBoxPushing(**args)
+
+
+@pytest.mark.parametrize("poses", [[1.0, 2.0], [[1.0, 2.0, 3.0]], [1.0, np.inf, 0.0], "start"])
+def test_bad_reset_poses(poses):
+    with pytest.raises(ValueError, match="box_pose"):
+        BatchedBoxPushing(2, 4).reset(poses)
+
+
+def test_reset_poses_and_their_angle_wrap():
+    env = BatchedBoxPushing(2, 1)
+    obs = env.reset(np.array([[200.0, 240.0, -90.0], [120.0, 240.0, 720.0]]))
+    np.testing.assert_array_equal(env.poses, [[200.0, 240.0, 270.0], [120.0, 240.0, 0.0]])
+    np.testing.assert_array_equal(obs[1], [0, 0, 0, 1, 1, 0, 0, 0, -1])
+    np.testing.assert_array_equal(env.observe(), obs)
+    assert env.steps.tolist() == [0, 0]
+
+
+def test_without_autoreset_an_ended_env_must_be_reset():
+    env = BatchedBoxPushing(2, 4, autoreset=False)
+    env.reset(np.array([[250.0, 240.0, 0.0], [120.0, 240.0, 0.0]]))
+    out = env.step(np.array([[1, 2, 1, 2]] * 2))
+    assert out.terminated.tolist() == [True, False]
+    np.testing.assert_array_equal(out.obs, out.final_obs)  # no auto-reset observation
+    np.testing.assert_array_equal(env.poses[0], [270.0, 240.0, 0.0])  # it stays where it ended
+    with pytest.raises(RuntimeError, match="env 0 after its episode ended"):
+        env.step(np.array([[1, 2, 1, 2]] * 2))
+    env.reset()
+    env.step(np.array([[1, 2, 1, 2]] * 2))
+
+
+def test_the_scenario_by_name_object_dict_or_file(tmp_path):
+    from sim.scenario import load_scenario
+
+    paper = load_scenario("paper")
+    (tmp_path / "narrow.toml").write_text('based_on = "paper"\n[box]\nwidth = 50.0\n')
+    for given, width in (("paper", 60.0), (paper, 60.0), (paper.to_dict(), 60.0),
+                         (str(tmp_path / "narrow.toml"), 50.0), (None, 60.0)):
+        env = BatchedBoxPushing(1, 1, scenario=given)
+        assert env.scenario.box.width == width
+    assert BatchedBoxPushing(1, 1, scenario=paper).scenario is paper
+    # One compiled world per scenario object.
+    assert BatchedBoxPushing(1, 1, scenario=paper).world is BatchedBoxPushing(2, 3, scenario=paper).world
+    # The file's box is 50 px wide: a2 + a3 from x = 246 take its front face from 271 to 281,
+    # short of the obstacle (285); the paper's 60 px box goes from 276 to 286, into it.
+    narrow = BatchedBoxPushing(1, 2, scenario=str(tmp_path / "narrow.toml"))
+    narrow.reset(np.array([246.0, 240.0, 0.0]))
+    assert not narrow.step(np.array([[1, 2]])).contact[0]
+    wide = BatchedBoxPushing(1, 2)
+    wide.reset(np.array([246.0, 240.0, 0.0]))
+    assert wide.step(np.array([[1, 2]])).contact[0]
+
+
+def test_velocities_are_zero_without_momentum_and_carried_with_it():
+    still = BatchedBoxPushing(1, 2)
+    still.reset()
+    still.step(np.array([[1, 2]]))
+    np.testing.assert_array_equal(still.velocities, 0.0)
+    gliding = BatchedBoxPushing(1, 2, scenario="momentum_viscous")
+    gliding.reset()
+    gliding.step(np.array([[1, 2]]))
+    vx, vy, spin = gliding.velocities[0]
+    assert vx > 0 and vy == 0.0 and spin == 0.0

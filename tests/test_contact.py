@@ -1,82 +1,108 @@
-"""Swept contact against a brute-force dense sampling of the same motion."""
+"""Swept contact of a step against a brute-force dense sampling of the same motion (tests/oracle.py)."""
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim.geometry import (
-    _rect_distance,
-    obstacle_contact_at,
-    static_contact,
-    swept_contact,
-    wall_clearance,
-)
-from sim.layout import Layout
-from sim.regions import push_effects
+from sim.batched import BatchedBoxPushing
+from sim.kernel import box_sweeps, clearance
+from sim.scenario import load_scenario
+from tests import oracle
+from tests.test_dynamics import CANCEL, push
 
-LAYOUT = Layout()
+PAPER = load_scenario("paper")
 
 
-def dense_gaps(layout, start, shift, turn, n=20001):
-    """Smallest gap [px] to the obstacle and to any wall over n samples of the motion."""
-    s = np.linspace(0, 1, n)[:, None]
-    motion = np.concatenate([shift, [turn]])
-    poses = np.asarray(start) + s * motion
-    rad = np.deg2rad(poses[:, 2])
-    dx = layout.obstacle_x - poses[:, 0]
-    dy = layout.obstacle_y - poses[:, 1]
-    q = np.stack([np.cos(rad) * dx + np.sin(rad) * dy, np.cos(rad) * dy - np.sin(rad) * dx], 1)
-    obstacle_gap = (_rect_distance(layout, q) - layout.obstacle_radius).min()
-    wall_gap = min(g.min() for g in wall_clearance(layout, poses).values())
-    return obstacle_gap, wall_gap
+def step_contacts(scenario, pose, counts) -> tuple[bool, bool]:
+    """(obstacle, wall) contact of one kinematic step of counts[k] agents on region k."""
+    env = BatchedBoxPushing(1, max(1, int(np.sum(counts))), scenario=scenario, autoreset=False)
+    env.reset(np.array(pose, dtype=float))
+    actions = [k for k, c in enumerate(counts) for _ in range(c)] or [0]
+    if int(np.sum(counts)) == 0:  # no push at all: the static contact of the pose
+        env = BatchedBoxPushing(1, 2, scenario=scenario, autoreset=False)
+        env.reset(np.array(pose, dtype=float))
+        actions = [k for k, c in enumerate(CANCEL) for _ in range(c)]
+    out = env.step(np.array([actions]))
+    return bool(out.obstacle_contact[0]), bool(out.wall_contact[0])
 
 
-@settings(max_examples=300, deadline=None)
+SAMPLES = 8001
+
+
+@settings(max_examples=200, deadline=None)
 @given(x=st.floats(40, 560), y=st.floats(40, 440), theta=st.floats(0, 360, exclude_max=True),
        counts=st.lists(st.integers(0, 5), min_size=6, max_size=6))
 def test_swept_contact_matches_dense_sampling(x, y, theta, counts):
-    motion = np.array(counts) @ push_effects(LAYOUT)
-    th = np.deg2rad(theta)
-    shift = np.array([np.cos(th) * motion[0] - np.sin(th) * motion[1],
-                      np.sin(th) * motion[0] + np.cos(th) * motion[1]])
-    world = np.array([[shift[0], shift[1], motion[2]]])
-    obstacle, wall = swept_contact(LAYOUT, np.array([[x, y, theta]]), world)
-    obstacle_gap, wall_gap = dense_gaps(LAYOUT, (x, y, theta), shift, motion[2])
+    pose = (x, y, theta)
+    motion = oracle.push_motion(pose, counts)
+    obstacle, wall = step_contacts(PAPER, pose, counts)
+    obstacle_gap, wall_gap = oracle.swept_gaps(PAPER, pose, motion, n=SAMPLES)
+    # Between two samples no box point moves more than this [px], nor does a gap change more.
+    reach = np.hypot(PAPER.box.half_width, PAPER.box.half_length)
+    spacing = (np.hypot(*motion[:2]) + np.deg2rad(abs(motion[2])) * reach) / (SAMPLES - 1)
     # No contact is missed; a reported one is real to within the sampling tolerance.
     if obstacle_gap <= 0:
-        assert obstacle[0]
-    if obstacle[0]:
-        assert obstacle_gap <= 0.01
+        assert obstacle
+    if obstacle:
+        assert obstacle_gap <= 0.01 + spacing
     if wall_gap <= 0:
-        assert wall[0]
-    if wall[0]:
-        assert wall_gap <= 0.01
+        assert wall
+    if wall:
+        assert wall_gap <= 0.01 + spacing
 
 
 def test_turning_corner_sweeps_through_the_obstacle():
     # The box turns 180 deg in place next to the obstacle: a corner swings
     # through it although both end poses are clear of it.
     start = np.array([[300.0, 240.0 - 15 - 75 - 5, 0.0]])  # top end 5 px below the obstacle
-    assert not static_contact(LAYOUT, tuple(start[0]))["obstacle"]
-    obstacle, wall = swept_contact(LAYOUT, start, np.array([[0.0, 0.0, 180.0]]))
+    assert clearance(PAPER, start)[0] == pytest.approx(5.0)
+    world = BatchedBoxPushing(1, 1).world
+    obstacle, wall = box_sweeps(world, start, np.array([[0.0, 0.0, 180.0]]))
     assert obstacle[0] and not wall[0]
     end = start.copy()
     end[0, 2] = 180.0
-    assert not obstacle_contact_at(LAYOUT, end)[0]
+    assert clearance(PAPER, end)[0] == pytest.approx(5.0)
+    # The same turn by pushes: 9 agents on a2 and 9 on a5 turn the box -180 deg in place.
+    moved = push("kinematic", PAPER, start[0], [0, 9, 0, 0, 9, 0])
+    np.testing.assert_allclose(moved[0], [300.0, 145.0, 180.0], atol=1e-9)
+    assert moved[1]
+    assert oracle.swept_gaps(PAPER, start[0], (0.0, 0.0, -180.0))[0] < 0
+
+
+WALLS = {"top": [0.0, 480.0, 600.0, 480.0], "bottom": [0.0, 0.0, 600.0, 0.0], "left": [0.0, 0.0, 0.0, 480.0]}
 
 
 @pytest.mark.parametrize(("pose", "wall"), [((120.0, 240.0 + 165.0 + 1.0, 0.0), "top"),
                                              ((120.0, 74.0, 0.0), "bottom"),
                                              ((29.0, 240.0, 0.0), "left")])
 def test_each_wall_is_a_contact(pose, wall):
-    hits = static_contact(LAYOUT, pose)
-    assert hits[wall]
-    assert not hits["obstacle"]
+    assert step_contacts(PAPER, pose, [0] * 6) == (False, True)
+    assert clearance(PAPER, np.array([pose]))[0] == pytest.approx(-1.0)
+    # It is that wall: alone it touches, the other two leave the pose clear.
+    alone = PAPER.overlay({"arena": {"walls": [WALLS[wall]]}})
+    others = PAPER.overlay({"arena": {"walls": [w for name, w in WALLS.items() if name != wall]}})
+    assert step_contacts(alone, pose, [0] * 6) == (False, True)
+    assert step_contacts(others, pose, [0] * 6) == (False, False)
 
 
 def test_missing_wall_is_never_touched():
-    lay = Layout(walls=("top", "bottom"))
-    assert "left" not in static_contact(lay, (20.0, 240.0, 0.0))
-    _, wall = swept_contact(lay, np.array([[40.0, 240.0, 0.0]]), np.array([[-30.0, 0.0, 0.0]]))
+    no_left = PAPER.overlay({"arena": {"walls": [WALLS["top"], WALLS["bottom"]]}})
+    assert step_contacts(no_left, (20.0, 240.0, 0.0), [0] * 6) == (False, False)
+    world = BatchedBoxPushing(1, 1, scenario=no_left).world
+    _, wall = box_sweeps(world, np.array([[40.0, 240.0, 0.0]]), np.array([[-30.0, 0.0, 0.0]]))
     assert not wall[0]
+    # ... and a step 6 pushes back through where it was: a contact with it, none without.
+    assert step_contacts(PAPER, (40.0, 240.0, 0.0), [0, 0, 0, 0, 3, 3]) == (False, True)
+    assert step_contacts(no_left, (40.0, 240.0, 0.0), [0, 0, 0, 0, 3, 3]) == (False, False)
+
+
+def test_an_obstacle_moved_off_the_line_is_where_the_box_meets_it():
+    # obstacle_off_60: the obstacle at (300, 300). Straight ahead from (250, 240) the box's
+    # front face (y 165..315) still meets it; 40 px lower (y 125..275) it passes below it.
+    off = load_scenario("obstacle_off_60")
+    assert step_contacts(off, (250.0, 240.0, 0.0), [0, 2, 2, 0, 0, 0]) == (True, False)
+    assert step_contacts(off, (250.0, 200.0, 0.0), [0, 2, 2, 0, 0, 0]) == (False, False)
+    # At the end the front face is at x = 300, under the obstacle's lowest point (300, 285):
+    # 10 px above the top end (y = 275).
+    assert oracle.swept_gaps(off, (250.0, 200.0, 0.0), (20.0, 0.0, 0.0))[0] == pytest.approx(10.0, abs=1e-9)

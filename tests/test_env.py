@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
+import sim
 from sim import BoxPushingEnv
 
 
@@ -97,13 +98,42 @@ def test_step_before_reset_and_after_the_end():
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [({"n_agents": 0}, "n_agents"), ({"n_agents": 2.0}, "n_agents"),
-     ({"physics": "box2d"}, "physics"), ({"on_contact": "bounce"}, "on_contact"),
-     ({"angle_encoding": "deg"}, "angle_encoding"), ({"box_width": -1}, "box_width"),
-     ({"obstacle_radius": 0}, "obstacle_radius")],
+     ({"physics": "box2d"}, "physics"), ({"render_mode": "ascii"}, "render_mode"),
+     ({"scenario": {"contact": {"on_contact": "bounce"}}}, "contact.on_contact"),
+     ({"scenario": {"sensor": {"angle_encoding": "deg"}}}, "sensor.angle_encoding"),
+     ({"scenario": {"box": {"width": -1}}}, "box.width"),
+     ({"scenario": {"obstacle": [{"x": 300.0, "y": 240.0, "radius": 0}]}}, "obstacle.radius"),
+     ({"scenario": "paperr"}, "paperr")],
 )
 def test_bad_construction(kwargs, match):
     with pytest.raises(ValueError, match=match):
         BoxPushingEnv(**kwargs)
+
+
+@pytest.mark.parametrize("old", ["on_contact", "angle_encoding", "momentum", "observe_velocity", "box_width"])
+def test_the_old_layout_keywords_are_scenario_fields_now(old):
+    with pytest.raises(TypeError, match=old):
+        BoxPushingEnv(**{old: "x"})
+
+
+def test_the_observation_space_follows_the_scenario():
+    for name, size in (("paper", 9), ("angle_sincos", 10), ("observe_velocity", 12)):
+        env = BoxPushingEnv(n_agents=2, scenario=name)
+        obs, _ = env.reset()
+        assert env.observation_space("agent_1").shape == (size,) and obs["agent_0"].shape == (size,)
+        assert env.observation_space("agent_0").contains(obs["agent_0"])
+        assert env.scenario.name == name
+
+
+def test_parallel_env_max_cycles_overrides_the_step_cap():
+    env = sim.parallel_env(max_cycles=3, n_agents=2, scenario="contact_continue")
+    assert env.scenario.episode.max_steps == 3 and env.scenario.contact.on_contact == "continue"
+    env.reset()
+    for _ in range(3):
+        _, _, term, trunc, _ = env.step({"agent_0": 0, "agent_1": 3})
+    assert all(trunc.values()) and not any(term.values())
+    with pytest.raises(ValueError, match="max_cycles"):
+        sim.parallel_env(max_cycles=0)
 
 
 @pytest.mark.parametrize("pose", [(1.0, 2.0), (1.0, 2.0, np.nan), "start"])
@@ -118,7 +148,7 @@ def test_unknown_reset_option_is_named_in_a_warning():
 
 
 def test_continue_mode_keeps_going_through_contact():
-    env = BoxPushingEnv(n_agents=4, on_contact="continue")
+    env = BoxPushingEnv(n_agents=4, scenario="contact_continue")
     env.reset(options={"box_pose": (250.0, 240.0, 0.0)})
     push = {"agent_0": 1, "agent_1": 2, "agent_2": 1, "agent_3": 2}
     _, rew, term, _, infos = env.step(push)

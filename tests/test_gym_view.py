@@ -36,3 +36,21 @@ def test_wrong_action_shape():
     team.reset()
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
         team.step(np.array([1, 2]))
+
+
+def test_the_scenario_reaches_the_team_and_unknown_keywords_are_named():
+    team = gym.make(sim.ENV_ID, n_agents=2, scenario="angle_sincos").unwrapped
+    assert team.observation_space.shape == (10,)
+    obs, _ = team.reset()
+    np.testing.assert_allclose(obs[8:], [0.0, 1.0], atol=1e-7)  # sin, cos of alpha = 0
+    # The old layout keywords are scenario fields now: a TypeError that names the keyword.
+    with pytest.raises(TypeError, match="on_contact"):
+        sim.BoxPushTeamEnv(on_contact="continue")
+
+
+def test_is_success_on_the_last_step_only():
+    team = gym.make(sim.ENV_ID, n_agents=4).unwrapped
+    team.reset(options={"box_pose": (460.0, 240.0, 0.0)})
+    _, rew, term, _, info = team.step(np.array([1, 2, 1, 2]))  # 20 px: a corner crosses x = 500
+    assert term and info["is_success"] and info["success"]
+    assert rew == pytest.approx(0.6 * 50 + 0.1 * 0.02 + 0.2 * 900)

@@ -11,20 +11,27 @@ import pytest
 from hypothesis import assume, given, settings, target
 from hypothesis import strategies as st
 
-from sim import BatchedBoxPushing, BoxPushingEnv, Layout
-from sim.geometry import static_contact
+from sim import BatchedBoxPushing, BoxPushingEnv
+from sim.kernel import clearance
 from sim.pymunk_dynamics import PymunkDynamics, calibrate, penetration
+from sim.scenario import load_scenario
 from tests.test_dynamics import FREE_SPACE, assert_pose, expected_pose
 
+PAPER = load_scenario("paper")
 
-def one_step(layout, pose, counts, trace=None):
-    dyn = PymunkDynamics(layout, 1)
+
+def with_momentum(model: str):
+    return PAPER.overlay({"momentum": {"model": model}})
+
+
+def one_step(scenario, pose, counts, trace=None):
+    dyn = PymunkDynamics(scenario, 1)
     dyn.reset(np.array([pose], dtype=float))
     return dyn, dyn.step(np.array([counts]), trace)
 
 
 def test_calibrated_moment_is_near_the_uniform_slab():
-    cal = calibrate(Layout())
+    cal = calibrate(PAPER)
     # 75 px arm * 5 px / 10 deg [paper] against m (60^2 + 150^2) / 12 of a uniform slab.
     assert cal.moment == pytest.approx(75 * 5 / math.radians(10))
     assert cal.moment / ((60**2 + 150**2) / 12) == pytest.approx(0.9879, abs=1e-4)
@@ -33,8 +40,8 @@ def test_calibrated_moment_is_near_the_uniform_slab():
 
 @pytest.mark.parametrize("substeps", [10, 60, 200])
 def test_calibration_holds_for_other_configs(substeps):
-    lay = FREE_SPACE.replace(push_distance=2.0, push_rotation=4.0, pymunk_substeps=substeps,
-                             pymunk_dt=0.01, pymunk_rest_fraction=0.05)
+    lay = FREE_SPACE.overlay({"pushes": {"distance": 2.0, "rotation": 4.0},
+                              "pymunk": {"substeps": substeps, "dt": 0.01, "rest_fraction": 0.05}})
     _, out = one_step(lay, (1500.0, 1500.0, 45.0), [0, 2, 0, 0, 0, 0])
     rad = math.radians(45.0)
     assert_pose(out.poses[0], (1500 + 4 * math.cos(rad), 1500 + 4 * math.sin(rad), 37.0),
@@ -47,11 +54,11 @@ def test_ground_friction_is_viscous_and_the_box_rests_after_the_step():
     dyn, out = one_step(lay, (1500.0, 1500.0, 0.0), [0, 1, 1, 0, 0, 0], trace)
     xs = np.array([1500.0] + [p[0] for p in trace[0]])
     moves = np.diff(xs)
-    assert len(moves) == lay.pymunk_substeps
+    assert len(moves) == lay.pymunk.substeps
     # Each substep keeps the same fraction of the velocity; the last one
     # leaves pymunk_rest_fraction of the push velocity, which is then removed.
     np.testing.assert_allclose(moves[1:] / moves[:-1], moves[1] / moves[0], rtol=1e-9)
-    assert moves[-1] / moves[0] * moves[1] / moves[0] == pytest.approx(lay.pymunk_rest_fraction)
+    assert moves[-1] / moves[0] * moves[1] / moves[0] == pytest.approx(lay.pymunk.rest_fraction)
     body = dyn._scenes[0].body
     assert tuple(body.velocity) == (0.0, 0.0) and body.angular_velocity == 0.0
     again = dyn.step(np.zeros((1, 6), dtype=int))  # no push: nothing moves
@@ -67,7 +74,7 @@ def test_box_stops_at_the_obstacle_and_the_episode_terminates():
     # The kinematic box would end at x = 270, inside the obstacle; this one is stopped.
     x = out.poses[0, 0]
     assert 254.0 < x <= 255.0 + 1.0
-    assert penetration(env.layout, out.poses)[0] <= 1.0
+    assert penetration(env.scenario, out.poses)[0] <= 1.0
 
 
 def test_continue_deflects_and_slides_where_kinematic_passes_through():
@@ -75,7 +82,7 @@ def test_continue_deflects_and_slides_where_kinematic_passes_through():
     start = np.array([200.0, 325.0, 0.0])
     paths = {}
     for physics in ("kinematic", "pymunk"):
-        env = BoxPushingEnv(n_agents=4, physics=physics, on_contact="continue")
+        env = BoxPushingEnv(n_agents=4, physics=physics, scenario="contact_continue")
         env.reset(options={"box_pose": tuple(start)})
         poses, collisions = [], 0
         for _ in range(8):
@@ -90,18 +97,18 @@ def test_continue_deflects_and_slides_where_kinematic_passes_through():
     assert pym[:, 1].max() > 330.0  # pushed up by the obstacle
     turn = (pym[-1, 2] + 180.0) % 360.0 - 180.0
     assert turn < -20.0  # and turned clockwise by the off-centre contact
-    assert (penetration(Layout(), pym) <= 1.0).all()
+    assert (penetration(PAPER, pym) <= 1.0).all()
 
 
 def test_wall_is_solid():
-    lay = Layout()
+    lay = PAPER
     _, out = one_step(lay, (40.0, 240.0, 0.0), [0, 0, 0, 0, 6, 6])  # 60 px into the left wall
     assert out.wall_contact[0] and not out.obstacle_contact[0]
     assert 29.0 <= out.poses[0, 0] <= 31.0
 
 
 def test_a_step_that_may_reach_a_wall_is_finer_and_still_calibrated():
-    lay = Layout()
+    lay = PAPER
     # 10 px from the left wall, pushed away from it by 12 agents: the free path
     # bound reaches the wall, so the step is graded, but nothing is touched.
     pose, counts = (40.0, 240.0, 0.0), [0, 6, 6, 0, 0, 0]
@@ -110,16 +117,16 @@ def test_a_step_that_may_reach_a_wall_is_finer_and_still_calibrated():
     assert not out.wall_contact[0]
     assert_pose(out.poses[0], expected_pose(pose, counts), 1e-6, 1e-6)
     sub = np.array([pose[:2]] + [p[:2] for p in trace[0]])
-    assert len(sub) - 1 > lay.pymunk_substeps
-    assert np.hypot(*np.diff(sub, axis=0).T).max() <= lay.pymunk_max_move
+    assert len(sub) - 1 > lay.pymunk.substeps
+    assert np.hypot(*np.diff(sub, axis=0).T).max() <= lay.pymunk.max_move
     # Far from everything the same push keeps the layout's uniform substeps.
     trace = [[]]
     one_step(lay, (450.0, 240.0, 0.0), [0, 1, 0, 0, 0, 0], trace)
-    assert len(trace[0]) == lay.pymunk_substeps
+    assert len(trace[0]) == lay.pymunk.substeps
 
 
 def test_graded_steps_are_bit_identical_alone_and_in_a_batch():
-    lay = Layout()
+    lay = PAPER
     starts = np.array([[250.0, 240.0, 0.0], [40.0, 240.0, 30.0], [300.0, 100.0, 80.0],
                        [450.0, 240.0, 0.0], [200.0, 390.0, 95.0]])
     counts = np.random.default_rng(7).integers(0, 3, size=(20, len(starts), 6))
@@ -146,13 +153,10 @@ anywhere = st.tuples(st.floats(40, 560), st.floats(40, 440))
 CONTACTS = []  # steps with contact, over all examples
 
 
-@settings(max_examples=500, deadline=None)
-@given(xy=st.one_of(near_obstacle, near_left_wall, near_top_or_bottom, anywhere),
-       theta=st.floats(0, 360, exclude_max=True), steps=st.lists(team, min_size=1, max_size=5))
-def test_no_tunnelling_with_up_to_12_agents(xy, theta, steps):
-    lay = Layout()
+def no_tunnelling(xy, theta, steps):
+    lay = PAPER
     x, y = xy
-    assume(not any(static_contact(lay, (x, y, theta)).values()))
+    assume(clearance(lay, np.array([[x, y, theta]]))[0] > 0)
     dyn = PymunkDynamics(lay, 1)
     dyn.reset(np.array([[x, y, theta]]))
     deepest = 0.0
@@ -170,6 +174,24 @@ def test_no_tunnelling_with_up_to_12_agents(xy, theta, steps):
         deepest = max(deepest, depth)
         CONTACTS.append(bool(out.obstacle_contact[0] | out.wall_contact[0]))
     target(float(deepest))  # steer the search towards the deepest transient overlap
+
+
+POSES_AND_TEAMS = dict(xy=st.one_of(near_obstacle, near_left_wall, near_top_or_bottom, anywhere),
+                       theta=st.floats(0, 360, exclude_max=True),
+                       steps=st.lists(team, min_size=1, max_size=5))
+
+
+@settings(max_examples=200, deadline=None)
+@given(**POSES_AND_TEAMS)
+def test_no_tunnelling_with_up_to_12_agents(xy, theta, steps):
+    no_tunnelling(xy, theta, steps)
+
+
+@pytest.mark.slow
+@settings(max_examples=1000, deadline=None)
+@given(**POSES_AND_TEAMS)
+def test_no_tunnelling_with_up_to_12_agents_long_search(xy, theta, steps):
+    no_tunnelling(xy, theta, steps)
 
 
 def test_the_tunnelling_search_reached_contacts():
@@ -192,45 +214,49 @@ def test_free_space_step_equals_kinematic_for_a_long_push_sequence():
 
 def test_reset_builds_a_fresh_space_and_replays_bit_identically():
     actions = np.random.default_rng(5).integers(0, 6, size=(40, 3))
-    env = BatchedBoxPushing(1, 3, physics="pymunk", on_contact="continue", autoreset=False)
+    env = BatchedBoxPushing(1, 3, physics="pymunk", scenario="contact_continue", autoreset=False)
     runs, spaces = [], []
     for _ in range(2):
         env.reset(np.array([230.0, 300.0, 10.0]))
-        spaces.append(env.dynamics._scenes[0].space)
+        spaces.append(env.backend._scenes[0].space)
         runs.append(np.array([env.step(a[None]).poses[0] for a in actions]))
-        assert env.dynamics._scenes[0].space is spaces[-1]  # steps keep the space
+        assert env.backend._scenes[0].space is spaces[-1]  # steps keep the space
     assert spaces[0] is not spaces[1]  # each reset builds a new one
     assert runs[0].tobytes() == runs[1].tobytes()
-    assert penetration(env.layout, runs[0]).max() <= 1.0
+    assert penetration(env.scenario, runs[0]).max() <= 1.0
 
 
-def test_config_reaches_the_backend_through_layout_overrides():
-    env = BoxPushingEnv(n_agents=2, physics="pymunk", pymunk_substeps=12, pymunk_friction=0.0)
-    assert env.layout.pymunk_substeps == 12
+def test_config_reaches_the_backend_through_the_scenario():
+    scenario = PAPER.overlay({"pymunk": {"substeps": 12, "friction": 0.0}})
+    env = BoxPushingEnv(n_agents=2, physics="pymunk", scenario=scenario)
+    assert env.scenario.pymunk.substeps == 12 and env.core.backend.scenario is scenario
+    assert env.core.backend._uniform == (scenario.pymunk.dt,) * 12
     env.reset()
     _, _, _, _, info = env.step({"agent_0": 1, "agent_1": 2})
     np.testing.assert_allclose(info["agent_0"]["box_pose"], [130.0, 240.0, 0.0], atol=1e-9)
 
 
 @pytest.mark.parametrize(
-    ("overrides", "match"),
-    [({"pymunk_substeps": 0}, "layout.pymunk_substeps"),
-     ({"pymunk_substeps": 2.5}, "layout.pymunk_substeps"),
-     ({"pymunk_dt": 0.0}, "layout.pymunk_dt"),
-     ({"pymunk_rest_fraction": 1.0}, "layout.pymunk_rest_fraction"),
-     ({"pymunk_rest_fraction": 0.0}, "layout.pymunk_rest_fraction"),
-     ({"pymunk_friction": -0.1}, "layout.pymunk_friction"),
-     ({"pymunk_dt": float("nan")}, "layout.pymunk_dt"),
-     ({"push_distance": 1e308}, "layout.push_distance")],
+    ("changes", "match"),
+    [({"pymunk": {"substeps": 0}}, "scenario pymunk.substeps"),
+     ({"pymunk": {"substeps": 2.5}}, "scenario pymunk.substeps"),
+     ({"pymunk": {"dt": 0.0}}, "scenario pymunk.dt"),
+     ({"pymunk": {"rest_fraction": 1.0}}, "scenario pymunk.rest_fraction"),
+     ({"pymunk": {"rest_fraction": 0.0}}, "scenario pymunk.rest_fraction"),
+     ({"pymunk": {"friction": -0.1}}, "scenario pymunk.friction"),
+     ({"pymunk": {"dt": float("nan")}}, "scenario pymunk.dt"),
+     ({"pushes": {"distance": 1e308}}, "scenario pushes.distance")],
 )
-def test_bad_config_names_the_field(overrides, match):
+def test_bad_config_names_the_field(changes, match):
     with pytest.raises(ValueError, match=match):
-        BatchedBoxPushing(1, 2, physics="pymunk", **overrides)
+        BatchedBoxPushing(1, 2, physics="pymunk", scenario=changes)
 
 
+# sim.kernel.clearance of a pose with a NaN coordinate is NaN, so a glided box whose pose went
+# non-finite is not taken to be near the obstacle and stepped in its (finite) scene.
 @pytest.mark.parametrize("path", ["scene", "glide"])
 def test_non_finite_state_raises(path):
-    dyn = PymunkDynamics(Layout(), 3)
+    dyn = PymunkDynamics(PAPER, 3)
     with pytest.raises(ValueError, match="poses"):
         dyn.reset(np.array([[120.0, float("inf"), 0.0], [120.0, 240.0, 0.0], [400.0, 240.0, 0.0]]))
     # A corrupted state, of a box its scene steps (beside the obstacle) or of one glided in
@@ -245,15 +271,29 @@ def test_non_finite_state_raises(path):
         dyn.step(np.array([[0, 1, 1, 0, 0, 0]] * 3))
 
 
-@pytest.mark.parametrize(("momentum", "on_contact"),
-                         [("none", "terminate"), ("none", "continue"), ("viscous", "continue")])
-def test_free_boxes_glide_bit_for_bit_as_their_scenes_step_them(momentum, on_contact):
+# pymunk's walls (sim.pymunk_dynamics._Scene) end where the scenario's segments end, as the
+# kernel's clearance, which decides whether a box may glide, measures them: a box beyond the end
+# of a wall (x in 600..650 here, the arena's open right side) steps alike glided or in its scene,
+# whatever the batch (GLIDE_MIN_BOXES) and whether a trace is asked for. (They once ran on 50 px
+# past both ends, and such a box met the run-on in its scene only.)
+# The same walls run on far past the arena: no box reaches their ends.
+LONG_WALLS = {"arena": {"walls": [[-3000.0, 480.0, 3000.0, 480.0], [-3000.0, 0.0, 3000.0, 0.0],
+                                  [0.0, -3000.0, 0.0, 3000.0]]}}
+
+
+@pytest.mark.parametrize(("momentum", "on_contact", "walls"), [
+    ("none", "terminate", "paper"),
+    ("none", "continue", "paper"),  # its boxes happen to meet no run-on
+    ("viscous", "continue", "paper"),
+    ("none", "terminate", "long"), ("none", "continue", "long"), ("viscous", "continue", "long")])
+def test_free_boxes_glide_bit_for_bit_as_their_scenes_step_them(momentum, on_contact, walls):
     # Boxes whose free path reaches nothing are integrated in one numpy pass (_glide); a
     # trace makes every scene step its box instead. Random pushes of 4 and 12 agents, contacts
     # (ending the episode, or not) and resets to random poses: the same bits either way.
     rng = np.random.default_rng(11)
     n = 32
-    glided, traced = PymunkDynamics(Layout(), n, momentum), PymunkDynamics(Layout(), n, momentum)
+    scenario = with_momentum(momentum).overlay(LONG_WALLS if walls == "long" else {})
+    glided, traced = PymunkDynamics(scenario, n), PymunkDynamics(scenario, n)
     free_steps = contacts = 0
     for t in range(150):
         counts = rng.multinomial(12 if t % 5 == 0 else 4, [1 / 6] * 6, size=n)
@@ -279,7 +319,7 @@ def test_a_box_glides_only_once_its_space_caches_no_contact():
     # After a contact pymunk keeps the pair's arbiter (and its impulses, to warm-start a new
     # contact) for a few substeps: a box is glided only after a whole step of its scene
     # that started and stayed out of contact (_Scene.settled).
-    dyn = PymunkDynamics(Layout(), 3)
+    dyn = PymunkDynamics(PAPER, 3)
     dyn.reset(np.array([[400.0, 100.0, 0.0], [250.0, 240.0, 0.0], [600.0, 100.0, 0.0]]))
     scene, rest = dyn._scenes[1], np.zeros((3, 6), dtype=int)
     assert scene.settled
@@ -299,15 +339,32 @@ def test_a_box_glides_only_once_its_space_caches_no_contact():
 
 def test_coulomb_boxes_never_glide():
     # Coulomb friction is a solved joint, not a factor per substep: every scene steps its box.
-    dyn = PymunkDynamics(Layout(), 4, "coulomb")
+    dyn = PymunkDynamics(with_momentum("coulomb"), 4)
     dyn.reset(np.array([[400.0, 100.0, 0.0], [400.0, 380.0, 0.0], [600.0, 100.0, 0.0], [600.0, 380.0, 0.0]]))
     dyn.step(np.array([[0, 1, 1, 0, 0, 0]] * 4))
     assert not dyn._stale.any()
 
 
 def test_bad_push_counts():
-    dyn = PymunkDynamics(Layout(), 2)
+    dyn = PymunkDynamics(PAPER, 2)
     with pytest.raises(ValueError, match="push_counts"):
         dyn.step(np.zeros((3, 6), dtype=int))
     with pytest.raises(ValueError, match="push_counts"):
         dyn.step(np.array([[0, -1, 0, 0, 0, 0], [0] * 6]))
+
+
+def test_a_box_past_a_walls_end_steps_alike_alone_and_in_a_batch():
+    # The box at (660, 400, 0) spans x 630..690, past the top wall's end (600, 480); a4 + a4
+    # push it 10 px up, its top end from 475 to 485. Its clearance (30.4 px, to the wall's end)
+    # lets it glide in a batch with two other free boxes: no contact, as the kinematic box.
+    # Alone, its scene steps it, and meets no wall either (the walls end where the segments do).
+    pose = [660.0, 400.0, 0.0]
+    assert clearance(PAPER, np.array([pose]))[0] == pytest.approx(np.hypot(30.0, 5.0))
+    reached = []
+    for physics, n in (("kinematic", 1), ("pymunk", 3), ("pymunk", 1)):
+        env = BatchedBoxPushing(n, 2, physics=physics, scenario="contact_continue", autoreset=False)
+        env.reset(np.array([pose] + [[400.0, 100.0, 0.0]] * (n - 1)))
+        out = env.step(np.array([[3, 3]] * n))
+        reached.append((bool(out.wall_contact[0]), round(float(out.poses[0, 1]), 3)))
+    assert reached[0] == (False, 410.0) and reached[1] == reached[0]
+    assert reached[2] == reached[0]

@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 
-from sim import BoxPushingEnv
-from sim.layout import Layout
-from sim.rewards import goal_polar, reward_terms, total_reward
+from sim import BatchedBoxPushing, BoxPushingEnv
+from sim.scenario import load_scenario
 
 FORWARD_4 = {"agent_0": 1, "agent_1": 2, "agent_2": 1, "agent_3": 2}  # a2 a3 a2 a3: +20 px
 
@@ -50,10 +49,50 @@ def test_rotation_step():
 
 
 def test_total_is_the_weighted_sum():
-    lay = Layout()
-    before = goal_polar(lay, np.array([[120.0, 240.0, 0.0]]))
-    after = goal_polar(lay, np.array([[130.0, 250.0, 10.0]]))
-    terms = reward_terms(lay, before, after, np.array([True]), np.array([False]))
+    # A contact step (a2 a3 into the obstacle) and a plain one, in a batch of two.
+    env = BatchedBoxPushing(2, 4, autoreset=False)
+    env.reset(np.array([[250.0, 240.0, 0.0], [120.0, 240.0, 0.0]]))
+    out = env.step(np.array([[1, 2, 1, 2], [1, 1, 0, 5]]))
     w = np.array([0.6, 0.1, 0.1, 0.2])
-    assert total_reward(lay, terms)[0] == pytest.approx(terms[0] @ w)
-    assert terms[0, 2] == -900.0 and terms[0, 3] == 0.0
+    np.testing.assert_allclose(out.reward, out.reward_terms @ w, rtol=0, atol=1e-12)
+    assert out.reward_terms[0, 2] == -900.0 and out.reward_terms[0, 3] == 0.0
+    assert out.reward_terms[1, 2] == 0.0 and out.reward_terms[1, 3] == 0.0
+
+
+def test_the_weights_and_terms_are_the_scenarios():
+    # Every constant of eqs. (6)-(10) is a scenario field.
+    scenario = load_scenario("paper").overlay({"reward": {
+        "distance_coef": 1.0, "rotation_offset": 0.5, "collision": -10.0, "goal": 7.0,
+        "weight_distance": 1.0, "weight_rotation": 2.0, "weight_collision": 3.0, "weight_goal": 4.0}})
+    env = BatchedBoxPushing(2, 4, scenario=scenario, autoreset=False)
+    env.reset(np.array([[250.0, 240.0, 0.0], [460.0, 240.0, 0.0]]))
+    out = env.step(np.array([[1, 2, 1, 2]] * 2))  # 20 px ahead: into the obstacle / to the goal
+    np.testing.assert_allclose(out.reward_terms, [[20.0, 0.5, -10.0, 0.0], [20.0, 0.5, 0.0, 7.0]], atol=1e-12)
+    np.testing.assert_allclose(out.reward, [20.0 + 1.0 - 30.0, 20.0 + 1.0 + 28.0], atol=1e-12)
+
+
+def test_success_needs_a_contact_free_episode():
+    # contact_continue: a box that touched the obstacle earlier does not succeed at the goal
+    # line (SPEC.md: "without a collision in that step or before").
+    env = BoxPushingEnv(n_agents=4, scenario="contact_continue")
+    env.reset(options={"box_pose": (250.0, 160.0, 0.0)})  # top end at 235: clips the obstacle
+    _, _, _, _, infos = env.step(FORWARD_4)
+    assert infos["agent_0"]["contact"]
+    # a1: 20 px down, out of the obstacle (a contact still: the step starts inside it).
+    _, _, _, _, infos = env.step({"agent_0": 0, "agent_1": 0, "agent_2": 0, "agent_3": 0})
+    assert infos["agent_0"]["contact"] and infos["agent_0"]["box_pose"] == (270.0, 140.0, 0.0)
+    for _ in range(20):
+        _, rewards, term, trunc, infos = env.step(FORWARD_4)
+        assert not infos["agent_0"]["contact"]  # top end at 215, under the obstacle (y >= 225)
+        if infos["agent_0"]["box_pose"][0] + 30 >= 500:
+            break
+    assert infos["agent_0"]["box_pose"][0] + 30 >= 500  # past the goal line
+    assert not infos["agent_0"]["success"] and infos["agent_0"]["reward_goal"] == 0.0
+    assert not any(term.values())
+    # The same path without the contact succeeds.
+    env.reset(options={"box_pose": (250.0, 140.0, 0.0)})
+    for _ in range(20):
+        _, _, term, _, infos = env.step(FORWARD_4)
+        if any(term.values()):
+            break
+    assert infos["agent_0"]["success"] and infos["agent_0"]["reward_goal"] == 900.0
