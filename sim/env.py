@@ -207,8 +207,8 @@ class BoxPushingEnv(ParallelEnv):
         self._pose, self._steps = pose, int(steps)
         self._regions = [a + 1 for a in joint]
         self._return += reward
-        infos = self._info(pose, obstacle != 0.0 or wall != 0.0, success != 0.0, (r_dis, r_rot, r_col, r_goal),
-                           self._regions)
+        infos = self._info(pose, obstacle != 0.0 or wall != 0.0, success != 0.0,
+                           (r_dis, r_rot, r_col, r_goal), self._regions)
         obs = self._obs[0]
         observations = {agent: obs.copy() for agent in self.agents}
         rewards = self._per_agent(reward)

@@ -278,7 +278,8 @@ def test_a_config_json_from_before_scenarios_reads_as_the_world_it_was_trained_i
     assert TrainConfig.from_dict(momentum["config"]).scenario.name == "momentum_viscous"
     with pytest.raises(ValueError, match="belong to the scenario"):
         TrainConfig.from_dict({**old.learning_dict(), "momentum": "viscous"})
-    changed = TrainConfig(agents=3, scenario="walls_not_sensed", dqn=DQNConfig(double_dqn=True)).learning_dict()
+    changed = TrainConfig(agents=3, scenario="walls_not_sensed",
+                          dqn=DQNConfig(double_dqn=True)).learning_dict()
     assert changed["scenario"]["sensor"]["walls_sensed"] is False and changed["dqn"]["double_dqn"] is True
     assert "update_kernel" not in changed["dqn"]  # auto: torch for double DQN, left out as before
 
