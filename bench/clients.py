@@ -45,7 +45,7 @@ def sb3_ppo(timesteps: int, seed: int = 0) -> dict:
     env = sim.BoxPushTeamEnv(n_agents=N_AGENTS)
     obs, _ = env.reset(seed=seed)
     episode_return, steps = 0.0, 0
-    for _ in range(env.team.layout.max_steps):  # the env truncates at max_steps
+    for _ in range(env.team.scenario.episode.max_steps):  # the env truncates at max_steps
         action, _ = model.predict(obs, deterministic=True)
         obs, reward, terminated, truncated, info = env.step(action)
         episode_return += reward

@@ -253,9 +253,11 @@ class Pymunk:
                              f"expected in [0.01, 100] s")
 
 
-# Most swept-contact samples, and most pymunk substeps, one push may cost (the defaults cost
-# 38 of each), so that every accepted scenario steps in bounded time and memory.
-MAX_WORK_PER_PUSH = 10_000
+# Most swept-contact resolutions and most pymunk substeps one push may cost (the defaults cost
+# 38 of each; a pymunk substep costs about ten contact tests), so that every accepted scenario
+# steps in bounded time and memory (docs/reliability.md: a 64-agent pymunk step at 1,000
+# substeps per push takes under a second).
+MAX_WORK_PER_PUSH = {"contact.resolution": 10_000, "pymunk.max_move": 1_000}
 
 
 @dataclass(frozen=True)
@@ -293,10 +295,10 @@ class Scenario:
         path = self.pushes.distance + math.radians(self.pushes.rotation) * reach
         for name, resolution in (("contact.resolution", self.contact.resolution),
                                  ("pymunk.max_move", self.pymunk.max_move)):
-            if path / resolution > MAX_WORK_PER_PUSH:
+            if path / resolution > MAX_WORK_PER_PUSH[name]:
                 raise ValueError(f"scenario {name}: a push moves a box point up to {path:g} px, "
                                  f"{path / resolution:.0f} times {name} = {resolution!r}; expected at "
-                                 f"most {MAX_WORK_PER_PUSH} (bounded time and memory per step)")
+                                 f"most {MAX_WORK_PER_PUSH[name]} (bounded time and memory per step)")
 
     @property
     def start_pose(self) -> tuple[float, float, float]:

@@ -5,6 +5,7 @@ import json
 import matplotlib.image as mpimg
 import numpy as np
 
+from sim.scenario import load_scenario
 from training.cli import main
 from training.compare import compare_sequence, replay
 
@@ -29,8 +30,9 @@ def test_compare_cli_writes_numbers_and_a_png(tmp_path, capsys):
 def test_contact_splits_the_backends_only_after_it_happens():
     # From the start pose straight at the obstacle, 10 px a step: contact in step 14.
     actions = np.tile(np.array([1, 2]), (20, 1, 1))
-    kin = replay("kinematic", actions, "continue")
-    div, runs = compare_sequence(actions, "continue")
+    scenario = load_scenario("contact_continue")
+    kin = replay("kinematic", actions, scenario)
+    div, runs = compare_sequence(actions, scenario)
     assert div["max_position_px"] > 5.0  # kinematic passes through, pymunk is stopped
     first = int(np.argmax(kin.contact[:, 0]))
     assert first == 13
@@ -50,3 +52,18 @@ def test_compare_takes_a_trained_run(tmp_path):
     assert trained["steps_compared"] >= 1
     assert set(report["success"]) == {"scripted", "trained"}
     assert mpimg.imread(out / "compare.png").shape[1] > 1500  # one more panel
+
+
+def test_compare_plays_the_scenario_it_is_given(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    assert main(["compare", "--scenario", "momentum_viscous", "--episodes", "2",
+                 "--random-episodes", "20", "--out", str(out)]) == 0
+    report = json.loads((out / "compare.json").read_text())
+    assert (report["scenario"], report["momentum"]) == ("momentum_viscous", "viscous")
+    free = [key for key in report["sequences"] if "in free space" in key]
+    assert len(free) == 1  # momentum adds the free-space sequences
+    assert report["sequences"][free[0]]["steps_compared"] >= 1
+    capsys.readouterr()
+    assert main(["compare", "--scenario", "no_such_world", "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("boxpush compare: ") and "'no_such_world'" in err[0]

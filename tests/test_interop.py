@@ -80,11 +80,20 @@ def test_module_convention_max_cycles():
 @pytest.mark.parametrize(("kwargs", "match"), [
     ({"max_cycles": 0}, r"max_cycles: expected an integer >= 1, got 0"),
     ({"max_cycles": 2.5}, r"max_cycles: expected an integer >= 1, got 2\.5"),
-    ({"max_cycles": 10, "max_steps": 10}, r"max_cycles: give max_cycles or max_steps"),
 ])
 def test_bad_max_cycles(kwargs, match):
     with pytest.raises(ValueError, match=match):
         sim.parallel_env(**kwargs)
+
+
+def test_max_cycles_is_the_scenarios_step_cap_and_keeps_the_rest():
+    # The step cap lives in the scenario (episode.max_steps): max_cycles overrides it, nothing else.
+    par_env = sim.parallel_env(n_agents=2, max_cycles=7, scenario="obstacle_off_60")
+    assert par_env.scenario == sim.load_scenario("obstacle_off_60").overlay({"episode": {"max_steps": 7}})
+    assert par_env.scenario.name == "obstacle_off_60"
+    assert sim.parallel_env(n_agents=2).scenario.episode.max_steps == 500  # the paper's, untouched
+    with pytest.raises(TypeError):
+        sim.parallel_env(max_steps=10)  # the old flat keyword is gone: the scenario holds it
 
 
 def test_aec_env_passes_pettingzoo_api_seed_and_render_tests():
@@ -204,7 +213,7 @@ def test_python_api_example(tmp_path, monkeypatch):
     # Four agents on a2: 4 x 5 px along +x and 4 x 10 deg clockwise (SPEC's table).
     assert example["infos"]["agent_0"]["box_pose"] == (140.0, 240.0, 320.0)
     assert example["infos"]["agent_0"]["reward_dis"] == pytest.approx(20 * 2.5)  # eq. (6)
-    assert example["env"].layout.max_steps == 500
+    assert example["env"].scenario.episode.max_steps == 500
     assert isinstance(example["aec_env"].unwrapped, BoxPushingEnv)
     assert example["out"].obs.shape == (1000, 9)
 

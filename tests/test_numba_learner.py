@@ -83,10 +83,10 @@ def test_the_kernel_refuses_what_it_does_not_compute(change, match):
                    init_params(shape, torch.Generator().manual_seed(0), 4), tied=change.get("tied", 1))
 
 
-@pytest.mark.parametrize("change", [{"parameter_sharing": True}, {"angle_encoding": "sincos"},
-                                    {"observe_velocity": True}])
-def test_a_config_the_kernel_cannot_train_is_refused_naming_the_field(change):
-    name = next(iter(change))
+@pytest.mark.parametrize(("change", "name"), [({"parameter_sharing": True}, "parameter_sharing"),
+                                             ({"scenario": "angle_sincos"}, "sensor.angle_encoding"),
+                                             ({"scenario": "observe_velocity"}, "sensor.observe_velocity")])
+def test_a_config_the_kernel_cannot_train_is_refused_naming_the_field(change, name):
     with pytest.raises(ValueError, match=f"update_kernel.*{name}"):
         TrainConfig(**change, dqn=DQNConfig(update_kernel="numba"))
     with pytest.raises(ValueError, match="dqn.update_kernel: expected one of"):
@@ -183,8 +183,8 @@ def test_a_fresh_config_trains_with_the_fused_kernel_and_records_it():
     assert StackedDQN(DQNConfig(), shape, init_params(shape, torch.Generator(), 2)).kernel == "numba"
 
 
-@pytest.mark.parametrize("change", [{"parameter_sharing": True}, {"angle_encoding": "sincos"},
-                                    {"observe_velocity": True}, {"dqn": DQNConfig(double_dqn=True)},
+@pytest.mark.parametrize("change", [{"parameter_sharing": True}, {"scenario": "angle_sincos"},
+                                    {"scenario": "observe_velocity"}, {"dqn": DQNConfig(double_dqn=True)},
                                     {"dqn": DQNConfig(hidden=8)}])
 def test_auto_is_torch_where_the_kernel_does_not_compute_the_learner(change):
     """The declared rule (agents.net_shape.resolve_update_kernel): torch for the settings the
@@ -203,8 +203,9 @@ def test_a_learner_on_auto_takes_the_kernel_the_rule_gives(shape, tied, kernel):
 
 
 def test_a_committed_run_reads_as_a_torch_run(tmp_path):
-    """Every committed config.json leaves update_kernel out: each reads back as torch and still
-    matches; a new default run is another run, refused with the way on (--update-kernel torch)."""
+    """Every committed config.json leaves update_kernel out: each reads back as torch and reads
+    back the same again in the new form (the scenario's table); a new default run is another
+    run, refused with the way on (--update-kernel torch)."""
     files = [*sorted(ROOT.glob("assets/pretrained/**/config.json")),
              *sorted(ROOT.glob("docs/results/**/config.json"))]
     assert len(files) > 100
@@ -212,7 +213,8 @@ def test_a_committed_run_reads_as_a_torch_run(tmp_path):
         data = json.loads(path.read_text())
         assert "update_kernel" not in data["config"]["dqn"], path
         config = TrainConfig.from_dict(data["config"])
-        assert config.dqn.update_kernel == "torch" and config.learning_dict() == data["config"], path
+        assert config.dqn.update_kernel == "torch", path
+        assert TrainConfig.from_dict(config.learning_dict()) == config, path
     path = ROOT / "assets/pretrained/kinematic/n3_s0/config.json"
     check_run_config(path, TrainConfig(agents=3, dqn=DQNConfig(update_kernel="torch")), 0)
     with pytest.raises(ValueError, match="update_kernel.*--update-kernel torch"):

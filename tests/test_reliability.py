@@ -23,7 +23,7 @@ import torch
 
 from sim.batched import BatchedBoxPushing
 from sim.env import BoxPushingEnv
-from sim.layout import Layout
+from sim.scenario import load_scenario
 from training.cli import main
 from training.run_config import config_differences
 from training.run_lock import run_dir_lock
@@ -279,6 +279,35 @@ def test_huge_values_are_refused_before_any_allocation(argv, flag, sweep_copy, t
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("argv", [
+    ["train", *TINY_TRAIN, "--out", "{tmp}/out"],
+    ["sweep", "--agents", "2", "--seeds", "0", "--episodes", "2", "--out", "{tmp}/out"],
+    ["evaluate", "{sweep}", "--episodes", "2", "--out", "{tmp}/out"],
+    ["render", "--policy", "scripted", "--trace", "{tmp}/out/t.png"],
+    ["render", "{sweep}/n2_s0", "--trace", "{tmp}/out/t.png"],
+    ["compare", "--out", "{tmp}/out"],
+    ["scripted", "--episodes", "2"],
+], ids=["train", "sweep", "evaluate", "render-scripted", "render-run", "compare", "scripted"])
+def test_a_bad_scenario_name_is_one_line_before_any_work(argv, sweep_copy, tmp_path, capsys, no_work):
+    before = snapshot(sweep_copy)
+    argv = [a.format(tmp=tmp_path, sweep=sweep_copy) for a in argv] + ["--scenario", "no_such_world"]
+    line = refused(capsys, argv)
+    assert "scenario: 'no_such_world' is neither a file nor one of ['paper'," in line
+    assert "momentum_viscous" in line  # the shipped names, to choose from
+    assert not (tmp_path / "out").exists() and snapshot(sweep_copy) == before
+
+
+def test_a_bad_scenario_file_names_its_section_and_field(tmp_path, capsys, no_work):
+    world = tmp_path / "world.toml"
+    world.write_text('based_on = "paper"\n[pushes]\ndistance = -1.0\n')
+    line = refused(capsys, ["scripted", "--episodes", "2", "--scenario", str(world)])
+    assert "scenario pushes.distance: expected a number in [0, 100], got -1.0" in line
+    world.write_text('based_on = "paper"\n[box]\nwidht = 50.0\n')
+    line = refused(capsys, ["train", *TINY_TRAIN, "--scenario", str(world), "--out", str(tmp_path / "out")])
+    assert "scenario [box]: unknown setting(s) ['widht']" in line
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.parametrize(("args", "flag"), [
     (["--scale", "0"], "--scale"), (["--scale", "-1"], "--scale"), (["--scale", "1000"], "--scale"),
     (["--agents", "0"], "--agents"), (["--noise", "2"], "--noise"), (["--fps", "0"], "--fps"),
@@ -475,7 +504,7 @@ def test_keep_rejects_repeats_non_integers_and_out_of_range(envs):
     env.reset()
     with pytest.raises(ValueError, match="envs: expected"):
         env.keep(np.array(envs) if envs else envs)
-    assert env.n_envs == 3 and len(env.dynamics._scenes) == 3  # unchanged
+    assert env.n_envs == 3 and len(env.backend._scenes) == 3  # unchanged
 
 
 def test_keep_still_reorders_distinct_envs():
@@ -496,40 +525,46 @@ def test_reset_options_are_checked(options, match):
         env.reset(options=options)
 
 
-def test_layout_argument_must_be_a_layout():
-    with pytest.raises(ValueError, match="layout: expected a sim.Layout, got 'x'"):
-        BatchedBoxPushing(1, 2, layout="x")
-
-
-@pytest.mark.parametrize(("overrides", "field"), [
-    ({"push_distance": 1e9}, "push_distance"),
-    ({"pymunk_max_move": 1e-6}, "pymunk_max_move"),
-    ({"pymunk_dt": 1e-9}, "pymunk_dt"),
-    ({"pymunk_dt": 0.001, "pymunk_substeps": 5}, "pymunk_dt"),  # a 5 ms step
-    ({"max_steps": 10**9}, "max_steps"),
-    ({"arena_width": 1e5}, "arena_width"),
-    ({"contact_resolution": 0.001}, "contact_resolution"),
-    ({"push_distance": 100.0, "pymunk_max_move": 0.1}, "pymunk_max_move"),  # 1141 substeps per push
-    # Each within its range, but one push moves a corner 3938 px: 393,800 samples of 0.01 px.
-    ({"box_length": 5000.0, "arena_height": 6000.0, "start_y": 3000.0, "obstacle_y": 3000.0,
-      "goal_y": 3000.0, "push_rotation": 90.0, "contact_resolution": 0.01}, "contact_resolution"),
+@pytest.mark.parametrize(("scenario", "match"), [
+    ("x", "scenario: 'x' is neither a file nor one of"),
+    (5, "scenario: expected a name, a .toml path or a table, got 5"),
 ])
-def test_absurd_layouts_are_refused(overrides, field):
-    with pytest.raises(ValueError, match=f"layout.{field}"):
-        Layout().replace(**overrides)
+def test_scenario_argument_must_be_a_scenario(scenario, match):
+    with pytest.raises(ValueError, match=match):
+        BatchedBoxPushing(1, 2, scenario=scenario)
+
+
+@pytest.mark.parametrize(("changes", "field"), [
+    ({"pushes": {"distance": 1e9}}, "pushes.distance"),
+    ({"pymunk": {"max_move": 1e-6}}, "pymunk.max_move"),
+    ({"pymunk": {"dt": 1e-9}}, "pymunk.dt"),
+    ({"pymunk": {"dt": 0.001, "substeps": 5}}, "pymunk.dt"),  # a 5 ms step
+    ({"episode": {"max_steps": 10**9}}, "episode.max_steps"),
+    ({"arena": {"width": 1e5}}, "arena.width"),
+    ({"contact": {"resolution": 0.001}}, "contact.resolution"),
+    # 1141 substeps per push
+    ({"pushes": {"distance": 100.0}, "pymunk": {"max_move": 0.1}}, "pymunk.max_move"),
+    # Each within its range, but one push moves a corner 3938 px: 393,800 samples of 0.01 px.
+    ({"box": {"length": 5000.0}, "arena": {"height": 6000.0}, "start": {"y": 3000.0},
+      "obstacle": [{"x": 300.0, "y": 3000.0, "radius": 15.0}], "goal": {"y": 3000.0},
+      "pushes": {"rotation": 90.0}, "contact": {"resolution": 0.01}}, "contact.resolution"),
+])
+def test_absurd_scenarios_are_refused(changes, field):
+    with pytest.raises(ValueError, match=f"scenario {field}"):
+        load_scenario("paper").overlay(changes)
 
 
 PUSH_PATH = 100.0 + np.radians(10.0) * np.hypot(30, 75)  # [px] a corner's motion per 100 px push
 
 
-@pytest.mark.parametrize(("physics", "overrides"), [
-    ("kinematic", {"contact_resolution": PUSH_PATH / 9_999}),  # 10000 samples per push
-    ("pymunk", {"pymunk_max_move": PUSH_PATH / 999}),  # 1000 substeps per push
+@pytest.mark.parametrize(("physics", "changes"), [
+    ("kinematic", {"contact": {"resolution": PUSH_PATH / 9_999}}),  # 10000 samples per push
+    ("pymunk", {"pymunk": {"max_move": PUSH_PATH / 999}}),  # 1000 substeps per push
 ])
-def test_the_costliest_accepted_push_steps_in_bounded_time(physics, overrides):
+def test_the_costliest_accepted_push_steps_in_bounded_time(physics, changes):
     # At MAX_WORK_PER_PUSH with the largest team all pushing one corner through the obstacle.
-    layout = Layout().replace(push_distance=100.0, **overrides)
-    env = BatchedBoxPushing(1, 64, layout=layout, physics=physics)
+    scenario = load_scenario("paper").overlay({"pushes": {"distance": 100.0}, **changes})
+    env = BatchedBoxPushing(1, 64, scenario=scenario, physics=physics)
     env.reset(np.array([250.0, 240.0, 0.0]))
     started = time.perf_counter()
     env.step(np.full((1, 64), 1))
@@ -537,10 +572,11 @@ def test_the_costliest_accepted_push_steps_in_bounded_time(physics, overrides):
 
 
 def test_pymunk_substeps_stay_within_the_bound_per_push():
-    layout = Layout().replace(push_distance=100.0, pymunk_max_move=PUSH_PATH / 999)
-    env = BatchedBoxPushing(1, 2, layout=layout, physics="pymunk")
+    scenario = load_scenario("paper").overlay({"pushes": {"distance": 100.0},
+                                              "pymunk": {"max_move": PUSH_PATH / 999}})
+    env = BatchedBoxPushing(1, 2, scenario=scenario, physics="pymunk")
     env.reset(np.array([250.0, 240.0, 0.0]))
     trace = [[]]
-    env.dynamics.step(np.array([[0, 2, 0, 0, 0, 0]]), trace)  # two pushes near the obstacle
+    env.backend.step(np.array([[0, 2, 0, 0, 0, 0]]), trace)  # two pushes near the obstacle
     # Graded substeps: about path / max_move per push, never the unbounded count of a tiny max_move.
     assert 2 * 999 <= len(trace[0]) <= 1.2 * 2 * 1000

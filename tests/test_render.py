@@ -11,8 +11,13 @@ from PIL import Image
 
 from agents.scripted import ScriptedTeam
 from render.animation import recording_frames, write_animation, write_image
-from render.recording import Recording, record_episodes
-from render.scene import (
+from render.recording import Recording
+from render.trace import trace_image, trace_steps
+from sim.batched import BatchedBoxPushing
+from sim.env import BoxPushingEnv
+from sim.kernel import box_vertices
+from sim.scenario import load_scenario
+from sim.scene import (
     AGENT,
     AGENT_SIZE,
     BACKGROUND,
@@ -25,24 +30,20 @@ from render.scene import (
     agent_squares,
     render_scene,
 )
-from render.trace import trace_image, trace_steps
-from sim.batched import BatchedBoxPushing
-from sim.env import BoxPushingEnv
-from sim.geometry import box_vertices
-from sim.layout import Layout
+from training.recordings import record_episodes
 
-LAYOUT = Layout()
+SCENARIO = load_scenario("paper")
 
 
 def pixel(frame: np.ndarray, x: float, y: float) -> tuple[int, ...]:
     """The colour at world point (x, y) of a scale-1 frame (y up)."""
-    col, row = ScreenTransform(LAYOUT.arena_height).to_screen((x, y)).astype(int)
+    col, row = ScreenTransform(SCENARIO.arena.height).to_screen((x, y)).astype(int)
     return tuple(int(v) for v in frame[row, col])
 
 
 def scripted_recording(n_agents: int = 4, noise: float = 0.0, seed: int = 0) -> Recording:
     env = BatchedBoxPushing(1, n_agents)
-    team = ScriptedTeam(env.layout, n_agents)
+    team = ScriptedTeam(env.scenario, n_agents)
     return record_episodes(env, lambda obs, poses: team(poses), noise, np.random.default_rng(seed))[0]
 
 
@@ -58,7 +59,7 @@ def test_y_flip_is_one_transform():
 
 
 def test_scene_colours_at_box_obstacle_and_goal():
-    frame = render_scene(LAYOUT, np.array([120.0, 240.0, 0.0]), np.array([2, 3]))
+    frame = render_scene(SCENARIO, np.array([120.0, 240.0, 0.0]), np.array([2, 3]))
     assert frame.shape == (480, 600, 3) and frame.dtype == np.uint8
     assert pixel(frame, 120, 240) == BOX
     assert pixel(frame, 100, 300) == BOX  # inside the 60 x 150 box, off-centre
@@ -80,16 +81,31 @@ def test_scene_colours_at_box_obstacle_and_goal():
     assert pixel(frame, 84, 240) == BACKGROUND
 
 
+def test_scene_draws_the_scenarios_obstacles_walls_and_success_line():
+    scenario = SCENARIO.overlay({
+        "arena": {"walls": [[0.0, 480.0, 600.0, 480.0], [0.0, 0.0, 600.0, 0.0]]},  # no left wall
+        "obstacle": [{"x": 300.0, "y": 300.0, "radius": 15.0}, {"x": 400.0, "y": 120.0, "radius": 20.0}],
+        "goal": {"success_x": 540.0}}, name="drawn")
+    frame = render_scene(scenario, np.array([120.0, 240.0, 0.0]))
+    assert pixel(frame, 300, 300) == OBSTACLE and pixel(frame, 400 + 17, 120) == OBSTACLE
+    assert pixel(frame, 300, 240) == BACKGROUND  # the paper's obstacle is not there
+    assert tuple(frame[1, 300]) == WALL and tuple(frame[478, 300]) == WALL
+    assert tuple(frame[240, 1]) == BACKGROUND  # the left edge is open
+    column = frame[20:200, 540]
+    assert (column == GOAL).all(axis=1).any() and (column == BACKGROUND).all(axis=1).any()
+    assert not (frame[20:200, 500] == GOAL).all(axis=1).any()  # no dotted line at x = 500
+
+
 def test_y_up_box_high_in_the_world_is_high_on_screen():
-    frame = render_scene(LAYOUT, np.array([120.0, 390.0, 0.0]))
+    frame = render_scene(SCENARIO, np.array([120.0, 390.0, 0.0]))
     rows = np.flatnonzero((frame[:, 120] == BOX).all(axis=1))
     assert rows.min() >= 480 - 390 - 75 - 1 and rows.max() <= 480 - 390 + 75 + 1
 
 
 def test_rotated_box_fills_its_corners():
     pose = np.array([250.0, 300.0, 30.0])
-    frame = render_scene(LAYOUT, pose)
-    corners = box_vertices(LAYOUT, pose)
+    frame = render_scene(SCENARIO, pose)
+    corners = box_vertices(SCENARIO, pose)
     inner = pose[:2] + 0.8 * (corners - pose[:2])  # points well inside, near each corner
     for x, y in inner:
         assert pixel(frame, x, y) == BOX
@@ -98,20 +114,20 @@ def test_rotated_box_fills_its_corners():
 def test_agents_sharing_a_region_stand_side_by_side():
     pose = np.array([200.0, 240.0, 0.0])
     for region in range(1, 7):
-        squares = agent_squares(LAYOUT, pose, np.full(4, region))
+        squares = agent_squares(SCENARIO, pose, np.full(4, region))
         centres = squares.mean(axis=1)
         gaps = np.linalg.norm(centres[:, None] - centres[None], axis=-1)
         assert (gaps[~np.eye(4, dtype=bool)] >= AGENT_SIZE - 1e-9).all()  # no overlap
-    frame = render_scene(LAYOUT, pose, np.array([2, 2, 2]))
+    frame = render_scene(SCENARIO, pose, np.array([2, 2, 2]))
     assert (frame == AGENT).all(axis=-1).sum() == pytest.approx(3 * AGENT_SIZE**2, rel=0.3)
 
 
 def test_status_strip_and_scale_set_the_frame_shape():
     pose = np.array([120.0, 240.0, 0.0])
-    frame = render_scene(LAYOUT, pose, status="step 0")
+    frame = render_scene(SCENARIO, pose, status="step 0")
     assert frame.shape == (480 + STATUS_HEIGHT, 600, 3)
     assert (frame[480:] != BACKGROUND).any(axis=-1).sum() > 20  # the text is drawn
-    assert render_scene(LAYOUT, pose, scale=0.5).shape == (240, 300, 3)
+    assert render_scene(SCENARIO, pose, scale=0.5).shape == (240, 300, 3)
 
 
 def test_env_rgb_array_frames_read_the_state_only():
@@ -168,7 +184,7 @@ def test_gif_has_steps_plus_one_frames_and_loops(episode, tmp_path):
 
 
 def test_gif_refuses_identical_consecutive_frames(tmp_path):
-    frame = render_scene(LAYOUT, np.array([120.0, 240.0, 0.0]))
+    frame = render_scene(SCENARIO, np.array([120.0, 240.0, 0.0]))
     with pytest.raises(ValueError, match="identical"):
         write_animation(tmp_path / "same.gif", [frame, frame.copy()])
     with pytest.raises(ValueError, match=".gif or .mp4"):
@@ -180,14 +196,14 @@ def test_mp4_without_ffmpeg_is_a_clear_error(tmp_path, monkeypatch):
     find_spec = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec",
                         lambda name, *args: None if name == "imageio_ffmpeg" else find_spec(name, *args))
-    frame = render_scene(LAYOUT, np.array([120.0, 240.0, 0.0]))
+    frame = render_scene(SCENARIO, np.array([120.0, 240.0, 0.0]))
     with pytest.raises(ValueError, match="imageio-ffmpeg"):
         write_animation(tmp_path / "x.mp4", [frame])
 
 
 def test_mp4_with_ffmpeg_holds_every_frame(tmp_path):
     pytest.importorskip("imageio_ffmpeg")
-    frames = [render_scene(LAYOUT, np.array([120.0 + 10 * k, 240.0, 0.0])) for k in range(5)]
+    frames = [render_scene(SCENARIO, np.array([120.0 + 10 * k, 240.0, 0.0])) for k in range(5)]
     path = write_animation(tmp_path / "x.mp4", frames, fps=20)
     decoded = iio.imread(path, plugin="FFMPEG")
     assert decoded.shape == (5, *frames[0].shape)
@@ -208,7 +224,7 @@ def test_trace_png_shows_the_box_colour_along_the_path(episode, tmp_path):
         # The outline of step t passes through its edge midpoints; look for a
         # box-coloured pixel (a shade of brown: r > g > b, brighter than the
         # background) within 2 px of the midpoint of each long face.
-        corners = box_vertices(LAYOUT, episode.poses[t])
+        corners = box_vertices(SCENARIO, episode.poses[t])
         for a, b in ((0, 3), (1, 2)):
             x, y = (corners[a] + corners[b]) / 2
             col, row = int(round(x)), int(round(480 - y))

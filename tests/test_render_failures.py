@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import imageio.v3 as iio
 import numpy as np
 import pytest
@@ -10,13 +12,14 @@ from agents.rollout import run_episodes
 from agents.scripted import ScriptedTeam
 from render.failures import FAILURE_CLASSES, FailureRules, classify_all, classify_failure, step_turns
 from render.gallery import gallery_image
-from render.recording import Recorder, Recording, record_episodes
-from render.scene import BOX
+from render.recording import Recorder, Recording
 from sim.batched import BatchedBoxPushing
-from sim.layout import Layout
+from sim.scenario import load_scenario
+from sim.scene import BOX
 from training.cli import main
+from training.recordings import record_episodes
 
-LAYOUT = Layout()
+SCENARIO = load_scenario("paper")
 
 
 def episode(poses, end: str, n_agents: int = 4) -> Recording:
@@ -27,7 +30,7 @@ def episode(poses, end: str, n_agents: int = 4) -> Recording:
     wall = np.zeros(steps, dtype=bool)
     obstacle[-1] = end in ("obstacle", "both")
     wall[-1] = end in ("wall", "both")
-    return Recording(LAYOUT, poses, np.full((steps, n_agents), 2), np.zeros(steps), obstacle, wall,
+    return Recording(SCENARIO, poses, np.full((steps, n_agents), 2), np.zeros(steps), obstacle, wall,
                      success=end == "success", truncated=end == "timeout")
 
 
@@ -105,19 +108,58 @@ def test_recording_round_trip(tmp_path):
     back = Recording.load(path)
     for name in ("poses", "regions", "rewards", "obstacle_contact", "wall_contact", "reward_terms"):
         np.testing.assert_array_equal(getattr(back, name), getattr(rec, name))
-    assert (back.success, back.truncated, back.meta, back.layout) == (
-        rec.success, rec.truncated, rec.meta | {"env": 0, "episode": 0}, rec.layout)
+    assert (back.success, back.truncated, back.meta, back.scenario) == (
+        rec.success, rec.truncated, rec.meta | {"env": 0, "episode": 0}, rec.scenario)
     assert (back.regions == 2).all() and back.outcome == rec.outcome
     assert path.stat().st_size < 20_000
     assert not list(path.parent.glob("*.tmp"))
 
 
+def test_recording_keeps_its_scenario(tmp_path):
+    scenario = load_scenario("obstacle_off_60")
+    env = BatchedBoxPushing(1, 2, scenario=scenario)
+    rec = record_episodes(env, lambda obs, poses: np.ones((1, 2), dtype=np.int64))[0]
+    assert rec.scenario is scenario
+    back = Recording.load(rec.save(tmp_path / "ep.npz"))
+    assert back.scenario == scenario and back.scenario.name == "obstacle_off_60"
+    assert back.scenario.obstacles[0].y == 300.0
+
+
+def test_a_version_1_recording_with_a_flat_layout_is_still_read(tmp_path):
+    rec = episode(line((120, 240, 0), (10, 0, 0), 3), "obstacle")
+    path = rec.save(tmp_path / "ep.npz")
+    with np.load(path) as data:
+        arrays = {name: data[name] for name in data.files}
+    header = json.loads(str(arrays["header"]))
+    del header["scenario"]
+    header["version"] = 1
+    header["layout"] = {"arena_width": 600.0, "arena_height": 480.0, "walls": ["top", "bottom"],
+                        "walls_sensed": False, "obstacle_y": 300.0, "goal_x": 520.0,
+                        "max_steps": 300, "agent_size": 0.0}
+    arrays["header"] = np.array(json.dumps(header))
+    old = tmp_path / "old.npz"
+    np.savez_compressed(old, **arrays)
+    back = Recording.load(old)
+    expected = SCENARIO.overlay({
+        "arena": {"walls": [[0.0, 480.0, 600.0, 480.0], [0.0, 0.0, 600.0, 0.0]]},
+        "sensor": {"walls_sensed": False}, "obstacle": [{"x": 300.0, "y": 300.0, "radius": 15.0}],
+        "goal": {"x": 520.0, "success_x": 520.0}, "episode": {"max_steps": 300}}, name="paper")
+    assert back.scenario == expected
+    np.testing.assert_array_equal(back.poses, rec.poses)
+    assert back.outcome == "obstacle"
+    header["version"] = 7
+    arrays["header"] = np.array(json.dumps(header))
+    np.savez_compressed(old, **arrays)
+    with pytest.raises(ValueError, match="recording format version 7, expected 1 or 2"):
+        Recording.load(old)
+
+
 def test_recording_checks_shapes_and_files(tmp_path):
     with pytest.raises(ValueError, match="recording.rewards"):
-        Recording(LAYOUT, np.zeros((4, 3)), np.ones((3, 2)), np.zeros(2), np.zeros(3), np.zeros(3),
+        Recording(SCENARIO, np.zeros((4, 3)), np.ones((3, 2)), np.zeros(2), np.zeros(3), np.zeros(3),
                   False, False)
     with pytest.raises(ValueError, match="regions 1..6"):
-        Recording(LAYOUT, np.zeros((2, 3)), np.zeros((1, 2)), np.zeros(1), np.zeros(1), np.zeros(1),
+        Recording(SCENARIO, np.zeros((2, 3)), np.zeros((1, 2)), np.zeros(1), np.zeros(1), np.zeros(1),
                   False, False)
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip")
@@ -128,7 +170,7 @@ def test_recording_checks_shapes_and_files(tmp_path):
 def test_record_episodes_matches_run_episodes():
     n, noise = 4, 0.3
     env = BatchedBoxPushing(16, n)
-    team = ScriptedTeam(env.layout, n)
+    team = ScriptedTeam(env.scenario, n)
     policy = lambda obs, poses: team(poses)  # noqa: E731
     stats = run_episodes(env, policy, noise, np.random.default_rng(7))
     recs = record_episodes(BatchedBoxPushing(16, n), policy, noise, np.random.default_rng(7))
@@ -153,7 +195,7 @@ def test_recorder_hands_back_episodes_as_they_end_under_autoreset():
     assert [r.meta["episode"] for r in finished] == list(range(len(finished)))
     for rec in finished:
         assert rec.outcome == "wall" and (rec.regions == 1).all()
-        np.testing.assert_array_equal(rec.poses[0], LAYOUT.start_pose)
+        np.testing.assert_array_equal(rec.poses[0], SCENARIO.start_pose)
 
 
 def test_gallery_draws_one_trace_per_class():
@@ -231,9 +273,9 @@ def test_from_steps_equals_the_recorder():
         steps.append(out)
         by_recorder += recorder.add(joint, out)
     first = by_recorder[0]
-    rec = Recording.from_steps(env.layout, LAYOUT.start_pose, actions, steps, env=first.meta["env"])
+    rec = Recording.from_steps(env.scenario, SCENARIO.start_pose, actions, steps, env=first.meta["env"])
     for name in ("poses", "regions", "rewards", "obstacle_contact", "wall_contact", "reward_terms"):
         np.testing.assert_array_equal(getattr(rec, name), getattr(first, name))
     assert (rec.success, rec.truncated, rec.outcome) == (first.success, first.truncated, first.outcome)
     with pytest.raises(ValueError, match="at least one step"):
-        Recording.from_steps(env.layout, LAYOUT.start_pose, [], [])
+        Recording.from_steps(env.scenario, SCENARIO.start_pose, [], [])

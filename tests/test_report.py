@@ -39,3 +39,23 @@ def test_report_end_to_end(tiny_sweep, tmp_path):
     for name in ("fig10_learning_curves.png", "fig11_agent_distances.png", "training_success.png",
                  "transfer_heatmaps.png", "episode_n2.gif", "trace_n3.png", "failures.png"):
         assert (out / "figures" / name).stat().st_size > 1000, name
+
+
+def test_report_names_the_scenario_of_the_runs_and_of_each_cross_evaluation(tmp_path):
+    work = tmp_path / "sweep"
+    assert main(["sweep", "--agents", "2,3", "--seeds", "0", "--episodes", "4", "--checkpoint-every", "2",
+                 "--buffer-size", "200", "--scenario", "obstacle_off_60", "--out", str(work),
+                 "--workers", "1"]) == 0
+    evaluate = ["evaluate", str(work), "--run-agents", "2,3", "--noise", "0", "--episodes", "2"]
+    assert main([*evaluate, "--out", str(work)]) == 0
+    assert main([*evaluate, "--scenario", "paper", "--out", str(work / "cross_paper")]) == 0
+    # A cross evaluation from before scenarios: its timings.json names the momentum it ran with.
+    shutil.copytree(work / "cross_paper", work / "cross_old")
+    timings = work / "cross_old" / "timings.json"
+    timings.write_text(timings.read_text().replace('"scenario": "paper"', '"momentum": "none"'))
+    out = tmp_path / "report"
+    assert main(["report", str(work), "--out", str(out), "--no-media"]) == 0
+    text = (out / "REPORT.md").read_text()
+    assert text.startswith("# boxpush results: kinematic, scenario obstacle_off_60\n")
+    assert "Run on **kinematic, scenario paper** (`cross_paper/transfer.csv`)" in text
+    assert "Run on **kinematic, momentum none** (`cross_old/transfer.csv`)" in text

@@ -29,7 +29,8 @@ def watch(monkeypatch, cls, name, record):
 
 
 def test_truncated_transition_stores_the_final_observation_not_the_reset_one(tmp_path, monkeypatch):
-    """Contact continues (scenario contact_continue): episodes run 500 steps; the env auto-resets; s' must be the pose reached."""
+    """Contact continues (scenario contact_continue): episodes run 500 steps; the env auto-resets;
+    s' must be the pose reached."""
     steps, stored = [], []
     watch(monkeypatch, BatchedBoxPushing, "step", lambda env, out, *a: steps.append(
         (out.final_obs.copy(), out.obs.copy(), out.truncated.copy(), out.terminated.copy())))

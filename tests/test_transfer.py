@@ -1,6 +1,7 @@
 """The transfer evaluator against teams assembled and run one by one."""
 
 import csv
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -8,9 +9,10 @@ import pytest
 
 from agents.policy import GreedyTeam, load_networks
 from agents.rollout import run_episodes
-from sim import BatchedBoxPushing
+from sim import BatchedBoxPushing, load_scenario
+from sim.kernel import box_vertices
 from training.cli import main
-from training.transfer import evaluate_cell, play_transfer
+from training.transfer import evaluate_cell, play_transfer, run_scenario
 
 
 @pytest.fixture(scope="module")
@@ -83,3 +85,61 @@ def test_evaluate_bad_input(sweep_dir, tmp_path, args, match, capsys):
 def test_evaluate_needs_finished_runs(tmp_path, capsys):
     assert main(["evaluate", str(tmp_path), "--out", str(tmp_path / "e")]) == 2
     assert "no finished runs" in capsys.readouterr().err
+
+
+# --- the world the runs are played in --------------------------------------------------------
+
+
+def test_a_team_that_touches_and_then_crosses_the_line_has_not_succeeded():
+    """Contact that continues: n4_s1's team touches the obstacle (step 15), goes on and crosses
+    the goal line (step 46); success needs no contact earlier in the episode, so it scores 0 in
+    both worlds."""
+    run = PRETRAINED / "n4_s1"
+    env = BatchedBoxPushing(1, 4, scenario="contact_continue", autoreset=False)
+    team = GreedyTeam(load_networks(run), np.arange(4))
+    obs, touched, crossed = env.reset(), [], []
+    for _ in range(60):
+        out = env.step(team(obs, env.poses))
+        obs = out.obs
+        touched.append(out.contact[0])
+        crossed.append(box_vertices(env.scenario, out.poses[0])[:, 0].max() >= env.scenario.goal.success_x)
+        assert not out.success[0] and not out.terminated[0]
+    assert touched.index(True) < crossed.index(True)
+    for world in ("paper", "contact_continue"):
+        cell = evaluate_cell([run], 4, 0.0, "kinematic", 3, scenario=load_scenario(world))
+        assert cell.per_run == (0.0,)
+
+
+def test_runs_are_played_in_their_recorded_scenario_and_mixed_worlds_are_refused(tmp_path):
+    # The pretrained runs' config.json predate scenarios ("on_contact": "terminate"): the paper's.
+    assert run_scenario(MIXED) == load_scenario("paper")
+    other = tmp_path / "n3_s3"
+    shutil.copytree(MIXED[1], other)
+    config = other / "config.json"
+    config.write_text(config.read_text().replace('"on_contact": "terminate"', '"on_contact": "continue"'))
+    assert run_scenario([other]) == load_scenario("contact_continue")
+    with pytest.raises(ValueError, match=r"runs: .*n3_s3 was trained in scenario 'contact_continue', "
+                                         r"but .*n3_s0 in 'paper' \(another world\)"):
+        evaluate_cell([MIXED[0], other], 3, 0.0, "kinematic", 2)
+    # Played in a world they were not trained in, on request: the same networks, another reading.
+    assert evaluate_cell([MIXED[0], other], 3, 0.0, "kinematic", 2, scenario=load_scenario("paper")).per_run \
+        == (1.0, 0.0)
+
+
+def test_a_scenario_the_networks_cannot_observe_is_refused():
+    with pytest.raises(ValueError, match=r"scenario: 'angle_sincos' observes 10 numbers \(angle sincos\), "
+                                         r"but the networks take 9 \(angle paper\)"):
+        evaluate_cell(MIXED, 3, 0.0, "kinematic", 2, scenario=load_scenario("angle_sincos"))
+
+
+def test_evaluate_command_takes_a_scenario(sweep_dir, tmp_path, capsys):
+    out = tmp_path / "eval"
+    assert main(["evaluate", str(sweep_dir), "--run-agents", "2", "--noise", "0", "--episodes", "2",
+                 "--scenario", "obstacle_off_60", "--out", str(out)]) == 0
+    assert (out / "transfer.csv").exists()
+    capsys.readouterr()
+    assert main(["evaluate", str(sweep_dir), "--run-agents", "2", "--noise", "0", "--episodes", "2",
+                 "--scenario", "observe_velocity", "--out", str(tmp_path / "bad")]) == 2
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if not line.startswith("transfer:")]
+    assert len(err) == 1 and "'observe_velocity' observes 12 numbers" in err[0]
+    assert not (tmp_path / "bad" / "transfer.csv").exists()

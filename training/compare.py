@@ -236,8 +236,8 @@ def compare_main(args: argparse.Namespace) -> int:
         raise ValueError(f"episodes/random_episodes: expected >= 1, got "
                          f"{args.episodes}/{args.random_episodes}")
     out_dir = check_writable_dir(args.out, "--out")
-    out_dir.mkdir(parents=True, exist_ok=True)
     scenario = load_scenario(args.scenario) if args.scenario else recorded_scenario(args.run_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
     policies = {"scripted": (args.agents, lambda world: ScriptedTeam(world, args.agents).act)}
     if args.run_dir is not None:
         from agents.policy import load_policy

@@ -151,6 +151,8 @@ def evaluate_main(args: argparse.Namespace) -> int:
         raise ValueError(f"sweep_dir: no finished runs (n{{N}}_s{{seed}}/networks.pt) in {args.sweep_dir}")
     check_networks(runs)
     scenario = None if args.scenario is None else load_scenario(args.scenario)  # None: the runs' own
+    if scenario is not None:
+        check_observation(runs, scenario)
     cells = []
     grid = [(n, m, p) for n in runs for m in sizes for p in noises]
     started = time.perf_counter()
@@ -168,6 +170,21 @@ def evaluate_main(args: argparse.Namespace) -> int:
           f"{max(len(v) for v in runs.values())} networks on {args.physics} in {wall:.0f} s "
           f"-> {out / 'transfer.csv'}", flush=True)
     return 0
+
+
+def check_observation(runs: dict[int, list[Path]], scenario) -> None:
+    """A ValueError unless every run's networks take the observation `scenario` gives."""
+    from agents.policy import load_networks
+    from sim.kernel import observation_size
+
+    size = observation_size(scenario)
+    for paths in runs.values():
+        for run in paths:
+            nets = load_networks(run)
+            if nets.shape.obs_size != size or nets.angle_encoding != scenario.sensor.angle_encoding:
+                raise ValueError(f"--scenario: {scenario.name!r} observes {size} numbers (angle "
+                                 f"{scenario.sensor.angle_encoding}), but {run}'s networks take "
+                                 f"{nets.shape.obs_size} (angle {nets.angle_encoding})")
 
 
 def check_networks(runs: dict[int, list[Path]]) -> None:

@@ -11,6 +11,7 @@ ValueError that names the file and the field.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 from training.config import CONFIG_VERSION, TrainConfig
@@ -51,11 +52,15 @@ def read_run_config(path: Path) -> dict:
 def read_train_config(path: Path) -> TrainConfig:
     """The TrainConfig a run at `path` (its config.json) was trained with; a ValueError naming
     the file and the field when a setting is unknown or out of its range."""
-    settings = read_run_config(path)["config"]
+    data = read_run_config(path)
     try:
-        return TrainConfig.from_dict(settings)
+        config = TrainConfig.from_dict(data["config"])
     except ValueError as err:
         raise ValueError(f"{path}: field 'config': {err}") from None
+    name = data.get("scenario_name")
+    if isinstance(name, str) and name and config.scenario.name == "custom":  # a world of its own file
+        config = replace(config, scenario=replace(config.scenario, name=name))
+    return config
 
 
 def check_run_config(path: Path, config: TrainConfig, seed: int) -> None:

@@ -680,7 +680,7 @@ class _EpisodeRecorder:
         if self.recorder is None:
             return
         if episode >= 0 and episode % self.every == 0:
-            self.recorder.begin(env_row, self.recorder.env.layout.start_pose)
+            self.recorder.begin(env_row, self.recorder.env.scenario.start_pose)
         else:
             self.recorder.stop(env_row)
 
