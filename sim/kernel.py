@@ -50,7 +50,8 @@ MOMENTUM_CODES = {"none": 0, "viscous": 1, "coulomb": 2}
 
 # A world is one float64 array (`World.data`, so that a call of the compiled step passes few
 # arguments): the constants `geo` at these indices, then the (6, 3) push effects, the (6, 4)
-# push regions, the walls (W, 4), the sensed walls (S, 4) and the obstacles (C, 3). Numba
+# push regions, the walls (W, WALL_COLUMNS), the sensed walls (S, WALL_COLUMNS) and the obstacles
+# (C, 3). Numba
 # freezes module-level ints into the compiled kernels.
 (HW, HL, SENSOR_R, GOAL_X, GOAL_Y, SUCCESS_X, RESOLUTION, DIST_COEF, ROT_OFFSET, COLLISION,
  GOAL_REWARD, W_DIS, W_ROT, W_COL, W_GOAL, MAX_STEPS, TERMINATE, SINCOS, OBSERVE_VELOCITY,
@@ -60,8 +61,22 @@ N_GEO = 37
 # Columns of a batch's state (B, N_STATE): the pose, the velocity it carries, the goal distance
 # and angle of the pose (eqs. 6-7 compare them across a step), the steps taken in the episode
 # and whether it touched anything yet.
-X, Y, THETA, VX, VY, SPIN, DISTANCE, ANGLE, STEPS, TOUCHED = range(10)
-N_STATE = 10
+# COS and SIN hold the cosine and sine of the heading, made where the heading is (the step that
+# reached it, `set_headings`), so the next step starts from them.
+X, Y, THETA, VX, VY, SPIN, DISTANCE, ANGLE, STEPS, TOUCHED, COS, SIN = range(12)
+N_STATE = 12
+# Columns of a wall: its ends, unit direction, unit normal (the direction turned +90 deg) and length.
+WALL_X0, WALL_Y0, WALL_X1, WALL_Y1, WALL_UX, WALL_UY, WALL_NX, WALL_NY, WALL_LENGTH = range(9)
+WALL_COLUMNS = 9
+
+
+def wall_table(walls: object) -> np.ndarray:
+    """(W, WALL_COLUMNS) of wall segments (x0, y0, x1, y1) [px]."""
+    ends = np.array(walls, dtype=np.float64).reshape(-1, 4)
+    along = ends[:, 2:] - ends[:, :2]
+    length = np.hypot(along[:, 0], along[:, 1])
+    unit = along / np.where(length > 0, length, 1.0)[:, None]
+    return np.column_stack([ends, unit, -unit[:, 1], unit[:, 0], length])
 # Columns of a step's output (B, N_OUT): the pose reached, the unweighted reward terms R_dis,
 # R_rot, R_col, R_goal (eqs. 6-9), the reward (eq. 10), the flags (1.0 for true) and the steps
 # taken in the episode, this one included.
@@ -112,7 +127,7 @@ class World:
         moving = scenario.momentum.model != "none"
         spin_unit = scenario.pushes.rotation if scenario.pushes.rotation > 0 else 1.0
         r, s = scenario.reward, scenario.sensor
-        walls = np.array(scenario.arena.walls, dtype=np.float64).reshape(-1, 4)
+        walls = wall_table(scenario.arena.walls)
         sensed = walls if s.walls_sensed else walls[:0]
         circles = np.array([(o.x, o.y, o.radius) for o in scenario.obstacles], dtype=np.float64)
         values = {
@@ -143,6 +158,7 @@ class World:
         self.start = geo[[START_X, START_Y, START_THETA]].copy()
         state = np.zeros((1, N_STATE))
         state[0, :3] = self.start
+        set_headings(state)
         self.start_obs = np.empty((1, self.obs_size), dtype=np.float32)
         observe_batch(self.data, state, self.start_obs)
         self.start_obs = self.start_obs[0]
@@ -151,8 +167,8 @@ class World:
 
 @njit(cache=True, error_model="numpy")
 def unpack(world):
-    """(geo, effects (6, 3), regions (6, 4), walls (W, 4), sensed walls (S, 4), circles (C, 3))
-    as views of a world's array."""
+    """(geo, effects (6, 3), regions (6, 4), walls (W, WALL_COLUMNS), sensed walls
+    (S, WALL_COLUMNS), circles (C, 3)) as views of a world's array."""
     geo = world[:N_GEO]
     at = N_GEO
     effects = world[at:at + 3 * N_ACTIONS].reshape((N_ACTIONS, 3))
@@ -160,11 +176,11 @@ def unpack(world):
     regions = world[at:at + 4 * N_ACTIONS].reshape((N_ACTIONS, 4))
     at += 4 * N_ACTIONS
     n = int(geo[N_WALLS])
-    walls = world[at:at + 4 * n].reshape((n, 4))
-    at += 4 * n
+    walls = world[at:at + WALL_COLUMNS * n].reshape((n, WALL_COLUMNS))
+    at += WALL_COLUMNS * n
     n = int(geo[N_SENSED])
-    sensed = world[at:at + 4 * n].reshape((n, 4))
-    at += 4 * n
+    sensed = world[at:at + WALL_COLUMNS * n].reshape((n, WALL_COLUMNS))
+    at += WALL_COLUMNS * n
     n = int(geo[N_CIRCLES])
     circles = world[at:at + 3 * n].reshape((n, 3))
     return geo, effects, regions, walls, sensed, circles
@@ -261,13 +277,13 @@ def overlap_depth(half_x, half_y, x0, y0, x1, y1):
 
 
 @njit(cache=True, error_model="numpy")
-def gaps_at(walls, circles, rects, n_rects, reach, need, x, y, theta):
+def gaps_at(walls, circles, rects, n_rects, reach, need, x, y, theta, c, s):
     """(obstacle gap, wall gap) [px] of the bodies `rects` at the pose (x, y, theta): the least
     distance to an obstacle disc and to a wall segment, minus the depth of the deepest overlap
     where they overlap; <= 0 is contact (touching counts). A gap beyond `need` may be given as
     a lower bound (the centre's distance less `reach`, the farthest body point), which is all
-    a caller that asks for `need` uses."""
-    c, s = math.nan, math.nan  # the heading's cosine and sine, computed once a gap needs them
+    a caller that asks for `need` uses. (c, s): the heading's cosine and sine, or NaN for
+    "compute them once a gap needs them"."""
     obstacle_gap, wall_gap = math.inf, math.inf
     for i in range(circles.shape[0]):
         dx, dy = circles[i, 0] - x, circles[i, 1] - y
@@ -285,30 +301,28 @@ def gaps_at(walls, circles, rects, n_rects, reach, need, x, y, theta):
             d = math.hypot(max(out_x, 0.0), max(out_y, 0.0)) + min(max(out_x, out_y), 0.0)
             obstacle_gap = min(obstacle_gap, d - circles[i, 2])
     for i in range(walls.shape[0]):
-        ax, ay = walls[i, 0] - x, walls[i, 1] - y
-        bx, by = walls[i, 2] - x, walls[i, 3] - y
-        ux, uy = bx - ax, by - ay
-        length2 = ux * ux + uy * uy
-        along = -(ax * ux + ay * uy)  # the centre's place along the wall, times its length
-        t = min(max(along / length2, 0.0), 1.0)
-        px, py = ax + t * ux, ay + t * uy  # the wall's point nearest the centre
-        bound = math.sqrt(px * px + py * py) - reach
+        ax, ay = walls[i, WALL_X0] - x, walls[i, WALL_Y0] - y
+        bx, by = walls[i, WALL_X1] - x, walls[i, WALL_Y1] - y
+        ux, uy = walls[i, WALL_UX], walls[i, WALL_UY]
+        nx, ny, length = walls[i, WALL_NX], walls[i, WALL_NY], walls[i, WALL_LENGTH]
+        # The centre's distance to the segment is at least its distance to the wall's line and
+        # its distance along the wall beyond an end.
+        along = -(ax * ux + ay * uy)
+        bound = max(abs(ax * nx + ay * ny), -along, along - length) - reach
         if bound > need:
             wall_gap = min(wall_gap, bound)
             continue
         if c != c:
             rad = math.radians(theta)
             c, s = math.cos(rad), math.sin(rad)
-        length = math.sqrt(length2)
-        nx, ny = -uy / length, ux / length  # the wall's unit normal
         for j in range(n_rects):
             # The rectangle's centre and half extents along the wall and across it.
-            rx = x + c * rects[j, 0] - s * rects[j, 1]
-            ry = y + s * rects[j, 0] + c * rects[j, 1]
-            across = (rx - walls[i, 0]) * nx + (ry - walls[i, 1]) * ny
-            on = ((rx - walls[i, 0]) * ux + (ry - walls[i, 1]) * uy) / length
+            rx = x + c * rects[j, 0] - s * rects[j, 1] - walls[i, WALL_X0]
+            ry = y + s * rects[j, 0] + c * rects[j, 1] - walls[i, WALL_Y0]
+            across = rx * nx + ry * ny
+            on = rx * ux + ry * uy
             half_across = rects[j, 2] * abs(c * nx + s * ny) + rects[j, 3] * abs(c * ny - s * nx)
-            half_on = (rects[j, 2] * abs(c * ux + s * uy) + rects[j, 3] * abs(c * uy - s * ux)) / length
+            half_on = rects[j, 2] * abs(c * ux + s * uy) + rects[j, 3] * abs(c * uy - s * ux)
             if on - half_on >= 0.0 and on + half_on <= length:
                 # The rectangle lies within the wall's span: its gap is that to the wall's line,
                 # negative by the depth it reaches across it.
@@ -324,15 +338,74 @@ def gaps_at(walls, circles, rects, n_rects, reach, need, x, y, theta):
     return obstacle_gap, wall_gap
 
 
+@njit(cache=True, error_model="numpy")
+def walls_beside(walls, rects, n_rects, bulge, x, y, c0, s0, dx, dy, c1, s1):
+    """Whether the bodies, moving by (dx, dy) from (x, y) while their heading turns from
+    (c0, s0) to (c1, s1) (cosine and sine), stay clear of every wall by the chord test: at both
+    ends each rectangle lies on the same side of the wall's line and farther than `bulge` from
+    it, `bulge` bounding how far a turning corner strays from its chord (a translation's gap to
+    a line is linear, so its least is at an end, and a body that never reaches the line never
+    reaches the segment on it). False: undecided here (the caller halves the motion)."""
+    for i in range(walls.shape[0]):
+        nx, ny = walls[i, WALL_NX], walls[i, WALL_NY]
+        for j in range(n_rects):
+            side = 0.0
+            for end in range(2):
+                px, py, c, s = (x, y, c0, s0) if end == 0 else (x + dx, y + dy, c1, s1)
+                rx = px + c * rects[j, 0] - s * rects[j, 1] - walls[i, WALL_X0]
+                ry = py + s * rects[j, 0] + c * rects[j, 1] - walls[i, WALL_Y0]
+                across = rx * nx + ry * ny
+                half_across = rects[j, 2] * abs(c * nx + s * ny) + rects[j, 3] * abs(c * ny - s * nx)
+                if abs(across) - half_across <= bulge or across * side < 0.0:
+                    return False
+                side = across
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def obstacle_chords(circles, rects, n_rects, reach, x, y, c0, s0, dx, dy, turn, c1, s1):
+    """(hit, maybe) of the obstacle discs along the motion: in the box frame a disc's centre
+    moves from q0 to q1 and strays from that chord by at most (phi^2 |u| + 2 |phi| |t|) / 8
+    (u its distance from the box centre, t the translation, phi the turn); the chord's distance
+    to each rectangle is exact (segment_rect_distance). hit: a contact certain; maybe: one the
+    stray leaves open (a pure translation is decided exactly)."""
+    phi = math.radians(turn)
+    travel2 = dx * dx + dy * dy
+    maybe = False
+    for i in range(circles.shape[0]):
+        r = circles[i, 2]
+        ox, oy = circles[i, 0] - x, circles[i, 1] - y
+        # Broad phase: the disc's distance to the path of the box centre.
+        t = min(max((ox * dx + oy * dy) / max(travel2, 1e-12), 0.0), 1.0)
+        gx, gy = ox - t * dx, oy - t * dy
+        if gx * gx + gy * gy > (r + reach) ** 2:
+            continue
+        ax, ay = ox - dx, oy - dy
+        q0x, q0y = c0 * ox + s0 * oy, c0 * oy - s0 * ox
+        q1x, q1y = c1 * ax + s1 * ay, c1 * ay - s1 * ax
+        far = math.sqrt(max(ox * ox + oy * oy, ax * ax + ay * ay))
+        stray = (phi * phi * far + 2 * abs(phi) * math.sqrt(travel2)) / 8.0
+        for j in range(n_rects):
+            cx, cy, hx, hy = rects[j, 0], rects[j, 1], rects[j, 2], rects[j, 3]
+            at_ends = min(rect_point_distance(hx, hy, q0x - cx, q0y - cy),
+                          rect_point_distance(hx, hy, q1x - cx, q1y - cy))
+            chord = segment_rect_distance(hx, hy, q0x - cx, q0y - cy, q1x - cx, q1y - cy)
+            if at_ends <= r or (stray == 0.0 and chord <= r):
+                return True, False
+            maybe = maybe or chord - stray <= r
+    return False, maybe
+
+
 # Most pending intervals of the swept test's bisection: its depth is about log2(travel /
 # resolution), at most 22 for the largest push a scenario admits (MAX_WORK_PER_PUSH).
 SWEEP_STACK = 64
 
 
 @njit(cache=True, error_model="numpy")
-def swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta, dx, dy, turn):
+def swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta, c, s, dx, dy, turn):
     """(obstacle, wall): whether the bodies touch an obstacle or a wall anywhere on the
-    straight motion (dx, dy, turn) from (x, y, theta) (module docstring, step 3).
+    straight motion (dx, dy, turn) from (x, y, theta), whose heading's cosine and sine are
+    (c, s) (NaN: not known) (module docstring, step 3).
 
     No body point moves faster than T = |(dx, dy)| + |turn| * reach per unit of the motion's
     parameter s in [0, 1], so a gap g(s) changes at most T |s - s'| between two poses: on an
@@ -342,12 +415,37 @@ def swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta, dx, d
     about resolution^2 / (8 r) can then be missed). The ends are always tested exactly.
     """
     rate = math.sqrt(dx * dx + dy * dy) + abs(math.radians(turn)) * reach
-    go0, gw0 = gaps_at(walls, circles, rects, n_rects, reach, rate, x, y, theta)
-    go1, gw1 = gaps_at(walls, circles, rects, n_rects, reach, rate, x + dx, y + dy, theta + turn)
+    go0, gw0 = gaps_at(walls, circles, rects, n_rects, reach, rate, x, y, theta, c, s)
+    go1, gw1 = gaps_at(walls, circles, rects, n_rects, reach, rate, x + dx, y + dy, theta + turn,
+                       math.nan, math.nan)
     obstacle = go0 <= 0.0 or go1 <= 0.0
     wall = gw0 <= 0.0 or gw1 <= 0.0
     if (obstacle or go0 + go1 > rate) and (wall or gw0 + gw1 > rate):
         return obstacle, wall  # both gaps stay positive all the way (or contact is found)
+    # The chord tests decide most of the rest without halving: a wall the bodies stay beside
+    # (the bulge of a turning corner bounds them), an obstacle whose centre's path in the box
+    # frame is measured to each rectangle exactly (its stray bounds the turn).
+    phi = math.radians(turn)
+    if c != c:
+        rad = math.radians(theta)
+        c, s = math.cos(rad), math.sin(rad)
+    rad = math.radians(theta + turn)
+    c1, s1 = math.cos(rad), math.sin(rad)
+    open_o = not obstacle and go0 + go1 <= rate
+    if open_o:
+        hit, maybe = obstacle_chords(circles, rects, n_rects, reach, x, y, c, s, dx, dy, turn, c1, s1)
+        obstacle, open_o = hit, maybe and not hit
+    open_w = not wall and gw0 + gw1 <= rate
+    if open_w and walls_beside(walls, rects, n_rects, reach * min(phi * phi / 8.0, 2.0), x, y, c, s,
+                               dx, dy, c1, s1):
+        open_w = False
+    if not (open_o or open_w):
+        return obstacle, wall
+    # Halve only what is left open: a decided kind's gaps no longer open an interval.
+    if not open_o:
+        go0 = go1 = math.inf
+    if not open_w:
+        gw0 = gw1 = math.inf
     shortest = geo[RESOLUTION] / rate  # [s] an interval this short is not halved
     stack = np.empty((SWEEP_STACK, 6))
     stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3], stack[0, 4], stack[0, 5] = (
@@ -364,7 +462,7 @@ def swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta, dx, d
             continue
         m = 0.5 * (a + b)
         om, wm = gaps_at(walls, circles, rects, n_rects, reach, rate, x + m * dx, y + m * dy,
-                         theta + m * turn)
+                         theta + m * turn, math.nan, math.nan)
         obstacle = obstacle or om <= 0.0
         wall = wall or wm <= 0.0
         if top + 2 > SWEEP_STACK:
@@ -447,8 +545,11 @@ def sector_mask(geo, sensed_walls, circles, x, y, c, s):
         mask |= arc_mask(qx * cos_b + qy * sin_b, qy * cos_b - qx * sin_b,
                          qx * cos_b - qy * sin_b, qy * cos_b + qx * sin_b)
     for i in range(sensed_walls.shape[0]):
-        ax, ay = sensed_walls[i, 0] - x, sensed_walls[i, 1] - y
-        wdx, wdy = sensed_walls[i, 2] - sensed_walls[i, 0], sensed_walls[i, 3] - sensed_walls[i, 1]
+        ax, ay = sensed_walls[i, WALL_X0] - x, sensed_walls[i, WALL_Y0] - y
+        if abs(ax * sensed_walls[i, WALL_NX] + ay * sensed_walls[i, WALL_NY]) >= big_r:
+            continue  # the wall's line lies out of range
+        wdx = sensed_walls[i, WALL_X1] - sensed_walls[i, WALL_X0]
+        wdy = sensed_walls[i, WALL_Y1] - sensed_walls[i, WALL_Y0]
         # |a + t d|^2 = R^2 solved for t, then clipped to the segment [0, 1].
         qa = wdx * wdx + wdy * wdy
         qb = ax * wdx + ay * wdy
@@ -508,16 +609,25 @@ def observe_into(geo, sensed_walls, circles, x, y, c, s, alpha, vx, vy, spin, ou
 
 
 @njit(cache=True, error_model="numpy")
+def set_headings(state):
+    """The COS and SIN columns of each state's heading."""
+    for b in range(state.shape[0]):
+        rad = math.radians(state[b, THETA])
+        state[b, COS], state[b, SIN] = math.cos(rad), math.sin(rad)
+
+
+@njit(cache=True, error_model="numpy")
 def observe_batch(world, state, obs):
     """The observation of each state's pose (B, N_STATE) into obs (B, D), its goal distance and
-    angle into the state."""
+    angle and its heading's cosine and sine into the state."""
     geo, _, _, _, sensed, circles = unpack(world)
     for b in range(state.shape[0]):
         row = state[b]
         d, alpha = goal_polar(geo, row[X], row[Y], row[THETA])
         row[DISTANCE], row[ANGLE] = d, alpha
         rad = math.radians(row[THETA])
-        observe_into(geo, sensed, circles, row[X], row[Y], math.cos(rad), math.sin(rad), alpha, row[VX],
+        row[COS], row[SIN] = math.cos(rad), math.sin(rad)
+        observe_into(geo, sensed, circles, row[X], row[Y], row[COS], row[SIN], alpha, row[VX],
                      row[VY], row[SPIN], obs[b])
 
 
@@ -544,14 +654,14 @@ def move_box(geo, effects, regions, walls, circles, counts, rects, row):
         push_x += counts[k] * effects[k, 0]
         push_y += counts[k] * effects[k, 1]
         turn += counts[k] * effects[k, 2]
-    rad = math.radians(theta)
-    c, s = math.cos(rad), math.sin(rad)
+    c, s = row[COS], row[SIN]  # of the heading, made when it was reached
     dx, dy = c * push_x - s * push_y, s * push_x + c * push_y  # the translation rotated to the world
     n_rects, reach = body_rects(geo, regions, counts, rects)
     model = geo[MOMENTUM]
     vx, vy, spin = 0.0, 0.0, 0.0
     if model == 0.0:
-        obstacle, wall = swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta, dx, dy, turn)
+        obstacle, wall = swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta, c, s,
+                                       dx, dy, turn)
     else:
         gain = geo[GAIN]
         svx, svy, sspin = row[VX] + dx * gain, row[VY] + dy * gain, row[SPIN] + turn * gain
@@ -563,7 +673,7 @@ def move_box(geo, effects, regions, walls, circles, counts, rects, row):
             dx, dy, turn = svx * travel, svy * travel, sspin * travel
             left = geo[KEEP] ** geo[SUBSTEPS]
             vx, vy, spin = svx * left, svy * left, sspin * left
-            obstacle, wall = swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta,
+            obstacle, wall = swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta, c, s,
                                            dx, dy, turn)
         else:
             speed = math.hypot(svx, svy)
@@ -576,7 +686,7 @@ def move_box(geo, effects, regions, walls, circles, counts, rects, row):
             # Speed and spin fall at their own rates: the path is the polyline of the N substeps,
             # each straight in (x, y, theta) as pymunk moves the box.
             path = distance + abs(math.radians(angle)) * reach
-            gap_o, gap_w = gaps_at(walls, circles, rects, n_rects, reach, path, x, y, theta)
+            gap_o, gap_w = gaps_at(walls, circles, rects, n_rects, reach, path, x, y, theta, c, s)
             obstacle, wall = gap_o <= 0.0, gap_w <= 0.0
             if min(gap_o, gap_w) <= path:
                 px, py, pt = x, y, theta
@@ -586,7 +696,7 @@ def move_box(geo, effects, regions, walls, circles, counts, rects, row):
                     if ds == 0.0 and dth == 0.0:
                         break
                     hit_o, hit_w = swept_contact(geo, walls, circles, rects, n_rects, reach, px, py, pt,
-                                                 ux * ds, uy * ds, sign * dth)
+                                                 math.nan, math.nan, ux * ds, uy * ds, sign * dth)
                     obstacle, wall = obstacle or hit_o, wall or hit_w
                     px, py, pt = px + ux * ds, py + uy * ds, pt + sign * dth
         if not (math.isfinite(x + dx) and math.isfinite(y + dy) and math.isfinite(theta + turn)
@@ -615,6 +725,7 @@ def finish_box(geo, sensed, circles, row, obstacle, wall, obs_row, out_row):
     r_col = geo[COLLISION] if contact else 0.0  # eq. (8)
     r_goal = geo[GOAL_REWARD] if success else 0.0  # eq. (9)
     row[DISTANCE], row[ANGLE], row[TOUCHED] = distance, alpha, 1.0 if touched else 0.0
+    row[COS], row[SIN] = c, s
     observe_into(geo, sensed, circles, x, y, c, s, alpha, row[VX], row[VY], row[SPIN], obs_row)
     row[STEPS] += 1.0
     terminated = success or (contact and geo[TERMINATE] != 0.0)
@@ -635,6 +746,8 @@ def finish_box(geo, sensed, circles, row, obstacle, wall, obs_row, out_row):
 def restart(geo, row):
     """Autoreset of one box: back at the start pose, at rest, no steps, nothing touched."""
     row[X], row[Y], row[THETA] = geo[START_X], geo[START_Y], geo[START_THETA]
+    rad = math.radians(row[THETA])
+    row[COS], row[SIN] = math.cos(rad), math.sin(rad)
     row[VX], row[VY], row[SPIN] = 0.0, 0.0, 0.0
     row[DISTANCE], row[ANGLE] = goal_polar(geo, row[X], row[Y], row[THETA])
     row[STEPS], row[TOUCHED] = 0.0, 0.0
@@ -713,7 +826,7 @@ def _clearances(walls, circles, rects, poses, out):
             out[b] = math.nan  # no gap of a pose that is not one
             continue
         obstacle_gap, wall_gap = gaps_at(walls, circles, rects, 1, reach, math.inf, poses[b, 0], poses[b, 1],
-                                         poses[b, 2])
+                                         poses[b, 2], math.nan, math.nan)
         out[b] = min(obstacle_gap, wall_gap)
 
 
@@ -723,7 +836,7 @@ def clearance(scenario: Scenario, poses: np.ndarray) -> np.ndarray:
     poses = np.asarray(poses, dtype=np.float64)
     flat = np.ascontiguousarray(poses.reshape(-1, 3))
     box = np.array([[0.0, 0.0, scenario.box.half_width, scenario.box.half_length]])
-    walls = np.array(scenario.arena.walls, dtype=np.float64).reshape(-1, 4)
+    walls = wall_table(scenario.arena.walls)
     circles = np.array([(o.x, o.y, o.radius) for o in scenario.obstacles], dtype=np.float64)
     out = np.empty(flat.shape[0])
     _clearances(walls, circles, box, flat, out)
@@ -738,7 +851,8 @@ def _box_sweeps(world, starts, motions, hits):
     reach = math.hypot(geo[HW], geo[HL])
     for b in range(starts.shape[0]):
         obstacle, wall = swept_contact(geo, walls, circles, rects, 1, reach, starts[b, 0], starts[b, 1],
-                                       starts[b, 2], motions[b, 0], motions[b, 1], motions[b, 2])
+                                       starts[b, 2], math.nan, math.nan, motions[b, 0], motions[b, 1],
+                                       motions[b, 2])
         hits[b, 0], hits[b, 1] = obstacle, wall
 
 

@@ -21,7 +21,21 @@ from hypothesis import strategies as st
 
 from sim.batched import BatchedBoxPushing
 from sim.env import BoxPushingEnv
-from sim.kernel import N_STATE, SPIN, THETA, VX, VY, World, X, Y, box_vertices, clearance, move_box, unpack
+from sim.kernel import (
+    N_STATE,
+    SPIN,
+    THETA,
+    VX,
+    VY,
+    World,
+    X,
+    Y,
+    box_vertices,
+    clearance,
+    move_box,
+    set_headings,
+    unpack,
+)
 from sim.pymunk_dynamics import PymunkDynamics, ground_friction, penetration
 from sim.regions import push_effects
 from sim.scenario import load_scenario
@@ -334,9 +348,11 @@ def kernel_move(scenario, pose, velocity, push) -> tuple[np.ndarray, np.ndarray,
     """sim.kernel.move_box of one box at `pose` carrying `velocity` (vx, vy [px/s], spin [deg/s])
     with the pushes `push` (6,): (pose reached, velocity left, obstacle, wall)."""
     geo, effects, regions, walls, _, circles = unpack(World(scenario).data)
-    row = np.zeros(N_STATE)
-    row[[X, Y, THETA]] = pose
-    row[[VX, VY, SPIN]] = velocity
+    state = np.zeros((1, N_STATE))
+    state[0, [X, Y, THETA]] = pose
+    state[0, [VX, VY, SPIN]] = velocity
+    set_headings(state)  # the heading's cosine and sine, as a step that reached it leaves them
+    row = state[0]
     x, y, theta, vx, vy, spin, obstacle, wall = move_box(geo, effects, regions, walls, circles,
                                                          np.asarray(push, dtype=np.float64),
                                                          np.zeros((7, 4)), row)
