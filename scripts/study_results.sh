@@ -22,8 +22,9 @@ networks=(--networks baseline=assets/pretrained/kinematic --networks momentum_vi
 for variant in $trained; do
   networks+=(--networks "$variant=runs/ablations/runs/$variant")
 done
+# The committed runs were trained with the torch update (before the fused one was the default).
 .venv/bin/boxpush ablate studies/paper_readings.toml --out docs/results/ablations --seeds 0-4 \
-  --eval-episodes "$episodes" --workers "${WORKERS:-2}" ${FORCE:+--force} "${networks[@]}" ${variants:+--variants "$variants"}
+  --update-kernel torch --eval-episodes "$episodes" --workers "${WORKERS:-2}" ${FORCE:+--force} "${networks[@]}" ${variants:+--variants "$variants"}
 [ -n "$variants" ] && exit 0
 for variant in $trained; do
   for run in "runs/ablations/runs/$variant"/n*_s[0-4]; do

@@ -275,6 +275,9 @@ class Plan:
     only: tuple[str, ...] = ()  # variants to run (all runnable ones when empty)
     interactions: bool = True
     force: bool = False  # replay a stored table played with other settings, replacing it
+    # The learner update of every train variant: "auto" (the default: the fused kernel where it
+    # applies) or "torch", with which the committed study's runs were trained.
+    update_kernel: str = "auto"
 
     def runs_dir(self, name: str) -> Path:
         return Path(self.networks[name]) if name in self.networks else self.out / "runs" / name
@@ -289,6 +292,8 @@ def train_variant(plan: Plan, variant: Variant, log=print) -> float:
     from training.trainer import train_grid
 
     base = train_config(variant, plan.study.team_sizes[0], plan.episodes)
+    if "update_kernel" not in variant.settings.get("dqn", {}) and "update_kernel" not in variant.settings:
+        base = replace(base, dqn=replace(base.dqn, update_kernel=plan.update_kernel))
     out = plan.runs_dir(variant.name)
     started = time.perf_counter()
     if variant.name in plan.networks:  # committed networks: check they are this variant's, train nothing
@@ -589,6 +594,9 @@ def add_ablate_parser(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("study", help="the study file (e.g. studies/paper_readings.toml)")
     parser.add_argument("--out", required=True, help="study directory")
     parser.add_argument("--seeds", default="0-4", help="seeds of every train variant (default 0-4)")
+    parser.add_argument("--update-kernel", default="auto", choices=["auto", "torch", "numba"],
+                        help="the learner update of the train variants (default auto; the committed "
+                             "study's runs were trained with torch: --update-kernel torch plays them)")
     parser.add_argument("--episodes", type=int, default=5000,
                         help="training episodes per run, unless a variant sets its own (default 5000)")
     parser.add_argument("--eval-episodes", type=int, default=None,
@@ -653,7 +661,7 @@ def build_plan(args: argparse.Namespace) -> Plan:
         networks[name] = path
     out = check_writable_dir(args.out, "--out")
     return Plan(study, Path(out), seeds, args.episodes, args.workers, args.ray_address, networks, only,
-                not args.no_interactions, args.force)
+                not args.no_interactions, args.force, args.update_kernel)
 
 
 def ablate_main(args: argparse.Namespace) -> int:
