@@ -4,6 +4,7 @@ import numpy as np
 import sim
 
 env = sim.parallel_env(n_agents=4, max_cycles=500)  # = sim.BoxPushingEnv(n_agents=4), PettingZoo's way
+# another world: sim.BoxPushingEnv(n_agents=4, scenario="momentum_viscous") or a .toml path
 obs, infos = env.reset(options={"box_pose": (120, 240, 0)})
 obs, rewards, terms, truncs, infos = env.step({agent: 1 for agent in env.agents})  # everyone a2
 print(infos["agent_0"]["box_pose"], infos["agent_0"]["reward_dis"], env.state())

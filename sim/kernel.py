@@ -546,8 +546,8 @@ def sector_mask(geo, sensed_walls, circles, x, y, c, s):
                          qx * cos_b - qy * sin_b, qy * cos_b + qx * sin_b)
     for i in range(sensed_walls.shape[0]):
         ax, ay = sensed_walls[i, WALL_X0] - x, sensed_walls[i, WALL_Y0] - y
-        if abs(ax * sensed_walls[i, WALL_NX] + ay * sensed_walls[i, WALL_NY]) >= big_r:
-            continue  # the wall's line lies out of range
+        if abs(ax * sensed_walls[i, WALL_NX] + ay * sensed_walls[i, WALL_NY]) > big_r * (1.0 + 1e-12):
+            continue  # the wall's line lies out of range (a tangent one is left to the test below)
         wdx = sensed_walls[i, WALL_X1] - sensed_walls[i, WALL_X0]
         wdy = sensed_walls[i, WALL_Y1] - sensed_walls[i, WALL_Y0]
         # |a + t d|^2 = R^2 solved for t, then clipped to the segment [0, 1].
