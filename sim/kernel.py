@@ -197,24 +197,22 @@ def rect_point_distance(half_x, half_y, qx, qy):
 
 
 @njit(cache=True, error_model="numpy")
+def clip_slab(q, d, half, t_in, t_out):
+    """Liang-Barsky: (t_in, t_out) of the line q + t d narrowed to the slab |q + t d| <= half."""
+    if d == 0.0:
+        return (math.inf, -math.inf) if abs(q) > half else (t_in, t_out)
+    t1, t2 = (-half - q) / d, (half - q) / d
+    return max(t_in, min(t1, t2)), min(t_out, max(t1, t2))
+
+
+@njit(cache=True, error_model="numpy")
 def segment_rect_distance(half_x, half_y, x0, y0, x1, y1):
     """[px] from the segment (x0, y0) -> (x1, y1) to the centred rectangle: 0 where the
     segment enters it (Liang-Barsky clipping), else the nearer of its ends' distances and the
     corners' distances to it (the closest pair of two convex sets has an end of one)."""
     dx, dy = x1 - x0, y1 - y0
-    t_in, t_out = -math.inf, math.inf
-    if dx == 0.0:
-        if abs(x0) > half_x:
-            t_in, t_out = math.inf, -math.inf
-    else:
-        t1, t2 = (-half_x - x0) / dx, (half_x - x0) / dx
-        t_in, t_out = max(t_in, min(t1, t2)), min(t_out, max(t1, t2))
-    if dy == 0.0:
-        if abs(y0) > half_y:
-            t_in, t_out = math.inf, -math.inf
-    else:
-        t1, t2 = (-half_y - y0) / dy, (half_y - y0) / dy
-        t_in, t_out = max(t_in, min(t1, t2)), min(t_out, max(t1, t2))
+    t_in, t_out = clip_slab(x0, dx, half_x, -math.inf, math.inf)
+    t_in, t_out = clip_slab(y0, dy, half_y, t_in, t_out)
     if max(t_in, 0.0) <= min(t_out, 1.0):
         return 0.0
     nearest = min(rect_point_distance(half_x, half_y, x0, y0), rect_point_distance(half_x, half_y, x1, y1))
