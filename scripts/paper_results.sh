@@ -12,11 +12,12 @@ physics=${1:-kinematic}
 seeds=${2:-0-9}
 episodes=${3:-1000}
 cross_episodes=${4:-100}
-# The update kernel each committed grid was trained with: the kinematic grid with the default
-# fused kernel, the pymunk grid (3 seeds, before the fused kernel was the default) with torch.
+# The committed grids were trained with the torch update (before the fused kernel became the
+# default): KERNEL=torch, the default here, gives their bits again; KERNEL=auto trains new ones.
+kernel=${KERNEL:-torch}
 case "$physics" in
-  kinematic) other=pymunk; kernel=auto ;;
-  pymunk) other=kinematic; kernel=torch ;;
+  kinematic) other=pymunk ;;
+  pymunk) other=kinematic ;;
   *) echo "physics: expected kinematic or pymunk, got '$physics'" >&2; exit 2 ;;
 esac
 bash scripts/setup.sh
