@@ -34,7 +34,7 @@ class TrainConfig:
     episodes: int = documented(5000, "episodes per run (seed) [paper]")
     # The world: a name of sim/scenarios/ or a .toml path on the command line, a Scenario here
     # (a name, a path or a resolved table is read into one); config.json records its content.
-    scenario: Scenario = documented(
+    scenario: Scenario | str = documented(
         "paper", "the world: a scenario name (sim/scenarios/NAME.toml: paper, momentum_viscous, "
                  "obstacle_off_40, ...) or a .toml path (docs/scenarios.md)")
     parameter_sharing: bool = documented(
