@@ -161,12 +161,15 @@ def test_momentum_training_is_deterministic(tmp_path):
 @pytest.mark.slow
 def test_committed_seed0_kinematic_run_reproduces(tmp_path):
     torch = pytest.importorskip("torch")
-    trainer = pytest.importorskip("training.trainer", exc_type=ImportError,
-                                  reason="training/ is not ported to sim.scenario yet")
+    from agents.dqn_config import DQNConfig
+    from training import trainer
     from training.config import TrainConfig
 
+    # The committed run is a torch run (its config.json records no update kernel): the step
+    # written once gives it again bit for bit with the torch update.
     committed = REPO / "assets" / "pretrained" / "kinematic" / "n3_s0" / "networks.pt"
-    trainer.train_runs(TrainConfig(agents=3, episodes=5000), [0], tmp_path, progress=False)
+    config = TrainConfig(agents=3, episodes=5000, dqn=DQNConfig(update_kernel="torch"))
+    trainer.train_runs(config, [0], tmp_path, progress=False)
     ours = torch.load(tmp_path / "n3_s0" / "networks.pt", weights_only=True)["params"]
     assert torch.equal(ours, torch.load(committed, weights_only=True)["params"])
 
