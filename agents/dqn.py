@@ -30,21 +30,32 @@ import torch
 from agents.dqn_config import DQNConfig, epsilon  # noqa: F401  (the learner's config and schedule)
 from agents.net_shape import NetShape, resolve_update_kernel  # noqa: F401  (NetShape: re-exported)
 
+# The authors' code's initializers (TF1: random_normal_initializer(0, 0.3), constant_initializer(0.1)).
+AUTHORS_WEIGHT_STD = 0.3
+AUTHORS_BIAS = 0.1
+
 
 def init_params(shape: NetShape, generator: torch.Generator, n: int, init: str = "torch") -> torch.Tensor:
     """[n, P] initial parameters.
 
     torch: as `nn.Linear` draws them, U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for weights and biases;
     glorot: keras' Dense defaults (the paper's keras-rl), weights U(-sqrt(6/(fan_in+fan_out)), +..)
-    and zero biases. Both draw tensor after tensor from `generator`.
+    and zero biases; authors: the authors' code, weights N(0, 0.3^2) and biases 0.1, whatever the
+    fan-in. Each draws tensor after tensor from `generator`.
     """
     flat = torch.empty(n, shape.n_params)
     for name, view in shape.views(flat).items():
         fan_in = shape.obs_size if name in ("w1", "b1") else shape.hidden
+        is_bias = name.startswith("b")
         if init == "torch":
             bound = 1.0 / math.sqrt(fan_in)
             view.uniform_(-bound, bound, generator=generator)
-        elif name.startswith("b"):
+        elif init == "authors":
+            if is_bias:
+                view.fill_(AUTHORS_BIAS)
+            else:
+                view.normal_(0.0, AUTHORS_WEIGHT_STD, generator=generator)
+        elif is_bias:
             view.zero_()
         else:
             fan_out = shape.hidden if name == "w1" else shape.n_out

@@ -1,4 +1,4 @@
-"""The learner's settings and epsilon schedule (Table 1), with no torch import.
+"""The learner's settings and schedule (Table 1: epsilon, which steps learn), with no torch import.
 
 The command line builds its flags from `DQNConfig` (training.config); keeping
 it apart from the torch code in agents.dqn lets `boxpush --help` start at once.
@@ -17,15 +17,17 @@ def documented(default: object, text: str) -> object:
     return field(default=default, metadata={"help": text})
 
 
-INITS = ("torch", "glorot")
+INITS = ("torch", "glorot", "authors")
 UPDATE_KERNELS = ("auto", "torch", "numba")
-NOT_NUMBERS = ("double_dqn", "init", "update_kernel")  # the settings that are no number
+TARGET_UPDATE_UNITS = ("steps", "updates")
+NOT_NUMBERS = ("double_dqn", "init", "update_kernel", "target_update_unit")  # the settings that are no number
 # Learner settings added after runs were committed: left out of a run's config.json at
 # these values (TrainConfig.learning_dict), and a config.json without them reads as these
 # (TrainConfig.from_dict), so those runs still match. update_kernel's is "torch", what every
 # run before the fused default trained with, not its default: a new run's config.json
 # records the kernel it resolved to ("numba" wherever the fused kernel computes the learner).
-DQN_SETTINGS_SINCE_V1 = {"double_dqn": False, "init": "torch", "update_kernel": "torch"}
+DQN_SETTINGS_SINCE_V1 = {"double_dqn": False, "init": "torch", "update_kernel": "torch",
+                         "eps_decay_starts": 0, "target_update_unit": "steps"}
 
 
 @dataclass(frozen=True)
@@ -44,14 +46,23 @@ class DQNConfig:
     eps_end: float = documented(0.005, "epsilon-greedy final value [paper]")
     eps_decay_steps: int = documented(
         100_000, "env steps of one run over which epsilon falls linearly [paper]")
-    target_update_every: int = documented(5, "env steps between copies of online to target net [paper]")
+    eps_decay_starts: int = documented(
+        0, "env steps of a run before epsilon starts to fall (eps_start until then); 0: from the "
+           "first step [paper]; the authors' code: 2000, its random warm-up")
+    target_update_every: int = documented(
+        5, "env steps (or learning calls: target_update_unit) between copies of online to target net "
+           "[paper: 5 env steps]")
+    target_update_unit: str = documented(
+        "steps", "what target_update_every counts: steps, the run's env steps [paper], or updates, "
+                 "its learning calls (the authors' code: every 200)")
     learning_starts: int = documented(
         32, "env steps of a run before its agents start updating, so a minibatch can be drawn [assumed]")
     train_every: int = documented(1, "env steps between updates (one minibatch per agent each) [assumed]")
     double_dqn: bool = documented(False, "double-DQN targets: the online net picks a', the target net "
                                          "values it (van Hasselt 2016); off: eq. (3)'s max [paper]")
-    init: str = documented("torch", "initial weights: torch (nn.Linear's U(+-1/sqrt(fan_in)), biases too) "
-                                    "or glorot (Glorot-uniform weights, zero biases: keras' defaults)")
+    init: str = documented("torch", "initial weights: torch (nn.Linear's U(+-1/sqrt(fan_in)), biases too), "
+                                    "glorot (Glorot-uniform weights, zero biases: keras' defaults) or "
+                                    "authors (N(0, 0.3) weights, biases 0.1: the authors' code)")
     update_kernel: str = documented(
         "auto", "the update's arithmetic: numba (one fused kernel, 2-5x faster than torch, equal to "
                 "it to rounding, not to the bit; the paper's network, one per agent, and eq. (3) "
@@ -67,6 +78,9 @@ class DQNConfig:
         if self.update_kernel not in UPDATE_KERNELS:
             raise ValueError(f"dqn.update_kernel: expected one of {UPDATE_KERNELS}, "
                              f"got {self.update_kernel!r}")
+        if self.target_update_unit not in TARGET_UPDATE_UNITS:
+            raise ValueError(f"dqn.target_update_unit: expected one of {TARGET_UPDATE_UNITS}, "
+                             f"got {self.target_update_unit!r}")
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name in NOT_NUMBERS:
@@ -86,6 +100,8 @@ class DQNConfig:
                 raise ValueError(f"dqn.{name}: expected an integer in 1..{most}, got {getattr(self, name)!r}")
         if self.learning_starts < 1:
             raise ValueError(f"dqn.learning_starts: expected >= 1, got {self.learning_starts!r}")
+        if self.eps_decay_starts < 0:
+            raise ValueError(f"dqn.eps_decay_starts: expected an integer >= 0, got {self.eps_decay_starts!r}")
         for name in ("gamma", "eps_start", "eps_end", "adam_beta1", "adam_beta2"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"dqn.{name}: expected a value in [0, 1], got {getattr(self, name)!r}")
@@ -104,6 +120,23 @@ class DQNConfig:
 
 
 def epsilon(config: DQNConfig, step: np.ndarray | int) -> np.ndarray:
-    """Linear annealing from eps_start to eps_end over eps_decay_steps env steps [paper]."""
-    frac = np.minimum(np.asarray(step, dtype=np.float64) / config.eps_decay_steps, 1.0)
+    """Epsilon after `step` env steps of a run: eps_start for the first eps_decay_starts steps,
+    then linear annealing to eps_end over eps_decay_steps env steps [paper: from step 0]."""
+    decaying = np.maximum(np.asarray(step, dtype=np.float64) - config.eps_decay_starts, 0.0)
+    frac = np.minimum(decaying / config.eps_decay_steps, 1.0)
     return config.eps_start + frac * (config.eps_end - config.eps_start)
+
+
+def learns_at(config: DQNConfig, step: np.ndarray | int) -> np.ndarray:
+    """Whether a run's agents update right after its env step number `step` (counted from 1):
+    once it has taken learning_starts steps, every train_every-th step."""
+    step = np.asarray(step)
+    return (step >= config.learning_starts) & (step % config.train_every == 0)
+
+
+def learning_calls(config: DQNConfig, steps: np.ndarray | int) -> np.ndarray:
+    """How many times a run's agents have updated in its first `steps` env steps: the steps s in
+    1..steps where `learns_at(config, s)`. Derived from the step count, so a resumed run (its
+    checkpoint holds the steps) counts on exactly."""
+    every = config.train_every
+    return np.maximum(np.asarray(steps) // every - (config.learning_starts - 1) // every, 0)

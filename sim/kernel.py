@@ -50,14 +50,15 @@ MOMENTUM_CODES = {"none": 0, "viscous": 1, "coulomb": 2}
 
 # A world is one float64 array (`World.data`, so that a call of the compiled step passes few
 # arguments): the constants `geo` at these indices, then the (6, 3) push effects, the (6, 4)
-# push regions, the walls (W, WALL_COLUMNS), the sensed walls (S, WALL_COLUMNS) and the obstacles
-# (C, 3). Numba
-# freezes module-level ints into the compiled kernels.
+# push regions, the walls (W, WALL_COLUMNS), the sensed walls (S, WALL_COLUMNS), the obstacles
+# (C, 3), the wall dots (P, 3) (discs as the obstacles: x, y, radius) and the check points
+# (Q, 2). Numba freezes module-level ints into the compiled kernels.
 (HW, HL, SENSOR_R, GOAL_X, GOAL_Y, SUCCESS_X, RESOLUTION, DIST_COEF, ROT_OFFSET, COLLISION,
  GOAL_REWARD, W_DIS, W_ROT, W_COL, W_GOAL, MAX_STEPS, TERMINATE, SINCOS, OBSERVE_VELOCITY,
  MOMENTUM, DT, SUBSTEPS, GAIN, KEEP, SPEED_LOSS, SPIN_LOSS, VISCOUS_TRAVEL, AGENT_SIZE,
- SCALE_X, SCALE_Y, SCALE_SPIN, N_WALLS, N_SENSED, N_CIRCLES, START_X, START_Y, START_THETA) = range(37)
-N_GEO = 37
+ SCALE_X, SCALE_Y, SCALE_SPIN, N_WALLS, N_SENSED, N_CIRCLES, START_X, START_Y, START_THETA,
+ N_DOTS, DOTS_SENSED, N_POINTS, CHECKPOINTS, SENSOR_POINTS, STRICT_GOAL, CONTACT_VOIDS, ROTATION_TURN) = range(45)
+N_GEO = 45
 # Columns of a batch's state (B, N_STATE): the pose, the velocity it carries, the goal distance
 # and angle of the pose (eqs. 6-7 compare them across a step), the steps taken in the episode
 # and whether it touched anything yet.
@@ -83,6 +84,12 @@ def wall_table(walls: object) -> np.ndarray:
 (OUT_X, OUT_Y, OUT_THETA, OUT_DIS, OUT_ROT, OUT_COL, OUT_GOAL, OUT_REWARD, OUT_OBSTACLE, OUT_WALL,
  OUT_SUCCESS, OUT_TERMINATED, OUT_TRUNCATED, OUT_STEPS) = range(14)
 N_OUT = 14
+
+
+def dot_table(scenario: Scenario) -> np.ndarray:
+    """(P, 3) the wall dots as discs: x, y [px] and the arena's dot_radius."""
+    dots = np.array(scenario.arena.dots, dtype=np.float64).reshape(-1, 2)
+    return np.column_stack([dots, np.full(len(dots), scenario.arena.dot_radius)])
 
 
 def friction_constants(scenario: Scenario) -> tuple[float, float, float, float, float]:
@@ -130,6 +137,8 @@ class World:
         walls = wall_table(scenario.arena.walls)
         sensed = walls if s.walls_sensed else walls[:0]
         circles = np.array([(o.x, o.y, o.radius) for o in scenario.obstacles], dtype=np.float64)
+        dots = dot_table(scenario)
+        points = np.array(scenario.contact.points, dtype=np.float64).reshape(-1, 2)
         values = {
             HW: scenario.box.half_width, HL: scenario.box.half_length, SENSOR_R: s.range,
             GOAL_X: scenario.goal.x, GOAL_Y: scenario.goal.y, SUCCESS_X: scenario.goal.success_x,
@@ -148,12 +157,16 @@ class World:
             SCALE_SPIN: 4.0 * gain * spin_unit if moving else 1.0,
             N_WALLS: len(walls), N_SENSED: len(sensed), N_CIRCLES: len(circles),
             START_X: scenario.start.x, START_Y: scenario.start.y, START_THETA: scenario.start.theta % 360.0,
+            N_DOTS: len(dots), DOTS_SENSED: s.walls_sensed, N_POINTS: len(points),
+            CHECKPOINTS: scenario.contact.model == "checkpoints", SENSOR_POINTS: s.model == "points",
+            STRICT_GOAL: scenario.goal.strictly_past, CONTACT_VOIDS: scenario.goal.contact_voids_success,
+            ROTATION_TURN: r.rotation_term == "turn",
         }
         for index, value in values.items():
             geo[index] = float(value)
         effects = push_effects(scenario)  # (6, 3) per push: dx, dy [px, box frame], dtheta [deg]
         self.data = np.concatenate([geo, effects.ravel(), PUSH_REGIONS.ravel(), walls.ravel(),
-                                    sensed.ravel(), circles.ravel()])
+                                    sensed.ravel(), circles.ravel(), dots.ravel(), points.ravel()])
         self.obs_size = observation_size(scenario)
         self.start = geo[[START_X, START_Y, START_THETA]].copy()
         state = np.zeros((1, N_STATE))
@@ -168,7 +181,8 @@ class World:
 @njit(cache=True, error_model="numpy")
 def unpack(world):
     """(geo, effects (6, 3), regions (6, 4), walls (W, WALL_COLUMNS), sensed walls
-    (S, WALL_COLUMNS), circles (C, 3)) as views of a world's array."""
+    (S, WALL_COLUMNS), circles (C, 3), dots (P, 3), check points (Q, 2)) as views of a world's
+    array."""
     geo = world[:N_GEO]
     at = N_GEO
     effects = world[at:at + 3 * N_ACTIONS].reshape((N_ACTIONS, 3))
@@ -183,7 +197,13 @@ def unpack(world):
     at += WALL_COLUMNS * n
     n = int(geo[N_CIRCLES])
     circles = world[at:at + 3 * n].reshape((n, 3))
-    return geo, effects, regions, walls, sensed, circles
+    at += 3 * n
+    n = int(geo[N_DOTS])
+    dots = world[at:at + 3 * n].reshape((n, 3))
+    at += 3 * n
+    n = int(geo[N_POINTS])
+    points = world[at:at + 2 * n].reshape((n, 2))
+    return geo, effects, regions, walls, sensed, circles, dots, points
 
 
 # --- geometry of one pose ---------------------------------------------------------------------
@@ -275,19 +295,15 @@ def overlap_depth(half_x, half_y, x0, y0, x1, y1):
 
 
 @njit(cache=True, error_model="numpy")
-def gaps_at(walls, circles, rects, n_rects, reach, need, x, y, theta, c, s):
-    """(obstacle gap, wall gap) [px] of the bodies `rects` at the pose (x, y, theta): the least
-    distance to an obstacle disc and to a wall segment, minus the depth of the deepest overlap
-    where they overlap; <= 0 is contact (touching counts). A gap beyond `need` may be given as
-    a lower bound (the centre's distance less `reach`, the farthest body point), which is all
-    a caller that asks for `need` uses. (c, s): the heading's cosine and sine, or NaN for
-    "compute them once a gap needs them"."""
-    obstacle_gap, wall_gap = math.inf, math.inf
-    for i in range(circles.shape[0]):
-        dx, dy = circles[i, 0] - x, circles[i, 1] - y
-        bound = math.sqrt(dx * dx + dy * dy) - circles[i, 2] - reach
+def discs_gap(discs, rects, n_rects, reach, need, x, y, theta, c, s):
+    """(gap, c, s): the least gap [px] of the bodies `rects` at the pose (x, y, theta) to the
+    discs (x, y, radius), as `gaps_at` gives it, and the heading's cosine and sine if it made them."""
+    gap = math.inf
+    for i in range(discs.shape[0]):
+        dx, dy = discs[i, 0] - x, discs[i, 1] - y
+        bound = math.sqrt(dx * dx + dy * dy) - discs[i, 2] - reach
         if bound > need:
-            obstacle_gap = min(obstacle_gap, bound)
+            gap = min(gap, bound)
             continue
         if c != c:
             rad = math.radians(theta)
@@ -297,7 +313,20 @@ def gaps_at(walls, circles, rects, n_rects, reach, need, x, y, theta, c, s):
             out_x = abs(qx - rects[j, 0]) - rects[j, 2]
             out_y = abs(qy - rects[j, 1]) - rects[j, 3]
             d = math.hypot(max(out_x, 0.0), max(out_y, 0.0)) + min(max(out_x, out_y), 0.0)
-            obstacle_gap = min(obstacle_gap, d - circles[i, 2])
+            gap = min(gap, d - discs[i, 2])
+    return gap, c, s
+
+
+@njit(cache=True, error_model="numpy")
+def gaps_at(walls, circles, dots, rects, n_rects, reach, need, x, y, theta, c, s):
+    """(obstacle gap, wall gap) [px] of the bodies `rects` at the pose (x, y, theta): the least
+    distance to an obstacle disc and to a wall (segment or dot), minus the depth of the deepest
+    overlap where they overlap; <= 0 is contact (touching counts). A gap beyond `need` may be
+    given as a lower bound (the centre's distance less `reach`, the farthest body point), which
+    is all a caller that asks for `need` uses. (c, s): the heading's cosine and sine, or NaN for
+    "compute them once a gap needs them"."""
+    obstacle_gap, c, s = discs_gap(circles, rects, n_rects, reach, need, x, y, theta, c, s)
+    wall_gap, c, s = discs_gap(dots, rects, n_rects, reach, need, x, y, theta, c, s)
     for i in range(walls.shape[0]):
         ax, ay = walls[i, WALL_X0] - x, walls[i, WALL_Y0] - y
         bx, by = walls[i, WALL_X1] - x, walls[i, WALL_Y1] - y
@@ -400,7 +429,7 @@ SWEEP_STACK = 64
 
 
 @njit(cache=True, error_model="numpy")
-def swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta, c, s, dx, dy, turn):
+def swept_contact(geo, walls, circles, dots, rects, n_rects, reach, x, y, theta, c, s, dx, dy, turn):
     """(obstacle, wall): whether the bodies touch an obstacle or a wall anywhere on the
     straight motion (dx, dy, turn) from (x, y, theta), whose heading's cosine and sine are
     (c, s) (NaN: not known) (module docstring, step 3).
@@ -413,8 +442,8 @@ def swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta, c, s,
     about resolution^2 / (8 r) can then be missed). The ends are always tested exactly.
     """
     rate = math.sqrt(dx * dx + dy * dy) + abs(math.radians(turn)) * reach
-    go0, gw0 = gaps_at(walls, circles, rects, n_rects, reach, rate, x, y, theta, c, s)
-    go1, gw1 = gaps_at(walls, circles, rects, n_rects, reach, rate, x + dx, y + dy, theta + turn,
+    go0, gw0 = gaps_at(walls, circles, dots, rects, n_rects, reach, rate, x, y, theta, c, s)
+    go1, gw1 = gaps_at(walls, circles, dots, rects, n_rects, reach, rate, x + dx, y + dy, theta + turn,
                        math.nan, math.nan)
     obstacle = go0 <= 0.0 or go1 <= 0.0
     wall = gw0 <= 0.0 or gw1 <= 0.0
@@ -434,9 +463,12 @@ def swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta, c, s,
         hit, maybe = obstacle_chords(circles, rects, n_rects, reach, x, y, c, s, dx, dy, turn, c1, s1)
         obstacle, open_o = hit, maybe and not hit
     open_w = not wall and gw0 + gw1 <= rate
-    if open_w and walls_beside(walls, rects, n_rects, reach * min(phi * phi / 8.0, 2.0), x, y, c, s,
-                               dx, dy, c1, s1):
-        open_w = False
+    if open_w:  # the wall dots by their chords, the segments by the side the bodies stay on
+        hit, maybe = obstacle_chords(dots, rects, n_rects, reach, x, y, c, s, dx, dy, turn, c1, s1)
+        wall = hit
+        open_w = not hit and (maybe or not walls_beside(walls, rects, n_rects,
+                                                         reach * min(phi * phi / 8.0, 2.0), x, y, c, s,
+                                                         dx, dy, c1, s1))
     if not (open_o or open_w):
         return obstacle, wall
     # Halve only what is left open: a decided kind's gaps no longer open an interval.
@@ -459,7 +491,7 @@ def swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta, c, s,
         if not (open_o or open_w) or b - a <= shortest:
             continue
         m = 0.5 * (a + b)
-        om, wm = gaps_at(walls, circles, rects, n_rects, reach, rate, x + m * dx, y + m * dy,
+        om, wm = gaps_at(walls, circles, dots, rects, n_rects, reach, rate, x + m * dx, y + m * dy,
                          theta + m * turn, math.nan, math.nan)
         obstacle = obstacle or om <= 0.0
         wall = wall or wm <= 0.0
@@ -512,20 +544,47 @@ def arc_mask(first_u, first_v, last_u, last_v):
 
 
 @njit(cache=True, error_model="numpy")
-def sector_mask(geo, sensed_walls, circles, x, y, c, s):
-    """s1..s8 of the box at (x, y) whose x axis is (c, s), as a mask: the bearing interval of
-    each obstacle disc and of each sensed wall clipped to the sensor disc, in the box frame
-    (Fig. 3) [assumed: walls count]. The intervals' ends are found as directions, rotated by
-    the half-angle's cosine and sine, and placed in sectors by `octant`; no arctangent."""
-    big_r = geo[SENSOR_R]
+def centre_sectors(discs, big_r, x, y, c, s):
+    """The sectors of the discs' centres strictly within `big_r` of the box at (x, y) whose x
+    axis is (c, s) (the points sensor: the authors' code)."""
     mask = 0
-    for i in range(circles.shape[0]):
-        dx, dy = circles[i, 0] - x, circles[i, 1] - y
-        r = circles[i, 2]
+    within = big_r * big_r  # squared distances: exact where the coordinates are integers
+    for i in range(discs.shape[0]):
+        dx, dy = discs[i, 0] - x, discs[i, 1] - y
+        if dx * dx + dy * dy < within:
+            mask |= 1 << octant(c * dx + s * dy, c * dy - s * dx)
+    return mask
+
+
+@njit(cache=True, error_model="numpy")
+def sector_mask(geo, sensed_walls, circles, dots, x, y, c, s):
+    """s1..s8 of the box at (x, y) whose x axis is (c, s), as a mask. The arcs sensor: the
+    bearing interval of each obstacle disc, each sensed wall dot and each sensed wall clipped
+    to the sensor disc, in the box frame (Fig. 3) [assumed: walls count]; the points sensor:
+    the obstacles' centres and the wall dots in range, wall segments by their interval. The
+    intervals' ends are found as directions, rotated by the half-angle's cosine and sine, and
+    placed in sectors by `octant`; no arctangent."""
+    big_r = geo[SENSOR_R]
+    sensed_dots = dots if geo[DOTS_SENSED] != 0.0 else dots[:0]
+    if geo[SENSOR_POINTS] != 0.0:
+        mask = centre_sectors(circles, big_r, x, y, c, s) | centre_sectors(sensed_dots, big_r, x, y, c, s)
+    else:
+        mask = disc_arcs(circles, big_r, x, y, c, s) | disc_arcs(sensed_dots, big_r, x, y, c, s)
+    return mask | segment_arcs(sensed_walls, big_r, x, y, c, s)
+
+
+@njit(cache=True, error_model="numpy")
+def disc_arcs(discs, big_r, x, y, c, s):
+    """The sectors of the bearing intervals of the discs (x, y, radius) clipped to the sensor
+    disc of radius `big_r` about the box at (x, y) whose x axis is (c, s) (Fig. 3)."""
+    mask = 0
+    for i in range(discs.shape[0]):
+        dx, dy = discs[i, 0] - x, discs[i, 1] - y
+        r = discs[i, 2]
         d = math.hypot(dx, dy)
         if not d - r < big_r:
             continue
-        if d <= r:  # the centre inside the obstacle: every bearing
+        if d <= r:  # the centre inside the disc: every bearing
             return FULL_MASK
         qx, qy = c * dx + s * dy, c * dy - s * dx  # the obstacle centre in the box frame
         # Half-angle beta: the tangent lines when the tangent points lie in range, else the
@@ -542,6 +601,14 @@ def sector_mask(geo, sensed_walls, circles, x, y, c, s):
             continue
         mask |= arc_mask(qx * cos_b + qy * sin_b, qy * cos_b - qx * sin_b,
                          qx * cos_b - qy * sin_b, qy * cos_b + qx * sin_b)
+    return mask
+
+
+@njit(cache=True, error_model="numpy")
+def segment_arcs(sensed_walls, big_r, x, y, c, s):
+    """The sectors of the bearing intervals of the wall segments clipped to the sensor disc of
+    radius `big_r` about the box at (x, y) whose x axis is (c, s)."""
+    mask = 0
     for i in range(sensed_walls.shape[0]):
         ax, ay = sensed_walls[i, WALL_X0] - x, sensed_walls[i, WALL_Y0] - y
         if abs(ax * sensed_walls[i, WALL_NX] + ay * sensed_walls[i, WALL_NY]) > big_r * (1.0 + 1e-12):
@@ -584,12 +651,12 @@ def goal_polar(geo, x, y, theta):
 
 
 @njit(cache=True, error_model="numpy")
-def observe_into(geo, sensed_walls, circles, x, y, c, s, alpha, vx, vy, spin, out):
+def observe_into(geo, sensed_walls, circles, dots, x, y, c, s, alpha, vx, vy, spin, out):
     """The observation of the box at (x, y), x axis (c, s), goal angle `alpha`, into the row
     `out`: s1..s8, s9
     (eq. 5: alpha / 180 - 1) or (sin, cos) of alpha, and with OBSERVE_VELOCITY the tanh of
     the box-frame velocity over its unit, in (-1, 1)."""
-    mask = sector_mask(geo, sensed_walls, circles, x, y, c, s)
+    mask = sector_mask(geo, sensed_walls, circles, dots, x, y, c, s)
     for k in range(N_SECTORS):
         out[k] = (mask >> k) & 1
     i = N_SECTORS
@@ -618,14 +685,14 @@ def set_headings(state):
 def observe_batch(world, state, obs):
     """The observation of each state's pose (B, N_STATE) into obs (B, D), its goal distance and
     angle and its heading's cosine and sine into the state."""
-    geo, _, _, _, sensed, circles = unpack(world)
+    geo, _, _, _, sensed, circles, dots, _ = unpack(world)
     for b in range(state.shape[0]):
         row = state[b]
         d, alpha = goal_polar(geo, row[X], row[Y], row[THETA])
         row[DISTANCE], row[ANGLE] = d, alpha
         rad = math.radians(row[THETA])
         row[COS], row[SIN] = math.cos(rad), math.sin(rad)
-        observe_into(geo, sensed, circles, row[X], row[Y], row[COS], row[SIN], alpha, row[VX],
+        observe_into(geo, sensed, circles, dots, row[X], row[Y], row[COS], row[SIN], alpha, row[VX],
                      row[VY], row[SPIN], obs[b])
 
 
@@ -643,9 +710,45 @@ def coulomb_glide(geo, speed, loss):
 
 
 @njit(cache=True, error_model="numpy")
-def move_box(geo, effects, regions, walls, circles, counts, rects, row):
+def checkpoint_contact(walls, circles, dots, points, x, y, c, s):
+    """(obstacle, wall) of the checkpoints model at the pose (x, y) with x axis (c, s): a check
+    point strictly inside an obstacle disc, or closer than a dot's radius to a wall dot's
+    centre or to a wall segment (the authors' code: 15 px of the obstacle centre, 5 px of a dot)."""
+    reach = 0.0
+    for k in range(points.shape[0]):
+        reach = max(reach, math.hypot(points[k, 0], points[k, 1]))
+    obstacle, wall = False, False
+    for discs, is_wall in ((circles, False), (dots, True)):
+        for i in range(discs.shape[0]):
+            r = discs[i, 2]
+            dx, dy = discs[i, 0] - x, discs[i, 1] - y
+            if dx * dx + dy * dy >= (reach + r) * (reach + r):
+                continue  # no check point comes that close
+            for k in range(points.shape[0]):
+                px = x + c * points[k, 0] - s * points[k, 1]
+                py = y + s * points[k, 0] + c * points[k, 1]
+                if math.hypot(px - discs[i, 0], py - discs[i, 1]) < r:
+                    if is_wall:
+                        wall = True
+                    else:
+                        obstacle = True
+                    break
+    margin = dots[0, 2] if dots.shape[0] else 0.0
+    for i in range(walls.shape[0]):
+        for k in range(points.shape[0]):
+            px = x + c * points[k, 0] - s * points[k, 1] - walls[i, WALL_X0]
+            py = y + s * points[k, 0] + c * points[k, 1] - walls[i, WALL_Y0]
+            along = min(max(px * walls[i, WALL_UX] + py * walls[i, WALL_UY], 0.0), walls[i, WALL_LENGTH])
+            if math.hypot(px - along * walls[i, WALL_UX], py - along * walls[i, WALL_UY]) < margin:
+                wall = True
+                break
+    return obstacle, wall
+
+
+@njit(cache=True, error_model="numpy")
+def move_box(geo, effects, regions, walls, circles, dots, points, counts, rects, row):
     """Steps 1-3 of the module docstring for one box: the pose reached, the velocity it carries
-    on, and (obstacle, wall) contact during the step."""
+    on, and (obstacle, wall) contact during the step (or at its end, the checkpoints model)."""
     x, y, theta = row[X], row[Y], row[THETA]
     push_x, push_y, turn = 0.0, 0.0, 0.0
     for k in range(N_ACTIONS):  # summed effects, region by region
@@ -657,10 +760,10 @@ def move_box(geo, effects, regions, walls, circles, counts, rects, row):
     n_rects, reach = body_rects(geo, regions, counts, rects)
     model = geo[MOMENTUM]
     vx, vy, spin = 0.0, 0.0, 0.0
-    if model == 0.0:
-        obstacle, wall = swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta, c, s,
-                                       dx, dy, turn)
-    else:
+    coulomb = model == 2.0
+    # The Coulomb glide's speed, spin, direction and spin sign, for its polyline contact test.
+    speed, sspin, ux, uy, sign, distance, angle = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    if model != 0.0:
         gain = geo[GAIN]
         svx, svy, sspin = row[VX] + dx * gain, row[VY] + dy * gain, row[SPIN] + turn * gain
         if not (math.isfinite(svx) and math.isfinite(svy) and math.isfinite(sspin)):
@@ -671,8 +774,6 @@ def move_box(geo, effects, regions, walls, circles, counts, rects, row):
             dx, dy, turn = svx * travel, svy * travel, sspin * travel
             left = geo[KEEP] ** geo[SUBSTEPS]
             vx, vy, spin = svx * left, svy * left, sspin * left
-            obstacle, wall = swept_contact(geo, walls, circles, rects, n_rects, reach, x, y, theta, c, s,
-                                           dx, dy, turn)
         else:
             speed = math.hypot(svx, svy)
             ux, uy = (svx / speed, svy / speed) if speed > 0.0 else (0.0, 0.0)
@@ -681,50 +782,63 @@ def move_box(geo, effects, regions, walls, circles, counts, rects, row):
             angle, end_spin = coulomb_glide(geo, abs(sspin), geo[SPIN_LOSS])
             dx, dy, turn = ux * distance, uy * distance, sign * angle
             vx, vy, spin = ux * end_speed, uy * end_speed, sign * end_spin
-            # Speed and spin fall at their own rates: the path is the polyline of the N substeps,
-            # each straight in (x, y, theta) as pymunk moves the box.
-            path = distance + abs(math.radians(angle)) * reach
-            gap_o, gap_w = gaps_at(walls, circles, rects, n_rects, reach, path, x, y, theta, c, s)
-            obstacle, wall = gap_o <= 0.0, gap_w <= 0.0
-            if min(gap_o, gap_w) <= path:
-                px, py, pt = x, y, theta
-                for i in range(int(geo[SUBSTEPS])):
-                    ds = max(speed - i * geo[SPEED_LOSS], 0.0) * geo[DT]
-                    dth = max(abs(sspin) - i * geo[SPIN_LOSS], 0.0) * geo[DT]
-                    if ds == 0.0 and dth == 0.0:
-                        break
-                    hit_o, hit_w = swept_contact(geo, walls, circles, rects, n_rects, reach, px, py, pt,
-                                                 math.nan, math.nan, ux * ds, uy * ds, sign * dth)
-                    obstacle, wall = obstacle or hit_o, wall or hit_w
-                    px, py, pt = px + ux * ds, py + uy * ds, pt + sign * dth
         if not (math.isfinite(x + dx) and math.isfinite(y + dy) and math.isfinite(theta + turn)
                 and math.isfinite(vx) and math.isfinite(vy) and math.isfinite(spin)):
             raise FloatingPointError("momentum: a box reached a non-finite pose or velocity")
+    if geo[CHECKPOINTS] != 0.0:
+        rad = math.radians(theta + turn)
+        obstacle, wall = checkpoint_contact(walls, circles, dots, points, x + dx, y + dy, math.cos(rad),
+                                            math.sin(rad))
+    elif not coulomb:
+        obstacle, wall = swept_contact(geo, walls, circles, dots, rects, n_rects, reach, x, y, theta, c, s,
+                                       dx, dy, turn)
+    else:
+        # Speed and spin fall at their own rates: the path is the polyline of the N substeps,
+        # each straight in (x, y, theta) as pymunk moves the box.
+        path = distance + abs(math.radians(angle)) * reach
+        gap_o, gap_w = gaps_at(walls, circles, dots, rects, n_rects, reach, path, x, y, theta, c, s)
+        obstacle, wall = gap_o <= 0.0, gap_w <= 0.0
+        if min(gap_o, gap_w) <= path:
+            px, py, pt = x, y, theta
+            for i in range(int(geo[SUBSTEPS])):
+                ds = max(speed - i * geo[SPEED_LOSS], 0.0) * geo[DT]
+                dth = max(abs(sspin) - i * geo[SPIN_LOSS], 0.0) * geo[DT]
+                if ds == 0.0 and dth == 0.0:
+                    break
+                hit_o, hit_w = swept_contact(geo, walls, circles, dots, rects, n_rects, reach, px, py, pt,
+                                             math.nan, math.nan, ux * ds, uy * ds, sign * dth)
+                obstacle, wall = obstacle or hit_o, wall or hit_w
+                px, py, pt = px + ux * ds, py + uy * ds, pt + sign * dth
     return x + dx, y + dy, (theta + turn) % 360.0, vx, vy, spin, obstacle, wall
 
 
 # --- the step of a batch ----------------------------------------------------------------------
 
 @njit(cache=True, error_model="numpy")
-def finish_box(geo, sensed, circles, row, obstacle, wall, obs_row, out_row):
+def finish_box(geo, sensed, circles, dots, row, obstacle, wall, obs_row, out_row):
     """Steps 4-7 of the module docstring for the box whose state `row` holds the pose its step
-    reached (and the goal distance and angle of the pose before): the reward terms, the reward,
-    the flags and the pose into `out_row`, the observation into `obs_row`, the state advanced."""
+    reached (and the goal distance and angle, and the heading's COS and SIN, of the pose
+    before): the reward terms, the reward, the flags and the pose into `out_row`, the
+    observation into `obs_row`, the state advanced."""
     x, y, theta = row[X], row[Y], row[THETA]
     contact = obstacle or wall
     touched = row[TOUCHED] != 0.0 or contact
     rad = math.radians(theta)
     c, s = math.cos(rad), math.sin(rad)
-    ext_x = geo[HW] * abs(c) + geo[HL] * abs(s)
-    success = x + ext_x >= geo[SUCCESS_X] and not touched
+    corner_x = x + geo[HW] * abs(c) + geo[HL] * abs(s)  # the box's farthest x
+    reached = corner_x > geo[SUCCESS_X] if geo[STRICT_GOAL] != 0.0 else corner_x >= geo[SUCCESS_X]
+    success = reached and not (touched and geo[CONTACT_VOIDS] != 0.0)
     distance, alpha = goal_polar(geo, x, y, theta)
     r_dis = (row[DISTANCE] - distance) * geo[DIST_COEF]  # eq. (6)
-    r_rot = math.cos(math.radians(alpha - row[ANGLE])) - geo[ROT_OFFSET]  # eq. (7)
+    if geo[ROTATION_TURN] != 0.0:  # cos of the step's own turn, from the two headings
+        r_rot = min(c * row[COS] + s * row[SIN], 1.0) - geo[ROT_OFFSET]
+    else:
+        r_rot = math.cos(math.radians(alpha - row[ANGLE])) - geo[ROT_OFFSET]  # eq. (7)
     r_col = geo[COLLISION] if contact else 0.0  # eq. (8)
     r_goal = geo[GOAL_REWARD] if success else 0.0  # eq. (9)
     row[DISTANCE], row[ANGLE], row[TOUCHED] = distance, alpha, 1.0 if touched else 0.0
     row[COS], row[SIN] = c, s
-    observe_into(geo, sensed, circles, x, y, c, s, alpha, row[VX], row[VY], row[SPIN], obs_row)
+    observe_into(geo, sensed, circles, dots, x, y, c, s, alpha, row[VX], row[VY], row[SPIN], obs_row)
     row[STEPS] += 1.0
     terminated = success or (contact and geo[TERMINATE] != 0.0)
     truncated = not terminated and row[STEPS] >= geo[MAX_STEPS]
@@ -757,7 +871,7 @@ def step_batch(world, state, actions, obs, out, autoreset):
     (B, n) are the agents' regions 0..5, negative for one who sits out; the observation of the
     pose reached goes into obs (B, D), the rest into out (B, N_OUT). With `autoreset` a box
     whose episode ended is put back at the start (its obs row stays the final one)."""
-    geo, effects, regions, walls, sensed, circles = unpack(world)
+    geo, effects, regions, walls, sensed, circles, dots, points = unpack(world)
     counts = np.zeros(N_ACTIONS)
     rects = np.zeros((1 + N_ACTIONS, 4))
     for b in range(state.shape[0]):
@@ -766,10 +880,10 @@ def step_batch(world, state, actions, obs, out, autoreset):
             if actions[b, i] >= 0:
                 counts[actions[b, i]] += 1.0
         row = state[b]
-        x, y, theta, vx, vy, spin, obstacle, wall = move_box(geo, effects, regions, walls, circles, counts,
-                                                             rects, row)
+        x, y, theta, vx, vy, spin, obstacle, wall = move_box(geo, effects, regions, walls, circles, dots,
+                                                             points, counts, rects, row)
         row[X], row[Y], row[THETA], row[VX], row[VY], row[SPIN] = x, y, theta, vx, vy, spin
-        finish_box(geo, sensed, circles, row, obstacle, wall, obs[b], out[b])
+        finish_box(geo, sensed, circles, dots, row, obstacle, wall, obs[b], out[b])
         if autoreset and (out[b, OUT_TERMINATED] != 0.0 or out[b, OUT_TRUNCATED] != 0.0):
             restart(geo, row)
 
@@ -778,10 +892,10 @@ def step_batch(world, state, actions, obs, out, autoreset):
 def finish_batch(world, state, contacts, obs, out, autoreset):
     """Steps 4-7 for boxes another backend (pymunk) has moved: `state` holds the poses and
     velocities it reached, contacts (B, 2) its obstacle and wall contact."""
-    geo, _, _, _, sensed, circles = unpack(world)
+    geo, _, _, _, sensed, circles, dots, _ = unpack(world)
     for b in range(state.shape[0]):
         row = state[b]
-        finish_box(geo, sensed, circles, row, contacts[b, 0], contacts[b, 1], obs[b], out[b])
+        finish_box(geo, sensed, circles, dots, row, contacts[b, 0], contacts[b, 1], obs[b], out[b])
         if autoreset and (out[b, OUT_TERMINATED] != 0.0 or out[b, OUT_TRUNCATED] != 0.0):
             restart(geo, row)
 
@@ -802,7 +916,11 @@ def check_start(scenario: Scenario) -> None:
     """A ValueError unless the start pose lies clear of every obstacle and wall and short of the
     success line."""
     pose = scenario.start_pose
-    if pose_clearance(scenario, pose) <= 0.0:
+    if scenario.contact.model == "checkpoints":
+        touching = any(_checkpoint_contact_at(scenario, pose))
+    else:
+        touching = pose_clearance(scenario, pose) <= 0.0
+    if touching:
         raise ValueError(f"scenario start: the start pose {pose} touches an obstacle or a wall")
     rad = math.radians(scenario.start.theta)
     ext = scenario.box.half_width * abs(math.cos(rad)) + scenario.box.half_length * abs(math.sin(rad))
@@ -811,19 +929,28 @@ def check_start(scenario: Scenario) -> None:
                          f"success line x = {scenario.goal.success_x}")
 
 
+def _checkpoint_contact_at(scenario: Scenario, pose: tuple[float, float, float]) -> tuple[bool, bool]:
+    """(obstacle, wall) of the checkpoints model at `pose`."""
+    rad = math.radians(pose[2])
+    circles = np.array([(o.x, o.y, o.radius) for o in scenario.obstacles], dtype=np.float64)
+    points = np.array(scenario.contact.points, dtype=np.float64).reshape(-1, 2)
+    return checkpoint_contact(wall_table(scenario.arena.walls), circles, dot_table(scenario), points,
+                              float(pose[0]), float(pose[1]), math.cos(rad), math.sin(rad))
+
+
 def pose_clearance(scenario: Scenario, pose: tuple[float, float, float]) -> float:
     """[px] the least gap between the box at `pose` and an obstacle or a wall; <= 0 is contact."""
     return float(clearance(scenario, np.array([pose], dtype=np.float64))[0])
 
 
 @njit(cache=True, error_model="numpy")
-def _clearances(walls, circles, rects, poses, out):
+def _clearances(walls, circles, dots, rects, poses, out):
     reach = math.hypot(rects[0, 2], rects[0, 3])
     for b in range(poses.shape[0]):
         if not (math.isfinite(poses[b, 0]) and math.isfinite(poses[b, 1]) and math.isfinite(poses[b, 2])):
             out[b] = math.nan  # no gap of a pose that is not one
             continue
-        obstacle_gap, wall_gap = gaps_at(walls, circles, rects, 1, reach, math.inf, poses[b, 0], poses[b, 1],
+        obstacle_gap, wall_gap = gaps_at(walls, circles, dots, rects, 1, reach, math.inf, poses[b, 0], poses[b, 1],
                                          poses[b, 2], math.nan, math.nan)
         out[b] = min(obstacle_gap, wall_gap)
 
@@ -837,18 +964,18 @@ def clearance(scenario: Scenario, poses: np.ndarray) -> np.ndarray:
     walls = wall_table(scenario.arena.walls)
     circles = np.array([(o.x, o.y, o.radius) for o in scenario.obstacles], dtype=np.float64)
     out = np.empty(flat.shape[0])
-    _clearances(walls, circles, box, flat, out)
+    _clearances(walls, circles, dot_table(scenario), box, flat, out)
     return out.reshape(poses.shape[:-1])
 
 
 @njit(cache=True, error_model="numpy")
 def _box_sweeps(world, starts, motions, hits):
-    geo, _, _, walls, _, circles = unpack(world)
+    geo, _, _, walls, _, circles, dots, _ = unpack(world)
     rects = np.zeros((1, 4))
     rects[0, 2], rects[0, 3] = geo[HW], geo[HL]
     reach = math.hypot(geo[HW], geo[HL])
     for b in range(starts.shape[0]):
-        obstacle, wall = swept_contact(geo, walls, circles, rects, 1, reach, starts[b, 0], starts[b, 1],
+        obstacle, wall = swept_contact(geo, walls, circles, dots, rects, 1, reach, starts[b, 0], starts[b, 1],
                                        starts[b, 2], math.nan, math.nan, motions[b, 0], motions[b, 1],
                                        motions[b, 2])
         hits[b, 0], hits[b, 1] = obstacle, wall

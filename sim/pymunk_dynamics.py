@@ -3,7 +3,7 @@
 Each env owns one `pymunk.Space`, built afresh on every reset and stepped
 single-threaded (by pymunk's C step, cpSpaceStep): the box is a dynamic
 60 x 150 px polygon, the obstacle a static circle, the walls static
-segments. A step gives the resting box the
+segments (and a wall of dots static discs). A step gives the resting box the
 impulses of the agents' pushes, each at its region's contact point in its
 push direction (sim.regions), then integrates `pymunk_substeps` substeps of
 `pymunk_dt` [s] (more where it may reach the obstacle or a wall: below).
@@ -260,6 +260,10 @@ class _Scene:
             segment = pymunk.Segment(space.static_body, a, b, r)
             segment.collision_type = WALL
             shapes.append(segment)
+        for dot_x, dot_y in scenario.arena.dots:  # a wall of dots: each a static disc
+            dot = pymunk.Circle(space.static_body, scenario.arena.dot_radius, (dot_x, dot_y))
+            dot.collision_type = WALL
+            shapes.append(dot)
         for shape in shapes:
             shape.friction = 1.0  # the pair's friction is the product: pymunk_friction
         space.add(*shapes)

@@ -27,7 +27,9 @@ SCENARIO_DIR = Path(__file__).with_name("scenarios")
 ON_CONTACT = ("terminate", "continue")
 ANGLE_ENCODINGS = ("paper", "sincos")
 MOMENTUM_MODELS = ("none", "viscous", "coulomb")
-CONTACT_MODELS = ("swept",)
+CONTACT_MODELS = ("swept", "checkpoints")
+SENSOR_MODELS = ("arcs", "points")
+ROTATION_TERMS = ("goal_angle", "turn")
 
 
 def _number(section: str, name: str, value: object, lo: float = -math.inf, hi: float = math.inf,
@@ -57,6 +59,20 @@ def _flag(section: str, name: str, value: object) -> None:
         raise ValueError(f"scenario {section}.{name}: expected true or false, got {value!r}")
 
 
+def _point_list(section: str, name: str, value: object) -> tuple[tuple[float, float], ...]:
+    """A list of [x, y] [px] as a tuple of float pairs; a ValueError naming the bad entry."""
+    if not isinstance(value, (list, tuple)):
+        raise ValueError(f"scenario {section}.{name}: expected a list of [x, y], got {value!r}")
+    points = []
+    for i, point in enumerate(value):
+        if not isinstance(point, (list, tuple)) or len(point) != 2:
+            raise ValueError(f"scenario {section}.{name}[{i}]: expected a point [x, y], got {point!r}")
+        for v in point:
+            _number(section, f"{name}[{i}]", v, -10_000.0, 10_000.0)
+        points.append((float(point[0]), float(point[1])))
+    return tuple(points)
+
+
 @dataclass(frozen=True)
 class Arena:
     width: float = 600.0  # [px] [paper]
@@ -65,10 +81,17 @@ class Arena:
     # edges, the right side open past the goal line [assumed].
     walls: tuple[tuple[float, float, float, float], ...] = (
         (0.0, 480.0, 600.0, 480.0), (0.0, 0.0, 600.0, 0.0), (0.0, 0.0, 0.0, 480.0))
+    # Walls as dots (x, y) [px], each a disc of dot_radius (the authors' funnel of wall dots):
+    # the swept contact and the arcs sensor see the discs, the checkpoints contact a check point
+    # closer than dot_radius to a dot's centre (or to a wall segment), the points sensor the centres.
+    dots: tuple[tuple[float, float], ...] = ()
+    dot_radius: float = 5.0
 
     def __post_init__(self) -> None:
         _positive("arena", "width", self.width)
         _positive("arena", "height", self.height)
+        object.__setattr__(self, "dots", _point_list("arena", "dots", self.dots))
+        _positive("arena", "dot_radius", self.dot_radius, 100.0)
         walls = tuple(tuple(float(v) for v in w) if isinstance(w, (list, tuple)) else w for w in self.walls)
         for i, wall in enumerate(walls):
             if not isinstance(wall, tuple) or len(wall) != 4:
@@ -117,10 +140,18 @@ class Goal:
     x: float = 500.0  # [px] the goal point of eq. (6) [assumed]
     y: float = 240.0  # [px] [assumed]
     success_x: float = 500.0  # [px] success: a box corner reaches x >= success_x [paper]
+    # true: a corner must pass the line, x > success_x (the authors' check points).
+    strictly_past: bool = False
+    # true: success needs an episode without contact [paper: "without a collision in that step
+    # or before"]; false: the goal is tested before contact, a step that does both is a success
+    # and pays both rewards (the authors' code).
+    contact_voids_success: bool = True
 
     def __post_init__(self) -> None:
         for name in ("x", "y", "success_x"):
             _number("goal", name, getattr(self, name), -10_000.0, 10_000.0)
+        _flag("goal", "strictly_past", self.strictly_past)
+        _flag("goal", "contact_voids_success", self.contact_voids_success)
 
 
 @dataclass(frozen=True)
@@ -152,9 +183,14 @@ class Sensor:
     angle_encoding: str = "paper"  # s9 = theta / 180 - 1 (eq. 5), or "sincos" (2 numbers)
     # Append the box's velocity (box frame, tanh-scaled, 3 numbers) to the observation.
     observe_velocity: bool = False
+    # "arcs": a sector is set by the bearing interval an obstacle disc or a wall covers within
+    # range (Fig. 3); "points": by an obstacle's centre or a wall dot within range (the
+    # authors' code; wall segments still count by their interval).
+    model: str = "arcs"
 
     def __post_init__(self) -> None:
         _positive("sensor", "range", self.range)
+        _choice("sensor", "model", self.model, SENSOR_MODELS)
         _flag("sensor", "walls_sensed", self.walls_sensed)
         _choice("sensor", "angle_encoding", self.angle_encoding, ANGLE_ENCODINGS)
         _flag("sensor", "observe_velocity", self.observe_velocity)
@@ -162,15 +198,23 @@ class Sensor:
 
 @dataclass(frozen=True)
 class Contact:
-    # "swept": contact anywhere along the step's motion, box and agent bodies alike.
+    # "swept": contact anywhere along the step's motion, box and agent bodies alike;
+    # "checkpoints": at the end pose only, a check point (`points`) strictly inside an obstacle
+    # disc or closer than arena.dot_radius to a wall dot or segment (the authors' code: a fast
+    # box can pass through a wall between dots).
     model: str = "swept"
     # [px] most any box point moves between two samples of the swept test; a graze shallower
     # than about resolution^2 / (8 r) can be missed (0.002 px for the obstacle at 0.5).
     resolution: float = 0.5
     on_contact: str = "terminate"  # end the episode [paper], or "continue" (the penalty each step)
+    points: tuple[tuple[float, float], ...] = ()  # check points (box frame) [px]
 
     def __post_init__(self) -> None:
         _choice("contact", "model", self.model, CONTACT_MODELS)
+        object.__setattr__(self, "points", _point_list("contact", "points", self.points))
+        if self.model == "checkpoints" and not self.points:
+            raise ValueError("scenario contact.points: the checkpoints model needs at least one "
+                             "check point [x, y], got none")
         _number("contact", "resolution", self.resolution, 0.01, 100.0)
         _choice("contact", "on_contact", self.on_contact, ON_CONTACT)
 
@@ -185,10 +229,15 @@ class Reward:
     weight_rotation: float = 0.1  # w2 [paper]
     weight_collision: float = 0.1  # w3 [paper]
     weight_goal: float = 0.2  # w4 [paper]
+    # R_rot of eq. (7): "goal_angle", cos of the change of the goal angle [paper]; "turn", cos of
+    # the box's own turn this step (the authors' code), each less rotation_offset.
+    rotation_term: str = "goal_angle"
 
     def __post_init__(self) -> None:
+        _choice("reward", "rotation_term", self.rotation_term, ROTATION_TERMS)
         for f in fields(self):
-            _number("reward", f.name, getattr(self, f.name), -1e6, 1e6)
+            if f.name != "rotation_term":
+                _number("reward", f.name, getattr(self, f.name), -1e6, 1e6)
         _positive("reward", "distance_coef", self.distance_coef, 1e6)
 
 
@@ -287,6 +336,9 @@ class Scenario:
         if not isinstance(self.obstacles, tuple) or not self.obstacles or not all(
                 isinstance(o, Obstacle) for o in self.obstacles):
             raise ValueError(f"scenario obstacle: expected at least one [[obstacle]], got {self.obstacles!r}")
+        if self.agents.size > 0 and self.contact.model != "swept":
+            raise ValueError("scenario agents.size: agent bodies are modelled by the swept contact, "
+                             f"got contact.model {self.contact.model!r}")
         if self.agents.size > 0 and self.momentum.model == "coulomb":
             # Coulomb steps follow a polyline, not the chord that the agents' sweep samples.
             raise ValueError("scenario agents.size: agent bodies are modelled with momentum 'none' or "
@@ -310,6 +362,8 @@ class Scenario:
         data = asdict(self)
         data["obstacle"] = list(data.pop("obstacles"))
         data["arena"]["walls"] = [list(w) for w in self.arena.walls]
+        data["arena"]["dots"] = [list(p) for p in self.arena.dots]
+        data["contact"]["points"] = [list(p) for p in self.contact.points]
         return data
 
     def overlay(self, changes: dict, name: str | None = None) -> Scenario:
@@ -493,6 +547,7 @@ def with_changes(scenario: Scenario, **sections: dict) -> Scenario:
     return scenario.overlay(sections, name=scenario.name)
 
 
-__all__ = ["ANGLE_ENCODINGS", "MOMENTUM_MODELS", "ON_CONTACT", "Agents", "Arena", "Box", "Contact",
+__all__ = ["ANGLE_ENCODINGS", "CONTACT_MODELS", "MOMENTUM_MODELS", "ON_CONTACT", "ROTATION_TERMS",
+           "SENSOR_MODELS", "Agents", "Arena", "Box", "Contact",
            "Episode", "Goal", "Momentum", "Obstacle", "Pushes", "Pymunk", "Reward", "Scenario", "Sensor",
            "Start", "load_scenario", "merge", "scenario_json", "with_changes"]

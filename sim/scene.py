@@ -137,6 +137,8 @@ class SceneRenderer:
         for x0, y0, x1, y1 in sc.arena.walls:
             ends = np.clip(np.array([[x0, y0], [x1, y1]]), [inset, inset], [w - inset, h - inset])
             pygame.draw.line(surface, WALL, *self._points(ends), WALL_WIDTH)
+        for dot in sc.arena.dots:
+            pygame.draw.circle(surface, WALL, t.to_screen(dot), max(1.0, t.length(sc.arena.dot_radius)))
         # Dotted success line x = goal.success_x.
         y = 0.0
         while y < h:

@@ -350,14 +350,14 @@ def dense_contact(scenario, start: np.ndarray, seg: np.ndarray, samples: int = 4
 def kernel_move(scenario, pose, velocity, push) -> tuple[np.ndarray, np.ndarray, bool, bool]:
     """sim.kernel.move_box of one box at `pose` carrying `velocity` (vx, vy [px/s], spin [deg/s])
     with the pushes `push` (6,): (pose reached, velocity left, obstacle, wall)."""
-    geo, effects, regions, walls, _, circles = unpack(World(scenario).data)
+    geo, effects, regions, walls, _, circles, dots, points = unpack(World(scenario).data)
     state = np.zeros((1, N_STATE))
     state[0, [X, Y, THETA]] = pose
     state[0, [VX, VY, SPIN]] = velocity
     set_headings(state)  # the heading's cosine and sine, as a step that reached it leaves them
     row = state[0]
-    x, y, theta, vx, vy, spin, obstacle, wall = move_box(geo, effects, regions, walls, circles,
-                                                         np.asarray(push, dtype=np.float64),
+    x, y, theta, vx, vy, spin, obstacle, wall = move_box(geo, effects, regions, walls, circles, dots,
+                                                         points, np.asarray(push, dtype=np.float64),
                                                          np.zeros((7, 4)), row)
     return np.array([x, y, theta]), np.array([vx, vy, spin]), bool(obstacle), bool(wall)
 

@@ -12,7 +12,14 @@ import argparse
 import math
 from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 
-from agents.dqn_config import DQN_SETTINGS_SINCE_V1, INITS, UPDATE_KERNELS, DQNConfig, documented
+from agents.dqn_config import (
+    DQN_SETTINGS_SINCE_V1,
+    INITS,
+    TARGET_UPDATE_UNITS,
+    UPDATE_KERNELS,
+    DQNConfig,
+    documented,
+)
 from sim.batched import MAX_TEAM_SIZE, PHYSICS
 from sim.scenario import Scenario, load_scenario, named_as_shipped, scenario_from_dict
 
@@ -195,7 +202,8 @@ def legacy_scenario(settings: dict) -> Scenario:
 
 
 _TYPES = {"int": int, "float": float, "str": str, "bool": bool}
-_CHOICES = {"physics": PHYSICS, "init": INITS, "update_kernel": UPDATE_KERNELS}
+_CHOICES = {"physics": PHYSICS, "init": INITS, "update_kernel": UPDATE_KERNELS,
+            "target_update_unit": TARGET_UPDATE_UNITS}
 
 
 def add_config_flags(parser: argparse.ArgumentParser, cls: type = TrainConfig) -> None:

@@ -18,7 +18,8 @@ of `_Lockstep` each; `plan` first draws each run's random numbers):
 4. learn: each agent updates on its own minibatch of 32 (once the run has
    taken `learning_starts` steps); with `parameter_sharing` the N agents
    are one network, updated with the mean gradient of their N minibatches;
-5. sync: every `target_update_every` steps of the run, target <- online;
+5. sync: every `target_update_every` steps of the run, or with target_update_unit "updates"
+   right after every `target_update_every`-th learning call of the run, target <- online;
 6. bookkeep: at an episode end, the metrics row, recordings, checkpoints.
 
 A run that has played its episodes stops acting and learning and is
@@ -59,6 +60,7 @@ import numpy as np
 import torch
 
 from agents.dqn import NetShape, RunReplay, StackedDQN, epsilon, init_params
+from agents.dqn_config import learning_calls, learns_at
 from agents.policy import NETWORKS_FILE as NETWORKS
 from agents.policy import NETWORKS_KIND
 from sim.atomic import remove_stale_temps, write_bytes
@@ -394,8 +396,8 @@ class _Lockstep:
     def plan(self) -> _StepPlan:
         """Epsilon, who learns, and each run's random numbers for this lockstep, in one draw per run."""
         cfg, t = self.cfg, self.t
-        # Updates happen after this step for runs with t + 1 >= learning_starts.
-        learn = (t + 1 >= cfg.learning_starts) & ((t + 1) % cfg.train_every == 0)
+        # Updates happen after this step, the run's step number t + 1.
+        learn = learns_at(cfg, t + 1)
         counts = 2 * self.sizes + np.where(learn, self.sizes * cfg.batch_size, 0)
         draws = np.concatenate([run.rng.random(m) for run, m in zip(self.live, counts.tolist())])
         return _StepPlan(epsilon(cfg, t), learn, draws, np.cumsum(counts) - counts)
@@ -518,8 +520,14 @@ class _Lockstep:
         self.ep.loss_n[updated] += 1
 
     def sync(self) -> None:
-        """5. Target <- online for the runs at a multiple of `target_update_every` steps [paper: 5]."""
-        due = self.t % self.cfg.target_update_every == 0
+        """5. Target <- online for the runs at a multiple of `target_update_every` steps [paper: 5]
+        or, with target_update_unit "updates", for the runs whose learning call of this step made
+        their count of learning calls a multiple of it [the authors' code: 200]."""
+        cfg, t = self.cfg, self.t  # t: the steps of each run, this one included
+        if cfg.target_update_unit == "steps":
+            due = t % cfg.target_update_every == 0
+        else:  # the count follows from the steps, so a resumed run syncs where it would have
+            due = learns_at(cfg, t) & (learning_calls(cfg, t) % cfg.target_update_every == 0)
         if due.all():
             self.net.sync_target()
         elif due.any():
