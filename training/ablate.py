@@ -6,10 +6,11 @@ one-line hypothesis and a kind:
 - `train`: `settings` override TrainConfig / DQNConfig fields (any flag of
   `boxpush train`); the variant trains as a sweep (team sizes x seeds,
   finished runs skipped, exact resume, Ray when asked), and its transfer
-  tables are played in the env it was trained in;
+  tables are played in the env it was trained in, with its own `eval`
+  options if it gives some (the authors' protocol for the authors' reading);
 - `eval`: `eval` overrides `training.transfer.EvalOptions` (how a team is
-  assembled and perturbed); the variant reuses the networks of the train
-  variant it names in `based_on`.
+  assembled and perturbed), laid over its train variant's; the variant
+  reuses the networks of the train variant it names in `based_on`.
 A variant with `status = "not_implemented"` is declared with its
 hypothesis and gets a row without numbers. `added_after_results = true`
 marks a variant declared after results were seen.
@@ -193,11 +194,12 @@ def parse_variant(item: object, where: str) -> Variant:
             raise ValueError(f"{where}: {key}: expected a mapping, got {value!r}")
     based_on = item.get("based_on", "")
     if kind == "train":
-        if based_on or options:
-            raise ValueError(f"{where}: a train variant takes settings, not based_on or eval "
-                             "(its tables are played as the paper's; an eval variant changes that)")
+        if based_on:
+            raise ValueError(f"{where}: a train variant takes settings (and eval options for its own "
+                             "tables), not based_on")
         if status == "declared":
             train_config(Variant(name, kind, hypothesis, settings=settings), 4, 5000, where)
+            eval_options(options, where)
     else:
         if settings:
             raise ValueError(f"{where}: an eval variant takes eval options and based_on, not settings")
@@ -537,7 +539,7 @@ def run_study(plan: Plan, log=print) -> dict:
                 results[variant.name] = (None, variant_row(plan, variant, None, {}, 0.0))
                 continue
             train = variant if variant.kind == "train" else study.variant(variant.based_on)
-            options = variant.eval if variant.kind == "eval" else {}
+            options = table_options(train, variant if variant.kind == "eval" else None)
             name = DEFAULT_EVAL if variant.kind == "train" else variant.name
             cells, wall = evaluate_table(plan, train, name, options, study.noises, log, pool)
             summary = training_summary(plan, train)
@@ -551,6 +553,12 @@ def run_study(plan: Plan, log=print) -> dict:
 
     write_ablation_report(plan, results, interactions)
     return results
+
+
+def table_options(train: Variant, ev: Variant | None) -> dict:
+    """The EvalOptions fields a table of `train`'s networks is played with: the train variant's
+    own, with those of the eval variant `ev` (if any) laid over them."""
+    return {**train.eval, **(ev.eval if ev is not None else {})}
 
 
 def read_wall(plan: Plan, variant: Variant) -> float:
@@ -571,7 +579,7 @@ def run_interactions(plan: Plan, log=print, pool=None) -> list[dict]:
     rows = []
     for train in trains:
         for ev in [None, *evals]:
-            name, options = (DEFAULT_EVAL, {}) if ev is None else (ev.name, ev.eval)
+            name, options = (DEFAULT_EVAL if ev is None else ev.name), table_options(train, ev)
             # A variant's own table (played at every noise) is reused; the other pairs play only `noises`.
             own = (ev is None or ev.based_on == train.name) and noise in study.noises
             cells, _ = evaluate_table(plan, train, name, options, study.noises if own else noises, log, pool)

@@ -15,7 +15,8 @@ from training.timings import read_timings, record_timing
 # Most episodes per network set that `evaluate` plays at once [assumed]: all of a cell's
 # episodes step in one batch, so this bounds its memory (100x the paper's 1000).
 MAX_EVALUATE_EPISODES = 100_000
-TRANSFER_FILES = ("transfer.csv", "transfer.md")
+TRANSFER_FILES = ("transfer.csv", "transfer.md", "transfer_summary.md")
+TOP_FILES = "transfer_top*.csv"  # a top-k selection's table, one per k (training.transfer.top_file)
 REPORT_FILE = "REPORT.md"
 
 
@@ -42,6 +43,17 @@ def refuse_results(out: Path, names: tuple[str, ...], force: bool, flag: str = "
     if held and not force:
         raise ValueError(f"{flag}: {out} already holds {', '.join(held)}; pass --force to replace "
                          f"{'them' if len(held) > 1 else 'it'}, or choose another {flag}")
+
+
+def parse_selection(text: str) -> int | None:
+    """--select: 'all' -> None (every seed); 'top:K' -> K (each cell's K best seeds)."""
+    if text == "all":
+        return None
+    kind, _, count = text.partition(":")
+    if kind == "top" and count.isdigit() and int(count) >= 1:
+        return int(count)
+    raise ValueError(f"--select: expected 'all' or 'top:K' with an integer K >= 1 (e.g. top:50), "
+                     f"got {text!r}")
 
 
 def parse_float_list(text: str, name: str) -> list[float]:
@@ -110,16 +122,33 @@ def add_evaluate_parser(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--noise", default="0,0.1,0.3,0.5",
                         help="probabilities of a random action per agent (default 0,0.1,0.3,0.5)")
     parser.add_argument("--episodes", type=int, default=1000,
-                        help="episodes per trained network set, i.e. per seed (default 1000)")
+                        help="episodes per trained network set, i.e. per seed (default 1000; the "
+                             "authors play 500)")
+    parser.add_argument("--assignment", default="per_episode",
+                        help="which trained network each member runs: per_episode, a random draw "
+                             "every episode (default); per_seed, one draw per seed; cyclic, member k "
+                             "runs network k mod N, the authors' loader (3 -> 6: 1,2,3,1,2,3; "
+                             "M <= N: the first M)")
+    parser.add_argument("--max-steps", type=int, default=None, metavar="STEPS",
+                        help="end each episode after STEPS steps, a failure (the authors: 200); "
+                             "default: the scenario's episode.max_steps (500)")
+    parser.add_argument("--select", default="all", metavar="all|top:K",
+                        help="besides the mean over all seeds (all, default), top:K also writes "
+                             "transfer_top{K}.csv: each cell over its K best seeds, ranked by success "
+                             "at the lowest noise above 0, ties by the next, then the lower seed (the "
+                             "authors' top:50 of 100)")
     parser.add_argument("--physics", default="kinematic", choices=["kinematic", "pymunk"],
                         help="dynamics to run on; may differ from the training's")
     parser.add_argument("--scenario", default=None, metavar="NAME|PATH",
                         help="the world to run in (default: the runs' own, from config.json), e.g. "
                              "paper for momentum networks without momentum")
     parser.add_argument("--seed", type=int, default=0, help="seed of assignments and noise")
-    parser.add_argument("--out", required=True, help="directory for transfer.csv and transfer.md")
+    parser.add_argument("--out", required=True,
+                        help="directory for transfer.csv, transfer.md, transfer_summary.md (and "
+                             "transfer_top{K}.csv)")
     parser.add_argument("--force", action="store_true",
-                        help="replace the transfer.csv / transfer.md that --out already holds")
+                        help="replace the results that --out already holds (a transfer_top*.csv of "
+                             "another selection is removed)")
     parser.set_defaults(run=evaluate_main)
 
 
@@ -129,7 +158,15 @@ def evaluate_main(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from training.figures import discover_runs
-    from training.transfer import evaluate_cell, load_paper_results, write_transfer
+    from training.transfer import (
+        EVAL_CHOICES,
+        EvalOptions,
+        capped,
+        evaluate_cell,
+        load_paper_results,
+        top_file,
+        write_evaluation,
+    )
 
     # Every argument, path and run is checked before the first episode.
     sizes = parse_team_sizes(args.run_agents, "--run-agents")
@@ -141,8 +178,19 @@ def evaluate_main(args: argparse.Namespace) -> int:
                          f"got {args.episodes}")
     if not 0 <= args.seed <= MAX_SEED:
         raise ValueError(f"--seed: expected an integer in 0..{MAX_SEED}, got {args.seed}")
+    if args.max_steps is not None:
+        try:  # the bound is the scenario's own rule
+            capped(load_scenario(None), args.max_steps)
+        except ValueError as err:
+            raise ValueError(f"--max-steps: expected a step count a scenario takes ({err})") from None
+    if args.assignment not in EVAL_CHOICES["assignment"]:
+        raise ValueError(f"--assignment: expected one of {', '.join(EVAL_CHOICES['assignment'])}, "
+                         f"got {args.assignment!r}")
+    top = parse_selection(args.select)
+    options = EvalOptions(assignment=args.assignment, max_steps=args.max_steps)
     out = check_writable_dir(args.out, "--out")
-    refuse_results(out, TRANSFER_FILES, args.force)
+    held_tops = tuple(sorted(p.name for p in out.glob(TOP_FILES))) if out.is_dir() else ()
+    refuse_results(out, TRANSFER_FILES + held_tops, args.force)
     read_timings(out)  # a broken timings.json fails now, not after the evaluation
     if not Path(args.sweep_dir).is_dir():
         raise ValueError(f"sweep_dir: {args.sweep_dir!r} is not a directory")
@@ -150,6 +198,12 @@ def evaluate_main(args: argparse.Namespace) -> int:
     if not runs:
         raise ValueError(f"sweep_dir: no finished runs (n{{N}}_s{{seed}}/networks.pt) in {args.sweep_dir}")
     check_networks(runs)
+    if top is not None:
+        short = {n: len(paths) for n, paths in runs.items() if len(paths) < top}
+        if short:
+            raise ValueError(f"--select: top:{top} keeps {top} seeds of each trained size, but "
+                             + ", ".join(f"size {n} has {k}" for n, k in short.items())
+                             + f" in {args.sweep_dir}")
     scenario = None if args.scenario is None else load_scenario(args.scenario)  # None: the runs' own
     if scenario is not None:
         check_observation(runs, scenario)
@@ -160,15 +214,23 @@ def evaluate_main(args: argparse.Namespace) -> int:
         for n, m, p in bar:
             bar.set_postfix_str(f"train {n} -> run {m}, noise {p:.0%}")
             cells.append(evaluate_cell(runs[n], m, p, args.physics, args.episodes, seed=args.seed,
-                                       scenario=scenario))
-    write_transfer(cells, out, load_paper_results())
+                                       options=options, scenario=scenario))
+    cap = "the scenario's episode.max_steps" if args.max_steps is None else str(args.max_steps)
+    protocol = (f"{args.episodes} episodes per seed and cell on {args.physics}, assignment "
+                f"{args.assignment}, episodes capped at {cap} steps, evaluation seed {args.seed}"
+                + ("" if scenario is None else f", scenario {scenario.name}") + ".")
+    written = write_evaluation(cells, out, load_paper_results(), top, protocol)
+    for stale in sorted(set(held_tops) - {path.name for path in written}):
+        # Only under --force (refused otherwise): a table of another selection no longer matches.
+        (out / stale).unlink()
     wall = time.perf_counter() - started
     record_timing(args.out, "evaluate", wall, physics=args.physics, cells=len(cells),
-                  episodes=args.episodes, sweep_dir=str(args.sweep_dir),
+                  episodes=args.episodes, sweep_dir=str(args.sweep_dir), assignment=args.assignment,
+                  max_steps=args.max_steps, select=args.select,
                   **({} if scenario is None else {"scenario": scenario.name}))
     print(f"evaluate: {len(cells)} cells x {args.episodes} episodes x up to "
           f"{max(len(v) for v in runs.values())} networks on {args.physics} in {wall:.0f} s "
-          f"-> {out / 'transfer.csv'}", flush=True)
+          f"-> {out / 'transfer.csv'}" + ("" if top is None else f", {out / top_file(top)}"), flush=True)
     return 0
 
 

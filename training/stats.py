@@ -1,4 +1,5 @@
-"""Summaries of runs: windowed learning curves, convergence, and intervals over networks."""
+"""Summaries of runs: windowed learning curves, convergence, intervals over networks, and the
+authors' top-k seed selection."""
 
 from __future__ import annotations
 
@@ -57,8 +58,25 @@ def episodes_to_convergence(curve: np.ndarray, window: int = WINDOW, tolerance: 
     return None if first >= len(curve) else int((first + 1) * window)
 
 
-def bootstrap_interval(values: np.ndarray, confidence: float = 0.95, n_resamples: int = 10_000,
-                       seed: int = 0) -> tuple[float, float, float]:
+BOOTSTRAP_RESAMPLES = 10_000  # resamples of every seed bootstrap
+
+
+def bootstrap_resamples(n_values: int, n_resamples: int = BOOTSTRAP_RESAMPLES,
+                        seed: int | list[int] = 0) -> np.ndarray:
+    """(n_resamples, n_values) indices drawn with replacement: the resamples of a percentile
+    bootstrap, the same for the same `seed` (an int or a list of ints, as numpy seeds take)."""
+    return np.random.default_rng(seed).integers(0, n_values, size=(n_resamples, n_values))
+
+
+def percentile_interval(estimates: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) percentile interval of bootstrap `estimates` along their first axis (resamples)."""
+    alpha = (1.0 - confidence) / 2.0
+    low, high = np.quantile(estimates, [alpha, 1.0 - alpha], axis=0)
+    return low, high
+
+
+def bootstrap_interval(values: np.ndarray, confidence: float = 0.95,
+                       n_resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> tuple[float, float, float]:
     """(mean, low, high): the mean over networks and a percentile bootstrap interval.
 
     The networks (one per trained seed) are resampled with replacement, so
@@ -68,8 +86,29 @@ def bootstrap_interval(values: np.ndarray, confidence: float = 0.95, n_resamples
     values = np.asarray(values, dtype=np.float64)
     if values.ndim != 1 or values.size == 0:
         raise ValueError(f"values: expected a non-empty 1-d array, got shape {values.shape}")
-    rng = np.random.default_rng(seed)
-    means = values[rng.integers(0, values.size, size=(n_resamples, values.size))].mean(axis=1)
-    alpha = (1.0 - confidence) / 2.0
-    low, high = np.quantile(means, [alpha, 1.0 - alpha])
+    means = values[bootstrap_resamples(values.size, n_resamples, seed)].mean(axis=1)
+    low, high = percentile_interval(means, confidence)
     return float(values.mean()), float(low), float(high)
+
+
+def top_seeds(per_seed: np.ndarray, rank_by: list[int], k: int,
+              rows: np.ndarray | None = None) -> np.ndarray:
+    """Indices (R, k) of the k best seeds of each resample, the authors' seed selection.
+
+    `per_seed` is (seeds, levels): one row per trained seed (in seed order),
+    one column per noise level. Seeds rank by column rank_by[0], best
+    first, ties by rank_by[1], and so on, full ties to the lower seed: the
+    authors sort the rows of their seeds, read in seed order, with pandas'
+    stable sort_values on (10 %, 30 %, 50 %) descending and keep head(k)
+    (old_code/select_seed_based_on_csv.py). `rows` (R, seeds): the seeds of
+    each bootstrap resample, among which the selection is made again (a
+    seed drawn twice may be kept twice); None: the seeds as they are (R = 1).
+    """
+    rows = np.arange(len(per_seed))[None, :] if rows is None else rows
+    if not 1 <= k <= rows.shape[1]:
+        raise ValueError(f"k: expected 1..{rows.shape[1]} (the seeds there are), got {k}")
+    # np.lexsort's last key sorts first; negated successes sort best first (exact for floats),
+    # and the seed index, the first key, breaks full ties.
+    keys = [rows] + [-per_seed[rows, column] for column in reversed(rank_by)]
+    order = np.lexsort(keys, axis=-1)
+    return np.take_along_axis(rows, order[:, :k], axis=1)

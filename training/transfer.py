@@ -2,11 +2,18 @@
 
 For each trained team size N and each of its runs (one per seed: N
 networks), 1000 episodes are played by teams of M agents assembled by
-`agents.teams.assign_networks`; each agent acts uniformly at random with
-probability `noise` and greedily on its own network otherwise. A run's
-success is the fraction of its episodes that reach the goal; a cell's
-success is the mean over runs, with a 95 % percentile-bootstrap interval
-over runs (`training.stats.bootstrap_interval`).
+`agents.teams.assign_networks` (or cyclically, as the authors' loader does);
+each agent acts uniformly at random with probability `noise` and greedily on
+its own network otherwise. A run's success is the fraction of its episodes
+that reach the goal; a cell's success is the mean over runs, with a 95 %
+percentile-bootstrap interval over runs (`training.stats.bootstrap_interval`).
+
+The authors' protocol beside ours (docs/assumptions.md): cyclic teams,
+episodes capped at 200 steps, and a cell reported as the mean of its 50 best
+seeds out of 100 (`estimate_cells` with `top`). The summaries down (cells
+trained > running), up (trained < running), diagonal and down - up come with
+a seed bootstrap that resamples each trained size's seeds and recomputes
+every cell, the top-k selection included (`summarise`).
 
 Vectorised: all episodes of all runs of one cell step together in one
 batched env, and every network of every run is evaluated in one batched
@@ -19,6 +26,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,10 +44,23 @@ from sim.regions import N_ACTIONS
 from sim.scenario import Scenario, load_scenario
 from training.config import TrainConfig
 from training.run_config import read_train_config
-from training.stats import bootstrap_interval
+from training.stats import (
+    BOOTSTRAP_RESAMPLES,
+    bootstrap_interval,
+    bootstrap_resamples,
+    percentile_interval,
+    top_seeds,
+)
 
 TRANSFER_COLUMNS = ("train_agents", "run_agents", "noise", "physics", "success", "ci_low", "ci_high",
                     "episodes", "networks")
+# transfer_top{K}.csv: the cells over the K seeds kept, their std (over those K, numpy's population
+# std as the authors report it) and K.
+SELECTED_COLUMNS = TRANSFER_COLUMNS + ("std", "selected")
+SUMMARY_FILE = "transfer_summary.md"
+# Seed of the summaries' and the top-k cells' bootstrap; trained size N resamples its seeds with
+# [BOOTSTRAP_SEED, N], so a cell's interval does not depend on which other cells were played.
+BOOTSTRAP_SEED = 0
 
 
 @dataclass(frozen=True)
@@ -50,22 +71,45 @@ class EvalOptions:
     # uniform: a noisy agent takes a uniformly random action (it may be the greedy one) [assumed];
     # non_greedy: a uniformly random action other than its greedy one.
     noise: str = "uniform"
-    # per_episode: a fresh team assignment every episode [assumed]; per_seed: one per seed.
+    # per_episode: a fresh team assignment every episode [assumed]; per_seed: one per seed;
+    # cyclic: member k runs network k mod N, no draw (the authors' loader, `cyclic_networks`).
     assignment: str = "per_episode"
     # M > N: the new members copy a trained network [paper]; fresh: freshly initialised networks.
     extra_members: str = "copy"
     # own: each member runs the network assigned to it; same: every member runs one trained
     # network (a homogeneous team), picked as the assignment is.
     members: str = "own"
+    # Steps after which an evaluation episode ends, failed (the authors test with 200); None: the
+    # scenario's own episode.max_steps (500 [paper]). Laid over the scenario (`capped`).
+    max_steps: int | None = None
 
     def __post_init__(self) -> None:
         for name, allowed in EVAL_CHOICES.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"eval.{name}: expected one of {allowed}, got {getattr(self, name)!r}")
+        steps = self.max_steps
+        if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
+            raise ValueError(f"eval.max_steps: expected an integer >= 1, or none for the scenario's "
+                             f"own, got {steps!r}")
 
 
-EVAL_CHOICES = {"noise": ("uniform", "non_greedy"), "assignment": ("per_episode", "per_seed"),
+EVAL_CHOICES = {"noise": ("uniform", "non_greedy"), "assignment": ("per_episode", "per_seed", "cyclic"),
                 "extra_members": ("copy", "fresh"), "members": ("own", "same")}
+
+
+def capped(scenario: Scenario, max_steps: int | None) -> Scenario:
+    """`scenario` with its episodes cut at `max_steps` steps (a timeout is no success: only the
+    goal is); None: `scenario` as it is. The scenario's own rule bounds the value."""
+    if max_steps is None:
+        return scenario
+    return scenario.overlay({"episode": {"max_steps": max_steps}}, name=scenario.name)
+
+
+def cyclic_networks(n_trained: int, run_agents: int) -> np.ndarray:
+    """(M,) network of each member as the authors' loader assigns them: member k runs network
+    k mod N, so M > N repeats the N networks in order (3 -> 6: 0, 1, 2, 0, 1, 2) and M <= N
+    takes the first M."""
+    return np.arange(run_agents) % n_trained
 
 
 def non_greedy_noise(actions: np.ndarray, noise: float, rng: np.random.Generator) -> np.ndarray:
@@ -78,12 +122,19 @@ def non_greedy_noise(actions: np.ndarray, noise: float, rng: np.random.Generator
 def team_members(n_trained: int, run_agents: int, episodes: int, options: EvalOptions,
                  rng: np.random.Generator) -> np.ndarray:
     """(episodes, M) network of each member of one run's teams: an index into its N trained
-    networks, or N + j for its j-th fresh network (extra_members = fresh)."""
-    draws = 1 if options.assignment == "per_seed" else episodes
+    networks, or N + j for its j-th fresh network (extra_members = fresh). A cyclic assignment
+    draws nothing from `rng`."""
+    draws = episodes if options.assignment == "per_episode" else 1
+
+    def assigned(size: int) -> np.ndarray:  # (draws, size)
+        if options.assignment == "cyclic":
+            return cyclic_networks(n_trained, size)[None, :]
+        return assign_networks(n_trained, size, draws, rng)
+
     if options.members == "same":
-        members = np.repeat(assign_networks(n_trained, 1, draws, rng), run_agents, axis=1)
+        members = np.repeat(assigned(1), run_agents, axis=1)
     else:
-        members = assign_networks(n_trained, run_agents, draws, rng)
+        members = assigned(run_agents)
         if options.extra_members == "fresh" and run_agents > n_trained:
             # The first N of an assignment for M > N are the N trained networks; the rest are new.
             fresh = n_trained + np.arange(run_agents - n_trained)
@@ -113,7 +164,8 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
                   rng: np.random.Generator, options: EvalOptions = EvalOptions(),
                   scenario: Scenario | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Play `episodes` episodes per run with teams of `run_agents` drawn from its networks, in
-    `scenario` (the world the runs were trained in; None: the paper's) on `physics`.
+    `scenario` (the world the runs were trained in; None: the paper's; its episodes cut at
+    `options.max_steps` where set) on `physics`.
 
     Success is the goal reached with no contact in the episode (the env's own rule).
 
@@ -128,7 +180,7 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
     n_trained, encoding = nets[0].n_agents, nets[0].angle_encoding
     if any((n.n_agents, n.shape, n.angle_encoding) != (n_trained, shape, encoding) for n in nets):
         raise ValueError("runs: expected runs of one team size and observation")
-    scenario = load_scenario(scenario)
+    scenario = capped(load_scenario(scenario), options.max_steps)
     if scenario.sensor.angle_encoding != encoding or observation_size(scenario) != shape.obs_size:
         raise ValueError(f"scenario: {scenario.name!r} observes {observation_size(scenario)} numbers "
                          f"(angle {scenario.sensor.angle_encoding}), but the networks take "
@@ -204,13 +256,45 @@ def evaluate_cell(runs: list[Path], run_agents: int, noise: float, physics: str,
 
 def write_transfer(cells: list[TransferCell], out_dir: Path, paper: dict | None = None) -> None:
     """OUT/transfer.csv and OUT/transfer.md (the paper's layout), both or neither replaced."""
+    write_files(transfer_files(cells, out_dir, paper))
+
+
+def transfer_files(cells: list[TransferCell], out_dir: Path, paper: dict | None = None) -> dict[Path, bytes]:
+    """{OUT/transfer.csv, OUT/transfer.md: their bytes}."""
+    return {out_dir / "transfer.csv": csv_table(TRANSFER_COLUMNS, [cell.row() for cell in cells]),
+            out_dir / "transfer.md": transfer_markdown(cells, paper).encode()}
+
+
+def csv_table(columns: tuple[str, ...], rows: list[dict]) -> bytes:
     table = io.StringIO(newline="")
-    writer = csv.DictWriter(table, fieldnames=TRANSFER_COLUMNS)  # csv's own \r\n line ends
+    writer = csv.DictWriter(table, fieldnames=columns)  # csv's own \r\n line ends
     writer.writeheader()
-    for cell in cells:
-        writer.writerow(cell.row())
-    write_files({out_dir / "transfer.csv": table.getvalue().encode(),
-                 out_dir / "transfer.md": transfer_markdown(cells, paper).encode()})
+    writer.writerows(rows)
+    return table.getvalue().encode()
+
+
+def top_file(k: int) -> str:
+    """The file of the cells over each one's k best seeds."""
+    return f"transfer_top{k}.csv"
+
+
+def write_evaluation(cells: list[TransferCell], out_dir: Path, paper: dict | None, top: int | None,
+                     protocol: str) -> list[Path]:
+    """What `boxpush evaluate` writes, all or none replaced: transfer.csv and transfer.md; with
+    `top`, transfer_top{top}.csv (the same cells over each one's `top` best seeds); and
+    transfer_summary.md (down, up, diagonal, down - up with their intervals, over all seeds and
+    over the top ones), headed by `protocol`, a line saying how the cells were played."""
+    files = transfer_files(cells, out_dir, paper)
+    counts = {cell.networks for cell in cells}
+    seeds = f" {counts.pop()}" if len(counts) == 1 else ""  # named where every size has as many
+    selections = {f"all{seeds} seeds": estimate_cells(cells, None)}
+    if top is not None:
+        chosen = estimate_cells(cells, top)
+        files[out_dir / top_file(top)] = csv_table(SELECTED_COLUMNS, [e.row() for e in chosen])
+        selections[f"top {top}" + (f" of{seeds}" if seeds else "")] = chosen
+    files[out_dir / SUMMARY_FILE] = summary_markdown(
+        {label: summarise(estimates) for label, estimates in selections.items()}, protocol).encode()
+    return write_files(files)
 
 
 def transfer_markdown(cells: list[TransferCell], paper: dict | None = None) -> str:
@@ -253,3 +337,155 @@ def load_paper_results() -> dict:
     """The paper's Tables 2-4 and Fig. 10 numbers, shipped in assets/."""
     path = Path(__file__).resolve().parent.parent / "assets" / "paper_results.json"
     return json.loads(path.read_text())
+
+
+# --- seed selections and their bootstrap ------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CellEstimate:
+    """A cell's success over the seeds a selection keeps, and that success recomputed in each of
+    the bootstrap's seed resamples (the selection made again inside each)."""
+
+    cell: TransferCell
+    success: float  # mean over the kept seeds
+    std: float  # over the kept seeds (ddof 0)
+    selected: int  # seeds kept
+    resampled: np.ndarray  # (BOOTSTRAP_RESAMPLES,) the success in each resample
+
+    def interval(self) -> tuple[float, float]:
+        low, high = percentile_interval(self.resampled)
+        return float(low), float(high)
+
+    def row(self) -> dict:
+        low, high = self.interval()
+        c = self.cell
+        return {"train_agents": c.train_agents, "run_agents": c.run_agents, "noise": c.noise,
+                "physics": c.physics, "success": self.success, "ci_low": low, "ci_high": high,
+                "episodes": c.episodes, "networks": c.networks, "std": self.std, "selected": self.selected}
+
+
+def ranking_levels(noises: list[float]) -> list[int]:
+    """Columns of a cell's ascending noise levels that its seeds are ranked by: the levels above 0,
+    lowest first, as the authors rank by 10 %, then 30 %, then 50 %; noise 0, which they did not
+    play, ranks nothing unless it is the only level."""
+    positive = [j for j, p in enumerate(noises) if p > 0]
+    return positive or list(range(len(noises)))
+
+
+def estimate_cells(cells: list[TransferCell], top: int | None,
+                   n_resamples: int = BOOTSTRAP_RESAMPLES) -> list[CellEstimate]:
+    """Every cell over all its seeds (`top` None) or over its `top` best (`training.stats.top_seeds`),
+    in the order of `cells`.
+
+    The seeds of one trained size N and running size M are ranked once, by
+    their successes at that pair's noise levels (`ranking_levels`), and the
+    same kept seeds give the cell at every noise level, as in the authors'
+    table. The bootstrap resamples each trained size's seeds (one resample
+    shared by all its cells, as they run the same networks) and selects again
+    within each resample.
+    """
+    groups: dict[tuple, list[int]] = {}  # (physics, N, M): indices into cells
+    for index, cell in enumerate(cells):
+        groups.setdefault((cell.physics, cell.train_agents, cell.run_agents), []).append(index)
+    found: list[CellEstimate | None] = [None] * len(cells)
+    for (physics, n_trained, run_agents), indices in groups.items():
+        indices = sorted(indices, key=lambda i: cells[i].noise)
+        group = [cells[i] for i in indices]
+        noises = [c.noise for c in group]
+        if len(set(noises)) != len(noises) or len({len(c.per_run) for c in group}) != 1:
+            raise ValueError(f"cells: trained {n_trained}, running {run_agents} on {physics}: expected one "
+                             f"cell per noise level, each over the same seeds, got noises {noises}")
+        by_level = np.array([c.per_run for c in group])  # (levels, seeds)
+        n_seeds = by_level.shape[1]
+        if top is not None and not 1 <= top <= n_seeds:
+            raise ValueError(f"top: expected 1..{n_seeds} (the seeds of trained size {n_trained}), got {top}")
+        rows = bootstrap_resamples(n_seeds, n_resamples, seed=[BOOTSTRAP_SEED, n_trained])
+        if top is None:
+            kept, resampled_kept = np.arange(n_seeds), rows
+        else:
+            rank_by = ranking_levels(noises)
+            kept = top_seeds(by_level.T, rank_by, top)[0]
+            resampled_kept = top_seeds(by_level.T, rank_by, top, rows)
+        # Means along the last, contiguous axis: numpy sums a resample as it sums the point
+        # estimate, so a table of one value gives an interval of exactly that value.
+        success = by_level[:, kept].mean(axis=1)
+        std = by_level[:, kept].std(axis=1)
+        resampled = by_level[:, resampled_kept].mean(axis=2)  # (levels, resamples)
+        for j, (index, cell) in enumerate(zip(indices, group)):
+            found[index] = CellEstimate(cell, float(success[j]), float(std[j]), len(kept), resampled[j])
+    return found
+
+
+SUMMARY_PARTS = ("diagonal", "down", "up", "down - up")
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Mean success of one part of a table (one physics, one noise level) and its seed-bootstrap
+    interval; NaN where the part has no cell."""
+
+    physics: str
+    noise: float
+    part: str  # diagonal (trained == running), down (trained > running), up (trained < running), down - up
+    success: float
+    ci_low: float
+    ci_high: float
+    cells: int  # cells averaged (down - up: those of down and up together)
+
+
+def summarise(estimates: list[CellEstimate]) -> list[Summary]:
+    """Per physics and noise level: the mean success of the cells of the diagonal, of down and of
+    up (each cell as its selection gives it), and down - up, each recomputed in every seed
+    resample for its percentile interval."""
+    tests = {"diagonal": lambda n, m: n == m, "down": lambda n, m: n > m, "up": lambda n, m: n < m}
+    out = []
+    for physics in sorted({e.cell.physics for e in estimates}):
+        for noise in sorted({e.cell.noise for e in estimates}):
+            chosen = [e for e in estimates if e.cell.physics == physics and e.cell.noise == noise]
+            parts = {}
+            for part, test in tests.items():
+                inside = [e for e in chosen if test(e.cell.train_agents, e.cell.run_agents)]
+                if inside:  # (resamples, cells): the mean along the contiguous axis, as the point's
+                    resampled = np.ascontiguousarray(np.array([e.resampled for e in inside]).T).mean(axis=1)
+                    value = float(np.array([e.success for e in inside]).mean())
+                else:
+                    resampled, value = None, math.nan
+                parts[part] = (value, resampled, len(inside))
+            (down, down_r, n_down), (up, up_r, n_up) = parts["down"], parts["up"]
+            parts["down - up"] = (down - up, None if down_r is None or up_r is None else down_r - up_r,
+                                  n_down + n_up)
+            for part in SUMMARY_PARTS:
+                value, resampled, count = parts[part]
+                low, high = ((math.nan, math.nan) if resampled is None
+                             else map(float, percentile_interval(resampled)))
+                out.append(Summary(physics, noise, part, value, low, high, count))
+    return out
+
+
+def summary_markdown(selections: dict[str, list[Summary]], protocol: str) -> str:
+    """One table per physics and noise level: a row per seed selection, a column per part (its
+    cells counted in the header), success in % with its 95 % interval."""
+    first = next(iter(selections.values()))
+    lines = ["# Transfer summary", "", protocol, "",
+             "Mean success (%) of the cells trained == running (diagonal), trained > running (down), "
+             "trained < running (up), and down - up, each with a 95 % seed-bootstrap interval: "
+             f"{BOOTSTRAP_RESAMPLES:,} resamples of each trained size's seeds, every cell (and a "
+             "top-k selection) recomputed in each.", ""]
+    for physics, noise in dict.fromkeys((s.physics, s.noise) for s in first):
+        counts = {s.part: s.cells for s in first if s.physics == physics and s.noise == noise}
+        header = [f"{part} ({counts[part]} cells)" for part in SUMMARY_PARTS]
+        lines += [f"**noise {noise:.0%}, {physics}**", "", "| seeds | " + " | ".join(header) + " |",
+                  "|---" * (len(SUMMARY_PARTS) + 1) + "|"]
+        for label, summaries in selections.items():
+            found = {s.part: s for s in summaries if s.physics == physics and s.noise == noise}
+            lines.append(f"| {label} | " + " | ".join(summary_text(found[part]) for part in SUMMARY_PARTS)
+                         + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def summary_text(summary: Summary) -> str:
+    if math.isnan(summary.success):
+        return "-"
+    return f"{100 * summary.success:.1f} [{100 * summary.ci_low:.1f}, {100 * summary.ci_high:.1f}]"
