@@ -443,6 +443,8 @@ def swept_contact(geo, walls, circles, dots, rects, n_rects, reach, x, y, theta,
     """
     rate = math.sqrt(dx * dx + dy * dy) + abs(math.radians(turn)) * reach
     go0, gw0 = gaps_at(walls, circles, dots, rects, n_rects, reach, rate, x, y, theta, c, s)
+    if go0 > rate and gw0 > rate:
+        return False, False  # no body point moves as far as the nearest obstacle or wall
     go1, gw1 = gaps_at(walls, circles, dots, rects, n_rects, reach, rate, x + dx, y + dy, theta + turn,
                        math.nan, math.nan)
     obstacle = go0 <= 0.0 or go1 <= 0.0
