@@ -323,3 +323,16 @@ def test_two_runs_with_the_same_actions_are_bit_identical(physics):
         return b"".join(chunks)
 
     assert run() == run()
+
+
+@pytest.mark.parametrize("bearing, sector", [(0, 0), (45, 1), (90, 2), (135, 3), (180, 4), (225, 5),
+                                             (270, 6), (315, 7), (44.9, 0), (89.9, 1), (314.9, 6)])
+def test_a_bearing_on_a_sector_boundary_opens_the_next_sector(bearing, sector) -> None:
+    # Sector k is [45 k, 45 (k + 1)): a direction exactly on an axis or a diagonal belongs to the
+    # sector it opens (the authors' integer dots make such bearings happen).
+    from sim.kernel import octant
+
+    exact = {0: (1.0, 0.0), 45: (1.0, 1.0), 90: (0.0, 1.0), 135: (-1.0, 1.0), 180: (-1.0, 0.0),
+             225: (-1.0, -1.0), 270: (0.0, -1.0), 315: (1.0, -1.0)}
+    u, v = exact.get(bearing, (math.cos(math.radians(bearing)), math.sin(math.radians(bearing))))
+    assert octant(u, v) == sector
