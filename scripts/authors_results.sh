@@ -22,7 +22,9 @@ $boxpush sweep --scenario authors_2019 --learner authors_2019 --agents 3-6 --see
 [ -f "$runs/eval_authors/transfer_summary.md" ] || $boxpush evaluate "$runs" --assignment cyclic \
   --max-steps 201 --episodes 500 --select "top:$top" --out "$runs/eval_authors"
 [ -f "$runs/eval_ours/transfer_summary.md" ] || $boxpush evaluate "$runs" --episodes 500 --out "$runs/eval_ours"
-# Figs. 10-11, traces and failures of the runs (its own REPORT.md), redrawn from the runs each time.
+# Figs. 10-11, traces, failures and the authors'-way tables of the runs (its own REPORT.md, which
+# reads the sweep directory's transfer.csv), redrawn from the runs each time.
+cp "$runs/eval_authors/transfer.csv" "$runs/eval_authors/transfer.md" "$runs/"
 $boxpush report "$runs" --out "$docs/sweep" --force
 .venv/bin/python scripts/authors_report.py "$runs" --authors-eval "$runs/eval_authors" \
   --ours-eval "$runs/eval_ours" --top "$top" --out "$docs"

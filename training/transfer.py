@@ -74,7 +74,9 @@ class EvalOptions:
     # per_episode: a fresh team assignment every episode [assumed]; per_seed: one per seed;
     # cyclic: member k runs network k mod N, no draw (the authors' loader, `cyclic_networks`).
     assignment: str = "per_episode"
-    # M > N: the new members copy a trained network [paper]; fresh: freshly initialised networks.
+    # M > N: the new members copy a trained network [paper]; fresh: freshly initialised networks;
+    # explore: they act uniformly at random every step (extras that keep exploring, one of the
+    # authors' possible fillings, AUTHORS_CODE.md).
     extra_members: str = "copy"
     # own: each member runs the network assigned to it; same: every member runs one trained
     # network (a homogeneous team), picked as the assignment is.
@@ -94,7 +96,7 @@ class EvalOptions:
 
 
 EVAL_CHOICES = {"noise": ("uniform", "non_greedy"), "assignment": ("per_episode", "per_seed", "cyclic"),
-                "extra_members": ("copy", "fresh"), "members": ("own", "same")}
+                "extra_members": ("copy", "fresh", "explore"), "members": ("own", "same")}
 
 
 def capped(scenario: Scenario, max_steps: int | None) -> Scenario:
@@ -162,12 +164,15 @@ class TransferCell:
 
 def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: str, episodes: int,
                   rng: np.random.Generator, options: EvalOptions = EvalOptions(),
-                  scenario: Scenario | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  scenario: Scenario | None = None, fresh_init: str = "torch") -> tuple[np.ndarray, np.ndarray]:
     """Play `episodes` episodes per run with teams of `run_agents` drawn from its networks, in
     `scenario` (the world the runs were trained in; None: the paper's; its episodes cut at
-    `options.max_steps` where set) on `physics`.
+    `options.max_steps` where set) on `physics`. Fresh members (extra_members = fresh) start
+    from `fresh_init`, the initial weights the runs were trained from (agents.dqn.init_params).
 
-    Success is the goal reached with no contact in the episode (the env's own rule).
+    Success is the env's own rule: the goal reached with no contact in the episode, or, in a
+    scenario whose goal is tested before contact (goal.contact_voids_success = false), the goal
+    reached in a step that may also touch.
 
     Returns (members (runs * episodes, M): the network of each member, as an
     index into that run's networks (N + j: its j-th fresh one); success
@@ -190,7 +195,7 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
                               for _ in range(n_runs)])
     n_fresh = int(members.max()) + 1 - n_trained if members.max() >= n_trained else 0
     k = n_trained + n_fresh  # networks per run: the trained ones, then the fresh ones
-    fresh = [init_params(shape, torch.Generator().manual_seed(int(rng.integers(2**62))), n_fresh)
+    fresh = [init_params(shape, torch.Generator().manual_seed(int(rng.integers(2**62))), n_fresh, fresh_init)
              for _ in range(n_runs)] if n_fresh else [torch.empty(0, shape.n_params)] * n_runs
     # Index among all runs' networks, stacked run after run, of each member of each env.
     network_of = members + (np.arange(n_runs * episodes) // episodes)[:, None] * k
@@ -213,13 +218,26 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
             greedy[sel] = greedy_actions(shape, stacked[r * k:(r + 1) * k], xr).T.numpy()
         local = network_of[envs] - (run_of * k)[:, None]
         actions = np.take_along_axis(greedy, local, axis=1)
+        if options.extra_members == "explore" and run_agents > n_trained:
+            actions[:, n_trained:] = rng.integers(0, N_ACTIONS, size=(len(envs), run_agents - n_trained))
         return non_greedy_noise(actions, noise, rng) if options.noise == "non_greedy" else actions
 
     env = BatchedBoxPushing(n_runs * episodes, run_agents, physics=physics, scenario=scenario)
     uniform_noise = noise if options.noise == "uniform" else 0.0
     with torch.no_grad():
         stats = run_episodes(env, team, noise=uniform_noise, rng=rng, compact=True, on_keep=keep)
-    return members, stats.success & ~stats.contact
+    return members, stats.success
+
+
+def run_init(runs: list[Path]) -> str:
+    """The initial weights (DQNConfig.init) the runs were trained from; torch for a run without
+    config.json; a ValueError naming the runs if they disagree."""
+    found = {run: read_train_config(run / "config.json").dqn.init if (run / "config.json").exists()
+             else "torch" for run in runs}
+    if len(set(found.values())) > 1:
+        raise ValueError(f"runs: trained from other initial weights ({found}); evaluate runs of one "
+                         "learner together")
+    return found[runs[0]]
 
 
 def run_scenario(runs: list[Path]) -> Scenario:
@@ -247,7 +265,8 @@ def evaluate_cell(runs: list[Path], run_agents: int, noise: float, physics: str,
     n_trained = nets[0].n_agents
     rng = np.random.default_rng([seed, n_trained, run_agents, round(noise * 1000)])
     world = run_scenario(runs) if scenario is None else scenario
-    _, success = play_transfer(nets, run_agents, noise, physics, episodes, rng, options, world)
+    _, success = play_transfer(nets, run_agents, noise, physics, episodes, rng, options, world,
+                               run_init(runs))
     per_run = success.reshape(len(runs), episodes).mean(axis=1)
     mean, low, high = bootstrap_interval(per_run)
     return TransferCell(n_trained, run_agents, noise, physics, mean, low, high, episodes, len(runs),
