@@ -315,3 +315,45 @@ def test_evaluate_refuses_bad_flags(two_seeds, tmp_path, capsys, args, message):
     assert main(["evaluate", str(two_seeds), "--out", str(tmp_path / "e"), *args]) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "e").exists()
+
+
+# --- the extra members of a larger team ----------------------------------------------------------
+
+def test_exploring_extra_members_touch_only_the_extra_members():
+    """extra_members = explore: a team of M <= N plays exactly as copies do; past N the extra
+    members act at random, so 3 -> 6 differs from copies and its success is no longer the
+    deterministic greedy team's all-or-nothing."""
+    nets = load_networks(PRETRAINED / "n3_s0")
+    copy, explore = EvalOptions(assignment="cyclic"), EvalOptions(assignment="cyclic", extra_members="explore")
+    for run_agents in (2, 3):
+        _, with_copies = play_transfer([nets], run_agents, 0.0, "kinematic", 20, np.random.default_rng(1), copy)
+        _, exploring = play_transfer([nets], run_agents, 0.0, "kinematic", 20, np.random.default_rng(1), explore)
+        np.testing.assert_array_equal(with_copies, exploring)
+    _, with_copies = play_transfer([nets], 6, 0.0, "kinematic", 40, np.random.default_rng(1), copy)
+    _, exploring = play_transfer([nets], 6, 0.0, "kinematic", 40, np.random.default_rng(1), explore)
+    assert with_copies.all() or not with_copies.any()  # greedy and deterministic: one outcome
+    assert 0 < exploring.sum() < exploring.size  # random extras: some episodes succeed, some fail
+
+
+def test_fresh_extra_members_start_from_the_runs_own_init():
+    """A run trained from the authors' N(0, 0.3) init fills its extra members from that init."""
+    from training.transfer import run_init
+
+    authors = Path(__file__).resolve().parents[1] / "assets" / "pretrained" / "authors_2019"
+    assert run_init([authors / "n3_s0", authors / "n3_s1"]) == "authors"
+    assert run_init([PRETRAINED / "n3_s0"]) == "torch"
+    with pytest.raises(ValueError, match="initial weights"):
+        run_init([authors / "n3_s0", PRETRAINED / "n3_s0"])
+
+
+def test_a_goal_tested_before_contact_counts_in_the_evaluation():
+    """In the authors' scenario a step that reaches the goal and touches a dot is a success, in
+    the evaluation as in the env (their success is tested before their contact)."""
+    scenario = load_scenario("authors_2019").overlay({"start": {"x": 430.0, "y": 272.0}})
+    env = BatchedBoxPushing(1, 4, scenario=scenario)
+
+    def diagonal(obs, poses):  # a2 + a3: 10 px ahead; a4 + a4: 10 px up, to the channel's dots
+        return np.array([[1, 2, 3, 3]])
+
+    stats = run_episodes(env, diagonal)
+    assert stats.steps[0] == 1 and stats.contact[0] and stats.success[0]
