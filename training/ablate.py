@@ -23,6 +23,8 @@ DIR holds:
   transfer.md and meta.json (what they were played with); an existing
   table whose meta.json matches is reused, so a killed study resumes;
 - `ablations.csv`: one row per variant (ABLATION_COLUMNS);
+- `intervals.csv`: per variant and noise level, the diagonal, down, up and down - up with
+  their 95 % seed-bootstrap intervals (INTERVAL_COLUMNS, `training.transfer.summarise`);
 - `interactions.csv` (unless --no-interactions): every eval variant on every train variant's networks
   at `interaction_noise`;
 - `REPORT.md` and `figures/`: the tables beside the paper's, heatmaps,
@@ -63,6 +65,7 @@ ABLATION_COLUMNS = (
     "final_epsilon", "eval_episodes", "status", "added_after_results",
 )
 INTERACTION_COLUMNS = ("train_variant", "eval_variant", "noise", "diag", "down", "up", "greedy_seeds")
+INTERVAL_COLUMNS = ("variant", "noise", "part", "success", "ci_low", "ci_high", "cells", "seeds")
 KINDS = ("train", "eval")
 STATUSES = ("declared", "not_implemented")
 VARIANT_KEYS = ("name", "kind", "hypothesis", "based_on", "settings", "eval", "status",
@@ -547,6 +550,7 @@ def run_study(plan: Plan, log=print) -> dict:
             results[variant.name] = (cells, variant_row(plan, variant, cells, summary, own_train + wall))
         interactions = run_interactions(plan, log, pool) if plan.interactions else []
     write_bytes(plan.out / "ablations.csv", csv_bytes([row for _, row in results.values()], ABLATION_COLUMNS))
+    write_bytes(plan.out / "intervals.csv", csv_bytes(interval_rows(results), INTERVAL_COLUMNS))
     if plan.interactions:  # with --no-interactions no table is claimed
         write_bytes(plan.out / "interactions.csv", csv_bytes(interactions, INTERACTION_COLUMNS))
     from training.ablate_report import write_ablation_report
@@ -559,6 +563,21 @@ def table_options(train: Variant, ev: Variant | None) -> dict:
     """The EvalOptions fields a table of `train`'s networks is played with: the train variant's
     own, with those of the eval variant `ev` (if any) laid over them."""
     return {**train.eval, **(ev.eval if ev is not None else {})}
+
+
+def interval_rows(results: dict) -> list[dict]:
+    """Rows of intervals.csv: every tabulated variant's summaries over all its seeds."""
+    from training.transfer import estimate_cells, summarise
+
+    rows = []
+    for name, (cells, _) in results.items():
+        if cells is None:
+            continue
+        for s in summarise(estimate_cells(cells, None)):
+            rows.append({"variant": name, "noise": s.noise, "part": s.part, "success": f"{s.success:.4f}",
+                         "ci_low": f"{s.ci_low:.4f}", "ci_high": f"{s.ci_high:.4f}", "cells": s.cells,
+                         "seeds": cells[0].networks})
+    return rows
 
 
 def read_wall(plan: Plan, variant: Variant) -> float:
