@@ -287,7 +287,7 @@ def test_evaluate_plays_the_authors_protocol(two_seeds, tmp_path, capsys):
     assert [float(r["success"]) for r in at_zero] == [0.0]  # seed 0's 32 steps are over the cap
     written = {p.name for p in out.iterdir()}
     assert {"transfer.csv", "transfer.md", SUMMARY_FILE, "transfer_top1.csv"} <= written
-    assert "assignment cyclic, episodes capped at 31 steps" in (out / SUMMARY_FILE).read_text()
+    assert "assignment cyclic, extra members copy, episodes capped at 31 steps" in (out / SUMMARY_FILE).read_text()
     capsys.readouterr()
     assert main([*base, "--max-steps", str(GOAL_STEP)]) == 2  # refused: results held
     assert "transfer_top1.csv" in capsys.readouterr().err

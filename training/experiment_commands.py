@@ -129,6 +129,10 @@ def add_evaluate_parser(commands: argparse._SubParsersAction) -> None:
                              "every episode (default); per_seed, one draw per seed; cyclic, member k "
                              "runs network k mod N, the authors' loader (3 -> 6: 1,2,3,1,2,3; "
                              "M <= N: the first M)")
+    parser.add_argument("--extra-members", default="copy",
+                        help="the members past N of a team of M > N: copy, trained networks as the "
+                             "assignment gives them (default); fresh, untrained networks from the runs' "
+                             "own init; explore, a uniformly random action every step")
     parser.add_argument("--max-steps", type=int, default=None, metavar="STEPS",
                         help="end each episode after STEPS steps, a failure (the authors: 200); "
                              "default: the scenario's episode.max_steps (500)")
@@ -186,8 +190,12 @@ def evaluate_main(args: argparse.Namespace) -> int:
     if args.assignment not in EVAL_CHOICES["assignment"]:
         raise ValueError(f"--assignment: expected one of {', '.join(EVAL_CHOICES['assignment'])}, "
                          f"got {args.assignment!r}")
+    if args.extra_members not in EVAL_CHOICES["extra_members"]:
+        raise ValueError(f"--extra-members: expected one of {', '.join(EVAL_CHOICES['extra_members'])}, "
+                         f"got {args.extra_members!r}")
     top = parse_selection(args.select)
-    options = EvalOptions(assignment=args.assignment, max_steps=args.max_steps)
+    options = EvalOptions(assignment=args.assignment, max_steps=args.max_steps,
+                          extra_members=args.extra_members)
     out = check_writable_dir(args.out, "--out")
     held_tops = tuple(sorted(p.name for p in out.glob(TOP_FILES))) if out.is_dir() else ()
     refuse_results(out, TRANSFER_FILES + held_tops, args.force)
@@ -217,7 +225,8 @@ def evaluate_main(args: argparse.Namespace) -> int:
                                        options=options, scenario=scenario))
     cap = "the scenario's episode.max_steps" if args.max_steps is None else str(args.max_steps)
     protocol = (f"{args.episodes} episodes per seed and cell on {args.physics}, assignment "
-                f"{args.assignment}, episodes capped at {cap} steps, evaluation seed {args.seed}"
+                f"{args.assignment}, extra members {args.extra_members}, episodes capped at {cap} "
+                f"steps, evaluation seed {args.seed}"
                 + ("" if scenario is None else f", scenario {scenario.name}") + ".")
     written = write_evaluation(cells, out, load_paper_results(), top, protocol)
     for stale in sorted(set(held_tops) - {path.name for path in written}):
@@ -226,6 +235,7 @@ def evaluate_main(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - started
     record_timing(args.out, "evaluate", wall, physics=args.physics, cells=len(cells),
                   episodes=args.episodes, sweep_dir=str(args.sweep_dir), assignment=args.assignment,
+                  extra_members=args.extra_members,
                   max_steps=args.max_steps, select=args.select,
                   **({} if scenario is None else {"scenario": scenario.name}))
     print(f"evaluate: {len(cells)} cells x {args.episodes} episodes x up to "
