@@ -80,6 +80,8 @@ def main() -> None:
     parser.add_argument("--authors-eval", type=Path, required=True, help="its evaluation, the authors' way")
     parser.add_argument("--ours-eval", type=Path, required=True, help="its evaluation, our way")
     parser.add_argument("--top", type=int, required=True, help="K of the top-K selection evaluated")
+    parser.add_argument("--also", action="append", default=[], metavar="TITLE=DIR",
+                        help="another evaluation of the runs whose summary the report shows too")
     parser.add_argument("--max-steps", type=int, default=201, help="the test's step cap")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
@@ -120,6 +122,10 @@ def main() -> None:
     lines += (args.authors_eval / "transfer_summary.md").read_text().split("\n", 2)[2].splitlines()
     lines += ["", "### Tested our way", ""]
     lines += (args.ours_eval / "transfer_summary.md").read_text().split("\n", 2)[2].splitlines()
+    for text in args.also:
+        title, _, directory = text.partition("=")
+        lines += ["", f"### {title}", ""]
+        lines += (Path(directory) / "transfer_summary.md").read_text().split("\n", 2)[2].splitlines()
     write_text(args.out / "REPORT.md", "\n".join(lines).rstrip() + "\n")
 
 

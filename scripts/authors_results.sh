@@ -22,13 +22,17 @@ $boxpush sweep --scenario authors_2019 --learner authors_2019 --agents 3-6 --see
 [ -f "$runs/eval_authors/transfer_summary.md" ] || $boxpush evaluate "$runs" --assignment cyclic \
   --max-steps 201 --episodes 500 --select "top:$top" --out "$runs/eval_authors"
 [ -f "$runs/eval_ours/transfer_summary.md" ] || $boxpush evaluate "$runs" --episodes 500 --out "$runs/eval_ours"
+# The extra members of a larger team untrained (a filling the stored code leaves open).
+[ -f "$runs/eval_authors_fresh/transfer_summary.md" ] || $boxpush evaluate "$runs" --assignment cyclic \
+  --max-steps 201 --episodes 500 --select "top:$top" --extra-members fresh --out "$runs/eval_authors_fresh"
 # Figs. 10-11, traces, failures and the authors'-way tables of the runs (its own REPORT.md, which
 # reads the sweep directory's transfer.csv), redrawn from the runs each time.
 cp "$runs/eval_authors/transfer.csv" "$runs/eval_authors/transfer.md" "$runs/"
 $boxpush report "$runs" --out "$docs/sweep" --force
 .venv/bin/python scripts/authors_report.py "$runs" --authors-eval "$runs/eval_authors" \
-  --ours-eval "$runs/eval_ours" --top "$top" --out "$docs"
-for ev in eval_authors eval_ours; do
+  --ours-eval "$runs/eval_ours" --top "$top" --out "$docs" \
+  --also "Tested the authors' way, extra members untrained=$runs/eval_authors_fresh"
+for ev in eval_authors eval_ours eval_authors_fresh; do
   mkdir -p "$docs/$ev"
   cp "$runs/$ev"/transfer*.csv "$runs/$ev"/transfer*.md "$docs/$ev/"
 done
