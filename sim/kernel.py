@@ -57,8 +57,9 @@ MOMENTUM_CODES = {"none": 0, "viscous": 1, "coulomb": 2}
  GOAL_REWARD, W_DIS, W_ROT, W_COL, W_GOAL, MAX_STEPS, TERMINATE, SINCOS, OBSERVE_VELOCITY,
  MOMENTUM, DT, SUBSTEPS, GAIN, KEEP, SPEED_LOSS, SPIN_LOSS, VISCOUS_TRAVEL, AGENT_SIZE,
  SCALE_X, SCALE_Y, SCALE_SPIN, N_WALLS, N_SENSED, N_CIRCLES, START_X, START_Y, START_THETA,
- N_DOTS, DOTS_SENSED, N_POINTS, CHECKPOINTS, SENSOR_POINTS, STRICT_GOAL, CONTACT_VOIDS, ROTATION_TURN) = range(45)
-N_GEO = 45
+ N_DOTS, DOTS_SENSED, N_POINTS, CHECKPOINTS, SENSOR_POINTS, STRICT_GOAL, CONTACT_VOIDS, ROTATION_TURN,
+ DOT_RADIUS) = range(46)
+N_GEO = 46
 # Columns of a batch's state (B, N_STATE): the pose, the velocity it carries, the goal distance
 # and angle of the pose (eqs. 6-7 compare them across a step), the steps taken in the episode
 # and whether it touched anything yet.
@@ -160,7 +161,7 @@ class World:
             N_DOTS: len(dots), DOTS_SENSED: s.walls_sensed, N_POINTS: len(points),
             CHECKPOINTS: scenario.contact.model == "checkpoints", SENSOR_POINTS: s.model == "points",
             STRICT_GOAL: scenario.goal.strictly_past, CONTACT_VOIDS: scenario.goal.contact_voids_success,
-            ROTATION_TURN: r.rotation_term == "turn",
+            ROTATION_TURN: r.rotation_term == "turn", DOT_RADIUS: scenario.arena.dot_radius,
         }
         for index, value in values.items():
             geo[index] = float(value)
@@ -712,10 +713,11 @@ def coulomb_glide(geo, speed, loss):
 
 
 @njit(cache=True, error_model="numpy")
-def checkpoint_contact(walls, circles, dots, points, x, y, c, s):
+def checkpoint_contact(walls, circles, dots, points, margin, x, y, c, s):
     """(obstacle, wall) of the checkpoints model at the pose (x, y) with x axis (c, s): a check
-    point strictly inside an obstacle disc, or closer than a dot's radius to a wall dot's
-    centre or to a wall segment (the authors' code: 15 px of the obstacle centre, 5 px of a dot)."""
+    point strictly inside an obstacle disc or a wall dot's disc, or closer than `margin` (the
+    arena's dot radius) to a wall segment (the authors' code: 15 px of the obstacle centre,
+    5 px of a dot)."""
     reach = 0.0
     for k in range(points.shape[0]):
         reach = max(reach, math.hypot(points[k, 0], points[k, 1]))
@@ -735,7 +737,6 @@ def checkpoint_contact(walls, circles, dots, points, x, y, c, s):
                     else:
                         obstacle = True
                     break
-    margin = dots[0, 2] if dots.shape[0] else 0.0
     for i in range(walls.shape[0]):
         for k in range(points.shape[0]):
             px = x + c * points[k, 0] - s * points[k, 1] - walls[i, WALL_X0]
@@ -789,8 +790,8 @@ def move_box(geo, effects, regions, walls, circles, dots, points, counts, rects,
             raise FloatingPointError("momentum: a box reached a non-finite pose or velocity")
     if geo[CHECKPOINTS] != 0.0:
         rad = math.radians(theta + turn)
-        obstacle, wall = checkpoint_contact(walls, circles, dots, points, x + dx, y + dy, math.cos(rad),
-                                            math.sin(rad))
+        obstacle, wall = checkpoint_contact(walls, circles, dots, points, geo[DOT_RADIUS], x + dx, y + dy,
+                                            math.cos(rad), math.sin(rad))
     elif not coulomb:
         obstacle, wall = swept_contact(geo, walls, circles, dots, rects, n_rects, reach, x, y, theta, c, s,
                                        dx, dy, turn)
@@ -937,7 +938,8 @@ def _checkpoint_contact_at(scenario: Scenario, pose: tuple[float, float, float])
     circles = np.array([(o.x, o.y, o.radius) for o in scenario.obstacles], dtype=np.float64)
     points = np.array(scenario.contact.points, dtype=np.float64).reshape(-1, 2)
     return checkpoint_contact(wall_table(scenario.arena.walls), circles, dot_table(scenario), points,
-                              float(pose[0]), float(pose[1]), math.cos(rad), math.sin(rad))
+                              scenario.arena.dot_radius, float(pose[0]), float(pose[1]), math.cos(rad),
+                              math.sin(rad))
 
 
 def pose_clearance(scenario: Scenario, pose: tuple[float, float, float]) -> float:

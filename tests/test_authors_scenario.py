@@ -224,3 +224,14 @@ def test_the_scene_draws_the_dots() -> None:
     for dot in scenario.arena.dots[::17]:
         col, row = np.round(to_screen(dot)).astype(int)
         assert tuple(frame[row, col]) == WALL
+
+
+def test_check_points_touch_a_wall_segment_within_the_dot_radius() -> None:
+    # The paper's open rectangle under the authors' contact model (the factor study's
+    # paper_checkpoints): the top wall y = 480 is touched by a check point closer than 5 px.
+    env = BoxPushingEnv(n_agents=2, scenario="paper_checkpoints")
+    env.reset(options={"box_pose": (200.0, 480.0 - 75.0 - 5.5, 0.0)})  # top points 5.5 px below
+    assert not step(env, STAY)["contact"]
+    env.reset(options={"box_pose": (200.0, 480.0 - 75.0 - 4.5, 0.0)})  # 4.5 px below
+    info = step(env, STAY)
+    assert info["contact"] and info["reward_col"] == -900.0
