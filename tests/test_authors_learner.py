@@ -166,16 +166,20 @@ def test_a_killed_authors_run_resumes_to_the_same_bits(tmp_path, monkeypatch):
     assert torch.equal(weights(full), weights(killed))
 
 
-def test_committed_runs_read_as_the_paper_schedule_and_record_nothing_new():
-    """Every committed config.json leaves the new settings out: each reads as eps_decay_starts 0 and
-    target_update_unit "steps", and writes back the same dqn table."""
+def test_committed_runs_read_as_their_schedule_and_record_nothing_new():
+    """Every committed config.json from before the new settings leaves them out and reads as
+    eps_decay_starts 0 and target_update_unit "steps"; the authors' reading records its own; each
+    writes back the same dqn table."""
     files = [*sorted(ROOT.glob("assets/pretrained/**/config.json")),
              *sorted(ROOT.glob("docs/results/**/config.json"))]
     assert len(files) > 100
     for path in files:
         recorded = json.loads(path.read_text())["config"]
         config = TrainConfig.from_dict(recorded)
-        assert (config.dqn.eps_decay_starts, config.dqn.target_update_unit) == (0, "steps"), path
+        authors = "authors_2019" in path.parts
+        expected = (2000, "updates") if authors else (0, "steps")
+        assert (config.dqn.eps_decay_starts, config.dqn.target_update_unit) == expected, path
+        assert ("eps_decay_starts" in recorded["dqn"]) == authors, path
         assert config.learning_dict()["dqn"] == recorded["dqn"], path
 
 
