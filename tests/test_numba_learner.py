@@ -203,17 +203,19 @@ def test_a_learner_on_auto_takes_the_kernel_the_rule_gives(shape, tied, kernel):
 
 
 def test_a_committed_run_reads_as_a_torch_run(tmp_path):
-    """Every committed config.json leaves update_kernel out: each reads back as torch and reads
-    back the same again in the new form (the scenario's table); a new default run is another
-    run, refused with the way on (--update-kernel torch)."""
+    """Every config.json committed before the fused default leaves update_kernel out: each reads
+    back as torch and reads back the same again in the new form (the scenario's table); the
+    authors' reading, trained after it, records the fused kernel it resolved to; a new default
+    run is another run, refused with the way on (--update-kernel torch)."""
     files = [*sorted(ROOT.glob("assets/pretrained/**/config.json")),
              *sorted(ROOT.glob("docs/results/**/config.json"))]
     assert len(files) > 100
     for path in files:
         data = json.loads(path.read_text())
-        assert "update_kernel" not in data["config"]["dqn"], path
+        fused = "authors_2019" in path.parts
+        assert ("update_kernel" in data["config"]["dqn"]) == fused, path
         config = TrainConfig.from_dict(data["config"])
-        assert config.dqn.update_kernel == "torch", path
+        assert config.dqn.update_kernel == ("numba" if fused else "torch"), path
         assert TrainConfig.from_dict(config.learning_dict()) == config, path
     path = ROOT / "assets/pretrained/kinematic/n3_s0/config.json"
     check_run_config(path, TrainConfig(agents=3, dqn=DQNConfig(update_kernel="torch")), 0)
