@@ -58,8 +58,8 @@ MOMENTUM_CODES = {"none": 0, "viscous": 1, "coulomb": 2}
  MOMENTUM, DT, SUBSTEPS, GAIN, KEEP, SPEED_LOSS, SPIN_LOSS, VISCOUS_TRAVEL, AGENT_SIZE,
  SCALE_X, SCALE_Y, SCALE_SPIN, N_WALLS, N_SENSED, N_CIRCLES, START_X, START_Y, START_THETA,
  N_DOTS, DOTS_SENSED, N_POINTS, CHECKPOINTS, SENSOR_POINTS, STRICT_GOAL, CONTACT_VOIDS, ROTATION_TURN,
- DOT_RADIUS) = range(46)
-N_GEO = 46
+ DOT_RADIUS, POINTS_REACH) = range(47)
+N_GEO = 47
 # Columns of a batch's state (B, N_STATE): the pose, the velocity it carries, the goal distance
 # and angle of the pose (eqs. 6-7 compare them across a step), the steps taken in the episode
 # and whether it touched anything yet.
@@ -91,6 +91,11 @@ def dot_table(scenario: Scenario) -> np.ndarray:
     """(P, 3) the wall dots as discs: x, y [px] and the arena's dot_radius."""
     dots = np.array(scenario.arena.dots, dtype=np.float64).reshape(-1, 2)
     return np.column_stack([dots, np.full(len(dots), scenario.arena.dot_radius)])
+
+
+def points_reach(points: np.ndarray) -> float:
+    """[px] the farthest check point from the box centre (0 without check points)."""
+    return float(np.hypot(points[:, 0], points[:, 1]).max()) if len(points) else 0.0
 
 
 def friction_constants(scenario: Scenario) -> tuple[float, float, float, float, float]:
@@ -162,6 +167,7 @@ class World:
             CHECKPOINTS: scenario.contact.model == "checkpoints", SENSOR_POINTS: s.model == "points",
             STRICT_GOAL: scenario.goal.strictly_past, CONTACT_VOIDS: scenario.goal.contact_voids_success,
             ROTATION_TURN: r.rotation_term == "turn", DOT_RADIUS: scenario.arena.dot_radius,
+            POINTS_REACH: points_reach(points),
         }
         for index, value in values.items():
             geo[index] = float(value)
@@ -713,14 +719,11 @@ def coulomb_glide(geo, speed, loss):
 
 
 @njit(cache=True, error_model="numpy")
-def checkpoint_contact(walls, circles, dots, points, margin, x, y, c, s):
+def checkpoint_contact(walls, circles, dots, points, reach, margin, x, y, c, s):
     """(obstacle, wall) of the checkpoints model at the pose (x, y) with x axis (c, s): a check
     point strictly inside an obstacle disc or a wall dot's disc, or closer than `margin` (the
     arena's dot radius) to a wall segment (the authors' code: 15 px of the obstacle centre,
-    5 px of a dot)."""
-    reach = 0.0
-    for k in range(points.shape[0]):
-        reach = max(reach, math.hypot(points[k, 0], points[k, 1]))
+    5 px of a dot). `reach`: the farthest check point from the centre (`points_reach`)."""
     obstacle, wall = False, False
     for discs, is_wall in ((circles, False), (dots, True)):
         for i in range(discs.shape[0]):
@@ -790,8 +793,8 @@ def move_box(geo, effects, regions, walls, circles, dots, points, counts, rects,
             raise FloatingPointError("momentum: a box reached a non-finite pose or velocity")
     if geo[CHECKPOINTS] != 0.0:
         rad = math.radians(theta + turn)
-        obstacle, wall = checkpoint_contact(walls, circles, dots, points, geo[DOT_RADIUS], x + dx, y + dy,
-                                            math.cos(rad), math.sin(rad))
+        obstacle, wall = checkpoint_contact(walls, circles, dots, points, geo[POINTS_REACH], geo[DOT_RADIUS],
+                                            x + dx, y + dy, math.cos(rad), math.sin(rad))
     elif not coulomb:
         obstacle, wall = swept_contact(geo, walls, circles, dots, rects, n_rects, reach, x, y, theta, c, s,
                                        dx, dy, turn)
@@ -938,8 +941,8 @@ def _checkpoint_contact_at(scenario: Scenario, pose: tuple[float, float, float])
     circles = np.array([(o.x, o.y, o.radius) for o in scenario.obstacles], dtype=np.float64)
     points = np.array(scenario.contact.points, dtype=np.float64).reshape(-1, 2)
     return checkpoint_contact(wall_table(scenario.arena.walls), circles, dot_table(scenario), points,
-                              scenario.arena.dot_radius, float(pose[0]), float(pose[1]), math.cos(rad),
-                              math.sin(rad))
+                              points_reach(points), scenario.arena.dot_radius, float(pose[0]),
+                              float(pose[1]), math.cos(rad), math.sin(rad))
 
 
 def pose_clearance(scenario: Scenario, pose: tuple[float, float, float]) -> float:
