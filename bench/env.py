@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from sim import BatchedBoxPushing, BoxPushingEnv, Scenario, load_scenario
+from training.timings import measured_on
 
 
 def single_env_steps_per_s(physics: str, scenario: Scenario, n_steps: int, seed: int = 0) -> float:
@@ -57,6 +58,7 @@ def main() -> None:
     config = ""
     if args.physics == "pymunk":
         config = f", {scenario.pymunk.substeps} substeps of {scenario.pymunk.dt:.4g} s"
+    where = measured_on()  # before the timed work loads the machine
     BatchedBoxPushing(1, 4, physics=args.physics, scenario=scenario).reset()  # compiled before timing
     figures = {"single_env_steps_per_s": max(single_env_steps_per_s(args.physics, scenario, 20_000)
                                              for _ in range(args.repeats))}
@@ -65,8 +67,8 @@ def main() -> None:
             batched_box_steps_per_s(args.physics, scenario, n_envs, n_steps) for _ in range(args.repeats))
     machine = f"{platform.processor() or platform.machine()}, numpy {np.__version__}"
     if args.json:
-        print(json.dumps({"physics": args.physics, "scenario": scenario.name, "machine": machine,
-                          "repeats": args.repeats, **figures}))
+        print(json.dumps({"physics": args.physics, "scenario": scenario.name, **where,
+                          "cpu": machine, "repeats": args.repeats, **figures}))
         return
     print(f"# {args.physics}{config}, scenario {scenario.name}, 4 agents, random actions, best of "
           f"{args.repeats}; {machine}")

@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/learner.py            # G = 6, 60, 240, train.py end to end, lockstep vs G
     .venv/bin/python bench/learner.py --quick    # fewer repeats
+    .venv/bin/python bench/learner.py --quick --json   # the figures as one JSON object
 
 Both designs run single-threaded (`torch.set_num_threads(1)`), sample a
 minibatch of 32 from a full replay of 2000 per agent and take one Adam step
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import json
 import random
 import subprocess
 import sys
@@ -38,6 +40,7 @@ from agents.naive import DuelingQ  # noqa: E402
 from sim.batched import BatchedBoxPushing  # noqa: E402
 from training.config import TrainConfig  # noqa: E402
 from training.stats import read_metrics  # noqa: E402
+from training.timings import measured_on  # noqa: E402
 from training.trainer import train_grid  # noqa: E402
 
 N_AGENTS = 6
@@ -181,31 +184,44 @@ STACKS = (
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    figures = {**measured_on(), "quick": args.quick}
+    say = (lambda *a, **k: None) if args.json else print
     repeats = 1 if args.quick else 3
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} thread; best of {repeats}")
+    say(f"torch {torch.__version__}, {torch.get_num_threads()} thread; best of {repeats}")
     default_kernel = TrainConfig().resolved_dqn().update_kernel  # update_kernel auto, these settings
-    print(f"stacked: the default update kernel, {default_kernel}")
-    print(f"{'G':>5} {'naive us/update':>16} {'stacked us/update':>18} {'ratio':>7}")
+    figures["default_kernel"] = default_kernel
+    say(f"stacked: the default update kernel, {default_kernel}")
+    say(f"{'G':>5} {'naive us/update':>16} {'stacked us/update':>18} {'ratio':>7}")
     for g in (6, 60, 240):
         naive = min(naive_cost(g, max(2, 600 // g)) for _ in range(repeats))
         stacked = min(stacked_cost(g, max(20, 6000 // g)) for _ in range(repeats))
-        print(f"{g:>5} {naive * 1e6:>16.1f} {stacked * 1e6:>18.2f} {naive / stacked:>6.0f}x", flush=True)
+        figures[f"update_ratio_g{g}"] = round(naive / stacked, 1)
+        say(f"{g:>5} {naive * 1e6:>16.1f} {stacked * 1e6:>18.2f} {naive / stacked:>6.0f}x", flush=True)
 
     g, runs = 60, 10
+    episodes = 30 if args.quick else 200
+    figures["end_to_end_episodes"] = episodes
     naive_step = (naive_cost(g, 10) * g + naive_act_cost(g, 50) + env_step_cost(runs, 200))
     for kernel in (None, "torch"):  # None: the default (the fused update, agents.numba_update), then torch
-        wall, steps = min((end_to_end(30 if args.quick else 200, kernel)
+        wall, steps = min((end_to_end(episodes, kernel)
                            for _ in range(1 if args.quick else 2)), key=lambda x: x[0] / x[1])
         batched_steps = steps / runs  # batched env steps (every run steps together until it finishes)
         per_step = wall / batched_steps
-        print(f"end to end, train.py 10 seeds x 6 agents x {30 if args.quick else 200} episodes, "
-              f"{f'--update-kernel {kernel}' if kernel else f'the default kernel ({default_kernel})'}, "
-              f"process start included: {wall:.1f} s, {steps / wall:,.0f} env "
-              f"steps/s ({per_step * 1e3:.2f} ms per batched step, {per_step / g * 1e6:.1f} us per agent "
-              f"update incl. acting and env); naive design {naive_step * 1e3:.1f} ms per step "
-              f"-> {naive_step / per_step:.0f}x cheaper per agent update end to end", flush=True)
+        name = kernel or "default"
+        figures[f"end_to_end_{name}_wall_s"] = round(wall, 1)
+        figures[f"end_to_end_{name}_ratio"] = round(naive_step / per_step, 1)
+        say(f"end to end, train.py 10 seeds x 6 agents x {episodes} episodes, "
+            f"{f'--update-kernel {kernel}' if kernel else f'the default kernel ({default_kernel})'}, "
+            f"process start included: {wall:.1f} s, {steps / wall:,.0f} env "
+            f"steps/s ({per_step * 1e3:.2f} ms per batched step, {per_step / g * 1e6:.1f} us per agent "
+            f"update incl. acting and env); naive design {naive_step * 1e3:.1f} ms per step "
+            f"-> {naive_step / per_step:.0f}x cheaper per agent update end to end", flush=True)
+    if args.json:  # the lockstep table is a study of stack sizes, not a headline figure
+        print(json.dumps(figures))
+        return
 
     # How the cost of one lockstep grows with the learners stacked in one process: what a
     # worker gains by holding more runs (e.g. every team size of the grid) at once.

@@ -8,7 +8,7 @@
 # contact_continue's long episodes most; docs/ablations.md), the cells in WORKERS processes
 # (default 2), writes
 # docs/results/ablations (ablations.csv, interactions.csv, REPORT.md, figures, tables) and copies
-# each trained variant's networks to assets/pretrained/ablations/<variant>/. VARIANTS (comma list)
+# each trained variant's networks to assets/pretrained/ablations/<variant>/ (with RUNS=1). VARIANTS (comma list)
 # plays only those; stored tables are reused, so a killed or partial run resumes. A table stored
 # with other settings (e.g. fewer episodes) is refused unless FORCE=1 replays and replaces it.
 set -euo pipefail
@@ -17,15 +17,20 @@ episodes=${1:-100}
 variants=${2:-}
 trained="agent_bodies contact_continue obstacle_off_40 obstacle_off_80 angle_sincos walls_not_sensed
 truncation_terminal keras_defaults double_dqn parameter_sharing team_pool viscous_off_40"
-networks=(--networks baseline=assets/pretrained/kinematic --networks momentum_viscous=runs/momentum-viscous
-          --networks momentum_coulomb=runs/momentum-coulomb)
+# The networks every table is played with are the committed ones (assets/pretrained/), so this
+# runs on a clean clone; RUNS=1 takes the trained variants from runs/ablations/runs/ instead (after
+# scripts/study_runs.sh, before they are copied to assets/).
+networks=(--networks baseline=assets/pretrained/kinematic --networks momentum_viscous=assets/pretrained/momentum-viscous
+          --networks momentum_coulomb=assets/pretrained/momentum-coulomb)
+source=assets/pretrained/ablations
+[ -z "${RUNS:-}" ] || source=runs/ablations/runs
 for variant in $trained; do
-  networks+=(--networks "$variant=runs/ablations/runs/$variant")
+  networks+=(--networks "$variant=$source/$variant")
 done
 # The committed runs were trained with the torch update (before the fused one was the default).
 .venv/bin/boxpush ablate studies/paper_readings.toml --out docs/results/ablations --seeds 0-4 \
   --update-kernel torch --eval-episodes "$episodes" --workers "${WORKERS:-2}" ${FORCE:+--force} "${networks[@]}" ${variants:+--variants "$variants"}
-[ -n "$variants" ] && exit 0
+if [ -n "$variants" ] || [ -z "${RUNS:-}" ]; then exit 0; fi
 for variant in $trained; do
   for run in "runs/ablations/runs/$variant"/n*_s[0-4]; do
     mkdir -p "assets/pretrained/ablations/$variant/$(basename "$run")"

@@ -22,9 +22,14 @@ DIR holds:
 - `tables/<train variant>/<eval variant or "default">/`: transfer.csv,
   transfer.md and meta.json (what they were played with); an existing
   table whose meta.json matches is reused, so a killed study resumes;
+  `tables/<train variant>/training.json`: its training summary, read back
+  where the networks come without their metrics (assets/pretrained/);
 - `ablations.csv`: one row per variant (ABLATION_COLUMNS);
 - `intervals.csv`: per variant and noise level, the diagonal, down, up and down - up with
   their 95 % seed-bootstrap intervals (INTERVAL_COLUMNS, `training.transfer.summarise`);
+- `differences.csv`: each variant's diagonal, down, up and down - up minus its reference's (the
+  baseline, or an eval variant's train variant), with a paired seed-bootstrap interval and a
+  verdict, "finding" only where the interval excludes 0 (DIFFERENCE_COLUMNS);
 - `interactions.csv` (unless --no-interactions): every eval variant on every train variant's networks
   at `interaction_noise`;
 - `REPORT.md` and `figures/`: the tables beside the paper's, heatmaps,
@@ -37,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import io
 import json
 import math
@@ -66,11 +72,19 @@ ABLATION_COLUMNS = (
 )
 INTERACTION_COLUMNS = ("train_variant", "eval_variant", "noise", "diag", "down", "up", "greedy_seeds")
 INTERVAL_COLUMNS = ("variant", "noise", "part", "success", "ci_low", "ci_high", "cells", "seeds")
+DIFFERENCE_COLUMNS = ("variant", "reference", "noise", "part", "difference", "ci_low", "ci_high", "verdict")
+# What a table's meta.json records about its networks besides their bytes: where they lay and the
+# settings their variant declared (whose spelling changes: `momentum = "viscous"` became `scenario =
+# "momentum_viscous"`). A stored table is reused wherever its networks lie and however the study
+# spells their settings, but only for the same networks: the SHA-256 of their files (the networks
+# themselves are checked against the variant's settings by `check_networks_dir`).
+PROVENANCE_KEYS = ("runs", "settings", "networks_sha256")
 KINDS = ("train", "eval")
 STATUSES = ("declared", "not_implemented")
 VARIANT_KEYS = ("name", "kind", "hypothesis", "based_on", "settings", "eval", "status",
-                "added_after_results")
+                "added_after_results", "reference")
 STUDY_KEYS = ("name", "description", "team_sizes", "noises", "eval_episodes", "interaction_noise",
+              "interaction_evals",
               "variant")
 NAME = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
 DEFAULT_EVAL = "default"  # the tables directory of a train variant's own (default) evaluation
@@ -91,6 +105,9 @@ class Variant:
     eval: dict = field(default_factory=dict)  # EvalOptions fields (eval)
     status: str = "declared"
     added_after_results: bool = False
+    # The variant whose tables its differences are taken from: an eval variant's train variant by
+    # default, a train variant's the study's "baseline" when it declares one.
+    reference: str = ""
 
     @property
     def runnable(self) -> bool:
@@ -106,6 +123,8 @@ class Study:
     noises: tuple[float, ...] = (0.0, 0.1, 0.3, 0.5)
     eval_episodes: int = 1000  # per seed and cell [paper: 1000 per trained network]
     interaction_noise: float = 0.1
+    # The eval variants the interaction table crosses with every train variant (empty: all of them).
+    interaction_evals: tuple[str, ...] = ()
 
     def variant(self, name: str) -> Variant:
         return next(v for v in self.variants if v.name == name)
@@ -142,6 +161,9 @@ def parse_study(data: dict, where: str = "study") -> Study:
         raise ValueError(f"{where}: variant name(s) {repeated} repeat")
     trains = {v.name for v in variants if v.kind == "train"}
     for v in variants:
+        if v.reference and v.reference not in trains | {t.name for t in variants if t.kind == "eval"}:
+            raise ValueError(f"{where}: variant {v.name!r}: reference {v.reference!r} is no variant of the "
+                             f"study (expected one of {sorted(names)})")
         if v.kind == "eval" and v.based_on not in trains:
             raise ValueError(f"{where}: variant {v.name!r}: based_on {v.based_on!r} is no train variant "
                              f"of the study (expected one of {sorted(trains)})")
@@ -161,11 +183,17 @@ def parse_study(data: dict, where: str = "study") -> Study:
     inter = data.get("interaction_noise", 0.1)
     if isinstance(inter, bool) or not isinstance(inter, (int, float)) or not 0 <= inter <= 1:
         raise ValueError(f"{where}: interaction_noise: expected a probability in [0, 1], got {inter!r}")
+    crossed = data.get("interaction_evals", [])
+    evals = {v.name for v in variants if v.kind == "eval"}
+    if not isinstance(crossed, list) or any(name not in evals for name in crossed):
+        raise ValueError(f"{where}: interaction_evals: expected a list of eval variants of the study "
+                         f"(some of {sorted(evals)}), got {crossed!r}")
     for key in ("name", "description"):
         if not isinstance(data.get(key, ""), str):
             raise ValueError(f"{where}: {key}: expected a string, got {data[key]!r}")
     return Study(data.get("name", ""), data.get("description", ""), tuple(variants),
-                 tuple(sorted(sizes)), tuple(float(p) for p in sorted(noises)), episodes, float(inter))
+                 tuple(sorted(sizes)), tuple(float(p) for p in sorted(noises)), episodes, float(inter),
+                 tuple(crossed))
 
 
 def parse_variant(item: object, where: str) -> Variant:
@@ -196,6 +224,9 @@ def parse_variant(item: object, where: str) -> Variant:
         if not isinstance(value, dict):
             raise ValueError(f"{where}: {key}: expected a mapping, got {value!r}")
     based_on = item.get("based_on", "")
+    reference = item.get("reference", "")
+    if not isinstance(reference, str) or reference == name:
+        raise ValueError(f"{where}: reference: expected the name of another variant, got {reference!r}")
     if kind == "train":
         if based_on:
             raise ValueError(f"{where}: a train variant takes settings (and eval options for its own "
@@ -211,7 +242,8 @@ def parse_variant(item: object, where: str) -> Variant:
                              "networks it runs")
         if status == "declared":
             eval_options(options, where)
-    return Variant(name, kind, hypothesis.strip(), based_on, dict(settings), dict(options), status, after)
+    return Variant(name, kind, hypothesis.strip(), based_on, dict(settings), dict(options), status, after,
+                   reference)
 
 
 def train_config(variant: Variant, agents: int, episodes: int, where: str = "") -> TrainConfig:
@@ -350,9 +382,33 @@ def table_meta(plan: Plan, train: Variant, options: dict, noises: tuple[float, .
     runs = plan.runs_dir(train.name)  # relative to DIR when inside it, so DIR can move
     return {"train_variant": train.name, "settings": train.settings, "eval": options,
             "runs": str(runs.relative_to(plan.out)) if runs.is_relative_to(plan.out) else str(runs),
+            "networks_sha256": networks_digest(runs, plan.study.team_sizes, plan.seeds),
             "seeds": list(plan.seeds),
             "team_sizes": list(plan.study.team_sizes), "noises": list(noises),
             "eval_episodes": plan.study.eval_episodes, "episodes": plan.episodes}
+
+
+def networks_digest(runs: Path, team_sizes, seeds) -> str:
+    """SHA-256 over the networks.pt bytes of every (team size, seed) run in `runs`, in that order
+    (a missing file counts as empty): which networks a table was played with, wherever they lie."""
+    from agents.policy import NETWORKS_FILE
+    from training.trainer import run_dir
+
+    digest = hashlib.sha256()
+    for n in team_sizes:
+        for seed in seeds:
+            path = run_dir(runs, n, seed) / NETWORKS_FILE
+            digest.update(path.read_bytes() if path.is_file() else b"")
+    return digest.hexdigest()
+
+
+def same_table(saved: dict, meta: dict) -> list[str]:
+    """The settings in which a stored table's meta `saved` differs from `meta`: every key but the
+    provenance, and the networks' digest where the stored table records one."""
+    keys = [k for k in meta if k not in PROVENANCE_KEYS]
+    if "networks_sha256" in saved:
+        keys.append("networks_sha256")
+    return [k for k in keys if saved.get(k) != meta[k]]
 
 
 def evaluate_table(plan: Plan, train: Variant, eval_name: str, options: dict,
@@ -411,8 +467,7 @@ def refuse_other_table(directory: Path, meta: dict, force: bool) -> None:
     except json.JSONDecodeError:
         saved = {}
     saved = saved if isinstance(saved, dict) else {}
-    differing = [f"{key} (table {saved.get(key)!r} vs now {value!r})" for key, value in meta.items()
-                 if saved.get(key) != value]
+    differing = [f"{key} (table {saved.get(key)!r} vs now {meta[key]!r})" for key in same_table(saved, meta)]
     raise ValueError(f"{path}: this table was played with other settings: {', '.join(differing)}; "
                      "pass --force to replay and replace it, or choose another --out")
 
@@ -429,7 +484,7 @@ def read_table(directory: Path, meta: dict) -> tuple[list, float] | None:
         saved = json.loads(path.read_text())
     except json.JSONDecodeError:
         return None  # written atomically, so only a foreign file: replay it
-    if {k: saved.get(k) for k in meta} != meta:
+    if same_table(saved, meta):
         return None
     rows = read_transfer(directory / "transfer.csv")
     per_run = saved.get("per_run", [])
@@ -460,9 +515,15 @@ def greedy_seeds(cells: list) -> tuple[int, int]:
     return sum(v > GREEDY_SUCCEEDS for v in per_run), len(per_run)
 
 
+TRAINING_FILE = "training.json"  # tables/<train variant>/: its training summary, kept with its tables
+
+
 def training_summary(plan: Plan, train: Variant) -> dict:
     """Mean training success and successful return over the last LAST episodes of each run, the
-    largest final epsilon and the episodes (from metrics.csv / config.json); blank where absent."""
+    largest final epsilon and the episodes (from metrics.csv / config.json), stored in
+    tables/<variant>/training.json. Committed networks (assets/pretrained/) carry no metrics.csv:
+    then the stored summary is read back, so a study replayed from a clean clone keeps its rows;
+    blank where neither exists."""
     from training.run_config import read_run_config
     from training.stats import read_metrics
     from training.trainer import run_dir
@@ -472,17 +533,26 @@ def training_summary(plan: Plan, train: Variant) -> dict:
         for seed in plan.seeds:
             d = run_dir(plan.runs_dir(train.name), n, seed)
             episodes.add(read_run_config(d / "config.json")["config"]["episodes"])
-            if not (d / "metrics.csv").exists():  # committed networks carry no metrics
+            if not (d / "metrics.csv").exists():
                 continue
             m = read_metrics(d / "metrics.csv")
             won = m["success"][-LAST:] > 0
             success.append(won.mean())
             returns.extend(m["return"][-LAST:][won])
             eps.append(m["epsilon"][-1])
-    return {"train_success": f"{np.mean(success):.4f}" if success else "",
-            "success_return": f"{np.mean(returns):.1f}" if returns else "",
-            "final_epsilon": f"{max(eps):.4f}" if eps else "",
-            "episodes": "/".join(str(e) for e in sorted(episodes))}
+    stored = plan.out / "tables" / train.name / TRAINING_FILE
+    summary = {"train_success": f"{np.mean(success):.4f}" if success else "",
+               "success_return": f"{np.mean(returns):.1f}" if returns else "",
+               "final_epsilon": f"{max(eps):.4f}" if eps else "",
+               "episodes": "/".join(str(e) for e in sorted(episodes))}
+    if len(success) == len(plan.study.team_sizes) * len(plan.seeds):  # every run's metrics: keep them
+        stored.parent.mkdir(parents=True, exist_ok=True)
+        write_text(stored, json.dumps({**summary, "seeds": list(plan.seeds)}, indent=2) + "\n")
+    elif not success and stored.exists():
+        saved = json.loads(stored.read_text())
+        if saved.get("seeds") == list(plan.seeds) and saved.get("episodes") == summary["episodes"]:
+            summary.update({k: saved[k] for k in ("train_success", "success_return", "final_epsilon")})
+    return summary
 
 
 def variant_row(plan: Plan, variant: Variant, cells: list | None, summary: dict, wall: float) -> dict:
@@ -550,12 +620,15 @@ def run_study(plan: Plan, log=print) -> dict:
             results[variant.name] = (cells, variant_row(plan, variant, cells, summary, own_train + wall))
         interactions = run_interactions(plan, log, pool) if plan.interactions else []
     write_bytes(plan.out / "ablations.csv", csv_bytes([row for _, row in results.values()], ABLATION_COLUMNS))
-    write_bytes(plan.out / "intervals.csv", csv_bytes(interval_rows(results), INTERVAL_COLUMNS))
+    intervals = interval_rows(results)
+    write_bytes(plan.out / "intervals.csv", csv_bytes(intervals, INTERVAL_COLUMNS))
+    differences = difference_rows(study, results)
+    write_bytes(plan.out / "differences.csv", csv_bytes(differences, DIFFERENCE_COLUMNS))
     if plan.interactions:  # with --no-interactions no table is claimed
         write_bytes(plan.out / "interactions.csv", csv_bytes(interactions, INTERACTION_COLUMNS))
     from training.ablate_report import write_ablation_report
 
-    write_ablation_report(plan, results, interactions)
+    write_ablation_report(plan, results, interactions, intervals, differences)
     return results
 
 
@@ -580,10 +653,56 @@ def interval_rows(results: dict) -> list[dict]:
     return rows
 
 
+def reference_of(study: Study, variant: Variant) -> str:
+    """The variant `variant`'s differences are taken from ("" for none): its own `reference`, else
+    an eval variant's train variant, else the study's "baseline" (when declared)."""
+    from training.ablate_report import BASELINE
+
+    if variant.reference:
+        return variant.reference
+    if variant.kind == "eval":
+        return variant.based_on
+    names = {v.name for v in study.variants}
+    return BASELINE if BASELINE in names and variant.name != BASELINE else ""
+
+
+def difference_rows(study: Study, results: dict) -> list[dict]:
+    """Rows of differences.csv: each tabulated variant's diagonal, down, up and down - up minus its
+    reference's, per noise level, with a 95 % seed-bootstrap interval. Both tables resample their
+    seeds with the same draws (`training.transfer.summary_parts`), so where the two have as many
+    seeds per trained size the interval is a paired bootstrap: an eval variant and its train
+    variant share networks, seed by seed, and two train variants share the seed of each run (its
+    initial weights and first exploration). verdict: "finding" when the interval excludes 0, else
+    "unresolved"."""
+    from training.stats import percentile_interval
+    from training.transfer import estimate_cells, summary_parts
+
+    parts = {name: summary_parts(estimate_cells(cells, None))
+             for name, (cells, _) in results.items() if cells is not None}
+    rows = []
+    for variant in study.variants:
+        reference = reference_of(study, variant)
+        if variant.name not in parts or reference not in parts:
+            continue
+        for key, (value, resampled, _) in parts[variant.name].items():
+            if key not in parts[reference]:
+                continue
+            ref_value, ref_resampled, _ = parts[reference][key]
+            if resampled is None or ref_resampled is None:
+                continue
+            low, high = map(float, percentile_interval(resampled - ref_resampled))
+            rows.append({"variant": variant.name, "reference": reference, "noise": key[1], "part": key[2],
+                         "difference": f"{value - ref_value:.4f}", "ci_low": f"{low:.4f}",
+                         "ci_high": f"{high:.4f}",
+                         "verdict": "finding" if low > 0 or high < 0 else "unresolved"})
+    return rows
+
+
 def read_wall(plan: Plan, variant: Variant) -> float:
-    """Training wall time [s] recorded by earlier calls of this study (a resumed study adds to it)."""
+    """Training wall time [s] recorded by earlier calls of this study (a resumed study adds to it),
+    also where the runs are given as --networks and their directory kept the record."""
     path = plan.runs_dir(variant.name) / "ablate_train.json"
-    if variant.name in plan.networks or not path.exists():
+    if not path.exists():
         return 0.0
     return float(json.loads(path.read_text()).get("wall_s", 0.0))
 
@@ -593,7 +712,8 @@ def run_interactions(plan: Plan, log=print, pool=None) -> list[dict]:
     (cells played in `pool`'s processes when given)."""
     study, noise = plan.study, plan.study.interaction_noise
     trains = [v for v in study.variants if v.kind == "train" and plan.selected(v)]
-    evals = [v for v in study.variants if v.kind == "eval" and plan.selected(v)]
+    evals = [v for v in study.variants if v.kind == "eval" and plan.selected(v)
+             and (not study.interaction_evals or v.name in study.interaction_evals)]
     noises = tuple(sorted({0.0, noise}))  # noise 0 too, for greedy_seeds
     rows = []
     for train in trains:

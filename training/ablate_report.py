@@ -50,7 +50,25 @@ def _matrix(cells: list, noise: float, sizes: list[int]) -> np.ndarray:
     return table
 
 
-def write_ablation_report(plan, results: dict, interactions: list[dict]) -> Path:
+def _points(value: str) -> str:
+    return f"{100 * float(value):+.1f}"
+
+
+def _interval(row: dict | None, signed: bool = False) -> str:
+    """A summary or difference row as "value [low, high]" in points ("" for none); a difference
+    whose interval excludes 0 in bold."""
+    if row is None:
+        return ""
+    value = row.get("difference", row.get("success"))
+    if value in ("", "nan") or row["ci_low"] in ("", "nan"):
+        return ""
+    fmt = _points if signed else _pct
+    text = f"{fmt(value)} [{fmt(row['ci_low'])}, {fmt(row['ci_high'])}]"
+    return f"**{text}**" if row.get("verdict") == "finding" else text
+
+
+def write_ablation_report(plan, results: dict, interactions: list[dict], intervals: list[dict],
+                          differences: list[dict]) -> Path:
     from training.figures import plot_transfer_heatmaps
 
     study, out = plan.study, plan.out
@@ -62,27 +80,38 @@ def write_ablation_report(plan, results: dict, interactions: list[dict]) -> Path
              f"cell, team sizes {sizes}. Written {time.strftime('%Y-%m-%d %H:%M')} on {machine()}. "
              "Success in percent; down = mean over cells trained > running (scaling down), "
              "up = trained < running; down - up >= 30 points would be the paper's lower triangle. "
+             "Brackets: 95 % seed-bootstrap intervals (each trained size's seeds resampled, every "
+             "cell recomputed); a difference from a variant's reference is paired over seeds and "
+             "in bold, a finding, only where its interval excludes 0; the rest are unresolved. "
              "greedy_seeds: runs (team size x seed) whose same-size team at noise 0 succeeds.", ""]
     networks = {name: path for name, path in plan.networks.items()}
     if networks:
         lines += ["Networks reused, not trained here: "
                   + ", ".join(f"`{n}` from `{p}`" for n, p in networks.items()) + ".", ""]
+    summary = {(r["variant"], float(r["noise"]), r["part"]): r for r in intervals}
+    diffs = {(r["variant"], float(r["noise"]), r["part"]): r for r in differences}
+    references = {r["variant"]: r["reference"] for r in differences}
     lines += ["## The table (noise 10 %)", "",
-              "| variant | kind | based on | diag_10 | down_10 | up_10 | down - up | greedy_seeds | "
-              "train success | success return | final epsilon | episodes |", "|---" * 12 + "|"]
+              "| variant | kind | based on | diag_10 | down_10 | up_10 | down - up | down - up minus the "
+              "reference's | greedy_seeds | train success | success return | final epsilon | episodes |",
+              "|---" * 13 + "|"]
     paper10 = paper_triangles(0.1, sizes)
     lines.append(f"| **paper** | | | {100 * paper10[0]:.1f} | {100 * paper10[1]:.1f} | "
-                 f"{100 * paper10[2]:.1f} | {100 * (paper10[1] - paper10[2]):+.1f} | | | ~700 | | 5000 |")
+                 f"{100 * paper10[2]:.1f} | {100 * (paper10[1] - paper10[2]):+.1f} | | | | ~700 | | 5000 |")
     for row in rows:
         if row["status"] != "declared" or row["diag_10"] == "":
             note = "not implemented" if row["status"] == "not_implemented" else "not run"
             lines.append(f"| {row['variant']} | {row['kind']} | {row['based_on']} | {note} |"
-                         + " |" * 8)
+                         + " |" * 9)
             continue
         mark = " (added after results)" if row["added_after_results"] == "true" else ""
-        lines.append(f"| {row['variant']}{mark} | {row['kind']} | {row['based_on']} | "
-                     f"{_pct(row['diag_10'])} | "
-                     f"{_pct(row['down_10'])} | {_pct(row['up_10'])} | {_gap(row, '10')} | "
+        name = row["variant"]
+        gap = _interval(summary.get((name, 0.1, "down - up")), signed=True) or _gap(row, "10")
+        versus = _interval(diffs.get((name, 0.1, "down - up")), signed=True)
+        versus = f"{versus} ({references[name]})" if versus else ""
+        lines.append(f"| {name}{mark} | {row['kind']} | {row['based_on']} | "
+                     f"{_interval(summary.get((name, 0.1, 'diagonal'))) or _pct(row['diag_10'])} | "
+                     f"{_pct(row['down_10'])} | {_pct(row['up_10'])} | {gap} | {versus} | "
                      f"{row['greedy_seeds']} | {_pct(row['train_success'])} | {row['success_return']} | "
                      f"{row['final_epsilon']} | {row['episodes']} |")
     lines += ["", "## Every noise level", "",
@@ -99,22 +128,18 @@ def write_ablation_report(plan, results: dict, interactions: list[dict]) -> Path
         lines.append(f"| {row['variant']} | " + " | ".join(
             _pct(row.get(f"{p}_{round(100 * n)}", "")) for n in study.noises
             for p in ("diag", "down", "up")) + " |")
-    base = next((row for row in rows if row["variant"] == BASELINE and row["diag_10"] != ""), None)
-    if base is not None:
-        lines += ["", "## Difference from the baseline (points)", "",
-                  "| variant | " + " | ".join(f"{p} {round(100 * n)}" for n in study.noises
-                                            for p in ("diag", "down", "up")) + " |",
-                  "|---" * (1 + 3 * len(study.noises)) + "|"]
-        for row in rows:
-            if row["variant"] == BASELINE or row["diag_10"] == "":
-                continue
-            entries = []
-            for n in study.noises:
-                for p in ("diag", "down", "up"):
-                    key = f"{p}_{round(100 * n)}"
-                    ok = row.get(key, "") != "" and base.get(key, "") != ""
-                    entries.append(f"{100 * (float(row[key]) - float(base[key])):+.1f}" if ok else "")
-            lines.append(f"| {row['variant']} | " + " | ".join(entries) + " |")
+    if differences:
+        noises = [n for n in study.noises if any(float(r["noise"]) == n for r in differences)]
+        lines += ["", "## Difference from the reference (points, 95 % paired seed-bootstrap interval)", "",
+                  "Each variant minus its reference (the baseline, or the train variant an eval variant "
+                  "runs); bold: a finding (the interval excludes 0); the rest unresolved.", "",
+                  "| variant | reference | " + " | ".join(f"{p} {round(100 * n)}" for n in noises
+                                                        for p in ("diag", "down - up")) + " |",
+                  "|---" * (2 + 2 * len(noises)) + "|"]
+        for name, reference in references.items():
+            lines.append(f"| {name} | {reference} | " + " | ".join(
+                _interval(diffs.get((name, n, part)), signed=True)
+                for n in noises for part in ("diagonal", "down - up")) + " |")
     if interactions:
         evals = list(dict.fromkeys(r["eval_variant"] for r in interactions))
         noise = interactions[0]["noise"]

@@ -19,6 +19,13 @@ def machine() -> str:
             f"Python {platform.python_version()}")
 
 
+def measured_on() -> dict:
+    """Where and when a figure is measured, for the benchmarks' --json output: the machine, the
+    UTC time and the 1-minute load average at the start (above 0 means something else ran)."""
+    return {"machine": machine(), "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+            "load_1min": round(os.getloadavg()[0], 2)}
+
+
 def record_timing(directory: str | Path, command: str, wall_s: float, **details: object) -> None:
     """Append one entry to DIR/timings.json, atomically."""
     path = Path(directory) / TIMINGS_FILE

@@ -58,6 +58,9 @@ TRANSFER_COLUMNS = ("train_agents", "run_agents", "noise", "physics", "success",
 # std as the authors report it) and K.
 SELECTED_COLUMNS = TRANSFER_COLUMNS + ("std", "selected")
 SUMMARY_FILE = "transfer_summary.md"
+# transfer_summary.csv: the summary's numbers, for the docs' generated figures (scripts/docs_figures.py).
+SUMMARY_CSV = "transfer_summary.csv"
+SUMMARY_COLUMNS = ("selection", "physics", "noise", "part", "success", "ci_low", "ci_high", "cells")
 # Seed of the summaries' and the top-k cells' bootstrap; trained size N resamples its seeds with
 # [BOOTSTRAP_SEED, N], so a cell's interval does not depend on which other cells were played.
 BOOTSTRAP_SEED = 0
@@ -302,7 +305,8 @@ def write_evaluation(cells: list[TransferCell], out_dir: Path, paper: dict | Non
     """What `boxpush evaluate` writes, all or none replaced: transfer.csv and transfer.md; with
     `top`, transfer_top{top}.csv (the same cells over each one's `top` best seeds); and
     transfer_summary.md (down, up, diagonal, down - up with their intervals, over all seeds and
-    over the top ones), headed by `protocol`, a line saying how the cells were played."""
+    over the top ones), headed by `protocol`, a line saying how the cells were played, and its
+    numbers in transfer_summary.csv."""
     files = transfer_files(cells, out_dir, paper)
     counts = {cell.networks for cell in cells}
     seeds = f" {counts.pop()}" if len(counts) == 1 else ""  # named where every size has as many
@@ -311,8 +315,9 @@ def write_evaluation(cells: list[TransferCell], out_dir: Path, paper: dict | Non
         chosen = estimate_cells(cells, top)
         files[out_dir / top_file(top)] = csv_table(SELECTED_COLUMNS, [e.row() for e in chosen])
         selections[f"top {top}" + (f" of{seeds}" if seeds else "")] = chosen
-    files[out_dir / SUMMARY_FILE] = summary_markdown(
-        {label: summarise(estimates) for label, estimates in selections.items()}, protocol).encode()
+    summaries = {label: summarise(estimates) for label, estimates in selections.items()}
+    files[out_dir / SUMMARY_FILE] = summary_markdown(summaries, protocol).encode()
+    files[out_dir / SUMMARY_CSV] = csv_table(SUMMARY_COLUMNS, summary_rows(summaries))
     return write_files(files)
 
 
@@ -453,12 +458,14 @@ class Summary:
     cells: int  # cells averaged (down - up: those of down and up together)
 
 
-def summarise(estimates: list[CellEstimate]) -> list[Summary]:
-    """Per physics and noise level: the mean success of the cells of the diagonal, of down and of
-    up (each cell as its selection gives it), and down - up, each recomputed in every seed
-    resample for its percentile interval."""
+def summary_parts(estimates: list[CellEstimate]) -> dict[tuple[str, float, str], tuple[float, np.ndarray | None, int]]:
+    """{(physics, noise, part): (mean success, its value in each seed resample or None, cells)} for
+    the parts of SUMMARY_PARTS: the cells of the diagonal, of down and of up (each cell as its
+    selection gives it), and down - up. Two selections over the same number of seeds per trained
+    size share their resamples (BOOTSTRAP_SEED), so a difference of two parts' resamples is a
+    paired bootstrap over seeds."""
     tests = {"diagonal": lambda n, m: n == m, "down": lambda n, m: n > m, "up": lambda n, m: n < m}
-    out = []
+    out = {}
     for physics in sorted({e.cell.physics for e in estimates}):
         for noise in sorted({e.cell.noise for e in estimates}):
             chosen = [e for e in estimates if e.cell.physics == physics and e.cell.noise == noise]
@@ -475,11 +482,25 @@ def summarise(estimates: list[CellEstimate]) -> list[Summary]:
             parts["down - up"] = (down - up, None if down_r is None or up_r is None else down_r - up_r,
                                   n_down + n_up)
             for part in SUMMARY_PARTS:
-                value, resampled, count = parts[part]
-                low, high = ((math.nan, math.nan) if resampled is None
-                             else map(float, percentile_interval(resampled)))
-                out.append(Summary(physics, noise, part, value, low, high, count))
+                out[physics, noise, part] = parts[part]
     return out
+
+
+def summarise(estimates: list[CellEstimate]) -> list[Summary]:
+    """Per physics and noise level: each part of `summary_parts` with its percentile interval."""
+    out = []
+    for (physics, noise, part), (value, resampled, count) in summary_parts(estimates).items():
+        low, high = ((math.nan, math.nan) if resampled is None
+                     else map(float, percentile_interval(resampled)))
+        out.append(Summary(physics, noise, part, value, low, high, count))
+    return out
+
+
+def summary_rows(selections: dict[str, list[Summary]]) -> list[dict]:
+    """Rows of transfer_summary.csv (SUMMARY_COLUMNS): one per seed selection, physics, noise and part."""
+    return [{"selection": label, "physics": s.physics, "noise": s.noise, "part": s.part,
+             "success": f"{s.success:.4f}", "ci_low": f"{s.ci_low:.4f}", "ci_high": f"{s.ci_high:.4f}",
+             "cells": s.cells} for label, summaries in selections.items() for s in summaries]
 
 
 def summary_markdown(selections: dict[str, list[Summary]], protocol: str) -> str:

@@ -1,0 +1,260 @@
+"""The README's generated blocks, from the committed data: every number they state is read from
+a file under docs/results/ (CSV, JSON, or the training table `boxpush report` wrote), with the
+machine and date of its measurement where the file records them.
+
+    .venv/bin/python scripts/docs_figures.py           # rewrite the blocks of README.md in place
+    .venv/bin/python scripts/docs_figures.py --check   # exit 1, naming the block, if one is stale
+
+A block is the text between `<!-- generated: NAME -->` and `<!-- end generated: NAME -->`;
+tests/test_docs_figures.py fails when a block differs from what this script writes, so a figure
+cannot be typed by hand. Edit this script (or the data), never a block.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from sim.atomic import write_text  # noqa: E402
+from training.ablate_report import paper_triangles  # noqa: E402
+
+RESULTS = ROOT / "docs" / "results"
+README = ROOT / "README.md"
+SIZES = [3, 4, 5, 6]
+NOISE = 0.1  # the noise level the headline tables report (the paper's Table 2)
+PARTS = ("diagonal", "down", "up", "down - up")
+
+
+def rows(path: Path) -> list[dict]:
+    with path.open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def pct(value: str | float, signed: bool = False) -> str:
+    return f"{100 * float(value):+.1f}" if signed else f"{100 * float(value):.1f}"
+
+
+def interval(row: dict, signed: bool = False) -> str:
+    value = row.get("success", row.get("difference"))
+    return f"{pct(value, signed)} [{pct(row['ci_low'], signed)}, {pct(row['ci_high'], signed)}]"
+
+
+def verdict(gap: dict) -> str:
+    """What down - up's interval says of the paper's lower triangle (down above up)."""
+    if float(gap["ci_low"]) > 0:
+        return "down > up"
+    if float(gap["ci_high"]) < 0:
+        return "up > down"
+    return "unresolved"
+
+
+def summary(path: Path, selection: str | None = None) -> dict[str, dict]:
+    """{part: row} at NOISE from a transfer_summary.csv (its first selection unless named)."""
+    found = [r for r in rows(path) if float(r["noise"]) == NOISE]
+    chosen = selection or found[0]["selection"]
+    return {r["part"]: r for r in found if r["selection"] == chosen}
+
+
+def study_parts(path: Path, variant: str) -> dict[str, dict]:
+    """{part: row} at NOISE of one variant of a study's intervals.csv."""
+    return {r["part"]: r for r in rows(path) if r["variant"] == variant and float(r["noise"]) == NOISE}
+
+
+def transfer_block() -> str:
+    paper = paper_triangles(NOISE, SIZES)
+    lines = [f"Transfer to other team sizes at {100 * NOISE:.0f} % noise (Tables 2-4): mean success (%) of the "
+             "cells trained == running (diagonal), trained > running (down) and trained < running "
+             "(up), each with a 95 % seed-bootstrap interval (each trained size's seeds resampled, "
+             "every cell recomputed). The paper's lower triangle is down - up far above 0.", "",
+             "| reading, networks | evaluation | diagonal | down | up | down - up | down - up says |",
+             "|---|---|---|---|---|---|---|",
+             f"| paper (Table 3) | 1000 episodes per network | {100 * paper[0]:.1f} | {100 * paper[1]:.1f} | "
+             f"{100 * paper[2]:.1f} | {100 * (paper[1] - paper[2]):+.1f} | |"]
+    entries = [
+        ("SPEC reading, kinematic, 10 seeds (`assets/pretrained/kinematic`)", "1000 episodes, evaluation seed 0",
+         RESULTS / "kinematic" / "transfer_summary.csv", None),
+        ("the same networks", "1000 episodes, evaluation seed 1",
+         RESULTS / "kinematic" / "eval_seed1" / "transfer_summary.csv", None),
+        ("authors' reading, 10 seeds (`assets/pretrained/authors_2019`)", "their way: cyclic copies, 201 steps, 500 episodes",
+         RESULTS / "authors_2019" / "eval_authors" / "transfer_summary.csv", "all 10 seeds"),
+        ("the same, best 5 of 10 seeds per cell", "their way",
+         RESULTS / "authors_2019" / "eval_authors" / "transfer_summary.csv", "top 5 of 10"),
+        ("the same networks", "their way, the extra members untrained",
+         RESULTS / "authors_2019" / "eval_authors_fresh" / "transfer_summary.csv", "all 10 seeds"),
+        ("the same networks", "ours: a random assignment per episode, 500 steps",
+         RESULTS / "authors_2019" / "eval_ours" / "transfer_summary.csv", None),
+    ]
+    for name, evaluation, path, selection in entries:
+        if not path.exists():
+            lines.append(f"| {name} | {evaluation} | not played: `{path.relative_to(ROOT)}` is missing | | | | |")
+            continue
+        s = summary(path, selection)
+        lines.append(f"| {name} | {evaluation} | " + " | ".join(interval(s[p], p == "down - up") for p in PARTS)
+                     + f" | {verdict(s['down - up'])} |")
+    study = RESULTS / "ablations" / "intervals.csv"
+    for variant, name in (("momentum_viscous", "momentum, viscous"), ("momentum_coulomb", "momentum, Coulomb"),
+                          ("parameter_sharing", "parameter sharing"), ("team_pool", "a team-size pool")):
+        s = study_parts(study, variant)
+        if s:
+            lines.append(f"| {name}, 5 seeds (the study) | 100 episodes | "
+                         + " | ".join(interval(s[p], p == "down - up") for p in PARTS)
+                         + f" | {verdict(s['down - up'])} |")
+    return "\n".join(lines)
+
+
+def study_block(directory: Path, title: str) -> str:
+    """Each variant's down - up at NOISE and its difference from the variant's reference."""
+    diffs = {(r["variant"], r["part"]): r for r in rows(directory / "differences.csv")
+             if float(r["noise"]) == NOISE}
+    table = rows(directory / "ablations.csv")
+    lines = [f"{title}: down - up at {100 * NOISE:.0f} % noise per variant with its 95 % seed-bootstrap "
+             "interval, and its difference from the variant's reference (paired over seeds); "
+             "**bold** where the interval excludes 0 (a finding), the rest unresolved.", "",
+             "| variant | seeds | diagonal | down - up | diagonal minus the reference's | down - up minus the "
+             "reference's |", "|---|---|---|---|---|---|"]
+    findings = 0
+    for row in table:
+        s = study_parts(directory / "intervals.csv", row["variant"])
+        if not s:
+            continue
+        cells = []
+        for part in ("diagonal", "down - up"):
+            d = diffs.get((row["variant"], part))
+            if d is None:
+                cells.append("")
+                continue
+            text = f"{interval(d, True)} ({d['reference']})"
+            findings += d["verdict"] == "finding"
+            cells.append(f"**{text}**" if d["verdict"] == "finding" else text)
+        lines.append(f"| {row['variant']} | {row['seeds']} | {interval(s['diagonal'])} | "
+                     f"{interval(s['down - up'], True)} | " + " | ".join(cells) + " |")
+    lines += ["", f"{findings} of the differences above exclude 0."]
+    return "\n".join(lines)
+
+
+def training_block() -> str:
+    """Last-200 training success per team size: the kinematic grid's (its REPORT.md's table, which
+    `boxpush report` wrote from the runs' metrics.csv) and the authors' reading's (training.csv)."""
+    report = (RESULTS / "kinematic" / "REPORT.md").read_text()
+    found = re.findall(r"^\| ([3-6]) \| (\d+) \| (\d+) \| ([\d.]+) % \+- ([\d.]+) \| (\d+) \(paper ~700\) \| "
+                       r"(\d+) \| (\d+) \|$", report, flags=re.M)
+    lines = ["| team size | SPEC reading: last-200 success (mean +- sd, 10 seeds) | successful return | "
+             "episodes to converge (paper) | authors' reading: last-200 success | successful return |",
+             "|---|---|---|---|---|---|"]
+    authors = rows(RESULTS / "authors_2019" / "training.csv")
+    for n, _, _, mean, sd, ret, conv, paper in found:
+        mine = [r for r in authors if r["team_size"] == n]
+        success = sum(float(r["last200_success"]) for r in mine) / len(mine)
+        returns = [float(r["success_return"]) for r in mine if r["success_return"]]
+        lines.append(f"| {n} | {mean} % +- {sd} | {ret} | {conv} ({paper}) | {100 * success:.1f} % "
+                     f"({len(mine)} seeds) | {sum(returns) / len(returns):.0f} |")
+    return "\n".join(lines)
+
+
+def timing_rows(path: Path, label: str) -> list[str]:
+    out = []
+    for t in json.loads(path.read_text()):
+        what = f"{t['command']}"
+        if "episodes" in t:
+            what += f", {t['episodes']} episodes"
+        if "cells" in t:
+            what += f", {t['cells']} cells"
+        out.append(f"| {label} | {what} | {t['wall_s']:.0f} s | {t['machine']}, {t['finished'][:10]} |")
+    return out
+
+
+def performance_block() -> str:
+    lines = ["| what | figure | measured on | command |", "|---|---|---|---|"]
+    bench = RESULTS / "bench"
+    env_file, learner_file = bench / "env.json", bench / "learner.json"
+    if env_file.exists():
+        e = json.loads(env_file.read_text())
+        where = f"{e['machine']}, {e['date']}, load {e['load_1min']}"
+        cmd = "`.venv/bin/python bench/env.py --json`"
+        lines += [f"| single env (PettingZoo API), 4 agents, random actions | {e['single_env_steps_per_s']:,.0f} "
+                  f"steps/s | {where} | {cmd} |"]
+        lines += [f"| batched env, B = {b} | {e[f'batched_{b}_box_steps_per_s']:,.0f} box-steps/s | {where} | "
+                  f"{cmd} |" for b in (1, 100, 1000)]
+    if learner_file.exists():
+        m = json.loads(learner_file.read_text())
+        where = f"{m['machine']}, {m['date']}, load {m['load_1min']}"
+        cmd = f"`.venv/bin/python bench/learner.py{' --quick' if m['quick'] else ''} --json`"
+        lines += [f"| one learner update, stacked vs naive, G = 6 / 60 / 240 | {m['update_ratio_g6']:.0f}x / "
+                  f"{m['update_ratio_g60']:.0f}x / {m['update_ratio_g240']:.0f}x cheaper | {where} | {cmd} |",
+                  f"| train.py end to end, 10 seeds x 6 agents x {m['end_to_end_episodes']} episodes, default kernel "
+                  f"({m['default_kernel']}) | {m['end_to_end_default_wall_s']:.1f} s, "
+                  f"{m['end_to_end_default_ratio']:.0f}x cheaper per agent update than the naive design | {where} | "
+                  f"{cmd} |",
+                  f"| the same, `--update-kernel torch` | {m['end_to_end_torch_wall_s']:.1f} s, "
+                  f"{m['end_to_end_torch_ratio']:.0f}x | {where} | {cmd} |"]
+    lines += ["", "Wall times of the committed results (their timings.json):", "",
+              "| result | what | wall | machine, date |", "|---|---|---|---|"]
+    lines += timing_rows(RESULTS / "kinematic" / "timings.json", "kinematic grid")
+    lines += timing_rows(RESULTS / "pymunk" / "timings.json", "pymunk grid")
+    lines += timing_rows(RESULTS / "authors_2019" / "timings.json", "authors' reading")
+    for ev in ("eval_authors", "eval_ours", "eval_authors_fresh"):
+        lines += timing_rows(RESULTS / "authors_2019" / ev / "timings.json", f"authors' reading, {ev}")
+    return "\n".join(lines)
+
+
+BLOCKS = {
+    "transfer": transfer_block,
+    "study": lambda: study_block(RESULTS / "ablations", "The study of the paper's readings "
+                                 "(`studies/paper_readings.toml`, docs/results/ablations)"),
+    "authors-factors": lambda: study_block(RESULTS / "authors_factors", "The factor study of the authors' "
+                                           "code (`studies/authors_factors.toml`, docs/results/authors_factors)"),
+    "training": training_block,
+    "performance": performance_block,
+}
+
+
+def block_pattern(name: str) -> re.Pattern:
+    return re.compile(rf"(<!-- generated: {re.escape(name)} -->\n)(.*?)(<!-- end generated: {re.escape(name)} -->)",
+                      flags=re.S)
+
+
+def render(text: str) -> str:
+    """`text` with every generated block rewritten from the data; a ValueError for a block that
+    the text lacks."""
+    for name, make in BLOCKS.items():
+        pattern = block_pattern(name)
+        if not pattern.search(text):
+            raise ValueError(f"README.md: no block '<!-- generated: {name} -->' ... "
+                             f"'<!-- end generated: {name} -->'")
+        body = make()
+        text = pattern.sub(lambda m: m.group(1) + body + "\n" + m.group(3), text)
+    return text
+
+
+def stale_blocks(text: str) -> list[str]:
+    """The names of the blocks of `text` that differ from what `render` writes."""
+    fresh = render(text)
+    return [name for name in BLOCKS
+            if block_pattern(name).search(text).group(2) != block_pattern(name).search(fresh).group(2)]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="exit 1 if a block of README.md is stale")
+    args = parser.parse_args()
+    text = README.read_text()
+    if args.check:
+        stale = stale_blocks(text)
+        if stale:
+            print(f"README.md: stale generated block(s) {stale}: run .venv/bin/python scripts/docs_figures.py",
+                  file=sys.stderr)
+            return 1
+        return 0
+    write_text(README, render(text))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

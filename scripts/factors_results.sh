@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# The factor study of the authors' code (issue 22), as committed in docs/results/authors_factors:
+#   bash scripts/factors_results.sh [VARIANTS]
+# plays (or reads back, where docs/results/authors_factors/tables holds them for the same networks)
+# the transfer tables of every variant run so far (VARIANTS, default the list below) and writes
+# ablations.csv, intervals.csv, differences.csv, interactions.csv, REPORT.md and figures. The
+# networks are the committed ones: the authors' reading (assets/pretrained/authors_2019), our SPEC
+# reading (assets/pretrained/kinematic) and each training factor (assets/pretrained/authors_factors/),
+# so this runs on a clean clone. A training factor not yet run trains into runs/authors_factors/runs/
+# (10 seeds x 8000 episodes: 12-33 min each on 2 cores); RUNS=1 takes every factor's networks from
+# there and copies them to assets/pretrained/authors_factors/ afterwards.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+trained="authors_open_arena authors_rotation_10 authors_swept_arcs authors_our_learner"
+evals="authors_random_assignment,authors_cap_500,authors_extra_fresh,authors_extra_explore,spec_cyclic,spec_cap_201,spec_extra_fresh,spec_extra_explore"
+variants=${1:-authors,spec,$(echo $trained | tr ' ' ','),$evals}
+bash scripts/setup.sh
+source=assets/pretrained/authors_factors
+[ -z "${RUNS:-}" ] || source=runs/authors_factors/runs
+authors=assets/pretrained/authors_2019
+[ -z "${RUNS:-}" ] || authors=runs/authors_2019
+networks=(--networks authors=$authors --networks spec=assets/pretrained/kinematic)
+for variant in $trained; do
+  [ -d "$source/$variant" ] && networks+=(--networks "$variant=$source/$variant")
+done
+.venv/bin/boxpush ablate studies/authors_factors.toml --seeds 0-9 --out docs/results/authors_factors \
+  --workers "${WORKERS:-2}" "${networks[@]}" --variants "$variants"
+if [ -n "${RUNS:-}" ]; then
+  for variant in $trained; do
+    for run in "runs/authors_factors/runs/$variant"/n*_s*; do
+      mkdir -p "assets/pretrained/authors_factors/$variant/$(basename "$run")"
+      cp "$run/networks.pt" "$run/config.json" "assets/pretrained/authors_factors/$variant/$(basename "$run")/"
+    done
+    cp "runs/authors_factors/runs/$variant/ablate_train.json" "assets/pretrained/authors_factors/$variant/"  # its wall time
+  done
+fi
+echo "study: docs/results/authors_factors/REPORT.md"

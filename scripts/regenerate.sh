@@ -1,0 +1,66 @@
+#!/usr/bin/env bash
+# Rebuild a committed result's tables from the committed networks (assets/pretrained/) on a clean
+# clone, into a scratch directory, and compare them byte for byte with the committed files:
+#   bash scripts/regenerate.sh RESULT [OUT]
+# RESULT is one of the names below (`bash scripts/regenerate.sh list` prints them); OUT (default
+# runs/regenerate/RESULT) receives the rebuilt files, the committed ones are never written. Exit
+# status 0 when every committed file is rebuilt identical, 1 when one differs (each is named).
+# Training curves are not rebuilt: they need the runs' metrics.csv, which assets/ does not keep.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+result=${1:?"RESULT: expected one of: $(sed -n 's/^  \([a-z0-9_|-]*\)) *#.*/\1/p' "$0" | tr '\n' ' ')"}
+out=${2:-runs/regenerate/$result}
+boxpush=.venv/bin/boxpush
+nets=assets/pretrained
+# evaluate DIR ARGS...: the tables of one evaluation, played into $out/DIR and compared with
+# docs/results/DIR (every file the committed directory holds that the evaluation writes).
+evaluate() {
+  local dir=$1 networks=$2; shift 2
+  mkdir -p "$out/$dir"
+  $boxpush evaluate "$networks" --out "$out/$dir" --force "$@"
+  compare "$dir"
+}
+failed=0
+compare() {
+  local dir=$1 file
+  [ -d "docs/results/$dir" ] || { echo "new: docs/results/$dir holds nothing to compare with"; return; }
+  for file in "docs/results/$dir"/transfer*.csv "docs/results/$dir"/transfer*.md; do
+    [ -f "$file" ] || continue
+    if cmp -s "$file" "$out/$dir/$(basename "$file")"; then
+      echo "identical: $file"
+    else
+      echo "DIFFERS:   $file (rebuilt: $out/$dir/$(basename "$file"))"; failed=1
+    fi
+  done
+}
+case "$result" in
+  list) sed -n 's/^  \([a-z0-9_|-]*\)) *# \(.*\)/\1: \2/p' "$0"; exit 0 ;;
+  kinematic)  # Tables 2-4 of the kinematic grid, 1000 episodes, evaluation seed 0 (about 20 min)
+    bash scripts/setup.sh
+    evaluate kinematic "$nets/kinematic" --episodes 1000 ;;
+  kinematic-seed1)  # the same tables with the independent evaluation seed 1
+    bash scripts/setup.sh
+    evaluate kinematic/eval_seed1 "$nets/kinematic" --episodes 1000 --seed 1 ;;
+  kinematic-cross)  # the kinematic networks on pymunk, 50 episodes, noise 0/10 %
+    bash scripts/setup.sh
+    evaluate kinematic/cross_pymunk "$nets/kinematic" --physics pymunk --noise 0,0.1 --episodes 50 ;;
+  pymunk)  # Tables 2-4 of the pymunk grid (3 seeds), 100 episodes
+    bash scripts/setup.sh
+    evaluate pymunk "$nets/pymunk" --physics pymunk --episodes 100 ;;
+  authors_2019)  # the authors' reading tested their way, ours, and with untrained extras (about 7 min)
+    bash scripts/setup.sh
+    evaluate authors_2019/eval_authors "$nets/authors_2019" --assignment cyclic --max-steps 201 \
+      --episodes 500 --select top:5
+    evaluate authors_2019/eval_ours "$nets/authors_2019" --episodes 500
+    evaluate authors_2019/eval_authors_fresh "$nets/authors_2019" --assignment cyclic --max-steps 201 \
+      --episodes 500 --select top:5 --extra-members fresh ;;
+  momentum-viscous|momentum-coulomb)  # a momentum grid's tables, with and without its momentum
+    bash scripts/setup.sh
+    model=${result#momentum-}
+    evaluate "$result" "$nets/$result" --episodes 1000
+    evaluate "$result/cross_none" "$nets/$result" --scenario paper --episodes 200
+    evaluate "$result/none_networks_with_$model" "$nets/kinematic" --scenario "momentum_$model" --episodes 200 ;;
+  *) echo "RESULT: expected one of: $(sed -n 's/^  \([a-z0-9_|-]*\)) *#.*/\1/p' "$0" | tr '\n' ' '), got '$result'" >&2
+     exit 2 ;;
+esac
+exit "$failed"

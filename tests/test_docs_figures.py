@@ -1,0 +1,43 @@
+"""Issue 21: the README's figures are generated from the committed data (scripts/docs_figures.py);
+a block typed or edited by hand, or data changed without regenerating, fails here."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def docs_figures():
+    spec = importlib.util.spec_from_file_location("docs_figures", ROOT / "scripts" / "docs_figures.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_readmes_generated_blocks_are_what_the_script_writes_from_the_data(docs_figures):
+    assert docs_figures.stale_blocks((ROOT / "README.md").read_text()) == [], (
+        "README.md: a generated block differs from the data: run .venv/bin/python scripts/docs_figures.py")
+
+
+def test_a_number_edited_by_hand_in_a_block_is_caught(docs_figures):
+    text = (ROOT / "README.md").read_text()
+    block = docs_figures.block_pattern("transfer").search(text)
+    edited = text[:block.start(2)] + block.group(2).replace("94.4", "95.4", 1) + text[block.end(2):]
+    assert edited != text
+    assert docs_figures.stale_blocks(edited) == ["transfer"]
+
+
+def test_every_block_comes_from_a_file_and_a_missing_marker_is_named(docs_figures):
+    with pytest.raises(ValueError, match="no block '<!-- generated: transfer -->'"):
+        docs_figures.render("# a README without blocks\n")
+
+
+def test_the_verdict_follows_the_interval_of_down_minus_up(docs_figures):
+    assert docs_figures.verdict({"ci_low": "0.01", "ci_high": "0.3"}) == "down > up"
+    assert docs_figures.verdict({"ci_low": "-0.3", "ci_high": "-0.01"}) == "up > down"
+    assert docs_figures.verdict({"ci_low": "-0.01", "ci_high": "0.3"}) == "unresolved"
