@@ -13,7 +13,7 @@ repo=$(pwd)
 work=${BOXPUSH_MUTATION_DIR:-$(mktemp -d)}
 mkdir -p "$work"
 # The committed tree (HEAD), so work in progress in the checkout cannot change the baseline.
-git archive HEAD | tar xf - -C "$work" --exclude=docs
+git archive HEAD | tar xf - -C "$work"
 cd "$work"
 export SDL_VIDEODRIVER=dummy
 children=${1:-2}
