@@ -1,18 +1,20 @@
-"""The README's generated blocks, from the committed data: every number they state is read from
-a file under docs/results/ (CSV, JSON, or the training table `boxpush report` wrote), with the
-machine and date of its measurement where the file records them.
+"""The docs' generated blocks, from the committed data and code: every number the README's blocks
+state is read from a file under docs/results/ (CSV, JSON, or the training table `boxpush report`
+wrote), with the machine and date of its measurement where the file records them; docs/package.md's
+module list is read from the modules' own docstrings.
 
-    .venv/bin/python scripts/docs_figures.py           # rewrite the blocks of README.md in place
+    .venv/bin/python scripts/docs_figures.py           # rewrite the blocks in place
     .venv/bin/python scripts/docs_figures.py --check   # exit 1, naming the block, if one is stale
 
 A block is the text between `<!-- generated: NAME -->` and `<!-- end generated: NAME -->`;
 tests/test_docs_figures.py fails when a block differs from what this script writes, so a figure
-cannot be typed by hand. Edit this script (or the data), never a block.
+cannot be typed by hand nor a module go unlisted. Edit this script (or the data), never a block.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import csv
 import json
 import re
@@ -204,6 +206,22 @@ def performance_block() -> str:
     return "\n".join(lines)
 
 
+PACKAGES = ("sim", "agents", "render", "training")
+
+
+def modules_block() -> str:
+    """Every module of the four packages, and the top-level scripts, with the first line of its
+    docstring (a module without one is listed as such, for its author to fix)."""
+    paths = [p for package in PACKAGES for p in sorted((ROOT / package).glob("*.py"))]
+    paths += [ROOT / "train.py", *sorted((ROOT / "bench").glob("*.py")), *sorted((ROOT / "scripts").glob("*.py"))]
+    lines = ["| module | what it is (its docstring's first line) |", "|---|---|"]
+    for path in paths:
+        doc = ast.get_docstring(ast.parse(path.read_text())) or "(no docstring)"
+        first = " ".join(doc.split("\n\n")[0].split())
+        lines.append(f"| `{path.relative_to(ROOT)}` | {first.replace('|', '/')} |")
+    return "\n".join(lines)
+
+
 BLOCKS = {
     "transfer": transfer_block,
     "study": lambda: study_block(RESULTS / "ablations", "The study of the paper's readings "
@@ -213,6 +231,9 @@ BLOCKS = {
     "training": training_block,
     "performance": performance_block,
 }
+PACKAGE_DOC = ROOT / "docs" / "package.md"
+PACKAGE_BLOCKS = {"modules": modules_block}
+FILES = {README: BLOCKS, PACKAGE_DOC: PACKAGE_BLOCKS}
 
 
 def block_pattern(name: str) -> re.Pattern:
@@ -220,23 +241,23 @@ def block_pattern(name: str) -> re.Pattern:
                       flags=re.S)
 
 
-def render(text: str) -> str:
-    """`text` with every generated block rewritten from the data; a ValueError for a block that
-    the text lacks."""
-    for name, make in BLOCKS.items():
+def render(text: str, blocks: dict = BLOCKS, where: str = "README.md") -> str:
+    """`text` with every generated block of `blocks` rewritten from the data; a ValueError for a
+    block that the text lacks."""
+    for name, make in blocks.items():
         pattern = block_pattern(name)
         if not pattern.search(text):
-            raise ValueError(f"README.md: no block '<!-- generated: {name} -->' ... "
+            raise ValueError(f"{where}: no block '<!-- generated: {name} -->' ... "
                              f"'<!-- end generated: {name} -->'")
         body = make()
         text = pattern.sub(lambda m: m.group(1) + body + "\n" + m.group(3), text)
     return text
 
 
-def stale_blocks(text: str) -> list[str]:
+def stale_blocks(text: str, blocks: dict = BLOCKS) -> list[str]:
     """The names of the blocks of `text` that differ from what `render` writes."""
-    fresh = render(text)
-    return [name for name in BLOCKS
+    fresh = render(text, blocks)
+    return [name for name in blocks
             if block_pattern(name).search(text).group(2) != block_pattern(name).search(fresh).group(2)]
 
 
@@ -244,15 +265,16 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="exit 1 if a block of README.md is stale")
     args = parser.parse_args()
-    text = README.read_text()
-    if args.check:
-        stale = stale_blocks(text)
-        if stale:
-            print(f"README.md: stale generated block(s) {stale}: run .venv/bin/python scripts/docs_figures.py",
-                  file=sys.stderr)
-            return 1
-        return 0
-    write_text(README, render(text))
+    stale = []
+    for path, blocks in FILES.items():
+        text = path.read_text()
+        if args.check:
+            stale += [f"{path.relative_to(ROOT)}: {name}" for name in stale_blocks(text, blocks)]
+        else:
+            write_text(path, render(text, blocks, str(path.relative_to(ROOT))))
+    if stale:
+        print(f"stale generated block(s) {stale}: run .venv/bin/python scripts/docs_figures.py", file=sys.stderr)
+        return 1
     return 0
 
 

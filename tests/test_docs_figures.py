@@ -24,6 +24,14 @@ def test_the_readmes_generated_blocks_are_what_the_script_writes_from_the_data(d
         "README.md: a generated block differs from the data: run .venv/bin/python scripts/docs_figures.py")
 
 
+def test_the_package_page_lists_every_module_with_its_docstring(docs_figures):
+    text = (ROOT / "docs" / "package.md").read_text()
+    assert docs_figures.stale_blocks(text, docs_figures.PACKAGE_BLOCKS) == [], (
+        "docs/package.md: the module list is stale: run .venv/bin/python scripts/docs_figures.py")
+    for module in sorted((ROOT / "sim").glob("*.py")) + sorted((ROOT / "training").glob("*.py")):
+        assert f"`{module.relative_to(ROOT)}`" in text
+
+
 def test_a_number_edited_by_hand_in_a_block_is_caught(docs_figures):
     text = (ROOT / "README.md").read_text()
     block = docs_figures.block_pattern("transfer").search(text)

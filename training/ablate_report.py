@@ -111,7 +111,8 @@ def write_ablation_report(plan, results: dict, interactions: list[dict], interva
         versus = f"{versus} ({references[name]})" if versus else ""
         lines.append(f"| {name}{mark} | {row['kind']} | {row['based_on']} | "
                      f"{_interval(summary.get((name, 0.1, 'diagonal'))) or _pct(row['diag_10'])} | "
-                     f"{_pct(row['down_10'])} | {_pct(row['up_10'])} | {gap} | {versus} | "
+                     f"{_interval(summary.get((name, 0.1, 'down'))) or _pct(row['down_10'])} | "
+                     f"{_interval(summary.get((name, 0.1, 'up'))) or _pct(row['up_10'])} | {gap} | {versus} | "
                      f"{row['greedy_seeds']} | {_pct(row['train_success'])} | {row['success_return']} | "
                      f"{row['final_epsilon']} | {row['episodes']} |")
     lines += ["", "## Every noise level", "",

@@ -322,8 +322,9 @@ def write_evaluation(cells: list[TransferCell], out_dir: Path, paper: dict | Non
 
 
 def transfer_markdown(cells: list[TransferCell], paper: dict | None = None) -> str:
-    """One table per noise level and physics: rows trained size, columns running size, success in %,
-    with the paper's value beside ours where it has one."""
+    """One table per noise level and physics: rows trained size, columns running size, success in %
+    with its 95 % seed-bootstrap interval in whole points, and the paper's value beside ours where
+    it has one."""
     lines = []
     for physics in sorted({c.physics for c in cells}):
         for noise in sorted({c.noise for c in cells}):
@@ -331,7 +332,7 @@ def transfer_markdown(cells: list[TransferCell], paper: dict | None = None) -> s
             trained = sorted({c.train_agents for c in chosen})
             running = sorted({c.run_agents for c in chosen})
             table = paper_table(paper, noise) if paper else None
-            lines += [f"**noise {noise:.0%}, {physics}** (ours [paper])", "",
+            lines += [f"**noise {noise:.0%}, {physics}** (ours (its 95 % interval) [paper])", "",
                       "| trained \\ running | " + " | ".join(map(str, running)) + " |",
                       "|---" * (len(running) + 1) + "|"]
             for n in trained:
@@ -339,7 +340,8 @@ def transfer_markdown(cells: list[TransferCell], paper: dict | None = None) -> s
                 entries = []
                 for m in running:
                     cell = cellmap.get(m)
-                    text = "-" if cell is None else f"{100 * cell.success:.1f}"
+                    text = ("-" if cell is None else f"{100 * cell.success:.1f} "
+                            f"({100 * cell.ci_low:.0f}-{100 * cell.ci_high:.0f})")
                     ref = table.get((n, m)) if table else None
                     entries.append(text if ref is None else f"{text} [{ref:.1f}]")
                 lines.append(f"| {n} | " + " | ".join(entries) + " |")
