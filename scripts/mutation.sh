@@ -3,9 +3,9 @@
 # against the fast suite, on a copy of the tracked tree so the checkout is never touched:
 #   bash scripts/mutation.sh [MAX_CHILDREN [MUTANT_GLOB ...]]   (default 2 children, every mutant:
 #   hours on 2 cores; e.g. `bash scripts/mutation.sh 2 'agents.dqn*' 'training.trainer*'` for the learner)
-# Leaves the mutmut results in docs/mutation/results.txt (one line per mutant: name: status) and
-# prints the score per package. Surviving mutants that are equivalent are listed with the reason in
-# tests/mutation_survivors.md.
+# Writes docs/mutation/scores.md (killed / checked per module, then the survivors by name; the
+# status of every mutant stays in WORK/results.txt). Each survivor is explained, or killed by a
+# later test, in docs/mutation/survivors.md.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 BOXPUSH_EXTRAS=dev,mutation bash scripts/setup.sh
@@ -19,5 +19,7 @@ export SDL_VIDEODRIVER=dummy
 children=${1:-2}
 shift || true
 "$repo/.venv/bin/mutmut" run --max-children "$children" "$@" || true
-mkdir -p "$repo/docs/mutation"; "$repo/.venv/bin/mutmut" results --all true > "$repo/docs/mutation/results.txt" 2>&1 || true
-"$repo/.venv/bin/python" "$repo/scripts/mutation_score.py" "$repo/docs/mutation/results.txt"
+"$repo/.venv/bin/mutmut" results --all true > "$work/results.txt" 2>&1 || true
+mkdir -p "$repo/docs/mutation"
+"$repo/.venv/bin/python" "$repo/scripts/mutation_score.py" "$work/results.txt" > "$repo/docs/mutation/scores.md"
+cat "$repo/docs/mutation/scores.md"
