@@ -206,6 +206,46 @@ def performance_block() -> str:
     return "\n".join(lines)
 
 
+def cells_of(path: Path) -> dict[tuple[int, int, float], dict]:
+    return {(int(r["train_agents"]), int(r["run_agents"]), float(r["noise"])): r for r in rows(path)}
+
+
+def momentum_block() -> str:
+    """docs/momentum.md's cross-dynamics table: each grid's networks in their own world and in the
+    others, from the committed transfer.csv files; a diagonal cell with its seed interval, down
+    and up with their seed-bootstrap intervals where the table's transfer_summary.csv exists
+    (`bash scripts/regenerate.sh momentum-M` writes it), else their point value."""
+    tables = [("none", "none (own)", RESULTS / "kinematic"),
+              ("none", "viscous", RESULTS / "momentum-viscous" / "none_networks_with_viscous"),
+              ("none", "coulomb", RESULTS / "momentum-coulomb" / "none_networks_with_coulomb"),
+              ("viscous", "viscous (own)", RESULTS / "momentum-viscous"),
+              ("viscous", "none", RESULTS / "momentum-viscous" / "cross_none"),
+              ("coulomb", "coulomb (own)", RESULTS / "momentum-coulomb"),
+              ("coulomb", "none", RESULTS / "momentum-coulomb" / "cross_none")]
+    lines = ["| networks trained with | run with | episodes per network | noise | diagonal 3 / 4 / 5 / 6 "
+             "(cell interval) | down | up | down - up |", "|---|---|---|---|---|---|---|---|"]
+    for trained, run, directory in tables:
+        cells = cells_of(directory / "transfer.csv")
+        summary_file = directory / "transfer_summary.csv"
+        summaries = ({(float(r["noise"]), r["part"]): r for r in rows(summary_file)}
+                     if summary_file.exists() else {})
+        episodes = sorted({int(c["episodes"]) for c in cells.values()})
+        for noise in sorted({k[2] for k in cells}):
+            diagonal = " / ".join(f"{pct(cells[n, n, noise]['success'])} ({100 * float(cells[n, n, noise]['ci_low']):.0f}-"
+                                  f"{100 * float(cells[n, n, noise]['ci_high']):.0f})" for n in SIZES)
+            parts = []
+            for part, test in (("down", lambda n, m: n > m), ("up", lambda n, m: n < m)):
+                if (noise, part) in summaries:
+                    parts.append(interval(summaries[noise, part]))
+                else:
+                    values = [float(c["success"]) for (n, m, p), c in cells.items() if p == noise and test(n, m)]
+                    parts.append(pct(sum(values) / len(values)))
+            gap = interval(summaries[noise, "down - up"], True) if (noise, "down - up") in summaries else "no interval"
+            lines.append(f"| {trained} | {run} | {'/'.join(map(str, episodes))} | {100 * noise:.0f} % | {diagonal} | "
+                         f"{parts[0]} | {parts[1]} | {gap} |")
+    return "\n".join(lines)
+
+
 PACKAGES = ("sim", "agents", "render", "training")
 
 
@@ -233,7 +273,9 @@ BLOCKS = {
 }
 PACKAGE_DOC = ROOT / "docs" / "package.md"
 PACKAGE_BLOCKS = {"modules": modules_block}
-FILES = {README: BLOCKS, PACKAGE_DOC: PACKAGE_BLOCKS}
+MOMENTUM_DOC = ROOT / "docs" / "momentum.md"
+MOMENTUM_BLOCKS = {"momentum-transfer": momentum_block}
+FILES = {README: BLOCKS, PACKAGE_DOC: PACKAGE_BLOCKS, MOMENTUM_DOC: MOMENTUM_BLOCKS}
 
 
 def block_pattern(name: str) -> re.Pattern:

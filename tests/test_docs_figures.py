@@ -24,6 +24,12 @@ def test_the_readmes_generated_blocks_are_what_the_script_writes_from_the_data(d
         "README.md: a generated block differs from the data: run .venv/bin/python scripts/docs_figures.py")
 
 
+def test_the_momentum_pages_table_is_what_the_script_writes_from_the_data(docs_figures):
+    text = docs_figures.MOMENTUM_DOC.read_text()
+    assert docs_figures.stale_blocks(text, docs_figures.MOMENTUM_BLOCKS) == [], (
+        "docs/momentum.md: the transfer table is stale: run .venv/bin/python scripts/docs_figures.py")
+
+
 def test_the_package_page_lists_every_module_with_its_docstring(docs_figures):
     text = (ROOT / "docs" / "package.md").read_text()
     assert docs_figures.stale_blocks(text, docs_figures.PACKAGE_BLOCKS) == [], (
