@@ -103,6 +103,12 @@ def transfer_block() -> str:
     study = RESULTS / "ablations" / "intervals.csv"
     for variant, name in (("momentum_viscous", "momentum, viscous"), ("momentum_coulomb", "momentum, Coulomb"),
                           ("parameter_sharing", "parameter sharing"), ("team_pool", "a team-size pool")):
+        grid = RESULTS / variant / "transfer_summary.csv"  # the variant's own 10-seed grid, where it has one
+        if grid.exists():
+            s = summary(grid)
+            lines.append(f"| {name}, 10 seeds (`assets/pretrained/ablations/{variant}`) | 1000 episodes | "
+                         + " | ".join(interval(s[p], p == "down - up") for p in PARTS)
+                         + f" | {verdict(s['down - up'])} |")
         s = study_parts(study, variant)
         if s:
             lines.append(f"| {name}, 5 seeds (the study) | 100 episodes | "

@@ -54,6 +54,9 @@ case "$result" in
     evaluate authors_2019/eval_ours "$nets/authors_2019" --episodes 500
     evaluate authors_2019/eval_authors_fresh "$nets/authors_2019" --assignment cyclic --max-steps 201 \
       --episodes 500 --select top:5 --extra-members fresh ;;
+  parameter_sharing|team_pool|obstacle_off_40|viscous_off_40)  # a study variant's 10-seed grid, 1000 episodes
+    bash scripts/setup.sh
+    evaluate "$result" "$nets/ablations/$result" --episodes 1000 ;;
   momentum-viscous|momentum-coulomb)  # a momentum grid's tables, with and without its momentum
     bash scripts/setup.sh
     model=${result#momentum-}
