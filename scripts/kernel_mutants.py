@@ -3,6 +3,7 @@ the step (sim/kernel.py) and the fused learner update (agents/numba_update.py).
 
     .venv/bin/python scripts/kernel_mutants.py            # every mutant, a table of the outcomes
     .venv/bin/python scripts/kernel_mutants.py --list     # the mutants only
+    .venv/bin/python scripts/kernel_mutants.py --only truncation   # those whose name holds a word
 
 Each mutant is one textual edit of the committed tree (`git archive HEAD`, copied to a temporary
 directory, so the checkout is never touched), then the tests that cover that code run with `-x`
@@ -24,8 +25,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-KERNEL_TESTS = ["tests/test_kernel.py", "tests/test_batched.py", "tests/test_rewards.py", "tests/test_sensors.py",
-                "tests/test_contact.py", "tests/test_authors_scenario.py", "tests/test_momentum.py"]
+KERNEL_TESTS = ["tests/test_kernel.py", "tests/test_batched.py", "tests/test_env.py", "tests/test_rewards.py",
+                "tests/test_sensors.py", "tests/test_contact.py", "tests/test_authors_scenario.py",
+                "tests/test_momentum.py"]
 UPDATE_TESTS = ["tests/test_numba_learner.py"]
 
 
@@ -129,10 +131,13 @@ def run_mutant(mutant: Mutant) -> tuple[str, float]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--list", action="store_true", help="print the mutants, run nothing")
+    parser.add_argument("--only", default="", help="run only the mutants whose name holds this text")
     args = parser.parse_args()
     print("| mutant | file | outcome | seconds |\n|---|---|---|---|")
     outcomes = []
     for mutant in MUTANTS:
+        if args.only not in mutant.name:
+            continue
         if args.list:
             print(f"| {mutant.name} | `{mutant.path}` | | |")
             continue
