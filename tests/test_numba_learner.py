@@ -205,14 +205,14 @@ def test_a_learner_on_auto_takes_the_kernel_the_rule_gives(shape, tied, kernel):
 def test_a_committed_run_reads_as_a_torch_run(tmp_path):
     """Every config.json committed before the fused default leaves update_kernel out: each reads
     back as torch and reads back the same again in the new form (the scenario's table); the
-    authors' reading, trained after it, records the fused kernel it resolved to; a new default
-    run is another run, refused with the way on (--update-kernel torch)."""
+    authors' reading and the factor study's runs, trained after it, record the fused kernel they
+    resolved to; a new default run is another run, refused with the way on (--update-kernel torch)."""
     files = [*sorted(ROOT.glob("assets/pretrained/**/config.json")),
              *sorted(ROOT.glob("docs/results/**/config.json"))]
     assert len(files) > 100
     for path in files:
         data = json.loads(path.read_text())
-        fused = "authors_2019" in path.parts
+        fused = "authors_2019" in path.parts or "authors_factors" in path.parts
         assert ("update_kernel" in data["config"]["dqn"]) == fused, path
         config = TrainConfig.from_dict(data["config"])
         assert config.dqn.update_kernel == ("numba" if fused else "torch"), path
