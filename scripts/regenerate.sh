@@ -8,7 +8,7 @@
 # Training curves are not rebuilt: they need the runs' metrics.csv, which assets/ does not keep.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
-result=${1:?"RESULT: expected one of: $(sed -n 's/^  \([a-z0-9_|-]*\)) *#.*/\1/p' "$0" | tr '\n' ' ')"}
+result=${1:?"RESULT: expected one of: $(sed -n 's/^  \([a-z0-9_|*-]*\)) *#.*/\1/p' "$0" | tr '\n' ' ')"}
 out=${2:-runs/regenerate/$result}
 boxpush=.venv/bin/boxpush
 nets=assets/pretrained
@@ -34,8 +34,8 @@ compare() {
   done
 }
 case "$result" in
-  list) sed -n 's/^  \([a-z0-9_|-]*\)) *# \(.*\)/\1: \2/p' "$0"; exit 0 ;;
-  kinematic)  # Tables 2-4 of the kinematic grid, 1000 episodes, evaluation seed 0 (about 20 min)
+  list) sed -n 's/^  \([a-z0-9_|*-]*\)) *# \(.*\)/\1: \2/p' "$0"; exit 0 ;;
+  kinematic)  # Tables 2-4 of the kinematic grid, 1000 episodes, evaluation seed 0 (7 min on 2 cores)
     bash scripts/setup.sh
     evaluate kinematic "$nets/kinematic" --episodes 1000 ;;
   kinematic-seed1)  # the same tables with the independent evaluation seed 1
@@ -63,7 +63,22 @@ case "$result" in
     evaluate "$result" "$nets/$result" --episodes 1000
     evaluate "$result/cross_none" "$nets/$result" --scenario paper --episodes 200
     evaluate "$result/none_networks_with_$model" "$nets/kinematic" --scenario "momentum_$model" --episodes 200 ;;
-  *) echo "RESULT: expected one of: $(sed -n 's/^  \([a-z0-9_|-]*\)) *#.*/\1/p' "$0" | tr '\n' ' '), got '$result'" >&2
+  study-*)  # one variant's own table of the paper-readings study (study-VARIANT), 5 seeds, 100 episodes
+    bash scripts/setup.sh
+    variant=${result#study-}
+    case "$variant" in
+      baseline) networks=$nets/kinematic ;;
+      momentum_viscous|momentum_coulomb) networks=$nets/${variant/_/-} ;;
+      *) networks=$nets/ablations/$variant ;;
+    esac
+    $boxpush ablate studies/paper_readings.toml --out "$out" --seeds 0-4 --update-kernel torch \
+      --eval-episodes 100 --no-interactions --variants "$variant" --networks "$variant=$networks" --force
+    for file in transfer.csv transfer.md; do
+      committed=docs/results/ablations/tables/$variant/default/$file
+      if cmp -s "$committed" "$out/tables/$variant/default/$file"; then echo "identical: $committed"
+      else echo "DIFFERS:   $committed (rebuilt: $out/tables/$variant/default/$file)"; failed=1; fi
+    done ;;
+  *) echo "RESULT: expected one of: $(sed -n 's/^  \([a-z0-9_|*-]*\)) *#.*/\1/p' "$0" | tr '\n' ' '), got '$result'" >&2
      exit 2 ;;
 esac
 exit "$failed"
