@@ -36,6 +36,25 @@ def test_convergence_is_where_the_curve_settles():
     assert episodes_to_convergence(np.full(10, np.nan)) is None
 
 
+@pytest.mark.parametrize("curve, expected", [
+    # Settled from the start: the end of the first window.
+    ([100.0] * 6, 100),
+    # Exactly `tail` (5) finite windows give a final level; fewer give none.
+    ([100.0] * 5, 100),
+    ([100.0] * 3, None),
+    # A window exactly 5 % off the final level (105 against 100) counts as inside.
+    ([50.0, 105.0, 100.0, 100.0, 100.0, 100.0, 100.0], 200),
+    # The final level is the mean of the last 5 windows, not 6: with 6 the 100s would be 16.7 % off.
+    ([0.0, 100.0, 100.0, 100.0, 100.0, 100.0], 200),
+    # A gap (NaN) before the last 5 windows is outside; the curve settles after it.
+    ([100.0] * 5 + [np.nan] + [100.0] * 6, 700),
+    # A curve whose last window is off its own final level never settles.
+    ([100.0, 100.0, 100.0, 100.0, 200.0], None),
+])
+def test_convergence_of_hand_made_curves(curve, expected):
+    assert episodes_to_convergence(np.array(curve)) == expected
+
+
 def test_bootstrap_interval_brackets_the_mean():
     values = np.array([0.9, 0.95, 0.8, 1.0, 0.85, 0.9, 0.7, 0.95, 1.0, 0.92])
     mean, low, high = bootstrap_interval(values)
