@@ -105,8 +105,12 @@ def test_policy_loading_and_team_assembly(tmp_path):
     policy = load_policy(d)
     stats = run_episodes(BatchedBoxPushing(4, 3), policy)
     assert stats.steps.shape == (4,)
-    with pytest.raises(ValueError, match="members"):
+    with pytest.raises(ValueError, match=r"^members: expected indices in 0\.\.2, got \[0, 3\]$"):
         GreedyTeam(nets, [0, 3])
+    # Observations as float64 (a list, or numpy's default) act as their float32 values do.
+    np.testing.assert_array_equal(team(obs.astype(np.float64).tolist()), actions)
+    with pytest.raises(ValueError, match=r"^obs: expected \(B, 9\), got \(8, 5\)$"):
+        team(obs[:, :5])
     with pytest.raises(ValueError, match="run_dir"):
         load_networks(tmp_path / "missing")
 
