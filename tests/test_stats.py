@@ -69,6 +69,20 @@ def test_bootstrap_interval_brackets_the_mean():
         bootstrap_interval(np.array([]))
 
 
+def test_bootstrap_interval_is_the_percentile_interval_of_its_seeded_resamples():
+    """Against numpy directly: the resample means of default_rng(seed)'s index draws, and their
+    quantiles at the requested confidence; another seed or confidence gives another interval."""
+    values = np.array([0.9, 0.95, 0.8, 1.0, 0.85, 0.9, 0.7, 0.95, 1.0, 0.92])
+    for seed, confidence in ((0, 0.95), (1, 0.95), (1, 0.5)):
+        draws = np.random.default_rng(seed).integers(0, values.size, size=(2000, values.size))
+        means = values[draws].mean(axis=1)
+        alpha = (1 - confidence) / 2
+        expected = (values.mean(), *np.quantile(means, [alpha, 1 - alpha]))
+        got = bootstrap_interval(values, confidence=confidence, n_resamples=2000, seed=seed)
+        assert got == pytest.approx(expected, abs=1e-12)
+    assert bootstrap_interval(values, seed=1)[1:] != bootstrap_interval(values, seed=0)[1:]
+
+
 def test_read_metrics_errors(tmp_path):
     with pytest.raises(ValueError, match="no file"):
         read_metrics(tmp_path / "missing.csv")
