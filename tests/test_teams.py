@@ -36,5 +36,5 @@ def test_assignment_is_seeded():
 @pytest.mark.parametrize(("args", "field"), [((0, 3, 1), "n_trained"), ((3, 0, 1), "n_run"),
                                              ((3, 3, 0), "n_episodes"), ((3.0, 3, 1), "n_trained")])
 def test_bad_sizes(args, field):
-    with pytest.raises(ValueError, match=field):
+    with pytest.raises(ValueError, match=rf"^{field}: expected an integer >= 1, got"):
         assign_networks(*args, rng=np.random.default_rng(0))
