@@ -4,6 +4,7 @@ import pytest
 from training.stats import (
     bootstrap_interval,
     episodes_to_convergence,
+    percentile_interval,
     read_metrics,
     successful_return_curve,
     windowed,
@@ -81,6 +82,17 @@ def test_bootstrap_interval_is_the_percentile_interval_of_its_seeded_resamples()
         got = bootstrap_interval(values, confidence=confidence, n_resamples=2000, seed=seed)
         assert got == pytest.approx(expected, abs=1e-12)
     assert bootstrap_interval(values, seed=1)[1:] != bootstrap_interval(values, seed=0)[1:]
+
+
+def test_percentile_interval_runs_along_the_resamples_of_each_column():
+    """(resamples, parts) estimates: each part's own interval, as np.quantile gives it per column."""
+    rng = np.random.default_rng(4)
+    estimates = np.stack([rng.normal(0, 1, 4000), rng.normal(10, 3, 4000)], axis=1)
+    low, high = percentile_interval(estimates, 0.9)
+    for column in range(2):
+        np.testing.assert_allclose([low[column], high[column]],
+                                   np.quantile(estimates[:, column], [0.05, 0.95]), rtol=1e-12)
+    assert low[1] > high[0]  # the second part's interval lies well above the first's
 
 
 def test_read_metrics_errors(tmp_path):

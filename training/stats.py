@@ -61,8 +61,7 @@ def episodes_to_convergence(curve: np.ndarray, window: int = WINDOW, tolerance: 
 BOOTSTRAP_RESAMPLES = 10_000  # resamples of every seed bootstrap
 
 
-def bootstrap_resamples(n_values: int, n_resamples: int = BOOTSTRAP_RESAMPLES,
-                        seed: int | list[int] = 0) -> np.ndarray:
+def bootstrap_resamples(n_values: int, n_resamples: int, seed: int | list[int]) -> np.ndarray:
     """(n_resamples, n_values) indices drawn with replacement: the resamples of a percentile
     bootstrap, the same for the same `seed` (an int or a list of ints, as numpy seeds take)."""
     return np.random.default_rng(seed).integers(0, n_values, size=(n_resamples, n_values))
