@@ -96,6 +96,7 @@ def test_policy_loading_and_team_assembly(tmp_path):
     d = run_dir(tmp_path, 3, 0)
     nets = load_networks(d)
     assert nets.n_agents == 3 and nets.params.shape == (3, nets.shape.n_params)
+    assert torch.equal(load_networks(d / "networks.pt").params, nets.params)  # the file itself, too
     env = BatchedBoxPushing(8, 5)
     obs = env.reset()
     team = GreedyTeam(nets, [0, 1, 2, 2, 0])
