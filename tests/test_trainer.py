@@ -91,12 +91,20 @@ def test_a_grid_of_team_sizes_in_one_stack_equals_each_run_alone(tmp_path):
         assert torch.equal(weights(a), weights(b)) and weights(a).shape[0] == n
 
 
+class PickledElsewhere:
+    """An object torch.load(weights_only=True) must not rebuild."""
+
+
 def test_policy_loading_and_team_assembly(tmp_path):
     train_runs(tiny_config(), [0], tmp_path, progress=False)
     d = run_dir(tmp_path, 3, 0)
     nets = load_networks(d)
     assert nets.n_agents == 3 and nets.params.shape == (3, nets.shape.n_params)
     assert torch.equal(load_networks(d / "networks.pt").params, nets.params)  # the file itself, too
+    # A file that unpickles arbitrary objects is refused by name, never executed into a policy.
+    torch.save({"kind": "boxpush-networks", "payload": PickledElsewhere()}, tmp_path / "foreign.pt")
+    with pytest.raises(ValueError, match=r"^networks .*foreign\.pt: cannot be read \(UnpicklingError"):
+        load_networks(tmp_path / "foreign.pt")
     env = BatchedBoxPushing(8, 5)
     obs = env.reset()
     team = GreedyTeam(nets, [0, 1, 2, 2, 0])
