@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+from agents.net_shape import NetShape
 from agents.policy import GreedyTeam, load_networks, load_policy
 from agents.rollout import run_episodes
 from sim.batched import BatchedBoxPushing
@@ -105,6 +106,17 @@ def test_policy_loading_and_team_assembly(tmp_path):
     torch.save({"kind": "boxpush-networks", "payload": PickledElsewhere()}, tmp_path / "foreign.pt")
     with pytest.raises(ValueError, match=r"^networks .*foreign\.pt: cannot be read \(UnpicklingError"):
         load_networks(tmp_path / "foreign.pt")
+    for name, content in (("other.pt", {"kind": "another-tool"}), ("tensor.pt", torch.zeros(3))):
+        torch.save(content, tmp_path / name)
+        with pytest.raises(ValueError, match=rf"^networks .*{name}: not a boxpush networks file$"):
+            load_networks(tmp_path / name)
+    # Every size and the seed come from the file, none from the defaults.
+    shape = NetShape(obs_size=11, hidden=8, n_actions=4)
+    torch.save({"kind": "boxpush-networks", "obs_size": 11, "hidden": 8, "n_actions": 4, "n_agents": 2,
+                "params": torch.zeros(2, shape.n_params), "angle_encoding": "paper", "seed": 7},
+               tmp_path / "small.pt")
+    small = load_networks(tmp_path / "small.pt")
+    assert (small.shape, small.seed, small.params.shape) == (shape, 7, (2, shape.n_params))
     env = BatchedBoxPushing(8, 5)
     obs = env.reset()
     team = GreedyTeam(nets, [0, 1, 2, 2, 0])
