@@ -35,8 +35,11 @@ def noisy_actions(actions: np.ndarray, noise: float, rng: np.random.Generator) -
 
 def run_episodes(env: BatchedBoxPushing, policy: TeamPolicy, noise: float = 0.0,
                  rng: np.random.Generator | None = None, compact: bool = False,
-                 on_keep: Callable[[np.ndarray], None] | None = None) -> EpisodeStats:
-    """One episode per env of `env` (which must auto-reset), from its start pose.
+                 on_keep: Callable[[np.ndarray], None] | None = None, layout_seed: int = 0,
+                 layout_episodes: np.ndarray | None = None) -> EpisodeStats:
+    """One episode per env of `env` (which must auto-reset), from its start pose; in a scenario
+    with a [variation], env b plays the layout of episode layout_episodes[b] (default b) of
+    `layout_seed` (sim.layouts).
 
     With `compact`, once half the envs of the batch have finished, the batch
     keeps only the running ones (`env.keep`), so the cost follows the summed
@@ -50,7 +53,8 @@ def run_episodes(env: BatchedBoxPushing, policy: TeamPolicy, noise: float = 0.0,
         raise ValueError("env: run_episodes needs an env built with autoreset=True")
     rng = rng if rng is not None else np.random.default_rng(0)
     n = env.n_envs
-    obs = env.reset()
+    obs = env.reset(layout_seeds=layout_seed,
+                    episodes=np.arange(n) if layout_episodes is None else layout_episodes)
     returns = np.zeros(n)
     success = np.zeros(n, dtype=bool)
     contact = np.zeros(n, dtype=bool)

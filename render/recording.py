@@ -177,6 +177,7 @@ class Recorder:
         self.envs = list(range(env.n_envs)) if envs is None else [int(e) for e in envs]
         self.meta = dict(meta or {})
         self._start: dict[int, np.ndarray] = {}
+        self._world: dict[int, Scenario] = {}  # the world of each recorded env's episode
         self._actions: dict[int, list[np.ndarray]] = {}
         self._steps: dict[int, list[tuple]] = {}
         self._episodes: dict[int, int] = {}  # episodes finished so far, per env
@@ -189,12 +190,13 @@ class Recorder:
     def begin(self, env: int, pose: np.ndarray) -> None:
         """Start recording `env` afresh, its episode starting at `pose`."""
         self._start[env] = np.array(pose, dtype=np.float64)
+        self._world[env] = self.env.episode_scenario(env)
         self._actions[env] = []
         self._steps[env] = []
 
     def stop(self, env: int) -> None:
         """Stop recording `env`; its unfinished episode is dropped."""
-        for table in (self._start, self._actions, self._steps):
+        for table in (self._start, self._world, self._actions, self._steps):
             table.pop(env, None)
 
     def add(self, actions: np.ndarray, out: BatchStep) -> list[Recording]:
@@ -208,7 +210,7 @@ class Recorder:
             if ended[e]:
                 finished.append(self._finish(e))
                 if self.env.autoreset:
-                    self.begin(e, self.env.scenario.start_pose)
+                    self.begin(e, self.env.episode_scenario(e).start_pose)
                 else:
                     self.stop(e)
         return finished
@@ -220,7 +222,7 @@ class Recorder:
         episode = self._episodes.get(env, 0)
         self._episodes[env] = episode + 1
         meta = self.meta | {"env": env, "episode": episode}
-        return Recording(scenario=self.env.scenario, poses=np.vstack([self._start[env], *poses]),
+        return Recording(scenario=self._world[env], poses=np.vstack([self._start[env], *poses]),
                          regions=np.array(self._actions[env]) + 1, rewards=np.array(rewards),
                          obstacle_contact=np.array(obstacle), wall_contact=np.array(wall),
                          success=success[-1], truncated=truncated[-1], reward_terms=np.array(terms),

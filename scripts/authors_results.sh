@@ -7,12 +7,12 @@
 # half the seeds) and ours (a random assignment per episode, 500 steps), writes the report to
 # docs/results/authors_2019 and copies every run's networks to assets/pretrained/authors_2019.
 # A killed run resumes: finished runs are skipped, started ones continue exactly, finished
-# evaluations are kept.
+# evaluations are kept. RUNS=DIR trains into DIR instead (a fresh grid beside an old one).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 seeds=${1:-0-99}
 bash scripts/setup.sh
-runs=runs/authors_2019
+runs=${RUNS:-runs/authors_2019}
 docs=docs/results/authors_2019
 boxpush=.venv/bin/boxpush
 count=$(.venv/bin/python -c "from training.config import parse_seeds; print(len(parse_seeds('$seeds')))")

@@ -15,6 +15,7 @@ import numpy as np
 
 from sim import kernel
 from sim.kernel import N_OUT, World, finish_batch, observe_batch, step_batch
+from sim.layouts import draw_layouts
 from sim.regions import N_ACTIONS, action_counts
 from sim.scenario import Scenario, load_scenario
 
@@ -73,6 +74,10 @@ class BatchedBoxPushing:
     With `autoreset`, an env that terminates or truncates is put back at the
     scenario's start pose within the same step: `obs` holds its new first
     observation and `final_obs` the one its episode ended on.
+
+    A scenario with a [variation] draws each episode's layout (start pose and
+    obstacle places, sim.layouts) from the env's layout seed and the episode's
+    index, both given to `reset` per env and the index counted on by autoreset.
     """
 
     def __init__(self, n_envs: int, n_agents: int, physics: str = "kinematic",
@@ -90,12 +95,21 @@ class BatchedBoxPushing:
         self.obs_size = self.world.obs_size
         self.autoreset = autoreset
         self.backend = None
+        if physics == "pymunk" and not self.scenario.variation.fixed:
+            raise ValueError("scenario variation: the pymunk backend builds its obstacles and start "
+                             "once; expected a scenario without [variation] with physics 'pymunk'")
         if physics == "pymunk":
             from sim.pymunk_dynamics import PymunkDynamics  # pymunk only when asked for
 
             self.backend = PymunkDynamics(self.scenario, self.n_envs)
         # (B, N_STATE): pose, velocity, goal distance and angle, steps, touched (sim.kernel).
         self._state = np.tile(self.world.start_state, (self.n_envs, 1))
+        # (B, C, 3) each env's obstacle discs in its episode's layout.
+        self._discs = np.tile(self.world.circles, (self.n_envs, 1, 1))
+        self._starts = np.tile(self.world.start, (self.n_envs, 1))  # (B, 3) each episode's start pose
+        # Each env's layout seed and the index of its episode (sim.layouts).
+        self.layout_seeds = np.zeros(self.n_envs, dtype=np.int64)
+        self.episodes = np.zeros(self.n_envs, dtype=np.int64)
         self.done = np.zeros(self.n_envs, dtype=bool)
         self.active: np.ndarray | None = None  # (B, n) bool; None: every agent pushes
         if team_sizes is not None:
@@ -135,6 +149,23 @@ class BatchedBoxPushing:
         return self._state[:, kernel.VX:kernel.SPIN + 1].copy()
 
     @property
+    def obstacle_discs(self) -> np.ndarray:
+        """(B, C, 3) each env's obstacles in its episode's layout: x, y, radius [px]."""
+        return self._discs.copy()
+
+    def episode_scenario(self, env: int) -> Scenario:
+        """The world of env `env`'s current episode: the scenario, or with a [variation] the
+        scenario fixed at that episode's drawn start pose and obstacles (what a recording of
+        the episode draws)."""
+        if self.scenario.variation.fixed:
+            return self.scenario
+        x, y, theta = self._starts[env].tolist()
+        obstacles = [{"x": float(d[0]), "y": float(d[1]), "radius": float(d[2])} for d in self._discs[env]]
+        changes = {"start": {"x": x, "y": y, "theta": theta}, "obstacle": obstacles, "variation": {
+            name: 0.0 for name in ("start_x", "start_y", "start_theta", "obstacle_x", "obstacle_y")}}
+        return self.scenario.overlay(changes, name=self.scenario.name)
+
+    @property
     def steps(self) -> np.ndarray:
         """(B,) steps taken in each env's episode."""
         return self._state[:, kernel.STEPS].astype(np.int64)
@@ -142,12 +173,32 @@ class BatchedBoxPushing:
     def observe(self) -> np.ndarray:
         """(B, D) observation of the current poses."""
         obs = np.empty((self.n_envs, self.obs_size), dtype=np.float32)
-        observe_batch(self.world.data, self._state.copy(), obs)
+        observe_batch(self.world.data, self._state.copy(), self._discs, obs)
         return obs
 
-    def reset(self, poses: np.ndarray | None = None) -> np.ndarray:
-        """Start every env, at the scenario's start pose or at `poses` ((3,) or (B, 3))."""
+    def _index_per_env(self, name: str, values: object, default: np.ndarray) -> np.ndarray:
+        given = default if values is None else np.asarray(values)
+        if given.shape == ():
+            given = np.full(self.n_envs, given)
+        if (given.shape != (self.n_envs,) or not np.issubdtype(given.dtype, np.integer)
+                or (given < 0).any()):
+            raise ValueError(f"{name}: expected one integer >= 0 or {self.n_envs} of them, got "
+                             f"{np.asarray(values).tolist()}")
+        return given.astype(np.int64)
+
+    def reset(self, poses: np.ndarray | None = None, layout_seeds: object = None,
+              episodes: object = None) -> np.ndarray:
+        """Start every env, at the scenario's start pose or at `poses` ((3,) or (B, 3)); with a
+        [variation], in the layout of episode `episodes` (default 0) of `layout_seeds` (default
+        env b seed b), one or one per env (`poses` then replaces the drawn start pose)."""
+        self.layout_seeds = self._index_per_env("layout_seeds", layout_seeds, np.arange(self.n_envs))
+        self.episodes = self._index_per_env("episodes", episodes, np.zeros(self.n_envs, dtype=np.int64))
         state = np.tile(self.world.start_state, (self.n_envs, 1))
+        if not self.scenario.variation.fixed:
+            starts, self._discs = draw_layouts(self.scenario, self.world, self.layout_seeds, self.episodes)
+            state[:, kernel.X:kernel.THETA + 1] = starts
+        else:
+            self._discs = np.tile(self.world.circles, (self.n_envs, 1, 1))
         if poses is not None:
             try:
                 poses = np.array(poses, dtype=np.float64)
@@ -160,13 +211,14 @@ class BatchedBoxPushing:
                                  f"{self.n_envs} envs, got {poses.tolist()}")
             poses[:, 2] %= 360.0
             state[:, kernel.X:kernel.THETA + 1] = poses
+        self._starts = state[:, kernel.X:kernel.THETA + 1].copy()
         if self.backend is not None:
             self.backend.reset(state[:, kernel.X:kernel.THETA + 1].copy())
         self._state = state
         self.done[:] = False
         self._started = True
         obs = np.empty((self.n_envs, self.obs_size), dtype=np.float32)
-        observe_batch(self.world.data, self._state, obs)
+        observe_batch(self.world.data, self._state, self._discs, obs)
         return obs
 
     def keep(self, envs: np.ndarray) -> None:
@@ -185,7 +237,9 @@ class BatchedBoxPushing:
             raise ValueError(f"envs: expected each env at most once, got {envs.tolist()}")
         if self.backend is not None:
             self.backend.keep(envs)
-        self._state, self.done = self._state[envs], self.done[envs]
+        self._state, self.done, self._discs = self._state[envs], self.done[envs], self._discs[envs]
+        self.layout_seeds, self.episodes = self.layout_seeds[envs], self.episodes[envs]
+        self._starts = self._starts[envs]
         if self.active is not None:
             self.active = self.active[envs]
         self.n_envs = int(envs.size)
@@ -212,18 +266,31 @@ class BatchedBoxPushing:
         caller's arrays: final_obs (B, D) float32 and out (B, N_OUT), the columns of sim.kernel.
         The single env steps this way on arrays it keeps; `step` checks and wraps it."""
         if self.backend is None:
-            step_batch(self.world.data, self._state, actions, final_obs, out, self.autoreset)
+            step_batch(self.world.data, self._state, self._discs, actions, final_obs, out, self.autoreset)
             return
         moved = self.backend.step(action_counts(np.maximum(actions, 0), actions >= 0))
         self._state[:, kernel.X:kernel.THETA + 1] = moved.poses
         self._state[:, kernel.VX:kernel.SPIN + 1] = self.backend.velocities
         contacts = np.column_stack([moved.obstacle_contact, moved.wall_contact])
-        finish_batch(self.world.data, self._state, contacts, final_obs, out, self.autoreset)
+        finish_batch(self.world.data, self._state, self._discs, contacts, final_obs, out, self.autoreset)
         if self.autoreset:
             ended = (out[:, kernel.OUT_TERMINATED] != 0.0) | (out[:, kernel.OUT_TRUNCATED] != 0.0)
             if ended.any():
                 starts = np.tile(self.world.start, (int(ended.sum()), 1))
                 self.backend.reset(starts, np.flatnonzero(ended))
+
+    def _next_layouts(self, envs: np.ndarray) -> np.ndarray:
+        """Put the auto-reset envs `envs` into their next episode's drawn layout; their first
+        observations (K, D)."""
+        self.episodes[envs] += 1
+        starts, discs = draw_layouts(self.scenario, self.world, self.layout_seeds[envs], self.episodes[envs])
+        state = self._state[envs]
+        state[:, kernel.X:kernel.THETA + 1] = starts
+        self._discs[envs], self._starts[envs] = discs, starts
+        obs = np.empty((envs.size, self.obs_size), dtype=np.float32)
+        observe_batch(self.world.data, state, discs, obs)  # and the goal terms and headings of the state
+        self._state[envs] = state
+        return obs
 
     def step(self, actions: object) -> BatchStep:
         if not self._started:
@@ -246,7 +313,10 @@ class BatchedBoxPushing:
         if self.autoreset:
             if ended.any():
                 obs = final_obs.copy()
-                obs[ended] = self.world.start_obs
+                if self.scenario.variation.fixed:
+                    obs[ended] = self.world.start_obs
+                else:
+                    obs[ended] = self._next_layouts(np.flatnonzero(ended))
         else:
             self.done |= ended
         return BatchStep(obs, out[:, kernel.OUT_REWARD], terminated, truncated, final_obs,

@@ -108,6 +108,7 @@ class BoxPushingEnv(ParallelEnv):
                              f"got {render_mode!r}")
         self.render_mode = render_mode
         self._renderer = None  # sim.scene.SceneRenderer, made by the first render()
+        self._rendered_layout: tuple[int, int] | None = None  # (seed, episode) the renderer draws
         self._regions: list[int] | None = None  # each agent's region (1..6) in the last step
         self._return = 0.0  # shared reward so far in the episode, for the status line
         self._window = None  # sim.window.Window, opened by the first render() in "human" mode
@@ -121,6 +122,9 @@ class BoxPushingEnv(ParallelEnv):
         # The box pose and the steps taken in the episode, as Python values.
         self._pose = tuple(self.core.poses[0].tolist())
         self._steps = 0
+        # The layouts of a scenario with a [variation]: episode e since reset(seed=s) plays the
+        # layout of (s, e) (sim.layouts); without a seed ever given, s = 0.
+        self._layout_seed, self._episode = 0, -1
         self.possible_agents = [f"agent_{i}" for i in range(n_agents)]
         self._agent_set = frozenset(self.possible_agents)
         self.agents: list[str] = []
@@ -151,7 +155,8 @@ class BoxPushingEnv(ParallelEnv):
                 for agent, region in zip(self.possible_agents, regions)}
 
     def reset(self, seed: int | None = None, options: dict | None = None):
-        # The task has no randomness of its own; the seed is accepted for the API.
+        # The paper's task has no randomness of its own; a scenario with a [variation] draws each
+        # episode's layout from the seed and the episodes since (sim.layouts).
         # A closed env may be reset and used again, as Gymnasium's envs can (Gymnasium's async
         # vector env closes the env it probes its spaces on, and workers may get copies of it).
         self._closed = False
@@ -167,7 +172,13 @@ class BoxPushingEnv(ParallelEnv):
         pose = options.get("box_pose")
         if pose is not None and np.shape(pose) != (3,):
             raise ValueError(f"options['box_pose']: expected (x, y, theta_deg), got {pose!r}")
-        obs = self.core.reset(pose)[0]  # which checks that the pose is three finite numbers
+        if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ValueError(f"seed: expected an integer >= 0 or None, got {seed!r}")
+            self._layout_seed, self._episode = int(seed), -1
+        self._episode += 1
+        # which checks that the pose is three finite numbers
+        obs = self.core.reset(pose, layout_seeds=self._layout_seed, episodes=self._episode)[0]
         self._pose, self._steps = tuple(self.core.poses[0].tolist()), 0
         self.agents = list(self.possible_agents)
         self._started = True
@@ -240,8 +251,11 @@ class BoxPushingEnv(ParallelEnv):
             return None
         from sim.scene import SceneRenderer, status_text  # pygame only when rendering
 
-        if self._renderer is None:
-            self._renderer = SceneRenderer(self.scenario)
+        # The scenario, or with a [variation] this episode's drawn layout.
+        layout = None if self.scenario.variation.fixed else (self._layout_seed, self._episode)
+        if self._renderer is None or self._rendered_layout != layout:
+            self._renderer = SceneRenderer(self.core.episode_scenario(0))
+            self._rendered_layout = layout
         status = status_text(self._steps, len(self.possible_agents), self._return)
         regions = None if self._regions is None else np.array(self._regions)
         frame = self._renderer.frame(np.array(self._pose), regions, status)

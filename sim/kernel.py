@@ -142,7 +142,7 @@ class World:
         r, s = scenario.reward, scenario.sensor
         walls = wall_table(scenario.arena.walls)
         sensed = walls if s.walls_sensed else walls[:0]
-        circles = np.array([(o.x, o.y, o.radius) for o in scenario.obstacles], dtype=np.float64)
+        circles = obstacle_discs(scenario)
         dots = dot_table(scenario)
         points = np.array(scenario.contact.points, dtype=np.float64).reshape(-1, 2)
         values = {
@@ -179,8 +179,9 @@ class World:
         state = np.zeros((1, N_STATE))
         state[0, :3] = self.start
         set_headings(state)
+        self.circles = circles  # (C, 3) the obstacles of the nominal layout
         self.start_obs = np.empty((1, self.obs_size), dtype=np.float32)
-        observe_batch(self.data, state, self.start_obs)
+        observe_batch(self.data, state, circles[None], self.start_obs)
         self.start_obs = self.start_obs[0]
         self.start_state = state[0]  # the state of a box at reset: the start pose, at rest
 
@@ -691,12 +692,12 @@ def set_headings(state):
 
 
 @njit(cache=True, error_model="numpy")
-def observe_batch(world, state, obs):
-    """The observation of each state's pose (B, N_STATE) into obs (B, D), its goal distance and
-    angle and its heading's cosine and sine into the state."""
-    geo, _, _, _, sensed, circles, dots, _ = unpack(world)
+def observe_batch(world, state, discs, obs):
+    """The observation of each state's pose (B, N_STATE) among its obstacles discs (B, C, 3)
+    into obs (B, D), its goal distance and angle and its heading's cosine and sine into the state."""
+    geo, _, _, _, sensed, _, dots, _ = unpack(world)
     for b in range(state.shape[0]):
-        row = state[b]
+        row, circles = state[b], discs[b]
         d, alpha = goal_polar(geo, row[X], row[Y], row[THETA])
         row[DISTANCE], row[ANGLE] = d, alpha
         rad = math.radians(row[THETA])
@@ -872,15 +873,17 @@ def restart(geo, row):
 
 
 @njit(cache=True, error_model="numpy")
-def step_batch(world, state, actions, obs, out, autoreset):
-    """One kinematic step of every box. `state` (B, N_STATE) is advanced in place; `actions`
+def step_batch(world, state, discs, actions, obs, out, autoreset):
+    """One kinematic step of every box. `state` (B, N_STATE) is advanced in place among each
+    box's obstacles discs (B, C, 3) (the scenario's, or its episode's drawn layout); `actions`
     (B, n) are the agents' regions 0..5, negative for one who sits out; the observation of the
     pose reached goes into obs (B, D), the rest into out (B, N_OUT). With `autoreset` a box
     whose episode ended is put back at the start (its obs row stays the final one)."""
-    geo, effects, regions, walls, sensed, circles, dots, points = unpack(world)
+    geo, effects, regions, walls, sensed, _, dots, points = unpack(world)
     counts = np.zeros(N_ACTIONS)
     rects = np.zeros((1 + N_ACTIONS, 4))
     for b in range(state.shape[0]):
+        circles = discs[b]
         counts[:] = 0.0
         for i in range(actions.shape[1]):
             if actions[b, i] >= 0:
@@ -895,13 +898,13 @@ def step_batch(world, state, actions, obs, out, autoreset):
 
 
 @njit(cache=True, error_model="numpy")
-def finish_batch(world, state, contacts, obs, out, autoreset):
+def finish_batch(world, state, discs, contacts, obs, out, autoreset):
     """Steps 4-7 for boxes another backend (pymunk) has moved: `state` holds the poses and
     velocities it reached, contacts (B, 2) its obstacle and wall contact."""
-    geo, _, _, _, sensed, circles, dots, _ = unpack(world)
+    geo, _, _, _, sensed, _, dots, _ = unpack(world)
     for b in range(state.shape[0]):
         row = state[b]
-        finish_box(geo, sensed, circles, dots, row, contacts[b, 0], contacts[b, 1], obs[b], out[b])
+        finish_box(geo, sensed, discs[b], dots, row, contacts[b, 0], contacts[b, 1], obs[b], out[b])
         if autoreset and (out[b, OUT_TERMINATED] != 0.0 or out[b, OUT_TRUNCATED] != 0.0):
             restart(geo, row)
 
@@ -918,36 +921,47 @@ def box_vertices(scenario: Scenario, poses: np.ndarray) -> np.ndarray:
     return np.stack([x, y], axis=-1)
 
 
+def obstacle_discs(scenario: Scenario) -> np.ndarray:
+    """(C, 3) the obstacles of the nominal layout as discs: x, y, radius [px]."""
+    return np.array([(o.x, o.y, o.radius) for o in scenario.obstacles], dtype=np.float64)
+
+
+def start_problem(scenario: Scenario, pose: tuple[float, float, float],
+                  circles: np.ndarray | None = None) -> tuple[str, str] | None:
+    """Why the box cannot start at `pose` among the obstacle discs `circles` (C, 3) (default:
+    the scenario's), as (the scenario field to blame, the reason): it touches an obstacle or a
+    wall, or already reaches the success line; None where it can."""
+    if scenario.contact.model == "checkpoints":
+        touching = any(_checkpoint_contact_at(scenario, pose, circles))
+    else:
+        touching = float(clearance(scenario, np.array([pose], dtype=np.float64), circles)[0]) <= 0.0
+    if touching:
+        return "start", f"the start pose {tuple(pose)} touches an obstacle or a wall"
+    rad = math.radians(pose[2])
+    ext = scenario.box.half_width * abs(math.cos(rad)) + scenario.box.half_length * abs(math.sin(rad))
+    if pose[0] + ext >= scenario.goal.success_x:
+        return ("goal.success_x", f"the start pose {tuple(pose)} already reaches the success line "
+                                  f"x = {scenario.goal.success_x}")
+    return None
+
+
 def check_start(scenario: Scenario) -> None:
     """A ValueError unless the start pose lies clear of every obstacle and wall and short of the
     success line."""
-    pose = scenario.start_pose
-    if scenario.contact.model == "checkpoints":
-        touching = any(_checkpoint_contact_at(scenario, pose))
-    else:
-        touching = pose_clearance(scenario, pose) <= 0.0
-    if touching:
-        raise ValueError(f"scenario start: the start pose {pose} touches an obstacle or a wall")
-    rad = math.radians(scenario.start.theta)
-    ext = scenario.box.half_width * abs(math.cos(rad)) + scenario.box.half_length * abs(math.sin(rad))
-    if scenario.start.x + ext >= scenario.goal.success_x:
-        raise ValueError(f"scenario goal.success_x: the start pose {pose} already reaches the "
-                         f"success line x = {scenario.goal.success_x}")
+    problem = start_problem(scenario, scenario.start_pose)
+    if problem is not None:
+        raise ValueError(f"scenario {problem[0]}: {problem[1]}")
 
 
-def _checkpoint_contact_at(scenario: Scenario, pose: tuple[float, float, float]) -> tuple[bool, bool]:
+def _checkpoint_contact_at(scenario: Scenario, pose: tuple[float, float, float],
+                           circles: np.ndarray | None = None) -> tuple[bool, bool]:
     """(obstacle, wall) of the checkpoints model at `pose`."""
     rad = math.radians(pose[2])
-    circles = np.array([(o.x, o.y, o.radius) for o in scenario.obstacles], dtype=np.float64)
+    circles = obstacle_discs(scenario) if circles is None else circles
     points = np.array(scenario.contact.points, dtype=np.float64).reshape(-1, 2)
     return checkpoint_contact(wall_table(scenario.arena.walls), circles, dot_table(scenario), points,
                               points_reach(points), scenario.arena.dot_radius, float(pose[0]),
                               float(pose[1]), math.cos(rad), math.sin(rad))
-
-
-def pose_clearance(scenario: Scenario, pose: tuple[float, float, float]) -> float:
-    """[px] the least gap between the box at `pose` and an obstacle or a wall; <= 0 is contact."""
-    return float(clearance(scenario, np.array([pose], dtype=np.float64))[0])
 
 
 @njit(cache=True, error_model="numpy")
@@ -962,14 +976,15 @@ def _clearances(walls, circles, dots, rects, poses, out):
         out[b] = min(obstacle_gap, wall_gap)
 
 
-def clearance(scenario: Scenario, poses: np.ndarray) -> np.ndarray:
-    """(..., 3) poses -> (...,) gap [px] between the box and the nearest obstacle or wall;
-    negative where the box overlaps one: minus the depth of the deepest overlap."""
+def clearance(scenario: Scenario, poses: np.ndarray, circles: np.ndarray | None = None) -> np.ndarray:
+    """(..., 3) poses -> (...,) gap [px] between the box and the nearest obstacle (of the discs
+    `circles` (C, 3), default the scenario's) or wall; negative where the box overlaps one:
+    minus the depth of the deepest overlap."""
     poses = np.asarray(poses, dtype=np.float64)
     flat = np.ascontiguousarray(poses.reshape(-1, 3))
     box = np.array([[0.0, 0.0, scenario.box.half_width, scenario.box.half_length]])
     walls = wall_table(scenario.arena.walls)
-    circles = np.array([(o.x, o.y, o.radius) for o in scenario.obstacles], dtype=np.float64)
+    circles = obstacle_discs(scenario) if circles is None else np.ascontiguousarray(circles, dtype=np.float64)
     out = np.empty(flat.shape[0])
     _clearances(walls, circles, dot_table(scenario), box, flat, out)
     return out.reshape(poses.shape[:-1])

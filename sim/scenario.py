@@ -167,6 +167,31 @@ class Start:
 
 
 @dataclass(frozen=True)
+class Variation:
+    """Layouts drawn per episode (beyond the paper, which keeps one layout): the start pose and
+    each obstacle's centre uniform within these half-widths of their nominal places, a layout
+    whose start touches an obstacle or a wall, or already reaches the success line, drawn again
+    (sim.layouts). All 0: the one fixed layout; such a scenario records no [variation] section,
+    so the config.json of a run from before the section still matches its scenario."""
+
+    start_x: float = 0.0  # [px] the start x is drawn from [start.x - start_x, start.x + start_x]
+    start_y: float = 0.0  # [px]
+    start_theta: float = 0.0  # [deg]
+    obstacle_x: float = 0.0  # [px] each obstacle's x from [x - obstacle_x, x + obstacle_x]
+    obstacle_y: float = 0.0  # [px]
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            _number("variation", f.name, getattr(self, f.name), 0.0, 180.0 if f.name == "start_theta"
+                    else 10_000.0)
+
+    @property
+    def fixed(self) -> bool:
+        """True: every episode has the nominal layout."""
+        return all(getattr(self, f.name) == 0.0 for f in fields(self))
+
+
+@dataclass(frozen=True)
 class Pushes:
     distance: float = 5.0  # [px] one push; two pushes move the box 10 px [paper]
     rotation: float = 10.0  # [deg] one push with a 75 px moment arm; two turn it 20 deg [paper]
@@ -321,6 +346,7 @@ class Scenario:
     obstacles: tuple[Obstacle, ...] = (Obstacle(),)
     goal: Goal = field(default_factory=Goal)
     start: Start = field(default_factory=Start)
+    variation: Variation = field(default_factory=Variation)
     pushes: Pushes = field(default_factory=Pushes)
     sensor: Sensor = field(default_factory=Sensor)
     contact: Contact = field(default_factory=Contact)
@@ -364,6 +390,8 @@ class Scenario:
         data["arena"]["walls"] = [list(w) for w in self.arena.walls]
         data["arena"]["dots"] = [list(p) for p in self.arena.dots]
         data["contact"]["points"] = [list(p) for p in self.contact.points]
+        if self.variation.fixed:
+            del data["variation"]  # absent is fixed (the class docstring of Variation)
         return data
 
     def overlay(self, changes: dict, name: str | None = None) -> Scenario:
@@ -382,7 +410,8 @@ def merge(base: dict, changes: dict) -> dict:
     return out
 
 
-_SECTION_TYPES = {"arena": Arena, "box": Box, "goal": Goal, "start": Start, "pushes": Pushes,
+_SECTION_TYPES = {"arena": Arena, "box": Box, "goal": Goal, "start": Start, "variation": Variation,
+                  "pushes": Pushes,
                   "sensor": Sensor, "contact": Contact, "reward": Reward, "episode": Episode,
                   "momentum": Momentum, "agents": Agents, "pymunk": Pymunk}
 
@@ -550,4 +579,4 @@ def with_changes(scenario: Scenario, **sections: dict) -> Scenario:
 __all__ = ["ANGLE_ENCODINGS", "CONTACT_MODELS", "MOMENTUM_MODELS", "ON_CONTACT", "ROTATION_TERMS",
            "SENSOR_MODELS", "Agents", "Arena", "Box", "Contact",
            "Episode", "Goal", "Momentum", "Obstacle", "Pushes", "Pymunk", "Reward", "Scenario", "Sensor",
-           "Start", "load_scenario", "merge", "scenario_json", "with_changes"]
+           "Start", "Variation", "load_scenario", "merge", "scenario_json", "with_changes"]

@@ -314,10 +314,11 @@ class _Lockstep:
             else:
                 self._resume(k, run, state)
 
-        self.env.reset()
+        # Episode e of a run plays the layout of (its seed, e) (sim.layouts): a resumed run the same.
+        self.env.reset(layout_seeds=[run.seed for run in runs], episodes=[run.episode for run in runs])
         active = np.array([k for k, run in enumerate(runs) if run.episode < base.episodes], dtype=np.int64)
         self.env_rows = active  # env row of each live run
-        self.obs = np.repeat(self.env.observe()[:1], len(runs), axis=0)[active]  # all start at the start pose
+        self.obs = self.env.observe()[active]
         self.net.keep(self._learners(active))
         self.replay.keep(self._learners(active).numpy() if self.pool else active)
         self.live = [runs[k] for k in active]
@@ -688,7 +689,7 @@ class _EpisodeRecorder:
         if self.recorder is None:
             return
         if episode >= 0 and episode % self.every == 0:
-            self.recorder.begin(env_row, self.recorder.env.scenario.start_pose)
+            self.recorder.begin(env_row, self.recorder.env.episode_scenario(env_row).start_pose)
         else:
             self.recorder.stop(env_row)
 

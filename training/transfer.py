@@ -167,11 +167,14 @@ class TransferCell:
 
 def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: str, episodes: int,
                   rng: np.random.Generator, options: EvalOptions = EvalOptions(),
-                  scenario: Scenario | None = None, fresh_init: str = "torch") -> tuple[np.ndarray, np.ndarray]:
+                  scenario: Scenario | None = None, fresh_init: str = "torch",
+                  layout_seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Play `episodes` episodes per run with teams of `run_agents` drawn from its networks, in
     `scenario` (the world the runs were trained in; None: the paper's; its episodes cut at
     `options.max_steps` where set) on `physics`. Fresh members (extra_members = fresh) start
     from `fresh_init`, the initial weights the runs were trained from (agents.dqn.init_params).
+    In a scenario with a [variation], episode e of every run plays the layout of
+    (`layout_seed`, e): every run, team size and noise level meets the same layouts.
 
     Success is the env's own rule: the goal reached with no contact in the episode, or, in a
     scenario whose goal is tested before contact (goal.contact_voids_success = false), the goal
@@ -228,7 +231,8 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
     env = BatchedBoxPushing(n_runs * episodes, run_agents, physics=physics, scenario=scenario)
     uniform_noise = noise if options.noise == "uniform" else 0.0
     with torch.no_grad():
-        stats = run_episodes(env, team, noise=uniform_noise, rng=rng, compact=True, on_keep=keep)
+        stats = run_episodes(env, team, noise=uniform_noise, rng=rng, compact=True, on_keep=keep,
+                             layout_seed=layout_seed, layout_episodes=np.arange(n_runs * episodes) % episodes)
     return members, stats.success
 
 
@@ -269,7 +273,7 @@ def evaluate_cell(runs: list[Path], run_agents: int, noise: float, physics: str,
     rng = np.random.default_rng([seed, n_trained, run_agents, round(noise * 1000)])
     world = run_scenario(runs) if scenario is None else scenario
     _, success = play_transfer(nets, run_agents, noise, physics, episodes, rng, options, world,
-                               run_init(runs))
+                               run_init(runs), layout_seed=seed)
     per_run = success.reshape(len(runs), episodes).mean(axis=1)
     mean, low, high = bootstrap_interval(per_run)
     return TransferCell(n_trained, run_agents, noise, physics, mean, low, high, episodes, len(runs),
