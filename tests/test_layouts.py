@@ -56,7 +56,8 @@ def test_drawn_layouts_are_clear_within_their_ranges_and_a_function_of_seed_and_
     drawn = [draw_layout(scenario, world, seed, e) for seed in (0, 7) for e in range(60)]
     for pose, discs in drawn:
         assert abs(pose[0] - start.x) <= v.start_x and abs(pose[1] - start.y) <= v.start_y
-        assert min(abs(pose[2] - start.theta % 360.0), 360.0 - abs(pose[2] - start.theta % 360.0)) <= v.start_theta
+        turn = abs(pose[2] - start.theta % 360.0)
+        assert min(turn, 360.0 - turn) <= v.start_theta
         assert np.all(np.abs(discs[:, 0] - nominal[:, 0]) <= v.obstacle_x)
         assert np.all(np.abs(discs[:, 1] - nominal[:, 1]) <= v.obstacle_y)
         assert np.array_equal(discs[:, 2], nominal[:, 2])  # radii stay

@@ -17,6 +17,7 @@ from training.compare import add_compare_parser
 from training.config import MAX_SEED
 from training.experiment_commands import add_evaluate_parser, add_report_parser, add_sweep_parser
 from training.render_command import add_render_parser
+from training.scaling import add_scale_parser
 from training.train_command import add_train_parser
 
 MAX_SCRIPTED_EPISODES = 100_000  # all episodes step in one batched env [assumed]
@@ -69,6 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_evaluate_parser(commands)
     add_report_parser(commands)
     add_ablate_parser(commands)
+    add_scale_parser(commands)
     return parser
 
 

@@ -71,7 +71,7 @@ def plot_learning_curves(runs_by_size: dict[int, list[Path]], out: str | Path) -
     ax.set(xlabel="episode", ylabel="cumulative reward of successful episodes",
            title=f"Fig. 10: learning curves, per {window} episodes (band: +- 1 sd over seeds)")
     ax.legend(fontsize=8)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def plot_success_rates(runs_by_size: dict[int, list[Path]], out: str | Path) -> Path:
@@ -82,7 +82,7 @@ def plot_success_rates(runs_by_size: dict[int, list[Path]], out: str | Path) -> 
     ax.set(xlabel="episode", ylabel="success rate", ylim=(-0.02, 1.02),
            title="Success rate during training (epsilon-greedy)")
     ax.legend(fontsize=8)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def plot_agent_distances(runs_by_size: dict[int, list[Path]], out: str | Path) -> Path:
@@ -99,7 +99,7 @@ def plot_agent_distances(runs_by_size: dict[int, list[Path]], out: str | Path) -
         ax.legend(fontsize=6)
     axes[0, 0].set_ylabel("hierarchical distance per episode")
     fig.suptitle("Fig. 11: per-agent hierarchical distance (mean over seeds)", fontsize=10)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def plot_transfer_heatmaps(ours: dict[float, np.ndarray], paper: dict[float, np.ndarray],
@@ -124,10 +124,10 @@ def plot_transfer_heatmaps(ours: dict[float, np.ndarray], paper: dict[float, np.
             ax.set(xticks=range(len(sizes)), yticks=range(len(sizes)), xticklabels=sizes,
                    yticklabels=sizes, xlabel="running team size", ylabel="trained team size",
                    title=f"{name}, noise {noise:.0%}")
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
-def _save(fig, out: str | Path) -> Path:
+def save_figure(fig, out: str | Path) -> Path:
     fig.tight_layout()
     with atomic_path(out) as tmp:
         fig.savefig(tmp, dpi=110)

@@ -1,0 +1,126 @@
+"""The scaling study runner (training.scaling, `boxpush scale`): the declared study parses, a tiny
+study trains, tests every run size and held-out layout, summarises with intervals, resumes from
+its tables, and refuses bad declarations by name."""
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from training import scaling
+from training.cli import main as cli_main
+from training.scaling import (
+    SCALING_COLUMNS,
+    SUMMARY_COLUMNS,
+    goal_verdict,
+    load_scaling,
+    parse_scaling,
+    worst_cell,
+)
+from training.transfer import CellEstimate, TransferCell
+
+ROOT = Path(__file__).resolve().parent.parent
+
+TINY = {
+    "name": "tiny", "run_sizes": [2, 3, 4], "noises": [0.0, 0.1], "seeds": "0-1", "eval_episodes": 3,
+    "goal": {"noise": 0.1, "every_run_size": 0.9, "held_out": 0.8},
+    "arena": [{"name": "paper", "train": "paper_varied", "held_out": ["heldout_paper_two_obstacles"],
+               "settings": {"episodes": 4, "dqn": {"buffer_size": 200, "eps_decay_steps": 500}}}],
+    "recipe": [{"name": "baseline", "train_sizes": [3], "hypothesis": "a tiny check"},
+               {"name": "later", "train_sizes": [3], "hypothesis": "declared only", "kind": "sb3_ppo",
+                "status": "not_implemented"}],
+}
+
+
+def read_rows(path: Path) -> list[dict]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_the_declared_study_parses_with_its_runnable_recipes():
+    study = load_scaling(ROOT / "studies/scaling.toml")
+    assert [r.name for r in study.recipes if r.runnable] == ["baseline", "parameter_sharing", "team_pool"]
+    assert study.run_sizes == tuple(range(2, 13)) and study.seeds == tuple(range(10))
+    assert [a.train for a in study.arenas] == ["paper_varied", "authors_2019_varied"]
+    pool = next(r for r in study.recipes if r.name == "team_pool")
+    config = study.config(pool, study.arenas[1], 8)
+    assert (config.agents, config.team_pool_min, config.episodes, config.dqn.train_every) == (8, 2, 8000, 5)
+    assert not config.scenario.variation.fixed
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"recipe": [{"name": "x", "train_sizes": [3]}]}, r"recipe x: hypothesis: expected a sentence"),
+    ({"recipe": [{"name": "x", "train_sizes": [], "hypothesis": "h"}]}, r"recipe x: train_sizes"),
+    ({"arena": [{"name": "p", "train": "nowhere"}]}, r"arena p: scenario: 'nowhere' is neither"),
+    ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h", "kind": "sb3_ppo"}]},
+     r"recipe x: kind 'sb3_ppo' and scenario_changes are declared only"),
+    ({"goal": {"noise": 0.3}}, r"goal.noise: expected one of the noises"),
+    ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h", "settings": {"gama": 1}}]},
+     r"unknown field 'gama'"),
+    ({"colour": 1}, r"unknown key\(s\) \['colour'\]"),
+])
+def test_bad_declarations_are_refused_by_name(change, message):
+    with pytest.raises(ValueError, match=message):
+        parse_scaling({**TINY, **change})
+
+
+def estimate(n: int, m: int, success: float, resampled: list[float]) -> CellEstimate:
+    cell = TransferCell(n, m, 0.1, "kinematic", success, 0.0, 1.0, 10, 2, (success, success))
+    return CellEstimate(cell, success, 0.0, 2, np.array(resampled))
+
+
+def test_the_worst_cell_is_the_best_train_sizes_minimum_over_run_sizes():
+    estimates = [estimate(3, 2, 0.9, [0.9, 0.8]), estimate(3, 9, 0.4, [0.5, 0.3]),
+                 estimate(6, 2, 0.7, [0.6, 0.7]), estimate(6, 9, 0.6, [0.7, 0.5])]
+    value, resampled = worst_cell(estimates, 0.1)
+    assert value == 0.6  # size 6's worst (0.6) beats size 3's (0.4)
+    assert resampled.tolist() == [0.6, 0.5]  # in each resample: max over sizes of their minimum
+
+
+def test_the_goal_verdict_follows_the_intervals():
+    def rows(worst, held):
+        return [{"part": "worst", "ci_low": worst[0], "ci_high": worst[1]},
+                {"part": "held_out", "ci_low": held[0], "ci_high": held[1]}]
+    goal = {"every_run_size": 0.9, "held_out": 0.8}
+    assert goal_verdict(rows((0.91, 0.99), (0.85, 0.9)), goal) == "met"
+    assert goal_verdict(rows((0.5, 0.89), (0.85, 0.9)), goal) == "missed"
+    assert goal_verdict(rows((0.85, 0.95), (0.85, 0.9)), goal) == "unresolved"
+
+
+def test_a_tiny_study_trains_tests_every_size_and_layout_and_resumes(tmp_path, monkeypatch):
+    study = parse_scaling(TINY)
+    report = scaling.run_scaling(study, tmp_path, log=lambda m: None)
+    assert report.read_text().startswith("# tiny")
+    assert (tmp_path / "runs/paper/baseline/n3_s1/networks.pt").is_file()
+    cells = read_rows(tmp_path / "scaling.csv")
+    assert list(cells[0]) == list(SCALING_COLUMNS)
+    train = [c for c in cells if c["layout"] == "train"]
+    held = [c for c in cells if c["layout"] == "heldout_paper_two_obstacles"]
+    assert sorted({(c["run_agents"], c["noise"]) for c in train}) == [
+        (m, p) for m in ("2", "3", "4") for p in ("0.0", "0.1")]
+    assert [c["run_agents"] for c in held] == ["2", "3", "4"] and {c["noise"] for c in held} == {"0.1"}
+    for c in cells:
+        assert float(c["ci_low"]) <= float(c["success"]) <= float(c["ci_high"]) and c["networks"] == "2"
+    summary = read_rows(tmp_path / "summary.csv")
+    assert list(summary[0]) == [*SUMMARY_COLUMNS, "goal"]
+    assert [r["part"] for r in summary] == ["diagonal", "down", "up", "worst", "held_out"]
+    worst = min(float(c["success"]) for c in train if c["noise"] == "0.1")
+    assert float(summary[3]["success"]) == pytest.approx(worst, abs=5e-5)
+    assert "later" in report.read_text() and "not implemented yet" in report.read_text()
+    assert (tmp_path / "figures/heatmap_paper_baseline.png").read_bytes()[:4] == b"\x89PNG"
+    # A second call trains nothing and plays nothing: the runs are finished, the tables stored.
+    before = (tmp_path / "scaling.csv").read_bytes()
+
+    def no_play(*args, **kwargs):
+        raise AssertionError("a stored table was played again")
+
+    monkeypatch.setattr("training.transfer.evaluate_cell", no_play)
+    scaling.run_scaling(study, tmp_path, log=lambda m: None)
+    assert (tmp_path / "scaling.csv").read_bytes() == before
+
+
+def test_the_cli_names_unknown_recipes(tmp_path, capsys):
+    assert cli_main(["scale", str(ROOT / "studies/scaling.toml"), "--out", str(tmp_path),
+                     "--recipes", "baseline,magic"]) == 2
+    assert "--recipes: unknown ['magic']" in capsys.readouterr().err

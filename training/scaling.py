@@ -1,0 +1,505 @@
+"""`boxpush scale STUDY --out DIR`: the scaling study of issue 23 (studies/scaling.toml).
+
+A scaling study declares arenas (a varied training scenario, its held-out layouts, the arena's
+learner settings and test protocol) and recipes (learner settings and the team sizes trained).
+Every runnable recipe trains in every arena (a sweep: finished runs skipped, exact resume) and
+is tested at every run size of `run_sizes` and every noise level in its training scenario, and
+at `held_out_noise` in each held-out layout; every cell over all seeds, with its 95 % seed
+bootstrap (training.transfer.estimate_cells). DIR holds:
+- `runs/<arena>/<recipe>/n{N}_s{seed}/`: the runs;
+- `tables/<arena>/<recipe>/<layout>/`: transfer.csv and transfer.md of the cells (`layout`
+  "train" or a held-out scenario) and cells.json (with each seed's success), reused when
+  present (a killed study resumes);
+- `scaling.csv`: one row per cell (SCALING_COLUMNS);
+- `summary.csv`: per recipe and arena at `goal.noise`, the diagonal, down, up, the worst cell
+  over the run sizes (of the train size whose worst cell is best: the one team a designer would
+  pick) and held-out success (the mean of every held-out cell), each with its interval, and
+  whether the goal is met ("met", "missed" or "unresolved" by the interval);
+- `REPORT.md` and `figures/`: heat maps of train x run success per recipe and arena, and
+  success against run size.
+A recipe with `status = "not_implemented"` is listed with its hypothesis and no numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sim.atomic import check_writable_dir, write_bytes, write_text
+from training.ablate import NAME, Variant, eval_options, read_study_file, train_config
+from training.config import parse_seeds
+
+STUDY_KEYS = (
+    "name",
+    "description",
+    "run_sizes",
+    "noises",
+    "seeds",
+    "eval_episodes",
+    "held_out_noise",
+    "goal",
+    "arena",
+    "recipe",
+)
+ARENA_KEYS = ("name", "train", "held_out", "settings", "eval")
+RECIPE_KEYS = ("name", "hypothesis", "train_sizes", "settings", "scenario_changes", "kind", "status")
+SCALING_COLUMNS = (
+    "recipe",
+    "arena",
+    "layout",
+    "train_agents",
+    "run_agents",
+    "noise",
+    "success",
+    "ci_low",
+    "ci_high",
+    "networks",
+)
+SUMMARY_COLUMNS = ("recipe", "arena", "noise", "part", "success", "ci_low", "ci_high", "cells")
+PARTS = ("diagonal", "down", "up", "worst", "held_out")
+TRAIN_LAYOUT = "train"
+
+
+@dataclass(frozen=True)
+class Arena:
+    name: str
+    train: str  # the varied scenario the recipes train and are first tested in
+    held_out: tuple[str, ...]
+    settings: dict = field(default_factory=dict)  # learner settings of this arena (under a recipe's)
+    eval: dict = field(default_factory=dict)  # EvalOptions of its test protocol
+
+
+@dataclass(frozen=True)
+class Recipe:
+    name: str
+    hypothesis: str
+    train_sizes: tuple[int, ...]
+    settings: dict = field(default_factory=dict)
+    kind: str = "dqn"
+    status: str = "declared"
+
+    @property
+    def runnable(self) -> bool:
+        return self.status == "declared"
+
+
+@dataclass(frozen=True)
+class ScalingStudy:
+    name: str
+    description: str
+    arenas: tuple[Arena, ...]
+    recipes: tuple[Recipe, ...]
+    run_sizes: tuple[int, ...]
+    noises: tuple[float, ...]
+    seeds: tuple[int, ...]
+    eval_episodes: int
+    held_out_noise: float
+    goal: dict
+
+    def config(self, recipe: Recipe, arena: Arena, agents: int, where: str = ""):
+        """The TrainConfig of a recipe in an arena: the arena's settings, the recipe's over them,
+        in the arena's training scenario."""
+        variant = Variant(
+            recipe.name,
+            "train",
+            recipe.hypothesis,
+            settings={**arena.settings, **recipe.settings, "scenario": arena.train},
+        )
+        return train_config(variant, agents, 5000, where or f"recipe {recipe.name} in {arena.name}")
+
+
+def _keys(table: object, allowed: tuple[str, ...], where: str) -> dict:
+    if not isinstance(table, dict):
+        raise ValueError(f"{where}: expected a table, got {table!r}")
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; expected some of {list(allowed)}")
+    return table
+
+
+def _sizes(value: object, where: str) -> tuple[int, ...]:
+    if (
+        not isinstance(value, list)
+        or not value
+        or not all(isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 64 for v in value)
+    ):
+        raise ValueError(f"{where}: expected a list of team sizes in 1..64, got {value!r}")
+    return tuple(value)
+
+
+def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
+    """A checked ScalingStudy; every error names the arena, the recipe and the key."""
+    from sim.scenario import load_scenario
+
+    _keys(data, STUDY_KEYS, where)
+    arenas = []
+    for i, item in enumerate(data.get("arena", [])):
+        _keys(item, ARENA_KEYS, f"{where}: arena[{i}]")
+        name = item.get("name", "")
+        if not isinstance(name, str) or not NAME.match(name):
+            raise ValueError(f"{where}: arena[{i}].name: expected a short lower-case name, got {name!r}")
+        for scenario in [item.get("train", ""), *item.get("held_out", [])]:
+            try:
+                load_scenario(scenario)
+            except ValueError as err:
+                raise ValueError(f"{where}: arena {name}: {err}") from None
+        arenas.append(
+            Arena(
+                name,
+                item["train"],
+                tuple(item.get("held_out", [])),
+                dict(item.get("settings", {})),
+                dict(item.get("eval", {})),
+            )
+        )
+        eval_options(arenas[-1].eval, f"{where}: arena {name}")
+    recipes = []
+    for i, item in enumerate(data.get("recipe", [])):
+        _keys(item, RECIPE_KEYS, f"{where}: recipe[{i}]")
+        name = item.get("name", "")
+        if not isinstance(name, str) or not NAME.match(name):
+            raise ValueError(f"{where}: recipe[{i}].name: expected a short lower-case name, got {name!r}")
+        if not isinstance(item.get("hypothesis"), str) or not item["hypothesis"].strip():
+            raise ValueError(
+                f"{where}: recipe {name}: hypothesis: expected a sentence, declared before results"
+            )
+        status = item.get("status", "declared")
+        if status not in ("declared", "not_implemented"):
+            raise ValueError(
+                f"{where}: recipe {name}: status: expected 'declared' or 'not_implemented', got {status!r}"
+            )
+        if status == "declared" and (item.get("kind", "dqn") != "dqn" or item.get("scenario_changes")):
+            raise ValueError(
+                f"{where}: recipe {name}: kind {item.get('kind')!r} and scenario_changes are "
+                "declared only (status 'not_implemented') until the runner supports them"
+            )
+        recipes.append(
+            Recipe(
+                name,
+                item["hypothesis"],
+                _sizes(item.get("train_sizes"), f"{where}: recipe {name}: train_sizes"),
+                dict(item.get("settings", {})),
+                item.get("kind", "dqn"),
+                status,
+            )
+        )
+    if not arenas or not recipes:
+        raise ValueError(f"{where}: expected at least one [[arena]] and one [[recipe]]")
+    for names, kind in (([a.name for a in arenas], "arena"), ([r.name for r in recipes], "recipe")):
+        if len(set(names)) != len(names):
+            raise ValueError(f"{where}: {kind} names must be unique, got {names}")
+    noises = data.get("noises", [0.0, 0.1, 0.3, 0.5])
+    goal = data.get("goal", {})
+    if (
+        not isinstance(noises, list)
+        or not noises
+        or not all(isinstance(p, (int, float)) and 0.0 <= p <= 1.0 for p in noises)
+    ):
+        raise ValueError(f"{where}: noises: expected probabilities in [0, 1], got {noises!r}")
+    if goal.get("noise", 0.1) not in noises:
+        raise ValueError(
+            f"{where}: goal.noise: expected one of the noises {noises}, got {goal.get('noise')!r}"
+        )
+    episodes = data.get("eval_episodes", 500)
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"{where}: eval_episodes: expected an integer >= 1, got {episodes!r}")
+    study = ScalingStudy(
+        name=str(data.get("name", "scaling")),
+        description=str(data.get("description", "")).strip(),
+        arenas=tuple(arenas),
+        recipes=tuple(recipes),
+        run_sizes=_sizes(data.get("run_sizes", list(range(2, 13))), f"{where}: run_sizes"),
+        noises=tuple(float(p) for p in noises),
+        seeds=tuple(parse_seeds(str(data.get("seeds", "0-9")))),
+        eval_episodes=episodes,
+        held_out_noise=float(data.get("held_out_noise", 0.1)),
+        goal=dict(goal),
+    )
+    for recipe in study.recipes:  # every runnable recipe's settings are valid in every arena
+        if recipe.runnable:
+            for arena in study.arenas:
+                study.config(
+                    recipe, arena, recipe.train_sizes[0], f"{where}: recipe {recipe.name} in {arena.name}"
+                )
+    return study
+
+
+def load_scaling(path: str | Path) -> ScalingStudy:
+    path = Path(path)
+    return parse_scaling(read_study_file(path), f"study {path}")
+
+
+# --- running -----------------------------------------------------------------------------------
+
+
+def train_recipe(
+    study: ScalingStudy, recipe: Recipe, arena: Arena, runs: Path, workers: int, log=print
+) -> None:
+    """Sweep the recipe's train sizes x seeds in the arena (finished runs skipped, started resumed)."""
+    from training.sweep import sweep
+
+    base = study.config(recipe, arena, recipe.train_sizes[0])
+    runs.mkdir(parents=True, exist_ok=True)
+    outcomes = sweep(
+        base,
+        list(recipe.train_sizes),
+        list(study.seeds),
+        runs,
+        workers=workers,
+        log=lambda m: log(f"scale: {arena.name}/{recipe.name}: {m}"),
+    )
+    failed = [o for o in outcomes if o.error is not None]
+    if failed:
+        raise RuntimeError(
+            f"recipe {recipe.name!r} in {arena.name!r}: {len(failed)} training job(s) failed:\n"
+            + "\n".join(o.error for o in failed)
+        )
+
+
+def table_cells(
+    study: ScalingStudy, recipe: Recipe, arena: Arena, runs: Path, layout: str, out: Path, progress
+) -> list:
+    """The cells of one layout ("train": every run size and noise; a held-out scenario: every run
+    size at held_out_noise), read from out/cells.json (the cells with each seed's success) when it
+    is there, else played and written with out/transfer.csv and transfer.md."""
+    from sim.scenario import load_scenario
+    from training.transfer import TransferCell, evaluate_cell, write_transfer
+
+    path = out / "cells.json"
+    if path.is_file():
+        return [TransferCell(**{**c, "per_run": tuple(c["per_run"])}) for c in json.loads(path.read_text())]
+    options = eval_options(arena.eval, f"arena {arena.name}")
+    scenario = None if layout == TRAIN_LAYOUT else load_scenario(layout)
+    noises = study.noises if layout == TRAIN_LAYOUT else (study.held_out_noise,)
+    cells: list[TransferCell] = []
+    for n in recipe.train_sizes:
+        seeds = [runs / f"n{n}_s{s}" for s in study.seeds]
+        for m in study.run_sizes:
+            for noise in noises:
+                cells.append(
+                    evaluate_cell(
+                        seeds, m, noise, "kinematic", study.eval_episodes, options=options, scenario=scenario
+                    )
+                )
+                progress(f"{arena.name}/{recipe.name} {layout}: train {n} -> run {m}, noise {noise:.0%}")
+    write_transfer(cells, out)
+    write_text(path, json.dumps([asdict(c) for c in cells]) + "\n")  # last: its presence means done
+    return cells
+
+
+def worst_cell(estimates: list, noise: float) -> tuple[float, np.ndarray]:
+    """(success, its resamples) of the worst run size of the best train size at `noise`: each train
+    size's minimum over run sizes (resampled with its seeds), then the maximum over train sizes."""
+    by_size: dict[int, list] = {}
+    for e in estimates:
+        if e.cell.noise == noise:
+            by_size.setdefault(e.cell.train_agents, []).append(e)
+    worst = {
+        n: (min(e.success for e in es), np.min(np.array([e.resampled for e in es]), axis=0))
+        for n, es in by_size.items()
+    }
+    best = max(worst, key=lambda n: worst[n][0])
+    return worst[best][0], np.max(np.array([r for _, r in worst.values()]), axis=0)
+
+
+def summary_rows(
+    recipe: str, arena: str, train_estimates: list, held_estimates: list, noise: float
+) -> list[dict]:
+    """SUMMARY_COLUMNS rows of one recipe in one arena at `noise`."""
+    from training.stats import percentile_interval
+    from training.transfer import summary_parts
+
+    parts = summary_parts(train_estimates)
+    values: dict[str, tuple[float, np.ndarray | None, int]] = {
+        part: parts["kinematic", noise, part] for part in ("diagonal", "down", "up")
+    }
+    worst, worst_r = worst_cell(train_estimates, noise)
+    values["worst"] = (worst, worst_r, len({e.cell.run_agents for e in train_estimates}))
+    if held_estimates:
+        values["held_out"] = (
+            float(np.mean([e.success for e in held_estimates])),
+            np.array([e.resampled for e in held_estimates]).mean(axis=0),
+            len(held_estimates),
+        )
+    rows = []
+    for part in PARTS:
+        if part not in values:
+            continue
+        value, resampled, cells = values[part]
+        low, high = (math.nan, math.nan) if resampled is None else map(float, percentile_interval(resampled))
+        rows.append(
+            {
+                "recipe": recipe,
+                "arena": arena,
+                "noise": noise,
+                "part": part,
+                "success": f"{value:.4f}",
+                "ci_low": f"{low:.4f}",
+                "ci_high": f"{high:.4f}",
+                "cells": cells,
+            }
+        )
+    return rows
+
+
+def goal_verdict(rows: list[dict], goal: dict) -> str:
+    """met where the worst cell's and the held-out success's interval lows clear the goal, missed
+    where either high end falls short of it, unresolved otherwise."""
+    wanted = {"worst": goal.get("every_run_size", 0.9), "held_out": goal.get("held_out", 0.8)}
+    found = {r["part"]: r for r in rows if r["part"] in wanted}
+    if any(float(found[p]["ci_high"]) < wanted[p] for p in found):
+        return "missed"
+    if len(found) == len(wanted) and all(float(found[p]["ci_low"]) >= wanted[p] for p in found):
+        return "met"
+    return "unresolved"
+
+
+def run_scaling(
+    study: ScalingStudy,
+    out: Path,
+    workers: int = 1,
+    recipes: tuple[str, ...] = (),
+    arenas: tuple[str, ...] = (),
+    log=print,
+) -> Path:
+    """Train, test and report the study's runnable recipes (those named, or all) in its arenas."""
+    from training.transfer import estimate_cells
+
+    started = time.perf_counter()
+    cells_rows, summaries, verdicts = [], [], {}
+    goal_noise = float(study.goal.get("noise", 0.1))
+    for arena in study.arenas:
+        if arenas and arena.name not in arenas:
+            continue
+        for recipe in study.recipes:
+            if not recipe.runnable or (recipes and recipe.name not in recipes):
+                continue
+            runs = out / "runs" / arena.name / recipe.name
+            train_recipe(study, recipe, arena, runs, workers, log)
+            tables = out / "tables" / arena.name / recipe.name
+            layouts = {
+                layout: table_cells(study, recipe, arena, runs, layout, tables / layout, log)
+                for layout in (TRAIN_LAYOUT, *arena.held_out)
+            }
+            for layout, cells in layouts.items():
+                for estimate in estimate_cells(cells, None):
+                    c = estimate.cell
+                    low, high = map(float, np.quantile(estimate.resampled, [0.025, 0.975]))
+                    cells_rows.append(
+                        {
+                            "recipe": recipe.name,
+                            "arena": arena.name,
+                            "layout": layout,
+                            "train_agents": c.train_agents,
+                            "run_agents": c.run_agents,
+                            "noise": c.noise,
+                            "success": f"{estimate.success:.4f}",
+                            "ci_low": f"{low:.4f}",
+                            "ci_high": f"{high:.4f}",
+                            "networks": c.networks,
+                        }
+                    )
+            held = [e for layout in arena.held_out for e in estimate_cells(layouts[layout], None)]
+            rows = summary_rows(
+                recipe.name, arena.name, estimate_cells(layouts[TRAIN_LAYOUT], None), held, goal_noise
+            )
+            summaries += rows
+            verdicts[recipe.name, arena.name] = goal_verdict(rows, study.goal)
+    from training.transfer import csv_table
+
+    write_bytes(out / "scaling.csv", csv_table(SCALING_COLUMNS, cells_rows))
+    write_bytes(
+        out / "summary.csv",
+        csv_table(
+            SUMMARY_COLUMNS + ("goal",), [r | {"goal": verdicts[r["recipe"], r["arena"]]} for r in summaries]
+        ),
+    )
+    write_report(study, out, cells_rows, summaries, verdicts, time.perf_counter() - started)
+    return out / "REPORT.md"
+
+
+def write_report(
+    study: ScalingStudy, out: Path, cells_rows: list[dict], summaries: list[dict], verdicts: dict, wall: float
+) -> None:
+    """REPORT.md: the summary table, the declared recipes, and per recipe and arena a heat map of
+    train x run success and a figure of success against run size (figures/)."""
+    from training.scaling_figures import plot_by_run_size, plot_heatmap
+
+    lines = [
+        f"# {study.name}: one recipe for every team size",
+        "",
+        study.description,
+        "",
+        f"{len(study.seeds)} seeds per recipe and arena, {study.eval_episodes} test episodes per seed "
+        f"and cell, run sizes {study.run_sizes[0]}-{study.run_sizes[-1]}; wall time of this call "
+        f"{wall:.0f} s. Success (%) with its 95 % seed-bootstrap interval; the goal: "
+        f"{study.goal}.",
+        "",
+        "| recipe | arena | diagonal | down | up | worst cell | held out | goal |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for (recipe, arena), verdict in verdicts.items():
+        found = {r["part"]: r for r in summaries if r["recipe"] == recipe and r["arena"] == arena}
+        cells = [
+            f"{100 * float(found[p]['success']):.1f} [{100 * float(found[p]['ci_low']):.1f}, "
+            f"{100 * float(found[p]['ci_high']):.1f}]"
+            if p in found
+            else "-"
+            for p in PARTS
+        ]
+        lines.append(f"| {recipe} | {arena} | " + " | ".join(cells) + f" | {verdict} |")
+    lines += ["", "## Recipes, declared before their results", ""]
+    for recipe in study.recipes:
+        note = "" if recipe.runnable else " (not implemented yet: no numbers)"
+        lines.append(f"- **{recipe.name}**{note}, trained at {list(recipe.train_sizes)}: {recipe.hypothesis}")
+    lines += ["", "## Figures", ""]
+    for recipe, arena in verdicts:
+        rows = [r for r in cells_rows if r["recipe"] == recipe and r["arena"] == arena]
+        heat = plot_heatmap(rows, study, out / "figures" / f"heatmap_{arena}_{recipe}.png")
+        curve = plot_by_run_size(rows, study, out / "figures" / f"by_size_{arena}_{recipe}.png")
+        lines += [
+            f"![{recipe} in {arena}](figures/{heat.name}) ![{recipe} in {arena}](figures/{curve.name})",
+            "",
+        ]
+    write_text(out / "REPORT.md", "\n".join(lines) + "\n")
+
+
+def add_scale_parser(commands: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    parser = commands.add_parser(
+        "scale",
+        help="the scaling study: recipes tested at every team size",
+        description=__doc__.split("\n\n")[0],
+    )
+    parser.add_argument("study", help="a scaling study file (studies/scaling.toml)")
+    parser.add_argument("--out", required=True, help="study directory")
+    parser.add_argument(
+        "--recipes", default="", help="comma-separated recipes to run (default: all runnable)"
+    )
+    parser.add_argument("--arenas", default="", help="comma-separated arenas (default: all)")
+    parser.add_argument("--workers", type=int, default=1, help="training worker processes (default 1)")
+    parser.set_defaults(run=scale_main)
+    return parser
+
+
+def scale_main(args: argparse.Namespace) -> int:
+    study = load_scaling(args.study)
+    names = {"recipes": [r.name for r in study.recipes], "arenas": [a.name for a in study.arenas]}
+    chosen = {}
+    for key in names:
+        given = tuple(v for v in getattr(args, key).split(",") if v)
+        unknown = sorted(set(given) - set(names[key]))
+        if unknown:
+            raise ValueError(f"--{key}: unknown {unknown}; expected some of {names[key]}")
+        chosen[key] = given
+    if args.workers < 1:
+        raise ValueError(f"--workers: expected an integer >= 1, got {args.workers}")
+    check_writable_dir(args.out, "--out")
+    report = run_scaling(study, Path(args.out), args.workers, chosen["recipes"], chosen["arenas"])
+    print(f"scale: {report}")
+    return 0
