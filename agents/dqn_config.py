@@ -68,7 +68,8 @@ class DQNConfig:
                 "it to rounding, not to the bit; the paper's network, one per agent, and eq. (3) "
                 "targets only), torch (the reference), or auto: numba where it computes the learner, "
                 "torch otherwise (parameter_sharing, angle_encoding sincos, observe_velocity, "
-                "double_dqn, hidden != 16); config.json records the kernel a run resolved to")
+                "observe_motion, double_dqn, hidden != 16); config.json records the kernel a run "
+                "resolved to")
 
     def __post_init__(self) -> None:
         if not isinstance(self.double_dqn, bool):

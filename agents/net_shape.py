@@ -55,7 +55,7 @@ class NetShape:
 
 
 # The network agents.numba_update's kernel is compiled for (its sizes are literals there): the
-# paper's 9 -> 16 -> 7, 9 inputs being angle_encoding "paper" without observe_velocity.
+# paper's 9 -> 16 -> 7, 9 inputs being angle_encoding "paper" without observe_velocity or observe_motion.
 FUSED_SHAPE = NetShape(9, 16, N_ACTIONS)
 
 
@@ -70,7 +70,7 @@ def fused_kernel_refusal(config: DQNConfig, shape: NetShape, tied: int) -> str |
                 "use update_kernel 'torch' or 'auto'")
     if shape != FUSED_SHAPE:
         return (f"dqn.update_kernel: 'numba' is compiled for the paper's network {FUSED_SHAPE} "
-                f"(angle_encoding 'paper', no observe_velocity, hidden 16), got {shape}; "
+                f"(angle_encoding 'paper', no observe_velocity or observe_motion, hidden 16), got {shape}; "
                 f"use update_kernel 'torch' or 'auto'")
     return None
 

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from sim import kernel
-from sim.kernel import N_OUT, World, finish_batch, observe_batch, step_batch
+from sim.kernel import N_OUT, World, finish_batch, motions_into, observe_batch, step_batch
 from sim.layouts import draw_layouts
 from sim.regions import N_ACTIONS, action_counts
 from sim.scenario import Scenario, load_scenario
@@ -269,6 +269,7 @@ class BatchedBoxPushing:
             step_batch(self.world.data, self._state, self._discs, actions, final_obs, out, self.autoreset)
             return
         moved = self.backend.step(action_counts(np.maximum(actions, 0), actions >= 0))
+        motions_into(self._state, moved.poses)
         self._state[:, kernel.X:kernel.THETA + 1] = moved.poses
         self._state[:, kernel.VX:kernel.SPIN + 1] = self.backend.velocities
         contacts = np.column_stack([moved.obstacle_contact, moved.wall_contact])

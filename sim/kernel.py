@@ -46,6 +46,7 @@ N_SECTORS = 8
 SECTOR_DEG = 360.0 / N_SECTORS
 FULL_MASK = (1 << N_SECTORS) - 1
 VELOCITY_SIZE = 3  # vx, vy in the box frame and the spin, appended by sensor.observe_velocity
+MOTION_SIZE = 3  # the last step's displacement in the box frame and its turn, by sensor.observe_motion
 MOMENTUM_CODES = {"none": 0, "viscous": 1, "coulomb": 2}
 
 # A world is one float64 array (`World.data`, so that a call of the compiled step passes few
@@ -58,15 +59,16 @@ MOMENTUM_CODES = {"none": 0, "viscous": 1, "coulomb": 2}
  MOMENTUM, DT, SUBSTEPS, GAIN, KEEP, SPEED_LOSS, SPIN_LOSS, VISCOUS_TRAVEL, AGENT_SIZE,
  SCALE_X, SCALE_Y, SCALE_SPIN, N_WALLS, N_SENSED, N_CIRCLES, START_X, START_Y, START_THETA,
  N_DOTS, DOTS_SENSED, N_POINTS, CHECKPOINTS, SENSOR_POINTS, STRICT_GOAL, CONTACT_VOIDS, ROTATION_TURN,
- DOT_RADIUS, POINTS_REACH) = range(47)
-N_GEO = 47
+ DOT_RADIUS, POINTS_REACH, OBSERVE_MOTION, MOTION_UNIT, TURN_UNIT) = range(50)
+N_GEO = 50
 # Columns of a batch's state (B, N_STATE): the pose, the velocity it carries, the goal distance
 # and angle of the pose (eqs. 6-7 compare them across a step), the steps taken in the episode
 # and whether it touched anything yet.
 # COS and SIN hold the cosine and sine of the heading, made where the heading is (the step that
-# reached it, `set_headings`), so the next step starts from them.
-X, Y, THETA, VX, VY, SPIN, DISTANCE, ANGLE, STEPS, TOUCHED, COS, SIN = range(12)
-N_STATE = 12
+# reached it, `set_headings`), so the next step starts from them. MOVE_X, MOVE_Y and MOVE_TURN:
+# the last step's world displacement [px] and turn [deg] (0 at reset), for sensor.observe_motion.
+X, Y, THETA, VX, VY, SPIN, DISTANCE, ANGLE, STEPS, TOUCHED, COS, SIN, MOVE_X, MOVE_Y, MOVE_TURN = range(15)
+N_STATE = 15
 # Columns of a wall: its ends, unit direction, unit normal (the direction turned +90 deg) and length.
 WALL_X0, WALL_Y0, WALL_X1, WALL_Y1, WALL_UX, WALL_UY, WALL_NX, WALL_NY, WALL_LENGTH = range(9)
 WALL_COLUMNS = 9
@@ -124,9 +126,11 @@ def friction_constants(scenario: Scenario) -> tuple[float, float, float, float, 
 
 
 def observation_size(scenario: Scenario) -> int:
-    """9 numbers with the paper's angle, 10 with sin/cos, 3 more with the observed velocity."""
+    """9 numbers with the paper's angle, 10 with sin/cos, 3 more with the observed velocity and 3
+    more with the observed motion."""
     angle = 1 if scenario.sensor.angle_encoding == "paper" else 2
-    return N_SECTORS + angle + (VELOCITY_SIZE if scenario.sensor.observe_velocity else 0)
+    return (N_SECTORS + angle + (VELOCITY_SIZE if scenario.sensor.observe_velocity else 0)
+            + (MOTION_SIZE if scenario.sensor.observe_motion else 0))
 
 
 class World:
@@ -167,7 +171,9 @@ class World:
             CHECKPOINTS: scenario.contact.model == "checkpoints", SENSOR_POINTS: s.model == "points",
             STRICT_GOAL: scenario.goal.strictly_past, CONTACT_VOIDS: scenario.goal.contact_voids_success,
             ROTATION_TURN: r.rotation_term == "turn", DOT_RADIUS: scenario.arena.dot_radius,
-            POINTS_REACH: points_reach(points),
+            POINTS_REACH: points_reach(points), OBSERVE_MOTION: s.observe_motion,
+            # The unit of the observed motion: four pushes' displacement and turn [assumed].
+            MOTION_UNIT: 4.0 * scenario.pushes.distance, TURN_UNIT: 4.0 * spin_unit,
         }
         for index, value in values.items():
             geo[index] = float(value)
@@ -661,11 +667,12 @@ def goal_polar(geo, x, y, theta):
 
 
 @njit(cache=True, error_model="numpy")
-def observe_into(geo, sensed_walls, circles, dots, x, y, c, s, alpha, vx, vy, spin, out):
+def observe_into(geo, sensed_walls, circles, dots, x, y, c, s, alpha, row, out):
     """The observation of the box at (x, y), x axis (c, s), goal angle `alpha`, into the row
     `out`: s1..s8, s9
-    (eq. 5: alpha / 180 - 1) or (sin, cos) of alpha, and with OBSERVE_VELOCITY the tanh of
-    the box-frame velocity over its unit, in (-1, 1)."""
+    (eq. 5: alpha / 180 - 1) or (sin, cos) of alpha, with OBSERVE_VELOCITY the tanh of
+    the box-frame velocity over its unit, in (-1, 1), and with OBSERVE_MOTION the tanh of the
+    last step's box-frame displacement and turn (the state `row`'s MOVE_*) over four pushes'."""
     mask = sector_mask(geo, sensed_walls, circles, dots, x, y, c, s)
     for k in range(N_SECTORS):
         out[k] = (mask >> k) & 1
@@ -678,9 +685,16 @@ def observe_into(geo, sensed_walls, circles, dots, x, y, c, s, alpha, vx, vy, sp
         out[i] = alpha / 180.0 - 1.0
         i += 1
     if geo[OBSERVE_VELOCITY] != 0.0:
+        vx, vy = row[VX], row[VY]
         out[i] = math.tanh((c * vx + s * vy) / geo[SCALE_X])
         out[i + 1] = math.tanh((-s * vx + c * vy) / geo[SCALE_Y])
-        out[i + 2] = math.tanh(spin / geo[SCALE_SPIN])
+        out[i + 2] = math.tanh(row[SPIN] / geo[SCALE_SPIN])
+        i += VELOCITY_SIZE
+    if geo[OBSERVE_MOTION] != 0.0:
+        mx, my = row[MOVE_X], row[MOVE_Y]
+        out[i] = math.tanh((c * mx + s * my) / geo[MOTION_UNIT])
+        out[i + 1] = math.tanh((-s * mx + c * my) / geo[MOTION_UNIT])
+        out[i + 2] = math.tanh(row[MOVE_TURN] / geo[TURN_UNIT])
 
 
 @njit(cache=True, error_model="numpy")
@@ -702,8 +716,7 @@ def observe_batch(world, state, discs, obs):
         row[DISTANCE], row[ANGLE] = d, alpha
         rad = math.radians(row[THETA])
         row[COS], row[SIN] = math.cos(rad), math.sin(rad)
-        observe_into(geo, sensed, circles, dots, row[X], row[Y], row[COS], row[SIN], alpha, row[VX],
-                     row[VY], row[SPIN], obs[b])
+        observe_into(geo, sensed, circles, dots, row[X], row[Y], row[COS], row[SIN], alpha, row, obs[b])
 
 
 # --- motion ------------------------------------------------------------------------------------
@@ -845,7 +858,7 @@ def finish_box(geo, sensed, circles, dots, row, obstacle, wall, obs_row, out_row
     r_goal = geo[GOAL_REWARD] if success else 0.0  # eq. (9)
     row[DISTANCE], row[ANGLE], row[TOUCHED] = distance, alpha, 1.0 if touched else 0.0
     row[COS], row[SIN] = c, s
-    observe_into(geo, sensed, circles, dots, x, y, c, s, alpha, row[VX], row[VY], row[SPIN], obs_row)
+    observe_into(geo, sensed, circles, dots, x, y, c, s, alpha, row, obs_row)
     row[STEPS] += 1.0
     terminated = success or (contact and geo[TERMINATE] != 0.0)
     truncated = not terminated and row[STEPS] >= geo[MAX_STEPS]
@@ -862,12 +875,28 @@ def finish_box(geo, sensed, circles, dots, row, obstacle, wall, obs_row, out_row
 
 
 @njit(cache=True, error_model="numpy")
+def record_motion(row, x, y, theta):
+    """The state row's MOVE_* from its pose to the pose (x, y, theta) the step reached; the turn
+    wrapped to [-180, 180)."""
+    row[MOVE_X], row[MOVE_Y] = x - row[X], y - row[Y]
+    row[MOVE_TURN] = (theta - row[THETA] + 180.0) % 360.0 - 180.0
+
+
+@njit(cache=True, error_model="numpy")
+def motions_into(state, poses):
+    """`record_motion` of each state row to poses (B, 3) (the pymunk backend's step)."""
+    for b in range(state.shape[0]):
+        record_motion(state[b], poses[b, 0], poses[b, 1], poses[b, 2])
+
+
+@njit(cache=True, error_model="numpy")
 def restart(geo, row):
     """Autoreset of one box: back at the start pose, at rest, no steps, nothing touched."""
     row[X], row[Y], row[THETA] = geo[START_X], geo[START_Y], geo[START_THETA]
     rad = math.radians(row[THETA])
     row[COS], row[SIN] = math.cos(rad), math.sin(rad)
     row[VX], row[VY], row[SPIN] = 0.0, 0.0, 0.0
+    row[MOVE_X], row[MOVE_Y], row[MOVE_TURN] = 0.0, 0.0, 0.0
     row[DISTANCE], row[ANGLE] = goal_polar(geo, row[X], row[Y], row[THETA])
     row[STEPS], row[TOUCHED] = 0.0, 0.0
 
@@ -891,6 +920,7 @@ def step_batch(world, state, discs, actions, obs, out, autoreset):
         row = state[b]
         x, y, theta, vx, vy, spin, obstacle, wall = move_box(geo, effects, regions, walls, circles, dots,
                                                              points, counts, rects, row)
+        record_motion(row, x, y, theta)
         row[X], row[Y], row[THETA], row[VX], row[VY], row[SPIN] = x, y, theta, vx, vy, spin
         finish_box(geo, sensed, circles, dots, row, obstacle, wall, obs[b], out[b])
         if autoreset and (out[b, OUT_TERMINATED] != 0.0 or out[b, OUT_TRUNCATED] != 0.0):
@@ -971,8 +1001,8 @@ def _clearances(walls, circles, dots, rects, poses, out):
         if not (math.isfinite(poses[b, 0]) and math.isfinite(poses[b, 1]) and math.isfinite(poses[b, 2])):
             out[b] = math.nan  # no gap of a pose that is not one
             continue
-        obstacle_gap, wall_gap = gaps_at(walls, circles, dots, rects, 1, reach, math.inf, poses[b, 0], poses[b, 1],
-                                         poses[b, 2], math.nan, math.nan)
+        obstacle_gap, wall_gap = gaps_at(walls, circles, dots, rects, 1, reach, math.inf, poses[b, 0],
+                                         poses[b, 1], poses[b, 2], math.nan, math.nan)
         out[b] = min(obstacle_gap, wall_gap)
 
 

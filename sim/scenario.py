@@ -208,6 +208,9 @@ class Sensor:
     angle_encoding: str = "paper"  # s9 = theta / 180 - 1 (eq. 5), or "sincos" (2 numbers)
     # Append the box's velocity (box frame, tanh-scaled, 3 numbers) to the observation.
     observe_velocity: bool = False
+    # Append the last step's displacement (box frame) and turn, tanh of them over four pushes'
+    # (3 numbers, 0 after reset): how far the team moved the box, under any momentum model.
+    observe_motion: bool = False
     # "arcs": a sector is set by the bearing interval an obstacle disc or a wall covers within
     # range (Fig. 3); "points": by an obstacle's centre or a wall dot within range (the
     # authors' code; wall segments still count by their interval).
@@ -219,6 +222,7 @@ class Sensor:
         _flag("sensor", "walls_sensed", self.walls_sensed)
         _choice("sensor", "angle_encoding", self.angle_encoding, ANGLE_ENCODINGS)
         _flag("sensor", "observe_velocity", self.observe_velocity)
+        _flag("sensor", "observe_motion", self.observe_motion)
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,7 @@ study trains, tests every run size and held-out layout, summarises with interval
 its tables, and refuses bad declarations by name."""
 
 import csv
+import json
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +29,8 @@ TINY = {
     "arena": [{"name": "paper", "train": "paper_varied", "held_out": ["heldout_paper_two_obstacles"],
                "settings": {"episodes": 4, "dqn": {"buffer_size": 200, "eps_decay_steps": 500}}}],
     "recipe": [{"name": "baseline", "train_sizes": [3], "hypothesis": "a tiny check"},
+               {"name": "motion", "train_sizes": [2], "hypothesis": "an input laid over every layout",
+                "scenario_changes": {"sensor": {"observe_motion": True}}},
                {"name": "later", "train_sizes": [3], "hypothesis": "declared only", "kind": "sb3_ppo",
                 "status": "not_implemented"}],
 }
@@ -40,7 +43,8 @@ def read_rows(path: Path) -> list[dict]:
 
 def test_the_declared_study_parses_with_its_runnable_recipes():
     study = load_scaling(ROOT / "studies/scaling.toml")
-    assert [r.name for r in study.recipes if r.runnable] == ["baseline", "parameter_sharing", "team_pool"]
+    assert [r.name for r in study.recipes if r.runnable] == ["baseline", "parameter_sharing", "team_pool",
+                                                             "pool_motion", "sharing_motion"]
     assert study.run_sizes == tuple(range(2, 13)) and study.seeds == tuple(range(10))
     assert [a.train for a in study.arenas] == ["paper_varied", "authors_2019_varied"]
     pool = next(r for r in study.recipes if r.name == "team_pool")
@@ -54,7 +58,9 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
     ({"recipe": [{"name": "x", "train_sizes": [], "hypothesis": "h"}]}, r"recipe x: train_sizes"),
     ({"arena": [{"name": "p", "train": "nowhere"}]}, r"arena p: scenario: 'nowhere' is neither"),
     ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h", "kind": "sb3_ppo"}]},
-     r"recipe x: kind 'sb3_ppo' and scenario_changes are declared only"),
+     r"recipe x: kind 'sb3_ppo' is declared only"),
+    ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h",
+                  "scenario_changes": {"sensor": {"sees": True}}}]}, r"recipe x: scenario_changes: .*'sees'"),
     ({"goal": {"noise": 0.3}}, r"goal.noise: expected one of the noises"),
     ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h", "settings": {"gama": 1}}]},
      r"unknown field 'gama'"),
@@ -93,8 +99,14 @@ def test_a_tiny_study_trains_tests_every_size_and_layout_and_resumes(tmp_path, m
     report = scaling.run_scaling(study, tmp_path, log=lambda m: None)
     assert report.read_text().startswith("# tiny")
     assert (tmp_path / "runs/paper/baseline/n3_s1/networks.pt").is_file()
-    cells = read_rows(tmp_path / "scaling.csv")
-    assert list(cells[0]) == list(SCALING_COLUMNS)
+    every = read_rows(tmp_path / "scaling.csv")
+    assert list(every[0]) == list(SCALING_COLUMNS)
+    cells = [c for c in every if c["recipe"] == "baseline"]
+    motion = [c for c in every if c["recipe"] == "motion"]
+    assert len(motion) == len(cells) and {c["train_agents"] for c in motion} == {"2"}
+    recorded = json.loads((tmp_path / "runs/paper/motion/n2_s0/config.json").read_text())
+    assert recorded["config"]["scenario"]["sensor"]["observe_motion"] is True
+    assert recorded["config"]["dqn"].get("update_kernel", "torch") == "torch"  # 12 inputs: not fused
     train = [c for c in cells if c["layout"] == "train"]
     held = [c for c in cells if c["layout"] == "heldout_paper_two_obstacles"]
     assert sorted({(c["run_agents"], c["noise"]) for c in train}) == [
@@ -102,7 +114,7 @@ def test_a_tiny_study_trains_tests_every_size_and_layout_and_resumes(tmp_path, m
     assert [c["run_agents"] for c in held] == ["2", "3", "4"] and {c["noise"] for c in held} == {"0.1"}
     for c in cells:
         assert float(c["ci_low"]) <= float(c["success"]) <= float(c["ci_high"]) and c["networks"] == "2"
-    summary = read_rows(tmp_path / "summary.csv")
+    summary = [r for r in read_rows(tmp_path / "summary.csv") if r["recipe"] == "baseline"]
     assert list(summary[0]) == [*SUMMARY_COLUMNS, "goal"]
     assert [r["part"] for r in summary] == ["diagonal", "down", "up", "worst", "held_out"]
     worst = min(float(c["success"]) for c in train if c["noise"] == "0.1")

@@ -83,10 +83,22 @@ class Recipe:
     settings: dict = field(default_factory=dict)
     kind: str = "dqn"
     status: str = "declared"
+    # Scenario fields laid over the arena's training and held-out scenarios (an input, e.g.
+    # sensor.observe_motion): the recipe's networks see the same observation in every layout.
+    scenario_changes: dict = field(default_factory=dict)
 
     @property
     def runnable(self) -> bool:
         return self.status == "declared"
+
+    def world(self, scenario: str):
+        """The scenario `scenario` as this recipe's networks see it (its scenario_changes)."""
+        from sim.scenario import load_scenario
+
+        base = load_scenario(scenario)
+        if not self.scenario_changes:
+            return base
+        return base.overlay(self.scenario_changes, name=f"{base.name}+{self.name}")
 
 
 @dataclass(frozen=True)
@@ -104,12 +116,12 @@ class ScalingStudy:
 
     def config(self, recipe: Recipe, arena: Arena, agents: int, where: str = ""):
         """The TrainConfig of a recipe in an arena: the arena's settings, the recipe's over them,
-        in the arena's training scenario."""
+        in the arena's training scenario (with the recipe's scenario_changes)."""
         variant = Variant(
             recipe.name,
             "train",
             recipe.hypothesis,
-            settings={**arena.settings, **recipe.settings, "scenario": arena.train},
+            settings={**arena.settings, **recipe.settings, "scenario": recipe.world(arena.train)},
         )
         return train_config(variant, agents, 5000, where or f"recipe {recipe.name} in {arena.name}")
 
@@ -174,10 +186,10 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
             raise ValueError(
                 f"{where}: recipe {name}: status: expected 'declared' or 'not_implemented', got {status!r}"
             )
-        if status == "declared" and (item.get("kind", "dqn") != "dqn" or item.get("scenario_changes")):
+        if status == "declared" and item.get("kind", "dqn") != "dqn":
             raise ValueError(
-                f"{where}: recipe {name}: kind {item.get('kind')!r} and scenario_changes are "
-                "declared only (status 'not_implemented') until the runner supports them"
+                f"{where}: recipe {name}: kind {item.get('kind')!r} is declared only (status "
+                "'not_implemented') until the runner supports it"
             )
         recipes.append(
             Recipe(
@@ -187,8 +199,14 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
                 dict(item.get("settings", {})),
                 item.get("kind", "dqn"),
                 status,
+                dict(item.get("scenario_changes", {})),
             )
         )
+        for scenario in [a["train"] for a in data.get("arena", []) if recipes[-1].runnable]:
+            try:
+                recipes[-1].world(scenario)
+            except ValueError as err:
+                raise ValueError(f"{where}: recipe {name}: scenario_changes: {err}") from None
     if not arenas or not recipes:
         raise ValueError(f"{where}: expected at least one [[arena]] and one [[recipe]]")
     for names, kind in (([a.name for a in arenas], "arena"), ([r.name for r in recipes], "recipe")):
@@ -268,14 +286,13 @@ def table_cells(
     """The cells of one layout ("train": every run size and noise; a held-out scenario: every run
     size at held_out_noise), read from out/cells.json (the cells with each seed's success) when it
     is there, else played and written with out/transfer.csv and transfer.md."""
-    from sim.scenario import load_scenario
     from training.transfer import TransferCell, evaluate_cell, write_transfer
 
     path = out / "cells.json"
     if path.is_file():
         return [TransferCell(**{**c, "per_run": tuple(c["per_run"])}) for c in json.loads(path.read_text())]
     options = eval_options(arena.eval, f"arena {arena.name}")
-    scenario = None if layout == TRAIN_LAYOUT else load_scenario(layout)
+    scenario = recipe.world(arena.train if layout == TRAIN_LAYOUT else layout)
     noises = study.noises if layout == TRAIN_LAYOUT else (study.held_out_noise,)
     cells: list[TransferCell] = []
     for n in recipe.train_sizes:
