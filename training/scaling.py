@@ -126,6 +126,15 @@ class ScalingStudy:
         return train_config(variant, agents, 5000, where or f"recipe {recipe.name} in {arena.name}")
 
 
+def _named_table(item: object, allowed: tuple[str, ...], kind: str, index: int, where: str) -> str:
+    """The name of the index-th [[kind]] table, its keys checked; a ValueError naming it."""
+    _keys(item, allowed, f"{where}: {kind}[{index}]")
+    name = item.get("name", "")
+    if not isinstance(name, str) or not NAME.match(name):
+        raise ValueError(f"{where}: {kind}[{index}].name: expected a short lower-case name, got {name!r}")
+    return name
+
+
 def _keys(table: object, allowed: tuple[str, ...], where: str) -> dict:
     if not isinstance(table, dict):
         raise ValueError(f"{where}: expected a table, got {table!r}")
@@ -152,10 +161,7 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
     _keys(data, STUDY_KEYS, where)
     arenas = []
     for i, item in enumerate(data.get("arena", [])):
-        _keys(item, ARENA_KEYS, f"{where}: arena[{i}]")
-        name = item.get("name", "")
-        if not isinstance(name, str) or not NAME.match(name):
-            raise ValueError(f"{where}: arena[{i}].name: expected a short lower-case name, got {name!r}")
+        name = _named_table(item, ARENA_KEYS, "arena", i, where)
         for scenario in [item.get("train", ""), *item.get("held_out", [])]:
             try:
                 load_scenario(scenario)
@@ -173,10 +179,7 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
         eval_options(arenas[-1].eval, f"{where}: arena {name}")
     recipes = []
     for i, item in enumerate(data.get("recipe", [])):
-        _keys(item, RECIPE_KEYS, f"{where}: recipe[{i}]")
-        name = item.get("name", "")
-        if not isinstance(name, str) or not NAME.match(name):
-            raise ValueError(f"{where}: recipe[{i}].name: expected a short lower-case name, got {name!r}")
+        name = _named_table(item, RECIPE_KEYS, "recipe", i, where)
         if not isinstance(item.get("hypothesis"), str) or not item["hypothesis"].strip():
             raise ValueError(
                 f"{where}: recipe {name}: hypothesis: expected a sentence, declared before results"
