@@ -34,8 +34,10 @@ $boxpush report "$runs" --out "$docs/sweep" --force
   --also "Tested the authors' way, extra members untrained=$runs/eval_authors_fresh"
 for ev in eval_authors eval_ours eval_authors_fresh; do
   mkdir -p "$docs/$ev"
-  cp "$runs/$ev"/transfer*.csv "$runs/$ev"/transfer*.md "$docs/$ev/"
+  cp "$runs/$ev"/transfer*.csv "$runs/$ev"/transfer*.md "$runs/$ev/timings.json" "$docs/$ev/"
 done
+# The headline tables (the authors' protocol: all seeds, and the top half) and the grid's wall time.
+cp "$runs/eval_authors/transfer.csv" "$runs/eval_authors/transfer_top$top.csv" "$runs/timings.json" "$docs/"
 for run in "$runs"/n*_s*; do
   mkdir -p "assets/pretrained/authors_2019/$(basename "$run")"
   cp "$run/networks.pt" "$run/config.json" "assets/pretrained/authors_2019/$(basename "$run")/"

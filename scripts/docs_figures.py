@@ -57,10 +57,16 @@ def verdict(gap: dict) -> str:
     return "unresolved"
 
 
+def selections(path: Path) -> list[str]:
+    """The selections of a transfer_summary.csv in its order: "all N seeds", then "top K of N"."""
+    return list(dict.fromkeys(r["selection"] for r in rows(path)))
+
+
 def summary(path: Path, selection: str | None = None) -> dict[str, dict]:
-    """{part: row} at NOISE from a transfer_summary.csv (its first selection unless named)."""
+    """{part: row} at NOISE from a transfer_summary.csv (its first selection unless named; "top":
+    its top-k selection)."""
     found = [r for r in rows(path) if float(r["noise"]) == NOISE]
-    chosen = selection or found[0]["selection"]
+    chosen = {None: found[0]["selection"], "top": selections(path)[-1]}.get(selection, selection)
     return {r["part"]: r for r in found if r["selection"] == chosen}
 
 
@@ -79,17 +85,21 @@ def transfer_block() -> str:
              "|---|---|---|---|---|---|---|",
              f"| paper (Table 3) | 1000 episodes per network | {100 * paper[0]:.1f} | {100 * paper[1]:.1f} | "
              f"{100 * paper[2]:.1f} | {100 * (paper[1] - paper[2]):+.1f} | |"]
+    authors = RESULTS / "authors_2019" / "eval_authors" / "transfer_summary.csv"
+    named = selections(authors) if authors.exists() else ["all seeds", "top k"]
+    authors_seeds, authors_top = named[0], "the best " + named[-1].removeprefix("top ")
     entries = [
         ("SPEC reading, kinematic, 10 seeds (`assets/pretrained/kinematic`)", "1000 episodes, evaluation seed 0",
          RESULTS / "kinematic" / "transfer_summary.csv", None),
         ("the same networks", "1000 episodes, evaluation seed 1",
          RESULTS / "kinematic" / "eval_seed1" / "transfer_summary.csv", None),
-        ("authors' reading, 10 seeds (`assets/pretrained/authors_2019`)", "their way: cyclic copies, 201 steps, 500 episodes",
-         RESULTS / "authors_2019" / "eval_authors" / "transfer_summary.csv", "all 10 seeds"),
-        ("the same, best 5 of 10 seeds per cell", "their way",
-         RESULTS / "authors_2019" / "eval_authors" / "transfer_summary.csv", "top 5 of 10"),
+        (f"authors' reading, {authors_seeds} (`assets/pretrained/authors_2019`)",
+         "their way: cyclic copies, 201 steps, 500 episodes", authors, None),
+        (f"the same, {authors_top} seeds per cell", "their way", authors, "top"),
         ("the same networks", "their way, the extra members untrained",
-         RESULTS / "authors_2019" / "eval_authors_fresh" / "transfer_summary.csv", "all 10 seeds"),
+         RESULTS / "authors_2019" / "eval_authors_fresh" / "transfer_summary.csv", None),
+        (f"the same, {authors_top} seeds per cell", "their way, the extra members untrained",
+         RESULTS / "authors_2019" / "eval_authors_fresh" / "transfer_summary.csv", "top"),
         ("the same networks", "ours: a random assignment per episode, 500 steps",
          RESULTS / "authors_2019" / "eval_ours" / "transfer_summary.csv", None),
     ]
