@@ -11,7 +11,7 @@
 # there and copies them to assets/pretrained/authors_factors/ afterwards.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
-trained="authors_open_arena authors_rotation_10 authors_swept_arcs authors_our_learner authors_5000_episodes"
+trained="authors_open_arena authors_rotation_10 authors_swept_arcs authors_our_learner authors_5000_episodes authors_paper_places"
 evals="authors_random_assignment,authors_cap_500,authors_extra_fresh,authors_extra_explore,spec_cyclic,spec_cap_201,spec_extra_fresh,spec_extra_explore"
 variants=${1:-authors,spec,$(echo $trained | tr ' ' ','),$evals}
 bash scripts/setup.sh
