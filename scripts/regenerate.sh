@@ -48,12 +48,12 @@ case "$result" in
     evaluate kinematic/cross_pymunk "$nets/kinematic" --physics pymunk --noise 0,0.1 --episodes 50 ;;
   pymunk)  # Tables 2-4 of the pymunk grid (3 seeds), 100 episodes
     evaluate pymunk "$nets/pymunk" --physics pymunk --episodes 100 ;;
-  authors_2019)  # the authors' reading tested their way, ours, and with untrained extras (about 7 min)
+  authors_2019)  # the authors' reading (100 seeds) tested their way, ours, and with untrained extras (about 72 min)
     evaluate authors_2019/eval_authors "$nets/authors_2019" --assignment cyclic --max-steps 201 \
-      --episodes 500 --select top:5
+      --episodes 500 --select top:50
     evaluate authors_2019/eval_ours "$nets/authors_2019" --episodes 500
     evaluate authors_2019/eval_authors_fresh "$nets/authors_2019" --assignment cyclic --max-steps 201 \
-      --episodes 500 --select top:5 --extra-members fresh ;;
+      --episodes 500 --select top:50 --extra-members fresh ;;
   parameter_sharing|team_pool|obstacle_off_40|viscous_off_40)  # a study variant's 10-seed grid, 1000 episodes
     evaluate "$result" "$nets/ablations/$result" --episodes 1000 ;;
   momentum-viscous|momentum-coulomb)  # a momentum grid's tables, with and without its momentum
