@@ -9,6 +9,7 @@ on it, so they agree step for step.
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from typing import NamedTuple
 
 import numpy as np
@@ -17,7 +18,7 @@ from sim import kernel
 from sim.kernel import N_OUT, World, finish_batch, motions_into, observe_batch, step_batch
 from sim.layouts import draw_layouts
 from sim.regions import N_ACTIONS, action_counts
-from sim.scenario import Scenario, load_scenario
+from sim.scenario import Scenario, Variation, load_scenario
 
 PHYSICS = ("kinematic", "pymunk")
 # Largest team [assumed]: ten times the paper's largest (6); a step's swept contact test and
@@ -161,8 +162,8 @@ class BatchedBoxPushing:
             return self.scenario
         x, y, theta = self._starts[env].tolist()
         obstacles = [{"x": float(d[0]), "y": float(d[1]), "radius": float(d[2])} for d in self._discs[env]]
-        changes = {"start": {"x": x, "y": y, "theta": theta}, "obstacle": obstacles, "variation": {
-            name: 0.0 for name in ("start_x", "start_y", "start_theta", "obstacle_x", "obstacle_y")}}
+        changes = {"start": {"x": x, "y": y, "theta": theta}, "obstacle": obstacles,
+                   "variation": asdict(Variation())}  # the drawn layout, fixed
         return self.scenario.overlay(changes, name=self.scenario.name)
 
     @property
