@@ -193,6 +193,8 @@ class StackedDQN:
         # tied > 1: consecutive groups of `tied` learners are one network (parameter sharing):
         # they start equal and every update applies the group's mean gradient to each, so they
         # stay equal; the mean over N minibatches of B is the gradient of one minibatch of N * B.
+        # An update of some learners of a group (a team pool's members who played) applies the
+        # mean over those learners' minibatches to every learner of the group.
         if tied < 1 or params.shape[0] % tied:
             raise ValueError(f"tied: expected a divisor of the {params.shape[0]} learners, got {tied!r}")
         self.tied = tied
@@ -253,8 +255,11 @@ class StackedDQN:
 
         obs, next_obs [G', B, D]; actions [G', B] int64; rewards, terminal [G', B]
         float32. `rows` picks the learners updated (all when None); the others
-        are left exactly as they were.
+        are left exactly as they were, except that with tied groups a picked
+        learner's whole group takes the step (the mean over its picked learners).
         """
+        if self.tied > 1 and rows is not None and not self._whole_groups(rows):
+            return self._update_tied_members(obs, actions, rewards, next_obs, terminal, rows)
         if self._kernel is not None:
             return self._update_by_kernel(self._kernel.batch_table(obs, actions, rewards, next_obs, terminal),
                                           rows)
@@ -276,6 +281,40 @@ class StackedDQN:
         else:  # the picked rows were copies: write them back
             self.params[rows], self.exp_avg[rows], self.exp_avg_sq[rows] = params, exp_avg, exp_avg_sq
             self.adam_steps[rows] = steps
+        return loss
+
+    def _whole_groups(self, rows: torch.Tensor) -> bool:
+        """Whether `rows` are whole tied groups, each in order (as a run's learners are picked)."""
+        if rows.numel() % self.tied:
+            return False
+        groups = rows.view(-1, self.tied)
+        return bool((groups == groups[:, :1] // self.tied * self.tied + torch.arange(self.tied)).all())
+
+    def _update_tied_members(self, obs: torch.Tensor, actions: torch.Tensor, rewards: torch.Tensor,
+                             next_obs: torch.Tensor, terminal: torch.Tensor,
+                             rows: torch.Tensor) -> torch.Tensor:
+        """`update` of some members of tied groups (`rows` ascending): each group's gradient is
+        the mean over its picked members' minibatches, and Adam steps every member of the group
+        with it, so the group stays one network."""
+        if bool((rows[1:] <= rows[:-1]).any()):
+            raise ValueError("rows: expected ascending learner rows for a tied update")
+        params = self.params[rows]
+        targets = td_targets(self.shape, self.target[rows], rewards, next_obs, terminal, self.config.gamma,
+                             None, params if self.config.double_dqn else None)
+        loss, grad = td_loss_and_gradient(self.shape, params, obs, actions, targets, None)
+        group_of = rows // self.tied
+        groups, picked = torch.unique_consecutive(group_of, return_counts=True)
+        # The mean over the picked members of each group, summed in row order (deterministic).
+        total = torch.zeros(groups.numel(), grad.shape[1], dtype=grad.dtype)
+        total.index_add_(0, torch.repeat_interleave(torch.arange(groups.numel()), picked), grad)
+        mean = total / picked.unsqueeze(1).to(grad.dtype)
+        members = (groups.unsqueeze(1) * self.tied + torch.arange(self.tied)).reshape(-1)
+        group_grad = mean.repeat_interleave(self.tied, dim=0)
+        params, exp_avg, exp_avg_sq = self.params[members], self.exp_avg[members], self.exp_avg_sq[members]
+        steps = self.adam_steps[members] + 1
+        adam_step(self.config, params, group_grad, exp_avg, exp_avg_sq, steps)
+        self.params[members], self.exp_avg[members], self.exp_avg_sq[members] = params, exp_avg, exp_avg_sq
+        self.adam_steps[members] = steps
         return loss
 
     def update_from_replay(self, replay: RunReplay, runs: np.ndarray, agents: np.ndarray,

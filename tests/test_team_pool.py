@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from agents.dqn import DQNConfig
+from agents.dqn import DQNConfig, NetShape, StackedDQN, init_params
 from training import trainer
 from training.config import TrainConfig
 from training.stats import read_metrics
@@ -74,5 +74,63 @@ def test_a_killed_pool_run_resumes_to_the_same_bits(tmp_path, monkeypatch):
 def test_pool_settings_are_checked():
     with pytest.raises(ValueError, match=r"team_pool_min: expected an integer in 0..agents \(3\)"):
         TrainConfig(agents=3, team_pool_min=4)
-    with pytest.raises(ValueError, match="team_pool_min: .*parameter_sharing"):
-        TrainConfig(agents=3, team_pool_min=2, parameter_sharing=True)
+
+
+def test_tied_members_who_played_move_their_whole_group_as_one_network_on_their_minibatches():
+    """Sharing with a pool: of two tied groups of 4, members 1 and 3 of the first and member 4 of
+    the second update. Each group moves exactly as one learner on its played members'
+    transitions together (a mean of equal-size means is the mean of the union), every member of
+    the group alike, the sat-out members' minibatches unused."""
+    shape, cfg = NetShape(), DQNConfig(update_kernel="torch")
+    gen = torch.Generator().manual_seed(5)
+    two = init_params(shape, gen, 2)
+    tied = StackedDQN(cfg, shape, two.repeat_interleave(4, dim=0), tied=4)
+    first, second = StackedDQN(cfg, shape, two[:1]), StackedDQN(cfg, shape, two[1:])
+    rows = torch.tensor([1, 3, 4])
+    for _ in range(3):
+        obs, next_obs = torch.rand(3, 8, 9, generator=gen), torch.rand(3, 8, 9, generator=gen)
+        actions = torch.randint(0, 6, (3, 8), generator=gen)
+        rewards, terminal = torch.randn(3, 8, generator=gen), (torch.rand(3, 8, generator=gen) < 0.2).float()
+        loss = tied.update(obs, actions, rewards, next_obs, terminal, rows=rows)
+        first_loss = first.update(obs[:2].reshape(1, 16, 9), actions[:2].reshape(1, 16),
+                                  rewards[:2].reshape(1, 16), next_obs[:2].reshape(1, 16, 9),
+                                  terminal[:2].reshape(1, 16))
+        second.update(obs[2:], actions[2:], rewards[2:], next_obs[2:], terminal[2:])
+        torch.testing.assert_close(loss[:2].mean(), first_loss[0], rtol=1e-6, atol=0)
+    for g in range(4):
+        torch.testing.assert_close(tied.params[g], first.params[0], rtol=0, atol=1e-6)
+        torch.testing.assert_close(tied.params[4 + g], second.params[0], rtol=0, atol=1e-6)
+        assert torch.equal(tied.params[g], tied.params[0]) and torch.equal(tied.params[4 + g], tied.params[4])
+    assert (tied.adam_steps == 3).all()
+    assert not torch.equal(tied.params[0], two[0])
+
+
+def test_a_shared_pool_trains_one_network_on_the_members_who_played_and_resumes_to_the_same_bits(
+        tmp_path, monkeypatch):
+    shared = TrainConfig(agents=5, episodes=12, checkpoint_every=4, team_pool_min=2, parameter_sharing=True,
+                         dqn=DQNConfig(buffer_size=5000, eps_decay_steps=2000))
+    train_runs(shared, [1], tmp_path / "full", progress=False)
+    d = run_dir(tmp_path / "full", 5, 1)
+    params = torch.load(d / "networks.pt")["params"]
+    assert all(torch.equal(params[0], params[i]) for i in range(1, 5))
+    m = read_metrics(d / "metrics.csv")
+    assert len({members_of(mask).__len__() for mask in m["members"]}) > 1  # teams of several sizes
+    original = trainer._Lockstep.bookkeep
+
+    def killed_after_six(team, plan, step, bar):
+        original(team, plan, step, bar)
+        if any(run.episode >= 6 for run in team.live):
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(trainer._Lockstep, "bookkeep", killed_after_six)
+    with pytest.raises(KeyboardInterrupt):
+        train_runs(shared, [1], tmp_path / "killed", progress=False)
+    monkeypatch.setattr(trainer._Lockstep, "bookkeep", original)
+    train_runs(shared, [1], tmp_path / "killed", progress=False, resume=True)
+    b = run_dir(tmp_path / "killed", 5, 1)
+    assert (d / "metrics.csv").read_bytes() == (b / "metrics.csv").read_bytes()
+    assert torch.equal(params, torch.load(b / "networks.pt")["params"])
+    unshared = run_dir(tmp_path / "own", 5, 1)
+    train_runs(POOL, [1], tmp_path / "own", progress=False)
+    own = torch.load(unshared / "networks.pt")["params"]
+    assert not torch.equal(own[0], own[1])  # without sharing the members differ

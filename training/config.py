@@ -51,8 +51,9 @@ class TrainConfig:
         False, "store a 500-step truncation as terminal (no bootstrap); off: it bootstraps (SPEC.md)")
     team_pool_min: int = documented(
         0, "beyond the paper: K > 0 makes the N agents a pool; each episode a team of m ~ U{K..N} of "
-           "them, drawn at random, plays, and the others sit out (no push, no memory, no update); 0: "
-           "all N play every episode [paper]")
+           "them, drawn at random, plays, and the others sit out (no push, no memory, no update; with "
+           "parameter_sharing the one network takes the mean gradient of the members who played); "
+           "0: all N play every episode [paper]")
     checkpoint_every: int = documented(100, "episodes of a run between its checkpoints (and one at the end)")
     record_every: int = documented(0, "save every K-th episode of each run as a recording "
                                  "(recordings/episode_NNNNN.npz, for boxpush render --recording); 0: none")
@@ -77,9 +78,6 @@ class TrainConfig:
                 or not 0 <= self.team_pool_min <= self.agents):
             raise ValueError(f"team_pool_min: expected an integer in 0..agents ({self.agents}), "
                              f"got {self.team_pool_min!r}")
-        if self.team_pool_min and self.parameter_sharing:
-            raise ValueError("team_pool_min: a team pool trains each member on its own episodes; "
-                             "it cannot be combined with parameter_sharing")
         if self.agents > MAX_TEAM_SIZE:
             raise ValueError(f"agents: expected a team size in 1..{MAX_TEAM_SIZE}, got {self.agents}")
         if self.episodes > MAX_EPISODES:
