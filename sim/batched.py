@@ -111,6 +111,7 @@ class BatchedBoxPushing:
         # Each env's layout seed and the index of its episode (sim.layouts).
         self.layout_seeds = np.zeros(self.n_envs, dtype=np.int64)
         self.episodes = np.zeros(self.n_envs, dtype=np.int64)
+        self._layout_memo: dict = {}  # layouts drawn so far, by (seed, episode) (sim.layouts)
         self.done = np.zeros(self.n_envs, dtype=bool)
         self.active: np.ndarray | None = None  # (B, n) bool; None: every agent pushes
         if team_sizes is not None:
@@ -196,7 +197,8 @@ class BatchedBoxPushing:
         self.episodes = self._index_per_env("episodes", episodes, np.zeros(self.n_envs, dtype=np.int64))
         state = np.tile(self.world.start_state, (self.n_envs, 1))
         if not self.scenario.variation.fixed:
-            starts, self._discs = draw_layouts(self.scenario, self.world, self.layout_seeds, self.episodes)
+            starts, self._discs = draw_layouts(self.scenario, self.world, self.layout_seeds, self.episodes,
+                                               self._layout_memo)
             state[:, kernel.X:kernel.THETA + 1] = starts
         else:
             self._discs = np.tile(self.world.circles, (self.n_envs, 1, 1))
@@ -285,7 +287,8 @@ class BatchedBoxPushing:
         """Put the auto-reset envs `envs` into their next episode's drawn layout; their first
         observations (K, D)."""
         self.episodes[envs] += 1
-        starts, discs = draw_layouts(self.scenario, self.world, self.layout_seeds[envs], self.episodes[envs])
+        starts, discs = draw_layouts(self.scenario, self.world, self.layout_seeds[envs],
+                                     self.episodes[envs], self._layout_memo)
         state = self._state[envs]
         state[:, kernel.X:kernel.THETA + 1] = starts
         self._discs[envs], self._starts[envs] = discs, starts

@@ -20,6 +20,7 @@ from sim.scenario import Scenario
 # Draws of one episode's layout before the variation is declared impossible: a range in which
 # a clear start is this rare is a scenario error, not bad luck.
 MAX_DRAWS = 1000
+MEMO_SIZE = 65536  # layouts kept by draw_layouts' memo (about 100 bytes each with one obstacle)
 
 
 def _check_index(name: str, value: object) -> int:
@@ -61,10 +62,24 @@ def draw_layout(scenario: Scenario, world: World, seed: int, episode: int) -> tu
                      "obstacles and walls and stays short of the success line")
 
 
-def draw_layouts(scenario: Scenario, world: World, seeds: np.ndarray,
-                 episodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(poses (K, 3), discs (K, C, 3)) of the K (seed, episode) pairs, as `draw_layout`."""
-    drawn = [draw_layout(scenario, world, int(s), int(e)) for s, e in zip(seeds.tolist(), episodes.tolist())]
+def draw_layouts(scenario: Scenario, world: World, seeds: np.ndarray, episodes: np.ndarray,
+                 memo: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(poses (K, 3), discs (K, C, 3)) of the K (seed, episode) pairs, as `draw_layout`.
+
+    `memo` (a dict the caller keeps for one scenario) holds layouts already drawn: a transfer
+    cell plays the same layouts for every run of the cell, so each is drawn once, not once per
+    run. A layout is a pure function of its pair, so the memo changes no value. It is emptied
+    when it holds MEMO_SIZE layouts (training draws each pair once and would only fill it)."""
+    if memo is None:
+        memo = {}
+    elif len(memo) > MEMO_SIZE:
+        memo.clear()
+    drawn = []
+    for s, e in zip(seeds.tolist(), episodes.tolist()):
+        layout = memo.get((s, e))
+        if layout is None:
+            layout = memo[s, e] = draw_layout(scenario, world, s, e)
+        drawn.append(layout)
     if not drawn:
         return np.zeros((0, 3)), np.zeros((0,) + world.circles.shape)
     return np.stack([p for p, _ in drawn]), np.stack([d for _, d in drawn])

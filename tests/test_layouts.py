@@ -13,7 +13,8 @@ from agents.rollout import run_episodes
 from sim import BatchedBoxPushing, BoxPushingEnv, load_scenario
 from sim.batched import world_of
 from sim.kernel import start_problem
-from sim.layouts import draw_layout
+from sim import layouts
+from sim.layouts import draw_layout, draw_layouts
 from training import trainer
 from training.config import TrainConfig
 from training.trainer import run_dir, train_grid, train_runs
@@ -68,6 +69,22 @@ def test_drawn_layouts_are_clear_within_their_ranges_and_a_function_of_seed_and_
     assert len(np.unique(starts, axis=0)) == len(drawn)  # every (seed, episode) its own
     # The draws spread over the range, not a corner of it.
     assert np.ptp(starts[:, 0]) > v.start_x and np.ptp(starts[:, 1]) > v.start_y
+
+
+def test_the_layout_memo_changes_no_layout_and_empties_when_full(monkeypatch):
+    scenario = load_scenario("paper_varied")
+    world = world_of(scenario)
+    seeds, episodes = np.array([3, 3, 4, 3, 4, 9]), np.array([0, 1, 0, 0, 1, 1])
+    memo: dict = {}
+    for _ in range(2):  # filling the memo, then reading it back
+        poses, discs = draw_layouts(scenario, world, seeds, episodes, memo)
+        for b, (s, e) in enumerate(zip(seeds, episodes)):
+            pose, disc = draw_layout(scenario, world, int(s), int(e))
+            assert np.array_equal(poses[b], pose) and np.array_equal(discs[b], disc)
+    assert sorted(memo) == [(3, 0), (3, 1), (4, 0), (4, 1), (9, 1)]  # each pair drawn once
+    monkeypatch.setattr(layouts, "MEMO_SIZE", 4)
+    draw_layouts(scenario, world, np.array([1]), np.array([0]), memo)
+    assert sorted(memo) == [(1, 0)]
 
 
 def test_a_range_with_no_clear_start_is_refused_by_name():
