@@ -79,6 +79,10 @@ class BatchedBoxPushing:
     A scenario with a [variation] draws each episode's layout (start pose and
     obstacle places, sim.layouts) from the env's layout seed and the episode's
     index, both given to `reset` per env and the index counted on by autoreset.
+
+    With `sensor.observe_team_size` each env observes how many of its agents
+    push; `set_active` changes it from then on, so the observation of an env
+    whose team changes between episodes is `observe(envs)` after the change.
     """
 
     def __init__(self, n_envs: int, n_agents: int, physics: str = "kinematic",
@@ -105,6 +109,7 @@ class BatchedBoxPushing:
             self.backend = PymunkDynamics(self.scenario, self.n_envs)
         # (B, N_STATE): pose, velocity, goal distance and angle, steps, touched (sim.kernel).
         self._state = np.tile(self.world.start_state, (self.n_envs, 1))
+        self._state[:, kernel.TEAM] = self.n_agents
         # (B, C, 3) each env's obstacle discs in its episode's layout.
         self._discs = np.tile(self.world.circles, (self.n_envs, 1, 1))
         self._starts = np.tile(self.world.start, (self.n_envs, 1))  # (B, 3) each episode's start pose
@@ -131,6 +136,7 @@ class BatchedBoxPushing:
         """Which agents push from now on: (B, n) bool, at least one per env; None for all."""
         if mask is None:
             self.active = None
+            self._state[:, kernel.TEAM] = self.n_agents
             return
         mask = np.asarray(mask)
         if mask.shape != (self.n_envs, self.n_agents) or mask.dtype != bool:
@@ -139,6 +145,7 @@ class BatchedBoxPushing:
         if not mask.any(axis=1).all():
             raise ValueError(f"active: env {int(np.flatnonzero(~mask.any(axis=1))[0])} has no active agent")
         self.active = mask.copy()
+        self._state[:, kernel.TEAM] = mask.sum(axis=1)
 
     @property
     def poses(self) -> np.ndarray:
@@ -172,10 +179,11 @@ class BatchedBoxPushing:
         """(B,) steps taken in each env's episode."""
         return self._state[:, kernel.STEPS].astype(np.int64)
 
-    def observe(self) -> np.ndarray:
-        """(B, D) observation of the current poses."""
-        obs = np.empty((self.n_envs, self.obs_size), dtype=np.float32)
-        observe_batch(self.world.data, self._state.copy(), self._discs, obs)
+    def observe(self, envs: np.ndarray | None = None) -> np.ndarray:
+        """(B, D) observation of the current poses, or (K, D) of the envs `envs` (indices)."""
+        rows = np.arange(self.n_envs) if envs is None else np.asarray(envs, dtype=np.int64)
+        obs = np.empty((rows.size, self.obs_size), dtype=np.float32)
+        observe_batch(self.world.data, self._state[rows], self._discs[rows], obs)
         return obs
 
     def _index_per_env(self, name: str, values: object, default: np.ndarray) -> np.ndarray:
@@ -196,6 +204,7 @@ class BatchedBoxPushing:
         self.layout_seeds = self._index_per_env("layout_seeds", layout_seeds, np.arange(self.n_envs))
         self.episodes = self._index_per_env("episodes", episodes, np.zeros(self.n_envs, dtype=np.int64))
         state = np.tile(self.world.start_state, (self.n_envs, 1))
+        state[:, kernel.TEAM] = self._state[:, kernel.TEAM]  # the team pushing stays
         if not self.scenario.variation.fixed:
             starts, self._discs = draw_layouts(self.scenario, self.world, self.layout_seeds, self.episodes,
                                                self._layout_memo)
@@ -318,10 +327,12 @@ class BatchedBoxPushing:
         if self.autoreset:
             if ended.any():
                 obs = final_obs.copy()
-                if self.scenario.variation.fixed:
-                    obs[ended] = self.world.start_obs
-                else:
+                if not self.scenario.variation.fixed:
                     obs[ended] = self._next_layouts(np.flatnonzero(ended))
+                elif self.scenario.sensor.observe_team_size:  # the start, as each env's team sees it
+                    obs[ended] = self.observe(np.flatnonzero(ended))
+                else:
+                    obs[ended] = self.world.start_obs
         else:
             self.done |= ended
         return BatchStep(obs, out[:, kernel.OUT_REWARD], terminated, truncated, final_obs,

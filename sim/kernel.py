@@ -47,6 +47,7 @@ SECTOR_DEG = 360.0 / N_SECTORS
 FULL_MASK = (1 << N_SECTORS) - 1
 VELOCITY_SIZE = 3  # vx, vy in the box frame and the spin, appended by sensor.observe_velocity
 MOTION_SIZE = 3  # the last step's displacement in the box frame and its turn, by sensor.observe_motion
+TEAM_SIZE_UNIT = 12.0  # the team size that sensor.observe_team_size reads as 1: the scaling study's largest
 MOMENTUM_CODES = {"none": 0, "viscous": 1, "coulomb": 2}
 
 # A world is one float64 array (`World.data`, so that a call of the compiled step passes few
@@ -59,16 +60,19 @@ MOMENTUM_CODES = {"none": 0, "viscous": 1, "coulomb": 2}
  MOMENTUM, DT, SUBSTEPS, GAIN, KEEP, SPEED_LOSS, SPIN_LOSS, VISCOUS_TRAVEL, AGENT_SIZE,
  SCALE_X, SCALE_Y, SCALE_SPIN, N_WALLS, N_SENSED, N_CIRCLES, START_X, START_Y, START_THETA,
  N_DOTS, DOTS_SENSED, N_POINTS, CHECKPOINTS, SENSOR_POINTS, STRICT_GOAL, CONTACT_VOIDS, ROTATION_TURN,
- DOT_RADIUS, POINTS_REACH, OBSERVE_MOTION, MOTION_UNIT, TURN_UNIT) = range(50)
-N_GEO = 50
+ DOT_RADIUS, POINTS_REACH, OBSERVE_MOTION, MOTION_UNIT, TURN_UNIT, OBSERVE_TEAM_SIZE) = range(51)
+N_GEO = 51
 # Columns of a batch's state (B, N_STATE): the pose, the velocity it carries, the goal distance
 # and angle of the pose (eqs. 6-7 compare them across a step), the steps taken in the episode
 # and whether it touched anything yet.
 # COS and SIN hold the cosine and sine of the heading, made where the heading is (the step that
 # reached it, `set_headings`), so the next step starts from them. MOVE_X, MOVE_Y and MOVE_TURN:
 # the last step's world displacement [px] and turn [deg] (0 at reset), for sensor.observe_motion.
-X, Y, THETA, VX, VY, SPIN, DISTANCE, ANGLE, STEPS, TOUCHED, COS, SIN, MOVE_X, MOVE_Y, MOVE_TURN = range(15)
-N_STATE = 15
+# TEAM: the number of agents who push in this env (the batched env writes it; a restart keeps
+# it), for sensor.observe_team_size.
+(X, Y, THETA, VX, VY, SPIN, DISTANCE, ANGLE, STEPS, TOUCHED, COS, SIN, MOVE_X, MOVE_Y, MOVE_TURN,
+ TEAM) = range(16)
+N_STATE = 16
 # Columns of a wall: its ends, unit direction, unit normal (the direction turned +90 deg) and length.
 WALL_X0, WALL_Y0, WALL_X1, WALL_Y1, WALL_UX, WALL_UY, WALL_NX, WALL_NY, WALL_LENGTH = range(9)
 WALL_COLUMNS = 9
@@ -126,11 +130,12 @@ def friction_constants(scenario: Scenario) -> tuple[float, float, float, float, 
 
 
 def observation_size(scenario: Scenario) -> int:
-    """9 numbers with the paper's angle, 10 with sin/cos, 3 more with the observed velocity and 3
-    more with the observed motion."""
+    """9 numbers with the paper's angle, 10 with sin/cos, 3 more with the observed velocity, 3
+    more with the observed motion and 1 more with the observed team size."""
     angle = 1 if scenario.sensor.angle_encoding == "paper" else 2
     return (N_SECTORS + angle + (VELOCITY_SIZE if scenario.sensor.observe_velocity else 0)
-            + (MOTION_SIZE if scenario.sensor.observe_motion else 0))
+            + (MOTION_SIZE if scenario.sensor.observe_motion else 0)
+            + (1 if scenario.sensor.observe_team_size else 0))
 
 
 class World:
@@ -174,6 +179,7 @@ class World:
             POINTS_REACH: points_reach(points), OBSERVE_MOTION: s.observe_motion,
             # The unit of the observed motion: four pushes' displacement and turn [assumed].
             MOTION_UNIT: 4.0 * scenario.pushes.distance, TURN_UNIT: 4.0 * spin_unit,
+            OBSERVE_TEAM_SIZE: s.observe_team_size,
         }
         for index, value in values.items():
             geo[index] = float(value)
@@ -671,8 +677,9 @@ def observe_into(geo, sensed_walls, circles, dots, x, y, c, s, alpha, row, out):
     """The observation of the box at (x, y), x axis (c, s), goal angle `alpha`, into the row
     `out`: s1..s8, s9
     (eq. 5: alpha / 180 - 1) or (sin, cos) of alpha, with OBSERVE_VELOCITY the tanh of
-    the box-frame velocity over its unit, in (-1, 1), and with OBSERVE_MOTION the tanh of the
-    last step's box-frame displacement and turn (the state `row`'s MOVE_*) over four pushes'."""
+    the box-frame velocity over its unit, in (-1, 1), with OBSERVE_MOTION the tanh of the
+    last step's box-frame displacement and turn (the state `row`'s MOVE_*) over four pushes',
+    and with OBSERVE_TEAM_SIZE the row's TEAM over TEAM_SIZE_UNIT."""
     mask = sector_mask(geo, sensed_walls, circles, dots, x, y, c, s)
     for k in range(N_SECTORS):
         out[k] = (mask >> k) & 1
@@ -695,6 +702,9 @@ def observe_into(geo, sensed_walls, circles, dots, x, y, c, s, alpha, row, out):
         out[i] = math.tanh((c * mx + s * my) / geo[MOTION_UNIT])
         out[i + 1] = math.tanh((-s * mx + c * my) / geo[MOTION_UNIT])
         out[i + 2] = math.tanh(row[MOVE_TURN] / geo[TURN_UNIT])
+        i += MOTION_SIZE
+    if geo[OBSERVE_TEAM_SIZE] != 0.0:
+        out[i] = row[TEAM] / TEAM_SIZE_UNIT
 
 
 @njit(cache=True, error_model="numpy")

@@ -211,6 +211,10 @@ class Sensor:
     # Append the last step's displacement (box frame) and turn, tanh of them over four pushes'
     # (3 numbers, 0 after reset): how far the team moved the box, under any momentum model.
     observe_motion: bool = False
+    # Append the size of the team that pushes this episode (the agents not sitting out), over
+    # TEAM_SIZE_UNIT (1 number; 12 agents give 1): what a policy shared by any team size
+    # cannot otherwise tell.
+    observe_team_size: bool = False
     # "arcs": a sector is set by the bearing interval an obstacle disc or a wall covers within
     # range (Fig. 3); "points": by an obstacle's centre or a wall dot within range (the
     # authors' code; wall segments still count by their interval).
@@ -223,6 +227,7 @@ class Sensor:
         _choice("sensor", "angle_encoding", self.angle_encoding, ANGLE_ENCODINGS)
         _flag("sensor", "observe_velocity", self.observe_velocity)
         _flag("sensor", "observe_motion", self.observe_motion)
+        _flag("sensor", "observe_team_size", self.observe_team_size)
 
 
 @dataclass(frozen=True)

@@ -92,7 +92,8 @@ class TrainConfig:
     def fused_kernel_misfits(self) -> list[str]:
         """The settings of this config that the fused kernel (agents.numba_update) does not
         compute: it trains the paper's learner, one 9 -> 16 -> 7 network per agent (9 inputs:
-        angle_encoding "paper", no observe_velocity or observe_motion) with eq. (3)'s max target.
+        angle_encoding "paper", no observe_velocity, observe_motion or observe_team_size) with eq. (3)'s
+        max target.
         The same rule as agents.net_shape.fused_kernel_refusal, in settings; StackedDQN checks
         the latter."""
         sensor = self.scenario.sensor
@@ -100,6 +101,7 @@ class TrainConfig:
                                         ("scenario sensor.angle_encoding", sensor.angle_encoding == "paper"),
                                         ("scenario sensor.observe_velocity", not sensor.observe_velocity),
                                         ("scenario sensor.observe_motion", not sensor.observe_motion),
+                                        ("scenario sensor.observe_team_size", not sensor.observe_team_size),
                                         ("dqn.double_dqn", not self.dqn.double_dqn),
                                         ("dqn.hidden", self.dqn.hidden == 16)) if not fine]
 

@@ -389,6 +389,8 @@ class _Lockstep:
         mask = self.env.active.copy()
         mask[self.env_rows[k]] = self.playing[k]
         self.env.set_active(mask)
+        if self.env.scenario.sensor.observe_team_size:  # the episode's first state, as this team sees it
+            self.obs[k] = self.env.observe(self.env_rows[k:k + 1])[0]
 
     def _replay_state(self, k: int, learners: torch.Tensor) -> object:
         """Live run k's memory for its checkpoint: one state, or one per member of a pool."""
