@@ -29,6 +29,7 @@ import torch
 
 from agents.dqn_config import DQNConfig, epsilon  # noqa: F401  (the learner's config and schedule)
 from agents.net_shape import NetShape, resolve_update_kernel  # noqa: F401  (NetShape: re-exported)
+from sim.kernel import with_agent_index
 
 # The authors' code's initializers (TF1: random_normal_initializer(0, 0.3), constant_initializer(0.1)).
 AUTHORS_WEIGHT_STD = 0.3
@@ -318,10 +319,20 @@ class StackedDQN:
         return loss
 
     def update_from_replay(self, replay: RunReplay, runs: np.ndarray, agents: np.ndarray,
-                           indices: np.ndarray, rows: torch.Tensor | None = None) -> torch.Tensor:
+                           indices: np.ndarray, rows: torch.Tensor | None = None,
+                           agent_index: np.ndarray | None = None) -> torch.Tensor:
         """`update` on the minibatches `replay.sample(runs, agents, indices)`: learner i (row
         rows[i], or i) draws agent agents[i]'s transitions indices[i] [B] of run row runs[i].
-        The numba kernel reads the transitions from the replay itself (the same values)."""
+        With `agent_index` [G'] (sensor.observe_agent_index) learner i's s and s' carry
+        agent_index[i] (sim.kernel.with_agent_index), torch only. The numba kernel reads the
+        transitions from the replay itself (the same values)."""
+        if agent_index is not None:
+            if self._kernel is not None:
+                raise ValueError("agent_index: the numba kernel reads the team's observation only")
+            obs, actions, rewards, next_obs, terminal = replay.sample(runs, agents, indices)
+            index = np.asarray(agent_index)[:, None]
+            obs, next_obs = (torch.from_numpy(with_agent_index(x.numpy(), index)) for x in (obs, next_obs))
+            return self.update(obs, actions, rewards, next_obs, terminal, rows=rows)
         if self._kernel is None:
             return self.update(*replay.sample(runs, agents, indices), rows=rows)
         return self._update_by_kernel(self._kernel.replay_table(replay, runs, agents, indices), rows)

@@ -26,6 +26,7 @@ import torch
 
 from agents.dqn import NetShape, greedy_actions
 from agents.rollout import TeamPolicy
+from sim.kernel import with_agent_index
 
 NETWORKS_FILE = "networks.pt"
 NETWORKS_KIND = "boxpush-networks"
@@ -39,6 +40,14 @@ class Networks:
     shape: NetShape
     angle_encoding: str  # the observation the networks were trained on
     seed: int
+    # sensor.observe_agent_index: each network reads the team's observation and its agent's index
+    # in the team (sim.kernel.with_agent_index), so shape.obs_size is the team's plus one.
+    agent_index: bool = False
+
+    @property
+    def team_obs_size(self) -> int:
+        """The size of the team's observation (the env's) these networks act on."""
+        return self.shape.obs_size - (1 if self.agent_index else 0)
 
     @property
     def n_agents(self) -> int:
@@ -62,11 +71,12 @@ def load_networks(run_dir: Path | str) -> Networks:
     if params.shape != (data["n_agents"], shape.n_params):
         raise ValueError(f"networks {path}: params {tuple(params.shape)}, expected "
                          f"({data['n_agents']}, {shape.n_params})")
-    return Networks(params, shape, data["angle_encoding"], data["seed"])
+    return Networks(params, shape, data["angle_encoding"], data["seed"], bool(data.get("agent_index", False)))
 
 
 class GreedyTeam:
-    """M agents, member j acting greedily on network members[j] (ties: lowest action)."""
+    """M agents, member j acting greedily on network members[j] (ties: lowest action); networks
+    trained with the agent index read j as member j's."""
 
     def __init__(self, networks: Networks, members: Sequence[int] | None = None) -> None:
         members = list(range(networks.n_agents)) if members is None else [int(m) for m in members]
@@ -82,9 +92,12 @@ class GreedyTeam:
 
     def __call__(self, obs: np.ndarray, poses: np.ndarray | None = None) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
-        if obs.ndim != 2 or obs.shape[1] != self.networks.shape.obs_size:
-            raise ValueError(f"obs: expected (B, {self.networks.shape.obs_size}), got {obs.shape}")
-        x = torch.from_numpy(obs).unsqueeze(0).expand(self.n_agents, -1, -1).contiguous()
+        if obs.ndim != 2 or obs.shape[1] != self.networks.team_obs_size:
+            raise ValueError(f"obs: expected (B, {self.networks.team_obs_size}), got {obs.shape}")
+        x = np.broadcast_to(obs, (self.n_agents,) + obs.shape)
+        if self.networks.agent_index:  # member j reads its index j
+            x = with_agent_index(x, np.arange(self.n_agents)[:, None])
+        x = torch.from_numpy(np.ascontiguousarray(x))
         with torch.no_grad():
             greedy = greedy_actions(self.networks.shape, self._params, x)  # [M, B]
         return greedy.T.numpy().astype(np.int64)

@@ -67,7 +67,8 @@ def main() -> None:
     for scenario in ("paper", "paper_varied"):
         for memo in (False, True):
             key = f"{scenario}_{'memo' if memo else 'no_memo'}_s"
-            figures[key] = round(seconds_per_cell(scenario, args.episodes, args.run_agents, args.repeats, memo), 3)
+            seconds = seconds_per_cell(scenario, args.episodes, args.run_agents, args.repeats, memo)
+            figures[key] = round(seconds, 3)
     if args.json:
         print(json.dumps(figures))
         return

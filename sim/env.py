@@ -62,7 +62,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from sim.batched import REWARD_TERMS, BatchedBoxPushing, validate_team_size
-from sim.kernel import N_OUT
+from sim.kernel import N_OUT, agent_observation_size, with_agent_index
 from sim.regions import N_ACTIONS
 from sim.scenario import Scenario
 
@@ -72,11 +72,16 @@ INFO_REWARD_KEYS = ("reward_dis", "reward_rot", "reward_col", "reward_goal")
 NO_REGION = -1
 
 
-def observation_space_for(obs_size: int) -> spaces.Box:
-    """Sector bits in {0, 1}, the angle terms in [-1, 1]."""
-    low = np.zeros(obs_size, dtype=np.float32)
-    low[8:] = -1.0
-    return spaces.Box(low=low, high=np.ones(obs_size, dtype=np.float32), dtype=np.float32)
+def observation_space_of(scenario: Scenario) -> spaces.Box:
+    """Sector bits in {0, 1}, the angle, velocity and motion terms in [-1, 1]; a team size or
+    agent index (over 12) in [0, inf): a team above 12 reads above 1."""
+    size = agent_observation_size(scenario)
+    counts = int(scenario.sensor.observe_team_size) + int(scenario.sensor.observe_agent_index)
+    low = np.zeros(size, dtype=np.float32)
+    low[8:size - counts] = -1.0
+    high = np.ones(size, dtype=np.float32)
+    high[size - counts:] = np.inf
+    return spaces.Box(low=low, high=high, dtype=np.float32)
 
 
 def parse_action(agent: str, action: object) -> int:
@@ -130,7 +135,7 @@ class BoxPushingEnv(ParallelEnv):
         self.agents: list[str] = []
         # One space object per agent, the same on every call, as PettingZoo expects; held by
         # the instance (not a functools.cache on the method, which would keep every env alive).
-        self._observation_spaces = {agent: observation_space_for(self.core.obs_size)
+        self._observation_spaces = {agent: observation_space_of(self.scenario)
                                     for agent in self.possible_agents}
         self._action_spaces = {agent: spaces.Discrete(N_ACTIONS) for agent in self.possible_agents}
         self.state_space = spaces.Box(low=np.array([-np.inf, -np.inf, 0.0]),
@@ -185,7 +190,15 @@ class BoxPushingEnv(ParallelEnv):
         self._regions, self._return = None, 0.0
         infos = self._info(self._pose, False, False, (0.0,) * len(REWARD_TERMS),
                            [NO_REGION] * len(self.possible_agents))
-        return {agent: obs.copy() for agent in self.agents}, infos
+        return self._observations(obs), infos
+
+    def _observations(self, obs: np.ndarray) -> dict:
+        """Each agent's observation: the team's, with sensor.observe_agent_index its own index."""
+        if self.scenario.sensor.observe_agent_index:
+            rows = with_agent_index(np.tile(obs, (len(self.possible_agents), 1)),
+                                    np.arange(len(self.possible_agents)))
+            return dict(zip(self.agents, rows))
+        return {agent: obs.copy() for agent in self.agents}
 
     def step(self, actions: dict):
         if self._closed:
@@ -220,8 +233,7 @@ class BoxPushingEnv(ParallelEnv):
         self._return += reward
         infos = self._info(pose, obstacle != 0.0 or wall != 0.0, success != 0.0,
                            (r_dis, r_rot, r_col, r_goal), self._regions)
-        obs = self._obs[0]
-        observations = {agent: obs.copy() for agent in self.agents}
+        observations = self._observations(self._obs[0])
         rewards = self._per_agent(reward)
         terminations = self._per_agent(terminated)
         truncations = self._per_agent(truncated)

@@ -138,6 +138,18 @@ def observation_size(scenario: Scenario) -> int:
             + (1 if scenario.sensor.observe_team_size else 0))
 
 
+def agent_observation_size(scenario: Scenario) -> int:
+    """The numbers one agent's network reads: the team's observation (`observation_size`) and,
+    with sensor.observe_agent_index, the agent's own index over TEAM_SIZE_UNIT."""
+    return observation_size(scenario) + (1 if scenario.sensor.observe_agent_index else 0)
+
+
+def with_agent_index(obs: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """obs (..., D) float32 with each row's agent index (...) over TEAM_SIZE_UNIT appended: (..., D + 1)."""
+    column = (np.asarray(index, dtype=np.float32) / np.float32(TEAM_SIZE_UNIT))[..., None]
+    return np.concatenate([obs, np.broadcast_to(column, obs.shape[:-1] + (1,))], axis=-1)
+
+
 class World:
     """A scenario's constants laid out for the compiled step (made once per scenario)."""
 

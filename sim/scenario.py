@@ -215,6 +215,10 @@ class Sensor:
     # TEAM_SIZE_UNIT (1 number; 12 agents give 1): what a policy shared by any team size
     # cannot otherwise tell.
     observe_team_size: bool = False
+    # Give each agent its own index in the team (0 for the first), over TEAM_SIZE_UNIT, as one
+    # input after the team's observation: roles for agents that share one network. The team's
+    # observation stays one (the batched env's); the learner and the single env append the index.
+    observe_agent_index: bool = False
     # "arcs": a sector is set by the bearing interval an obstacle disc or a wall covers within
     # range (Fig. 3); "points": by an obstacle's centre or a wall dot within range (the
     # authors' code; wall segments still count by their interval).
@@ -228,6 +232,7 @@ class Sensor:
         _flag("sensor", "observe_velocity", self.observe_velocity)
         _flag("sensor", "observe_motion", self.observe_motion)
         _flag("sensor", "observe_team_size", self.observe_team_size)
+        _flag("sensor", "observe_agent_index", self.observe_agent_index)
 
 
 @dataclass(frozen=True)

@@ -10,10 +10,9 @@ import pytest
 import torch
 
 from agents.rollout import run_episodes
-from sim import BatchedBoxPushing, BoxPushingEnv, load_scenario
+from sim import BatchedBoxPushing, BoxPushingEnv, layouts, load_scenario
 from sim.batched import world_of
 from sim.kernel import start_problem
-from sim import layouts
 from sim.layouts import draw_layout, draw_layouts
 from training import trainer
 from training.config import TrainConfig

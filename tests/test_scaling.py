@@ -46,7 +46,7 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
     assert [r.name for r in study.recipes if r.runnable] == ["baseline", "parameter_sharing", "team_pool",
                                                              "sharing_and_pool", "pool_motion",
                                                              "sharing_motion", "sharing_pool_motion",
-                                                             "team_size_input"]
+                                                             "team_size_input", "agent_index"]
     assert study.run_sizes == tuple(range(2, 13)) and study.seeds == tuple(range(10))
     assert [a.train for a in study.arenas] == ["paper_varied", "authors_2019_varied"]
     pool = next(r for r in study.recipes if r.name == "team_pool")

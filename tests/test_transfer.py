@@ -127,8 +127,9 @@ def test_runs_are_played_in_their_recorded_scenario_and_mixed_worlds_are_refused
 
 
 def test_a_scenario_the_networks_cannot_observe_is_refused():
-    with pytest.raises(ValueError, match=r"scenario: 'angle_sincos' observes 10 numbers \(angle sincos\), "
-                                         r"but the networks take 9 \(angle paper\)"):
+    with pytest.raises(ValueError, match=r"scenario: 'angle_sincos' observes 10 numbers \(angle sincos, "
+                                         r"agent index False\), but the networks take 9 \(angle paper, "
+                                         r"agent index False\)"):
         evaluate_cell(MIXED, 3, 0.0, "kinematic", 2, scenario=load_scenario("angle_sincos"))
 
 

@@ -92,8 +92,8 @@ class TrainConfig:
     def fused_kernel_misfits(self) -> list[str]:
         """The settings of this config that the fused kernel (agents.numba_update) does not
         compute: it trains the paper's learner, one 9 -> 16 -> 7 network per agent (9 inputs:
-        angle_encoding "paper", no observe_velocity, observe_motion or observe_team_size) with eq. (3)'s
-        max target.
+        angle_encoding "paper", no observe_velocity, observe_motion, observe_team_size or
+        observe_agent_index) with eq. (3)'s max target.
         The same rule as agents.net_shape.fused_kernel_refusal, in settings; StackedDQN checks
         the latter."""
         sensor = self.scenario.sensor
@@ -102,6 +102,8 @@ class TrainConfig:
                                         ("scenario sensor.observe_velocity", not sensor.observe_velocity),
                                         ("scenario sensor.observe_motion", not sensor.observe_motion),
                                         ("scenario sensor.observe_team_size", not sensor.observe_team_size),
+                                        ("scenario sensor.observe_agent_index",
+                                         not sensor.observe_agent_index),
                                         ("dqn.double_dqn", not self.dqn.double_dqn),
                                         ("dqn.hidden", self.dqn.hidden == 16)) if not fine]
 

@@ -65,6 +65,7 @@ from agents.policy import NETWORKS_FILE as NETWORKS
 from agents.policy import NETWORKS_KIND
 from sim.atomic import remove_stale_temps, write_bytes
 from sim.batched import BatchedBoxPushing
+from sim.kernel import agent_observation_size, with_agent_index
 from sim.regions import N_ACTIONS, region_distance
 from training.config import CONFIG_VERSION, TrainConfig
 from training.run_config import check_run_config
@@ -290,7 +291,10 @@ class _Lockstep:
         mixed = bool((sizes != self.n_max).any())
         self.env = BatchedBoxPushing(len(runs), self.n_max, physics=base.physics, scenario=base.scenario,
                                      team_sizes=sizes if mixed else None)
-        self.shape = NetShape(obs_size=self.env.obs_size, hidden=cfg.hidden, n_actions=N_ACTIONS)
+        # With sensor.observe_agent_index each network reads the team's observation and its agent's index.
+        self.agent_index = base.scenario.sensor.observe_agent_index
+        self.shape = NetShape(obs_size=agent_observation_size(base.scenario), hidden=cfg.hidden,
+                              n_actions=N_ACTIONS)
         # Initial weights draw from each run's own torch generator, run after run.
         # With parameter_sharing the N agents of a run are one network: one draw, N tied copies
         # (train_grid gives such a stack one team size).
@@ -301,8 +305,8 @@ class _Lockstep:
         # A team pool's member keeps its own memory of the episodes it plays: one replay row per
         # learner. Otherwise the agents of a run share one row of (s, r, s'), each its own action.
         self.pool = base.team_pool_min > 0
-        self.replay = (RunReplay(int(sizes.sum()), 1, cfg.buffer_size, self.shape.obs_size) if self.pool
-                       else RunReplay(len(runs), self.n_max, cfg.buffer_size, self.shape.obs_size, sizes))
+        self.replay = (RunReplay(int(sizes.sum()), 1, cfg.buffer_size, self.env.obs_size) if self.pool
+                       else RunReplay(len(runs), self.n_max, cfg.buffer_size, self.env.obs_size, sizes))
         self._set_layout(sizes)
         for k, (run, state) in enumerate(zip(runs, states)):
             run.dir.mkdir(parents=True, exist_ok=True)
@@ -345,7 +349,6 @@ class _Lockstep:
         self.first = np.cumsum(sizes) - sizes  # [K] each run's first learner
         self.learner_run = np.repeat(np.arange(sizes.size), sizes)  # [G] the run of each learner
         self.learner_agent = np.arange(self.learner_run.size) - self.first[self.learner_run]  # [G]
-        self._learner_run_t = torch.from_numpy(self.learner_run)
         self._learner_team = sizes[self.learner_run]  # [G] the team size of each learner's run
         # Team sizes, each with the runs that have it, for per-run means over agents.
         self.size_groups = [(int(n), np.flatnonzero(sizes == n)) for n in np.unique(sizes)]
@@ -416,7 +419,10 @@ class _Lockstep:
 
     def act(self, plan: _StepPlan) -> np.ndarray:
         """1. Epsilon-greedy actions [K, n_max]: each agent greedy on its own Q-network, or at random."""
-        x = torch.from_numpy(self.obs)[self._learner_run_t].unsqueeze(1)  # [G, 1, D]: each learner its run's
+        x = self.obs[self.learner_run]  # [G, D]: each learner its run's
+        if self.agent_index:
+            x = with_agent_index(x, self.learner_agent)
+        x = torch.from_numpy(x).unsqueeze(1)  # [G, 1, D]
         greedy = np.zeros((len(self.live), self.n_max), dtype=np.int64)
         greedy[self.learner_run, self.learner_agent] = self.net.greedy(x).view(-1).numpy()
         # A smaller team's padding never explores (u = 1) and is ignored by the env.
@@ -473,7 +479,8 @@ class _Lockstep:
         # Learner g's B numbers follow its run's 2N exploration numbers, agent after agent.
         at = plan.start[runs] + 2 * self._learner_team[learners] + self.learner_agent[learners] * b
         idx = (plan.draws[at[:, None] + np.arange(b)] * self.replay.size[runs][:, None]).astype(np.int64)
-        loss = self.net.update_from_replay(self.replay, runs, self.learner_agent[learners], idx, rows)
+        loss = self.net.update_from_replay(self.replay, runs, self.learner_agent[learners], idx, rows,
+                                           self.learner_agent[learners] if self.agent_index else None)
         # Each run's loss is the mean over its agents: the losses ordered by team size, then one
         # [runs, n] view per team size (the same torch mean, so the same bits, as run by run).
         order, groups = self._loss_groups if everyone else self._loss_layout(which)
@@ -513,7 +520,9 @@ class _Lockstep:
                 learners.append(g)
         rows = np.array(learners, dtype=np.int64)
         loss = self.net.update_from_replay(self.replay, rows, np.zeros_like(rows), np.stack(indices),
-                                           torch.from_numpy(rows)).numpy().astype(np.float64)
+                                           torch.from_numpy(rows),
+                                           self.learner_agent[rows] if self.agent_index else None
+                                           ).numpy().astype(np.float64)
         runs = self.learner_run[rows]
         k_live = len(self.live)
         counts = np.bincount(runs, minlength=k_live)
@@ -739,6 +748,8 @@ def _write_networks(run: _Run, params: torch.Tensor, shape: NetShape) -> None:
     data = {"kind": NETWORKS_KIND, "version": CONFIG_VERSION, "n_agents": config.agents, "seed": run.seed,
             "obs_size": shape.obs_size, "hidden": shape.hidden, "n_actions": shape.n_actions,
             "angle_encoding": config.scenario.sensor.angle_encoding, "params": params.clone()}
+    if config.scenario.sensor.observe_agent_index:  # only then, so other networks files keep their bytes
+        data["agent_index"] = True
     write_bytes(run.dir / NETWORKS, torch_bytes(data))
 
 

@@ -39,7 +39,7 @@ from agents.rollout import run_episodes
 from agents.teams import assign_networks
 from sim.atomic import write_files
 from sim.batched import BatchedBoxPushing
-from sim.kernel import observation_size
+from sim.kernel import agent_observation_size, with_agent_index
 from sim.regions import N_ACTIONS
 from sim.scenario import Scenario, load_scenario
 from training.config import TrainConfig
@@ -188,14 +188,17 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
     # table 4-6x slower on two busy cores (bench: the same cells, the same bits, 3.5 s vs 21.9 s).
     torch.set_num_threads(1)
     shape: NetShape = nets[0].shape
-    n_trained, encoding = nets[0].n_agents, nets[0].angle_encoding
-    if any((n.n_agents, n.shape, n.angle_encoding) != (n_trained, shape, encoding) for n in nets):
+    n_trained, encoding, agent_index = nets[0].n_agents, nets[0].angle_encoding, nets[0].agent_index
+    if any((n.n_agents, n.shape, n.angle_encoding, n.agent_index) != (n_trained, shape, encoding, agent_index)
+           for n in nets):
         raise ValueError("runs: expected runs of one team size and observation")
     scenario = capped(load_scenario(scenario), options.max_steps)
-    if scenario.sensor.angle_encoding != encoding or observation_size(scenario) != shape.obs_size:
-        raise ValueError(f"scenario: {scenario.name!r} observes {observation_size(scenario)} numbers "
-                         f"(angle {scenario.sensor.angle_encoding}), but the networks take "
-                         f"{shape.obs_size} (angle {encoding})")
+    if (scenario.sensor.angle_encoding != encoding or agent_observation_size(scenario) != shape.obs_size
+            or scenario.sensor.observe_agent_index != agent_index):
+        raise ValueError(f"scenario: {scenario.name!r} observes {agent_observation_size(scenario)} numbers "
+                         f"(angle {scenario.sensor.angle_encoding}, agent index "
+                         f"{scenario.sensor.observe_agent_index}), but the networks take "
+                         f"{shape.obs_size} (angle {encoding}, agent index {agent_index})")
     n_runs = len(nets)
     members = np.concatenate([team_members(n_trained, run_agents, episodes, options, rng)
                               for _ in range(n_runs)])
@@ -218,12 +221,22 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
         run_of = envs // episodes
         x = torch.from_numpy(obs)
         greedy = np.empty((len(envs), k), dtype=np.int64)
-        for r in np.unique(run_of):
-            sel = np.flatnonzero(run_of == r)
-            xr = x[sel].unsqueeze(0).expand(k, -1, -1)
-            greedy[sel] = greedy_actions(shape, stacked[r * k:(r + 1) * k], xr).T.numpy()
         local = network_of[envs] - (run_of * k)[:, None]
-        actions = np.take_along_axis(greedy, local, axis=1)
+        if agent_index:  # member j reads its index j: each member's network on its own input
+            actions = np.empty((len(envs), run_agents), dtype=np.int64)
+            for r in np.unique(run_of):
+                sel = np.flatnonzero(run_of == r)
+                for j in range(run_agents):
+                    xr = torch.from_numpy(with_agent_index(obs[sel], np.full(sel.size, j)))
+                    every = greedy_actions(shape, stacked[r * k:(r + 1) * k],
+                                           xr.unsqueeze(0).expand(k, -1, -1))
+                    actions[sel, j] = every.T.numpy()[np.arange(sel.size), local[sel, j]]
+        else:
+            for r in np.unique(run_of):
+                sel = np.flatnonzero(run_of == r)
+                xr = x[sel].unsqueeze(0).expand(k, -1, -1)
+                greedy[sel] = greedy_actions(shape, stacked[r * k:(r + 1) * k], xr).T.numpy()
+            actions = np.take_along_axis(greedy, local, axis=1)
         if options.extra_members == "explore" and run_agents > n_trained:
             actions[:, n_trained:] = rng.integers(0, N_ACTIONS, size=(len(envs), run_agents - n_trained))
         return non_greedy_noise(actions, noise, rng) if options.noise == "non_greedy" else actions
