@@ -262,6 +262,37 @@ def momentum_block() -> str:
     return "\n".join(lines)
 
 
+def factors_notes_block() -> str:
+    """docs/results/authors_factors/notes.md's table: per variant of the factor study at NOISE, the
+    diagonal, down, up and down - up (intervals.csv), and for every train variant down - up with
+    untrained extra members (its tables/VARIANT/authors_extra_fresh cells, each seed's success in
+    meta.json, under the same seed bootstrap as the study's)."""
+    from training.transfer import TransferCell, estimate_cells, summarise
+
+    directory = RESULTS / "authors_factors"
+    lines = ["| variant | kind | diagonal | down | up | down - up | down - up, extras untrained |",
+             "|---|---|---|---|---|---|---|"]
+    for row in rows(directory / "ablations.csv"):
+        s = study_parts(directory / "intervals.csv", row["variant"])
+        if not s:
+            continue
+        extras = directory / "tables" / row["variant"] / "authors_extra_fresh"
+        untrained = ""
+        if (extras / "meta.json").exists():
+            per_run = json.loads((extras / "meta.json").read_text())["per_run"]
+            cells = [TransferCell(int(c["train_agents"]), int(c["run_agents"]), float(c["noise"]), c["physics"],
+                                  float(c["success"]), float(c["ci_low"]), float(c["ci_high"]), int(c["episodes"]),
+                                  int(c["networks"]), tuple(runs))
+                     for c, runs in zip(rows(extras / "transfer.csv"), per_run, strict=True)]
+            gap = next(x for x in summarise(estimate_cells(cells, None)) if x.noise == NOISE and x.part == "down - up")
+            untrained = f"{100 * gap.success:+.1f} [{100 * gap.ci_low:+.1f}, {100 * gap.ci_high:+.1f}]"
+        lines.append(f"| {row['variant']} | {row['kind']} | {interval(s['diagonal'])} | {interval(s['down'])} | "
+                     f"{interval(s['up'])} | {interval(s['down - up'], True)} | {untrained} |")
+    diagonal, down, up = paper_triangles(NOISE, SIZES)
+    lines.append(f"| paper | | {pct(diagonal)} | {pct(down)} | {pct(up)} | {pct(down - up, True)} | |")
+    return "\n".join(lines)
+
+
 PACKAGES = ("sim", "agents", "render", "training")
 
 
@@ -291,7 +322,10 @@ PACKAGE_DOC = ROOT / "docs" / "package.md"
 PACKAGE_BLOCKS = {"modules": modules_block}
 MOMENTUM_DOC = ROOT / "docs" / "momentum.md"
 MOMENTUM_BLOCKS = {"momentum-transfer": momentum_block}
-FILES = {README: BLOCKS, PACKAGE_DOC: PACKAGE_BLOCKS, MOMENTUM_DOC: MOMENTUM_BLOCKS}
+FACTORS_NOTES = RESULTS / "authors_factors" / "notes.md"
+FACTORS_NOTES_BLOCKS = {"factors-table": factors_notes_block}
+FILES = {README: BLOCKS, PACKAGE_DOC: PACKAGE_BLOCKS, MOMENTUM_DOC: MOMENTUM_BLOCKS,
+         FACTORS_NOTES: FACTORS_NOTES_BLOCKS}
 
 
 def block_pattern(name: str) -> re.Pattern:
