@@ -70,3 +70,25 @@ def test_a_team_of_indexed_networks_acts_on_each_members_index_at_any_size(tmp_p
     with pytest.raises(ValueError, match="agent index False\\), but the networks take 10"):
         evaluate_cell([run_dir(tmp_path, 3, 1)], 3, 0.1, "kinematic", 3,
                       scenario=load_scenario("paper").overlay({"sensor": {"observe_team_size": True}}))
+
+
+
+def test_a_transfer_test_gives_member_j_the_index_j_whatever_network_it_holds(tmp_path, monkeypatch):
+    from training import transfer
+
+    config = TrainConfig(agents=3, episodes=2, parameter_sharing=True, scenario=INDEXED,
+                         dqn=DQNConfig(buffer_size=500, learning_starts=5))
+    train_runs(config, [2], tmp_path, progress=False)
+    seen = []
+    original = transfer.greedy_actions
+
+    def watch(shape, params, x, views=None):
+        seen.append(np.unique(x[..., -1].numpy() * 12))
+        return original(shape, params, x, views)
+
+    monkeypatch.setattr(transfer, "greedy_actions", watch)
+    evaluate_cell([run_dir(tmp_path, 3, 2)], 5, 0.1, "kinematic", 4, scenario=INDEXED)
+    assert len(seen) % 5 == 0 and seen  # one pass per member position and step
+    for step in range(0, len(seen), 5):
+        assert [float(v[0]) for v in seen[step:step + 5]] == pytest.approx([0, 1, 2, 3, 4])
+        assert all(v.size == 1 for v in seen[step:step + 5])
