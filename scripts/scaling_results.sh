@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# The scaling study of issue 23 (studies/scaling.toml), as committed under docs/results/scaling/:
+#   bash scripts/scaling_results.sh [RECIPES] [ARENAS]
+# trains every runnable recipe (or the comma-separated RECIPES) in every arena (or ARENAS) into
+# runs/scaling (10 seeds each; finished runs are skipped, started ones resume exactly, finished
+# tables are read back), tests each at run sizes 2-12 and on the held-out layouts, writes
+# scaling.csv, summary.csv, REPORT.md, figures/ and tables/ to docs/results/scaling and copies
+# every trained run's networks to assets/pretrained/scaling/ARENA/RECIPE/. RUNS=DIR trains there.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+bash scripts/setup.sh
+runs=${RUNS:-runs/scaling}
+docs=docs/results/scaling
+.venv/bin/boxpush scale studies/scaling.toml --out "$runs" --workers "${WORKERS:-2}" \
+  --recipes "${1:-}" --arenas "${2:-}"
+mkdir -p "$docs"
+cp "$runs/scaling.csv" "$runs/summary.csv" "$runs/REPORT.md" "$docs/"
+rm -rf "$docs/figures" "$docs/tables"
+cp -r "$runs/figures" "$runs/tables" "$docs/"
+for run in "$runs"/runs/*/*/n*_s*; do
+  [ -f "$run/networks.pt" ] || continue
+  where="assets/pretrained/scaling/${run#"$runs"/runs/}"
+  mkdir -p "$where"
+  cp "$run/networks.pt" "$run/config.json" "$where/"
+done
+echo "results: $docs/REPORT.md; networks: assets/pretrained/scaling/"
