@@ -14,7 +14,7 @@ from sim import BatchedBoxPushing, BoxPushingEnv, layouts, load_scenario
 from sim.batched import world_of
 from sim.kernel import start_problem
 from sim.layouts import draw_layout, draw_layouts
-from training import trainer
+from tests.resume import train_killed_then_resumed
 from training.config import TrainConfig
 from training.trainer import run_dir, train_grid, train_runs
 
@@ -178,26 +178,14 @@ def quick_config(**overrides) -> TrainConfig:
                                                                                 eps_decay_steps=2000))
 
 
-def test_a_varied_grid_trains_each_run_as_alone_and_resumes_to_the_same_bits(tmp_path, monkeypatch):
+def test_a_varied_grid_trains_each_run_as_alone_and_resumes_to_the_same_bits(tmp_path):
     config = quick_config()
     train_grid(config, [(3, 1), (4, 2)], tmp_path / "grid", progress=False)
     train_runs(config, [1], tmp_path / "alone", progress=False)
     a, b = run_dir(tmp_path / "grid", 3, 1), run_dir(tmp_path / "alone", 3, 1)
     assert (a / "metrics.csv").read_bytes() == (b / "metrics.csv").read_bytes()
     assert torch.equal(weights(a), weights(b))
-    original = trainer._Lockstep.bookkeep
-
-    def killed_after_five(team, plan, step, bar):
-        original(team, plan, step, bar)
-        if any(run.episode >= 5 for run in team.live):
-            raise KeyboardInterrupt  # after the checkpoint at episode 3, mid-way between two
-
-    monkeypatch.setattr(trainer._Lockstep, "bookkeep", killed_after_five)
-    with pytest.raises(KeyboardInterrupt):
-        train_runs(config, [1], tmp_path / "killed", progress=False)
-    monkeypatch.setattr(trainer._Lockstep, "bookkeep", original)
-    train_runs(config, [1], tmp_path / "killed", progress=False, resume=True)
-    k = run_dir(tmp_path / "killed", 3, 1)
+    k = train_killed_then_resumed(config, 1, tmp_path / "killed", 5)  # after the checkpoint at 3, mid-way
     assert (a / "metrics.csv").read_bytes() == (k / "metrics.csv").read_bytes()
     assert torch.equal(weights(a), weights(k))
     recorded = json.loads((a / "config.json").read_text())["config"]["scenario"]["variation"]

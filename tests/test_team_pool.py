@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from agents.dqn import DQNConfig, NetShape, StackedDQN, init_params
+from tests.resume import train_killed_then_resumed
 from training import trainer
 from training.config import TrainConfig
 from training.stats import read_metrics
@@ -38,9 +39,9 @@ def test_a_member_who_sat_out_is_not_updated(tmp_path, monkeypatch):
     updated = []
     original = trainer.StackedDQN.update_from_replay  # the trainer's one update call, either kernel
 
-    def watch(net, replay, runs, agents, indices, rows=None):
+    def watch(net, replay, runs, agents, indices, rows=None, agent_index=None):
         updated.append(rows.tolist())
-        return original(net, replay, runs, agents, indices, rows)
+        return original(net, replay, runs, agents, indices, rows, agent_index)
 
     monkeypatch.setattr(trainer.StackedDQN, "update_from_replay", watch)
     config = TrainConfig(agents=4, episodes=4, team_pool_min=1,
@@ -52,21 +53,10 @@ def test_a_member_who_sat_out_is_not_updated(tmp_path, monkeypatch):
     assert len({tuple(rows) for rows in updated}) > 1
 
 
-def test_a_killed_pool_run_resumes_to_the_same_bits(tmp_path, monkeypatch):
+def test_a_killed_pool_run_resumes_to_the_same_bits(tmp_path):
     train_runs(POOL, [1], tmp_path / "full", progress=False)
-    original = trainer._Lockstep.bookkeep
-
-    def killed_after_six(team, plan, step, bar):
-        original(team, plan, step, bar)
-        if any(run.episode >= 6 for run in team.live):
-            raise KeyboardInterrupt  # after the checkpoint at episode 4
-
-    monkeypatch.setattr(trainer._Lockstep, "bookkeep", killed_after_six)
-    with pytest.raises(KeyboardInterrupt):
-        train_runs(POOL, [1], tmp_path / "killed", progress=False)
-    monkeypatch.setattr(trainer._Lockstep, "bookkeep", original)
-    train_runs(POOL, [1], tmp_path / "killed", progress=False, resume=True)
-    a, b = run_dir(tmp_path / "full", 5, 1), run_dir(tmp_path / "killed", 5, 1)
+    b = train_killed_then_resumed(POOL, 1, tmp_path / "killed", 6)  # after the checkpoint at episode 4
+    a = run_dir(tmp_path / "full", 5, 1)
     assert (a / "metrics.csv").read_bytes() == (b / "metrics.csv").read_bytes()
     assert torch.equal(torch.load(a / "networks.pt")["params"], torch.load(b / "networks.pt")["params"])
 
@@ -105,8 +95,7 @@ def test_tied_members_who_played_move_their_whole_group_as_one_network_on_their_
     assert not torch.equal(tied.params[0], two[0])
 
 
-def test_a_shared_pool_trains_one_network_on_the_members_who_played_and_resumes_to_the_same_bits(
-        tmp_path, monkeypatch):
+def test_a_shared_pool_trains_one_network_on_the_members_who_played_and_resumes_to_the_same_bits(tmp_path):
     shared = TrainConfig(agents=5, episodes=12, checkpoint_every=4, team_pool_min=2, parameter_sharing=True,
                          dqn=DQNConfig(buffer_size=5000, eps_decay_steps=2000))
     train_runs(shared, [1], tmp_path / "full", progress=False)
@@ -114,20 +103,8 @@ def test_a_shared_pool_trains_one_network_on_the_members_who_played_and_resumes_
     params = torch.load(d / "networks.pt")["params"]
     assert all(torch.equal(params[0], params[i]) for i in range(1, 5))
     m = read_metrics(d / "metrics.csv")
-    assert len({members_of(mask).__len__() for mask in m["members"]}) > 1  # teams of several sizes
-    original = trainer._Lockstep.bookkeep
-
-    def killed_after_six(team, plan, step, bar):
-        original(team, plan, step, bar)
-        if any(run.episode >= 6 for run in team.live):
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(trainer._Lockstep, "bookkeep", killed_after_six)
-    with pytest.raises(KeyboardInterrupt):
-        train_runs(shared, [1], tmp_path / "killed", progress=False)
-    monkeypatch.setattr(trainer._Lockstep, "bookkeep", original)
-    train_runs(shared, [1], tmp_path / "killed", progress=False, resume=True)
-    b = run_dir(tmp_path / "killed", 5, 1)
+    assert len({len(members_of(mask)) for mask in m["members"]}) > 1  # teams of several sizes
+    b = train_killed_then_resumed(shared, 1, tmp_path / "killed", 6)
     assert (d / "metrics.csv").read_bytes() == (b / "metrics.csv").read_bytes()
     assert torch.equal(params, torch.load(b / "networks.pt")["params"])
     unshared = run_dir(tmp_path / "own", 5, 1)

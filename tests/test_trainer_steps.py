@@ -261,7 +261,7 @@ def test_each_agent_samples_its_own_numbers_and_the_loss_column_is_their_mean(tm
     metrics row's loss is the mean over the episode's updates of the mean over agents."""
     calls = []
     watch(monkeypatch, StackedDQN, "update_from_replay", lambda net, loss, replay, runs, agents, indices,
-          rows=None: calls.append((indices.copy(), loss.clone())))
+          rows=None, agent_index=None: calls.append((indices.copy(), loss.clone())))
     n, b, cap = 3, 32, 300
     config = TrainConfig(agents=n, episodes=3, dqn=DQNConfig(buffer_size=cap, learning_starts=1))
     metrics = train_runs(config, [7], tmp_path, progress=False)[0].metrics
