@@ -11,7 +11,7 @@
 # there and copies them to assets/pretrained/authors_factors/ afterwards.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
-trained="authors_open_arena authors_rotation_10 authors_swept_arcs authors_our_learner authors_5000_episodes authors_paper_places"
+trained="authors_open_arena authors_rotation_10 authors_swept_arcs authors_our_learner authors_5000_episodes authors_paper_places authors_paper_reward authors_cd1 spec_rotation_5 spec_checkpoints spec_authors_reward spec_authors_places spec_funnel spec_authors_learner"
 evals="authors_random_assignment,authors_cap_500,authors_extra_fresh,authors_extra_explore,spec_cyclic,spec_cap_201,spec_extra_fresh,spec_extra_explore"
 variants=${1:-authors,spec,$(echo $trained | tr ' ' ','),$evals}
 bash scripts/setup.sh
@@ -21,12 +21,14 @@ authors=assets/pretrained/authors_2019
 [ -z "${RUNS:-}" ] || authors=runs/authors_2019
 networks=(--networks authors=$authors --networks spec=assets/pretrained/kinematic)
 for variant in $trained; do
-  [ -d "$source/$variant" ] && networks+=(--networks "$variant=$source/$variant")
+  # A factor whose training has finished (ablate_train.json, its wall time, is written last).
+  [ -f "$source/$variant/ablate_train.json" ] && networks+=(--networks "$variant=$source/$variant")
 done
 .venv/bin/boxpush ablate studies/authors_factors.toml --seeds 0-9 --out docs/results/authors_factors \
   --workers "${WORKERS:-2}" "${networks[@]}" --variants "$variants"
 if [ -n "${RUNS:-}" ]; then
   for variant in $trained; do
+    [ -f "runs/authors_factors/runs/$variant/ablate_train.json" ] || continue
     for run in "runs/authors_factors/runs/$variant"/n*_s*; do
       mkdir -p "assets/pretrained/authors_factors/$variant/$(basename "$run")"
       cp "$run/networks.pt" "$run/config.json" "assets/pretrained/authors_factors/$variant/$(basename "$run")/"
