@@ -19,6 +19,7 @@ from training.scaling import (
     parse_scaling,
     worst_cell,
 )
+from training.timings import read_timings
 from training.transfer import CellEstimate, TransferCell
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -132,6 +133,16 @@ def test_a_tiny_study_trains_tests_every_size_and_layout_and_resumes(tmp_path, m
     monkeypatch.setattr("training.transfer.evaluate_cell", no_play)
     scaling.run_scaling(study, tmp_path, log=lambda m: None)
     assert (tmp_path / "scaling.csv").read_bytes() == before
+    # Each stage's wall time was kept once (the second call did nothing), and the report sums them.
+    train_times = read_timings(tmp_path / "runs/paper/baseline")
+    assert [(e["command"], e["runs"]) for e in train_times] == [("scale train", 2)]
+    table_times = [read_timings(tmp_path / "tables/paper/baseline" / layout)
+                   for layout in ("train", "heldout_paper_two_obstacles")]
+    assert [[e["cells"] for e in t] for t in table_times] == [[6], [3]]
+    walls = scaling.stage_walls(study, tmp_path, [("baseline", "paper")])["baseline", "paper"]
+    assert walls["train"] == train_times[0]["wall_s"] > 0
+    assert walls["tables"] == pytest.approx(sum(t[0]["wall_s"] for t in table_times))
+    assert f"| baseline | paper | {walls['train']:.0f} s | {walls['tables']:.0f} s |" in report.read_text()
 
 
 def test_the_cli_names_unknown_recipes(tmp_path, capsys):

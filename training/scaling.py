@@ -15,8 +15,9 @@ bootstrap (training.transfer.estimate_cells). DIR holds:
   over the run sizes (of the train size whose worst cell is best: the one team a designer would
   pick) and held-out success (the mean of every held-out cell), each with its interval, and
   whether the goal is met ("met", "missed" or "unresolved" by the interval);
-- `REPORT.md` and `figures/`: heat maps of train x run success per recipe and arena, and
-  success against run size.
+- `REPORT.md` and `figures/`: heat maps of train x run success per recipe and arena, success
+  against run size, and each stage's wall time (the `timings.json` that training adds to
+  `runs/<arena>/<recipe>/` and each table to its directory, with the load averages around it).
 A recipe with `status = "not_implemented"` is listed with its hypothesis and no numbers.
 """
 
@@ -25,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -64,6 +66,7 @@ SCALING_COLUMNS = (
 SUMMARY_COLUMNS = ("recipe", "arena", "noise", "part", "success", "ci_low", "ci_high", "cells")
 PARTS = ("diagonal", "down", "up", "worst", "held_out")
 TRAIN_LAYOUT = "train"
+TRAIN_TIMING, TABLE_TIMING = "scale train", "scale table"  # timings.json commands of the two stages
 
 
 @dataclass(frozen=True)
@@ -262,11 +265,14 @@ def load_scaling(path: str | Path) -> ScalingStudy:
 def train_recipe(
     study: ScalingStudy, recipe: Recipe, arena: Arena, runs: Path, workers: int, log=print
 ) -> None:
-    """Sweep the recipe's train sizes x seeds in the arena (finished runs skipped, started resumed)."""
+    """Sweep the recipe's train sizes x seeds in the arena (finished runs skipped, started resumed);
+    a call that trained anything adds its wall time to runs/timings.json ("scale train")."""
     from training.sweep import sweep
+    from training.timings import record_timing
 
     base = study.config(recipe, arena, recipe.train_sizes[0])
     runs.mkdir(parents=True, exist_ok=True)
+    started, load = time.perf_counter(), os.getloadavg()[0]
     outcomes = sweep(
         base,
         list(recipe.train_sizes),
@@ -281,6 +287,10 @@ def train_recipe(
             f"recipe {recipe.name!r} in {arena.name!r}: {len(failed)} training job(s) failed:\n"
             + "\n".join(o.error for o in failed)
         )
+    if outcomes:  # the load averages say whether the call had the machine to itself
+        trained = sum(len(o.runs) for o in outcomes)
+        record_timing(runs, TRAIN_TIMING, time.perf_counter() - started, runs=trained,
+                      load_1min_start=round(load, 2), load_1min_end=round(os.getloadavg()[0], 2))
 
 
 def table_cells(
@@ -289,11 +299,13 @@ def table_cells(
     """The cells of one layout ("train": every run size and noise; a held-out scenario: every run
     size at held_out_noise), read from out/cells.json (the cells with each seed's success) when it
     is there, else played and written with out/transfer.csv and transfer.md."""
+    from training.timings import record_timing
     from training.transfer import TransferCell, evaluate_cell, write_transfer
 
     path = out / "cells.json"
     if path.is_file():
         return [TransferCell(**{**c, "per_run": tuple(c["per_run"])}) for c in json.loads(path.read_text())]
+    started, load = time.perf_counter(), os.getloadavg()[0]
     options = eval_options(arena.eval, f"arena {arena.name}")
     scenario = recipe.world(arena.train if layout == TRAIN_LAYOUT else layout)
     noises = study.noises if layout == TRAIN_LAYOUT else (study.held_out_noise,)
@@ -309,6 +321,8 @@ def table_cells(
                 )
                 progress(f"{arena.name}/{recipe.name} {layout}: train {n} -> run {m}, noise {noise:.0%}")
     write_transfer(cells, out)
+    record_timing(out, TABLE_TIMING, time.perf_counter() - started, cells=len(cells),
+                  load_1min_start=round(load, 2), load_1min_end=round(os.getloadavg()[0], 2))
     write_text(path, json.dumps([asdict(c) for c in cells]) + "\n")  # last: its presence means done
     return cells
 
@@ -444,6 +458,26 @@ def run_scaling(
     return out / "REPORT.md"
 
 
+def stage_walls(study: ScalingStudy, out: Path, pairs) -> dict[tuple[str, str], dict]:
+    """{(recipe, arena): training s, tables s, the highest load average} from the timings.json
+    files train_recipe and table_cells keep."""
+    from training.timings import read_timings
+
+    walls = {}
+    for recipe, arena in pairs:
+        layouts = [TRAIN_LAYOUT, *next(a for a in study.arenas if a.name == arena).held_out]
+        train = read_timings(out / "runs" / arena / recipe)
+        tables = [e for layout in layouts for e in read_timings(out / "tables" / arena / recipe / layout)]
+        entries = train + tables
+        walls[recipe, arena] = {
+            "train": sum(e["wall_s"] for e in train if e["command"] == TRAIN_TIMING),
+            "tables": sum(e["wall_s"] for e in tables if e["command"] == TABLE_TIMING),
+            "load": max([max(e.get("load_1min_start", 0), e.get("load_1min_end", 0)) for e in entries],
+                        default=0.0),
+        }
+    return walls
+
+
 def write_report(
     study: ScalingStudy, out: Path, cells_rows: list[dict], summaries: list[dict], verdicts: dict, wall: float
 ) -> None:
@@ -474,7 +508,18 @@ def write_report(
             for p in PARTS
         ]
         lines.append(f"| {recipe} | {arena} | " + " | ".join(cells) + f" | {verdict} |")
-    lines += ["", "## Recipes, declared before their results", ""]
+    lines += ["", "## Wall time", "",
+              "Seconds on this machine, summed over the calls that trained or played (a killed and "
+              "resumed stage counts each part); the highest 1-minute load average seen says whether "
+              "the stage shared the machine (2 cores here: above 2, it did).", "",
+              "| recipe | arena | training | tables | highest load |", "|---|---|---|---|---|"]
+    total = 0.0
+    for (recipe, arena), wall in stage_walls(study, out, verdicts).items():
+        total += wall["train"] + wall["tables"]
+        lines.append(f"| {recipe} | {arena} | {wall['train']:.0f} s | {wall['tables']:.0f} s | "
+                     f"{wall['load']:.1f} |")
+    lines += ["", f"All stages: {total:.0f} s ({total / 3600:.2f} h).",
+              "", "## Recipes, declared before their results", ""]
     for recipe in study.recipes:
         note = "" if recipe.runnable else " (not implemented yet: no numbers)"
         lines.append(f"- **{recipe.name}**{note}, trained at {list(recipe.train_sizes)}: {recipe.hypothesis}")
