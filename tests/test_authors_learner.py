@@ -176,11 +176,12 @@ def test_committed_runs_read_as_their_schedule_and_record_nothing_new():
     for path in files:
         recorded = json.loads(path.read_text())["config"]
         config = TrainConfig.from_dict(recorded)
-        # The authors' learner: its reading's runs, every factor-study run but "our learner"'s,
-        # and the scaling study's runs in the authors' arena.
+        # The authors' learner: its reading's runs, the factor study's authors arm but "our
+        # learner", its SPEC arm's "authors learner", and the scaling study's authors arena.
+        factor = path.parts[path.parts.index("authors_factors") + 1] if "authors_factors" in path.parts else ""
         authors = "authors_2019" in path.parts or (
-            "authors_factors" in path.parts and "authors_our_learner" not in path.parts) or (
-            "scaling" in path.parts and "authors" in path.parts)
+            factor.startswith("authors_") and factor != "authors_our_learner") or (
+            factor == "spec_authors_learner") or ("scaling" in path.parts and "authors" in path.parts)
         expected = (2000, "updates") if authors else (0, "steps")
         assert (config.dqn.eps_decay_starts, config.dqn.target_update_unit) == expected, path
         assert ("eps_decay_starts" in recorded["dqn"]) == authors, path
