@@ -262,6 +262,31 @@ def momentum_block() -> str:
     return "\n".join(lines)
 
 
+def scaling_block() -> str:
+    """The scaling study's measures per recipe and arena at its goal's noise (summary.csv of
+    docs/results/scaling, written by `boxpush scale`), with the stages' wall times (timings.json)."""
+    directory = RESULTS / "scaling"
+    summary = rows(directory / "summary.csv")
+    pairs = list(dict.fromkeys((r["recipe"], r["arena"]) for r in summary))
+    found = {(r["recipe"], r["arena"], r["part"]): r for r in summary}
+    lines = [f"The scaling study (`studies/scaling.toml`, docs/results/scaling) at "
+             f"{100 * float(summary[0]['noise']):.0f} % noise: success (%) with its 95 % seed-bootstrap "
+             "interval; the worst cell over run sizes 2-12 of the best train size; held out: the mean "
+             "over the held-out layouts and run sizes.", "",
+             "| recipe | arena | diagonal | down | up | worst cell | held out | goal (>= 90 % every size, "
+             ">= 80 % held out) | training + tables |", "|---|---|---|---|---|---|---|---|---|"]
+    for recipe, arena in pairs:
+        parts = ("diagonal", "down", "up", "worst", "held_out")
+        cells = [interval(found[recipe, arena, part]) for part in parts]
+        walls = [e for path in sorted((directory / "tables" / arena / recipe).glob("*/timings.json"))
+                 for e in json.loads(path.read_text())]
+        train = json.loads((ROOT / "assets/pretrained/scaling" / arena / recipe / "timings.json").read_text())
+        wall = sum(e["wall_s"] for e in train + walls if e["command"] in ("scale train", "scale table"))
+        goal = found[recipe, arena, "worst"]["goal"]
+        lines.append(f"| {recipe} | {arena} | " + " | ".join(cells) + f" | {goal} | {wall / 60:.0f} min |")
+    return "\n".join(lines)
+
+
 def factors_notes_block() -> str:
     """docs/results/authors_factors/notes.md's table: per variant of the factor study at NOISE, the
     diagonal, down, up and down - up (intervals.csv), and for every train variant down - up with
@@ -280,14 +305,16 @@ def factors_notes_block() -> str:
         untrained = ""
         if (extras / "meta.json").exists():
             per_run = json.loads((extras / "meta.json").read_text())["per_run"]
-            cells = [TransferCell(int(c["train_agents"]), int(c["run_agents"]), float(c["noise"]), c["physics"],
-                                  float(c["success"]), float(c["ci_low"]), float(c["ci_high"]), int(c["episodes"]),
-                                  int(c["networks"]), tuple(runs))
+            cells = [TransferCell(int(c["train_agents"]), int(c["run_agents"]), float(c["noise"]),
+                                  c["physics"], float(c["success"]), float(c["ci_low"]), float(c["ci_high"]),
+                                  int(c["episodes"]), int(c["networks"]), tuple(runs))
                      for c, runs in zip(rows(extras / "transfer.csv"), per_run, strict=True)]
-            gap = next(x for x in summarise(estimate_cells(cells, None)) if x.noise == NOISE and x.part == "down - up")
+            gap = next(x for x in summarise(estimate_cells(cells, None))
+                       if x.noise == NOISE and x.part == "down - up")
             untrained = f"{100 * gap.success:+.1f} [{100 * gap.ci_low:+.1f}, {100 * gap.ci_high:+.1f}]"
-        lines.append(f"| {row['variant']} | {row['kind']} | {interval(s['diagonal'])} | {interval(s['down'])} | "
-                     f"{interval(s['up'])} | {interval(s['down - up'], True)} | {untrained} |")
+        lines.append(f"| {row['variant']} | {row['kind']} | {interval(s['diagonal'])} | "
+                     f"{interval(s['down'])} | {interval(s['up'])} | {interval(s['down - up'], True)} | "
+                     f"{untrained} |")
     diagonal, down, up = paper_triangles(NOISE, SIZES)
     lines.append(f"| paper | | {pct(diagonal)} | {pct(down)} | {pct(up)} | {pct(down - up, True)} | |")
     return "\n".join(lines)
@@ -315,6 +342,7 @@ BLOCKS = {
                                  "(`studies/paper_readings.toml`, docs/results/ablations)"),
     "authors-factors": lambda: study_block(RESULTS / "authors_factors", "The factor study of the authors' "
                                            "code (`studies/authors_factors.toml`, docs/results/authors_factors)"),
+    "scaling": scaling_block,
     "training": training_block,
     "performance": performance_block,
 }

@@ -17,6 +17,11 @@ mkdir -p "$docs"
 cp "$runs/scaling.csv" "$runs/summary.csv" "$runs/REPORT.md" "$docs/"
 rm -rf "$docs/figures" "$docs/tables"
 cp -r "$runs/figures" "$runs/tables" "$docs/"
+for recipe in "$runs"/runs/*/*; do  # each recipe's training wall times
+  [ -f "$recipe/timings.json" ] || continue
+  mkdir -p "assets/pretrained/scaling/${recipe#"$runs"/runs/}"
+  cp "$recipe/timings.json" "assets/pretrained/scaling/${recipe#"$runs"/runs/}/"
+done
 for run in "$runs"/runs/*/*/n*_s*; do
   [ -f "$run/networks.pt" ] || continue
   where="assets/pretrained/scaling/${run#"$runs"/runs/}"

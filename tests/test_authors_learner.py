@@ -178,7 +178,8 @@ def test_committed_runs_read_as_their_schedule_and_record_nothing_new():
         config = TrainConfig.from_dict(recorded)
         # The authors' learner: its reading's runs, the factor study's authors arm but "our
         # learner", its SPEC arm's "authors learner", and the scaling study's authors arena.
-        factor = path.parts[path.parts.index("authors_factors") + 1] if "authors_factors" in path.parts else ""
+        parts = path.parts
+        factor = parts[parts.index("authors_factors") + 1] if "authors_factors" in parts else ""
         authors = "authors_2019" in path.parts or (
             factor.startswith("authors_") and factor != "authors_our_learner") or (
             factor == "spec_authors_learner") or ("scaling" in path.parts and "authors" in path.parts)

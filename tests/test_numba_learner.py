@@ -212,13 +212,14 @@ def test_a_committed_run_reads_as_a_torch_run(tmp_path):
     assert len(files) > 100
     for path in files:
         data = json.loads(path.read_text())
-        # Runs trained after the fused default record the kernel they resolved to: numba where
-        # it computes the learner, torch where it does not (the scaling study's shared networks).
-        fused = "authors_2019" in path.parts or "authors_factors" in path.parts or "scaling" in path.parts
-        assert ("update_kernel" in data["config"]["dqn"]) == fused, path
+        # Runs trained after the fused default resolve the kernel: numba where it computes the
+        # learner (recorded), torch where it does not (the scaling study's shared networks: left
+        # out, torch being what a config without the field reads as).
         config = TrainConfig.from_dict(data["config"])
-        resolved = "torch" if config.fused_kernel_misfits() else "numba"
-        assert config.dqn.update_kernel == (resolved if fused else "torch"), path
+        after = "authors_2019" in path.parts or "authors_factors" in path.parts or "scaling" in path.parts
+        fused = after and not config.fused_kernel_misfits()
+        assert ("update_kernel" in data["config"]["dqn"]) == fused, path
+        assert config.dqn.update_kernel == ("numba" if fused else "torch"), path
         assert TrainConfig.from_dict(config.learning_dict()) == config, path
     path = ROOT / "assets/pretrained/kinematic/n3_s0/config.json"
     check_run_config(path, TrainConfig(agents=3, dqn=DQNConfig(update_kernel="torch")), 0)

@@ -64,3 +64,17 @@ def test_a_cell_of_a_study_table_replays_byte_for_byte():
     options = EvalOptions(**meta["eval"])
     assert (replayed_row(ASSETS / "authors_factors" / "authors_rotation_10", 4, 6, 0.1, meta["eval_episodes"],
                          options=options) == committed_row(factor / "transfer.csv", 4, 6, 0.1))
+
+
+@pytest.mark.slow
+def test_a_cell_of_the_scaling_study_replays_byte_for_byte():
+    """The scaling study's team pool, its 8 networks in teams of 12 at 10 % noise in the varied
+    arena (every run the same drawn layouts), and in a held-out layout, from assets/."""
+    from sim.scenario import load_scenario
+
+    runs = discover_runs(ASSETS / "scaling" / "paper" / "team_pool", needs="networks.pt")[8]
+    tables = RESULTS / "scaling" / "tables" / "paper" / "team_pool"
+    for layout, scenario in (("train", "paper_varied"), ("heldout_paper_two_obstacles", None)):
+        cell = evaluate_cell(runs, 12, 0.1, "kinematic", 100, scenario=load_scenario(scenario or layout))
+        row = csv_table(TRANSFER_COLUMNS, [cell.row()]).decode().splitlines(keepends=True)[1]
+        assert row == committed_row(tables / layout / "transfer.csv", 8, 12, 0.1), layout
