@@ -26,7 +26,8 @@ import torch
 
 from agents.dqn import NetShape, greedy_actions
 from agents.rollout import TeamPolicy
-from sim.kernel import with_agent_index
+from sim.kernel import agent_observation_size, with_agent_index
+from sim.scenario import Scenario
 
 NETWORKS_FILE = "networks.pt"
 NETWORKS_KIND = "boxpush-networks"
@@ -48,6 +49,17 @@ class Networks:
     def team_obs_size(self) -> int:
         """The size of the team's observation (the env's) these networks act on."""
         return self.shape.obs_size - (1 if self.agent_index else 0)
+
+    def observation_mismatch(self, scenario: Scenario, owner: str = "the networks") -> str | None:
+        """Why these networks cannot act in `scenario` (its observation's size, angle encoding or
+        agent index differ), naming both sides; None where they can."""
+        size, angle, index = (agent_observation_size(scenario), scenario.sensor.angle_encoding,
+                              scenario.sensor.observe_agent_index)
+        if (self.shape.obs_size, self.angle_encoding, self.agent_index) == (size, angle, index):
+            return None
+        return (f"{scenario.name!r} observes {size} numbers (angle {angle}, agent index {index}), but "
+                f"{owner} take {self.shape.obs_size} (angle {self.angle_encoding}, agent index "
+                f"{self.agent_index})")
 
     @property
     def n_agents(self) -> int:

@@ -247,18 +247,12 @@ def evaluate_main(args: argparse.Namespace) -> int:
 def check_observation(runs: dict[int, list[Path]], scenario) -> None:
     """A ValueError unless every run's networks take the observation `scenario` gives."""
     from agents.policy import load_networks
-    from sim.kernel import agent_observation_size
 
-    size, index = agent_observation_size(scenario), scenario.sensor.observe_agent_index
     for paths in runs.values():
         for run in paths:
-            nets = load_networks(run)
-            if (nets.shape.obs_size != size or nets.angle_encoding != scenario.sensor.angle_encoding
-                    or nets.agent_index != index):
-                raise ValueError(f"--scenario: {scenario.name!r} observes {size} numbers (angle "
-                                 f"{scenario.sensor.angle_encoding}, agent index {index}), but {run}'s "
-                                 f"networks take {nets.shape.obs_size} (angle {nets.angle_encoding}, "
-                                 f"agent index {nets.agent_index})")
+            problem = load_networks(run).observation_mismatch(scenario, f"{run}'s networks")
+            if problem:
+                raise ValueError(f"--scenario: {problem}")
 
 
 def check_networks(runs: dict[int, list[Path]]) -> None:

@@ -39,7 +39,7 @@ from agents.rollout import run_episodes
 from agents.teams import assign_networks
 from sim.atomic import write_files
 from sim.batched import BatchedBoxPushing
-from sim.kernel import agent_observation_size, with_agent_index
+from sim.kernel import with_agent_index
 from sim.regions import N_ACTIONS
 from sim.scenario import Scenario, load_scenario
 from training.config import TrainConfig
@@ -193,12 +193,9 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
            for n in nets):
         raise ValueError("runs: expected runs of one team size and observation")
     scenario = capped(load_scenario(scenario), options.max_steps)
-    if (scenario.sensor.angle_encoding != encoding or agent_observation_size(scenario) != shape.obs_size
-            or scenario.sensor.observe_agent_index != agent_index):
-        raise ValueError(f"scenario: {scenario.name!r} observes {agent_observation_size(scenario)} numbers "
-                         f"(angle {scenario.sensor.angle_encoding}, agent index "
-                         f"{scenario.sensor.observe_agent_index}), but the networks take "
-                         f"{shape.obs_size} (angle {encoding}, agent index {agent_index})")
+    problem = nets[0].observation_mismatch(scenario)
+    if problem:
+        raise ValueError(f"scenario: {problem}")
     n_runs = len(nets)
     members = np.concatenate([team_members(n_trained, run_agents, episodes, options, rng)
                               for _ in range(n_runs)])
@@ -219,8 +216,6 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
         # The greedy action (rows, k) of each of the k networks of each row's run,
         # one batched pass per run, then each member's action from its own network.
         run_of = envs // episodes
-        x = torch.from_numpy(obs)
-        greedy = np.empty((len(envs), k), dtype=np.int64)
         local = network_of[envs] - (run_of * k)[:, None]
         if agent_index:  # member j reads its index j: each member's network on its own input
             actions = np.empty((len(envs), run_agents), dtype=np.int64)
@@ -232,6 +227,8 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
                                            xr.unsqueeze(0).expand(k, -1, -1))
                     actions[sel, j] = every.T.numpy()[np.arange(sel.size), local[sel, j]]
         else:
+            x = torch.from_numpy(obs)
+            greedy = np.empty((len(envs), k), dtype=np.int64)
             for r in np.unique(run_of):
                 sel = np.flatnonzero(run_of == r)
                 xr = x[sel].unsqueeze(0).expand(k, -1, -1)
