@@ -1,0 +1,258 @@
+"""The trainer's lockstep (act -> step -> store -> learn -> sync) compiled: many steps per call.
+
+`training.trainer._Lockstep` runs each step of its six as a handful of numpy and
+torch calls: some 300 us of Python per lockstep whatever the number of runs, which
+a grid of 20 runs shares and one run (`bash scripts/main.sh`) pays alone, 5-8 times
+its arithmetic. `run_steps` does steps 1-5 of the same lockstep in one Numba call,
+on the same arrays (numpy views of the trainer's tensors) and with the same kernels:
+`sim.kernel.step_batch` for the env, `agents.numba_update.greedy_kernel` for the
+greedy actions and `fused_update` for the learner (eqs. 2-4). It returns to Python
+after the first step in which a live run's episode ended, where step 6 (bookkeep:
+metrics, checkpoints) happens as before; so a run trains to the same bits either way
+(tests/test_compiled_lockstep.py compares them).
+
+Each run's random numbers are drawn ahead from its own generator, as many as the
+steps of the call could use, and the generator is then put where the steps taken
+left it (PCG64's `advance`: one 64-bit output per double), so a checkpoint holds
+the same generator state as the Python lockstep's. The per-run means of the TD loss
+over agents are taken afterwards by torch, as the Python lockstep takes them (the
+same reduction, so the same float32 bits).
+
+It covers the lockstep the default config trains: the numba update kernel, a
+kinematic env, independent networks, no team pool and no recordings; `refusal`
+names what it does not cover, and the trainer then steps in Python. An episode's
+first observation (a drawn layout's, with scenario variation) is put in place by
+the env after the call (`BatchedBoxPushing.next_observations`), as `env.step` does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from numba import njit
+
+from agents.numba_update import fused_update, greedy_kernel
+from sim.kernel import N_OUT, OUT_OBSTACLE, OUT_REWARD, OUT_TERMINATED, OUT_TRUNCATED, OUT_WALL, step_batch
+from sim.regions import N_ACTIONS
+
+FIRST_CHUNK = 16  # steps a first call draws numbers for; then twice the last call's steps
+MAX_CHUNK = 1024
+
+
+def refusal(lockstep) -> str | None:
+    """Why `lockstep` (a training.trainer._Lockstep) cannot be stepped by `run_steps`, or None."""
+    base, env = lockstep.base, lockstep.env
+    reasons = [
+        (lockstep.cfg.update_kernel != "numba", f"update_kernel {lockstep.cfg.update_kernel!r} (numba only)"),
+        (lockstep.pool, "a team pool (team_pool_min)"),
+        (lockstep.net.tied > 1, "parameter sharing"),
+        (env.backend is not None, f"physics {base.physics!r} (kinematic only)"),
+        (lockstep.agent_index, "sensor.observe_agent_index"),
+        (base.record_every != 0, "record_every > 0"),
+        (not env.autoreset, "an env without autoreset"),
+    ]
+    found = [why for refused, why in reasons if refused]
+    return f"the compiled lockstep does not cover {', '.join(found)}" if found else None
+
+
+def draws_needed(cfg, t: np.ndarray, sizes: np.ndarray, n_steps: int) -> np.ndarray:
+    """[K] the random numbers run k's next `n_steps` locksteps use, from its step count t[k]:
+    2 n_k a step (explore or not, a random action) and n_k B more where it learns (plan())."""
+    steps = t[:, None] + 1 + np.arange(n_steps)[None, :]  # each run's step numbers, counted from 1
+    learning = (steps >= cfg.learning_starts) & (steps % cfg.train_every == 0)
+    return sizes * (2 * n_steps + cfg.batch_size * learning.sum(axis=1))
+
+
+@njit(cache=True, error_model="numpy")
+def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes, first,
+              obs, t, ret, ep_steps, contact, distance, last,
+              data, replay_actions, cursor, size,
+              params, target, exp_avg, exp_avg_sq, adam_steps,
+              draws, used, loss_steps, learned, eps_out, final_obs, out,
+              eps_start, eps_end, eps_decay_starts, eps_decay_steps, learning_starts, train_every,
+              batch, target_every, target_by_steps, learn_calls_offset, truncation_terminal,
+              gamma, learning_rate, beta1, beta2, adam_eps):
+    """Up to n_steps locksteps of the K live runs, stopping after the first in which a live run's
+    episode ended; the steps taken. Arrays are the trainer's own, advanced in place: the env
+    (world, state, discs, active [B, n] and all_actions [B, n] of every env row; final_obs and
+    out its last step's output), each live run's obs [K, D], step count t, episode accumulators
+    (ret, ep_steps, contact, distance, last), replay row (data, replay_actions, cursor, size)
+    and learners first[k] .. first[k] + sizes[k] - 1 (params, target, Adam moments and steps
+    [G, .]). draws [K, M] are run k's numbers in order, used[k] of them consumed; learned
+    [n_steps, K] and loss_steps [n_steps, G] record each step's updates and losses; eps_out
+    [K] the last step's epsilon."""
+    n_runs, n_max = obs.shape[0], all_actions.shape[1]
+    n_learners, d = params.shape[0], obs.shape[1]
+    x = np.empty((n_learners, 1, d), dtype=np.float32)
+    greedy = np.empty((n_learners, 1), dtype=np.int64)
+    actions = np.zeros((n_runs, n_max), dtype=np.int64)
+    env_actions = np.empty_like(all_actions)
+    indices = np.empty((n_learners, batch), dtype=np.int64)
+    runs = np.empty(n_learners, dtype=np.int64)
+    agents = np.empty(n_learners, dtype=np.int64)
+    picked = np.empty(n_learners, dtype=np.int64)
+    loss = np.empty(n_learners, dtype=np.float32)
+    learns = np.empty(n_runs, dtype=np.bool_)
+    for s in range(n_steps):
+        # 1. act: epsilon from each run's step count (agents.dqn_config.epsilon); greedy on its own Q.
+        for k in range(n_runs):
+            frac = min(max(np.float64(t[k]) - eps_decay_starts, 0.0) / eps_decay_steps, 1.0)
+            eps_out[k] = eps_start + frac * (eps_end - eps_start)
+            for i in range(sizes[k]):
+                x[first[k] + i, 0, :] = obs[k]
+        greedy_kernel(x, params, greedy)
+        for k in range(n_runs):
+            n, at = sizes[k], used[k]
+            for i in range(n_max):
+                actions[k, i] = 0  # a smaller team's padding: greedy 0, never explores
+            for i in range(n):
+                if draws[k, at + i] < eps_out[k]:
+                    actions[k, i] = np.int64(draws[k, at + n + i] * N_ACTIONS)
+                else:
+                    actions[k, i] = greedy[first[k] + i, 0]
+            all_actions[env_rows[k]] = actions[k]
+        # 2. step: every env row (a finished run's row repeats its last actions, ignored).
+        for b in range(all_actions.shape[0]):
+            for i in range(n_max):
+                env_actions[b, i] = all_actions[b, i] if active[b, i] else -1
+        step_batch(world, state, discs, env_actions, final_obs, out, True)
+        # 3. store (s, a, r, s', terminal) in each run's replay row; 4. learn; 5. sync.
+        n_picked, any_learns, any_ended = 0, False, False
+        for k in range(n_runs):
+            row = env_rows[k]
+            terminated = out[row, OUT_TERMINATED] != 0.0
+            ended = terminated or out[row, OUT_TRUNCATED] != 0.0
+            any_ended = any_ended or ended
+            slot = cursor[k]
+            data[k, slot, :d] = obs[k]
+            data[k, slot, d:2 * d] = final_obs[row]
+            data[k, slot, 2 * d] = np.float32(out[row, OUT_REWARD])
+            stored_terminal = ended if truncation_terminal else terminated
+            data[k, slot, 2 * d + 1] = np.float32(1.0 if stored_terminal else 0.0)
+            replay_actions[k, slot] = actions[k]
+            cursor[k] = (slot + 1) % data.shape[1]
+            size[k] = min(size[k] + 1, data.shape[1])
+            obs[k] = final_obs[row]  # where the episode ended, the caller puts the next one's first
+            for i in range(n_max):  # Fig. 11: the distance between consecutive push regions
+                if ep_steps[k] > 0:
+                    moved = abs(actions[k, i] - last[k, i])
+                    distance[k, i] += min(moved, N_ACTIONS - moved)
+                last[k, i] = actions[k, i]
+            ret[k] += out[row, OUT_REWARD]
+            ep_steps[k] += 1
+            contact[k] = contact[k] or out[row, OUT_OBSTACLE] != 0.0 or out[row, OUT_WALL] != 0.0
+            t[k] += 1
+            learns[k] = t[k] >= learning_starts and t[k] % train_every == 0
+            learned[s, k] = learns[k]
+            if learns[k]:
+                any_learns = True
+                n = sizes[k]
+                for i in range(n):  # learner i's minibatch follows the run's 2n exploration numbers
+                    g = first[k] + i
+                    picked[n_picked] = g
+                    runs[n_picked] = k
+                    agents[n_picked] = i
+                    for j in range(batch):
+                        indices[n_picked, j] = np.int64(draws[k, used[k] + 2 * n + i * batch + j] * size[k])
+                    n_picked += 1
+                used[k] += n * batch
+            used[k] += 2 * sizes[k]
+        if any_learns:
+            if n_picked == n_learners:
+                fused_update(data, replay_actions, runs, agents, indices, params, target, exp_avg,
+                             exp_avg_sq, adam_steps, loss, gamma, learning_rate, beta1, beta2, adam_eps)
+                loss_steps[s] = loss
+            else:  # the learning runs' rows, updated as copies and written back (StackedDQN)
+                rows = picked[:n_picked]
+                sub_params, sub_avg, sub_avg_sq = params[rows], exp_avg[rows], exp_avg_sq[rows]
+                sub_steps = adam_steps[rows]
+                fused_update(data, replay_actions, runs[:n_picked], agents[:n_picked], indices[:n_picked],
+                             sub_params, target[rows], sub_avg, sub_avg_sq, sub_steps, loss[:n_picked],
+                             gamma, learning_rate, beta1, beta2, adam_eps)
+                for j in range(n_picked):
+                    g = rows[j]
+                    params[g] = sub_params[j]
+                    exp_avg[g] = sub_avg[j]
+                    exp_avg_sq[g] = sub_avg_sq[j]
+                    adam_steps[g] = sub_steps[j]
+                    loss_steps[s, g] = loss[j]
+        for k in range(n_runs):  # 5. target <- online (trainer._Lockstep.sync)
+            if target_by_steps:
+                due = t[k] % target_every == 0
+            else:
+                calls = max(t[k] // train_every - learn_calls_offset, 0)
+                due = learns[k] and calls % target_every == 0
+            if due:
+                for i in range(sizes[k]):
+                    target[first[k] + i] = params[first[k] + i]
+        if any_ended:
+            return s + 1
+    return n_steps
+
+
+class CompiledLockstep:
+    """Steps 1-5 of a training.trainer._Lockstep by `run_steps`, many locksteps a call."""
+
+    def __init__(self, lockstep) -> None:
+        self.lockstep = lockstep
+        self.chunk = FIRST_CHUNK
+
+    def steps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
+        """Locksteps up to and including the first in which a live run's episode ended (or a
+        chunk's worth): the last step's epsilon [K] and learn flags [K], the env's last step
+        output (out, final_obs, obs of every env row) for the bookkeeping."""
+        ls = self.lockstep
+        cfg, env, base = ls.cfg, ls.env, ls.base
+        k_runs = len(ls.live)
+        # No episode can outlast the step cap: draw no more numbers than its steps use.
+        n_steps = int(min(self.chunk, (env.scenario.episode.max_steps - ls.ep.steps).min()))
+        needed = draws_needed(cfg, ls.t, ls.sizes, n_steps)
+        saved = [run.rng.bit_generator.state for run in ls.live]
+        draws = np.zeros((k_runs, int(needed.max())))
+        for k, run in enumerate(ls.live):
+            draws[k, :needed[k]] = run.rng.random(int(needed[k]))
+        used = np.zeros(k_runs, dtype=np.int64)
+        n_learners = ls.net.params.shape[0]
+        loss_steps = np.zeros((n_steps, n_learners), dtype=np.float32)
+        learned = np.zeros((n_steps, k_runs), dtype=np.bool_)
+        eps = np.empty(k_runs)
+        final_obs = np.empty((env.n_envs, env.obs_size), dtype=np.float32)
+        out = np.empty((env.n_envs, N_OUT))
+        everyone = np.ones((env.n_envs, env.n_agents), dtype=np.bool_)
+        active = env.active if env.active is not None else everyone
+        net, replay = ls.net, ls.replay
+        taken = run_steps(
+            n_steps, *env.kernel_arrays(), active, ls.all_actions,
+            ls.env_rows, ls.sizes, ls.first, ls.obs, ls.t, ls.ep.ret, ls.ep.steps, ls.ep.contact,
+            ls.ep.distance, ls.ep.last, replay.data.numpy(), replay.actions.numpy(), replay.cursor,
+            replay.size,
+            net.params.numpy(), net.target.numpy(), net.exp_avg.numpy(), net.exp_avg_sq.numpy(),
+            net.adam_steps.numpy(), draws, used, loss_steps, learned, eps, final_obs, out,
+            float(cfg.eps_start), float(cfg.eps_end), float(cfg.eps_decay_starts), float(cfg.eps_decay_steps),
+            cfg.learning_starts, cfg.train_every, cfg.batch_size, cfg.target_update_every,
+            cfg.target_update_unit == "steps", (cfg.learning_starts - 1) // cfg.train_every,
+            base.truncation_terminal, np.float32(cfg.gamma), float(cfg.learning_rate),
+            float(cfg.adam_beta1), float(cfg.adam_beta2), np.float32(cfg.adam_eps))
+        for run, state, n in zip(ls.live, saved, used.tolist()):  # where the Python lockstep leaves it
+            run.rng.bit_generator.state = state
+            run.rng.bit_generator.advance(n)
+        self._add_losses(loss_steps[:taken], learned[:taken])
+        ls.steps_done += taken * k_runs
+        self.chunk = int(np.clip(2 * taken, FIRST_CHUNK, MAX_CHUNK))
+        return eps, learned[taken - 1], out, final_obs
+
+    def _add_losses(self, loss_steps: np.ndarray, learned: np.ndarray) -> None:
+        """Each run's mean loss over its agents, step by step, into its episode's loss sum, with
+        the torch reduction of _Lockstep.learn (over each team size's [runs, n] block)."""
+        ls = self.lockstep
+        if not learned.any():
+            return
+        per_run = np.zeros(learned.shape, dtype=np.float32)
+        losses = torch.from_numpy(loss_steps)
+        for n, ks in ls.size_groups:
+            rows = torch.from_numpy((ls.first[ks][:, None] + np.arange(n)).ravel())
+            block = losses.index_select(1, rows).view(losses.shape[0], ks.size, n)
+            per_run[:, ks] = block.mean(2).numpy()
+        for step_losses, runs in zip(per_run, learned):
+            ls.ep.loss_sum[runs] += step_losses[runs]
+            ls.ep.loss_n[runs] += 1
