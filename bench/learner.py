@@ -11,7 +11,10 @@ R = G / 6 runs of 6 agents, indices from one generator per run. End to end
 compares one env step of train.py with 10 seeds x 6 agents (acting, env,
 storing, learning) against the naive design doing the same per step. The
 stacked learner runs the default update kernel (update_kernel "auto": the
-fused Numba kernel for these settings); end to end also runs --update-kernel torch.
+fused Numba kernel for these settings) in the default compiled lockstep
+(training.compiled_lockstep); end to end also runs `--loop python` (the same
+bits, stepped in Python) and --update-kernel torch, and the main job's shape,
+one run of 4 agents, with both loops.
 Figures from a shared machine are noisy; take the best of a few repeats.
 """
 
@@ -132,19 +135,19 @@ def env_step_cost(b: int, steps: int) -> float:
     return (time.perf_counter() - start) / steps
 
 
-def end_to_end(episodes: int, kernel: str | None = None) -> tuple[float, int]:
-    """(wall [s], env steps) of `train.py --agents 6 --seeds 0-9 --episodes E [--update-kernel K]` as a
-    new process: interpreter start, imports, training, checkpoints and the learning-curve plot.
-    Without K, the default kernel (auto: the fused one for these settings)."""
-    flags = [] if kernel is None else ["--update-kernel", kernel]
+def end_to_end(episodes: int, flags: tuple[str, ...] = (), agents: int = N_AGENTS,
+               seeds: int = 10) -> tuple[float, int]:
+    """(wall [s], env steps) of `train.py --agents N --seeds 0-(R-1) --episodes E FLAGS` as a new
+    process: interpreter start, imports, training, checkpoints and the learning-curve plot.
+    No flags: the defaults (the fused update kernel, the compiled lockstep)."""
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
-        subprocess.run([sys.executable, str(ROOT / "train.py"), "--agents", str(N_AGENTS), "--seeds", "0-9",
-                        "--episodes", str(episodes), "--out", out, "--no-progress", *flags],
+        subprocess.run([sys.executable, str(ROOT / "train.py"), "--agents", str(agents), "--seeds",
+                        f"0-{seeds - 1}", "--episodes", str(episodes), "--out", out, "--no-progress", *flags],
                        check=True, stdout=subprocess.DEVNULL)
         wall = time.perf_counter() - start
-        steps = sum(int(read_metrics(Path(out) / f"n{N_AGENTS}_s{seed}" / "metrics.csv")["steps"].sum())
-                    for seed in range(10))
+        steps = sum(int(read_metrics(Path(out) / f"n{agents}_s{seed}" / "metrics.csv")["steps"].sum())
+                    for seed in range(seeds))
     return wall, steps
 
 
@@ -205,20 +208,33 @@ def main() -> None:
     episodes = 30 if args.quick else 200
     figures["end_to_end_episodes"] = episodes
     naive_step = (naive_cost(g, 10) * g + naive_act_cost(g, 50) + env_step_cost(runs, 200))
-    for kernel in (None, "torch"):  # None: the default (the fused update, agents.numba_update), then torch
-        wall, steps = min((end_to_end(episodes, kernel)
+    # The default (the fused update, agents.numba_update, stepped by training.compiled_lockstep),
+    # the same update stepped by the Python lockstep, then the torch update.
+    for name, flags in (("default", ()), ("python_loop", ("--loop", "python")), ("torch", ("--update-kernel",
+                                                                                          "torch"))):
+        wall, steps = min((end_to_end(episodes, flags)
                            for _ in range(1 if args.quick else 2)), key=lambda x: x[0] / x[1])
         batched_steps = steps / runs  # batched env steps (every run steps together until it finishes)
         per_step = wall / batched_steps
-        name = kernel or "default"
         figures[f"end_to_end_{name}_wall_s"] = round(wall, 1)
         figures[f"end_to_end_{name}_ratio"] = round(naive_step / per_step, 1)
         say(f"end to end, train.py 10 seeds x 6 agents x {episodes} episodes, "
-            f"{f'--update-kernel {kernel}' if kernel else f'the default kernel ({default_kernel})'}, "
+            f"{' '.join(flags) or f'the defaults ({default_kernel} kernel, compiled lockstep)'}, "
             f"process start included: {wall:.1f} s, {steps / wall:,.0f} env "
             f"steps/s ({per_step * 1e3:.2f} ms per batched step, {per_step / g * 1e6:.1f} us per agent "
             f"update incl. acting and env); naive design {naive_step * 1e3:.1f} ms per step "
             f"-> {naive_step / per_step:.0f}x cheaper per agent update end to end", flush=True)
+    # The main job's shape (scripts/main.sh: one seed of 4 agents), where the Python lockstep's
+    # fixed cost per step is paid by one run alone.
+    single = 100 if args.quick else 300
+    figures["single_run_episodes"] = single
+    for name, flags in (("default", ()), ("python_loop", ("--loop", "python"))):
+        wall, steps = min((end_to_end(single, flags, agents=4, seeds=1)
+                           for _ in range(1 if args.quick else 2)), key=lambda x: x[0] / x[1])
+        figures[f"single_run_{name}_wall_s"] = round(wall, 1)
+        figures[f"single_run_{name}_steps_per_s"] = round(steps / wall)
+        say(f"one run, train.py --agents 4 --seed 0 --episodes {single} {' '.join(flags)}: {wall:.1f} s, "
+            f"{steps / wall:,.0f} env steps/s (process start included)", flush=True)
     if args.json:  # the lockstep table is a study of stack sizes, not a headline figure
         print(json.dumps(figures))
         return

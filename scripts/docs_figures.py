@@ -206,12 +206,17 @@ def performance_block() -> str:
         cmd = f"`.venv/bin/python bench/learner.py{' --quick' if m['quick'] else ''} --json`"
         lines += [f"| one learner update, stacked vs naive, G = 6 / 60 / 240 | {m['update_ratio_g6']:.0f}x / "
                   f"{m['update_ratio_g60']:.0f}x / {m['update_ratio_g240']:.0f}x cheaper | {where} | {cmd} |",
-                  f"| train.py end to end, 10 seeds x 6 agents x {m['end_to_end_episodes']} episodes, default kernel "
-                  f"({m['default_kernel']}) | {m['end_to_end_default_wall_s']:.1f} s, "
+                  f"| train.py end to end, 10 seeds x 6 agents x {m['end_to_end_episodes']} episodes, the defaults "
+                  f"({m['default_kernel']} kernel, compiled lockstep) | {m['end_to_end_default_wall_s']:.1f} s, "
                   f"{m['end_to_end_default_ratio']:.0f}x cheaper per agent update than the naive design | {where} | "
                   f"{cmd} |",
+                  f"| the same, `--loop python` | {m['end_to_end_python_loop_wall_s']:.1f} s, "
+                  f"{m['end_to_end_python_loop_ratio']:.0f}x | {where} | {cmd} |",
                   f"| the same, `--update-kernel torch` | {m['end_to_end_torch_wall_s']:.1f} s, "
-                  f"{m['end_to_end_torch_ratio']:.0f}x | {where} | {cmd} |"]
+                  f"{m['end_to_end_torch_ratio']:.0f}x | {where} | {cmd} |",
+                  f"| one run, `train.py --agents 4 --seed 0 --episodes {m['single_run_episodes']}` (the main job's "
+                  f"shape), the defaults / `--loop python` | {m['single_run_default_steps_per_s']:,} / "
+                  f"{m['single_run_python_loop_steps_per_s']:,} env steps/s | {where} | {cmd} |"]
     lines += ["", "Wall times of the committed results (their timings.json):", "",
               "| result | what | wall | machine, date |", "|---|---|---|---|"]
     lines += timing_rows(RESULTS / "kinematic" / "timings.json", "kinematic grid")

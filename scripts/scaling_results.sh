@@ -6,11 +6,22 @@
 # tables are read back), tests each at run sizes 2-12 and on the held-out layouts, writes
 # scaling.csv, summary.csv, REPORT.md, figures/ and tables/ to docs/results/scaling and copies
 # every trained run's networks to assets/pretrained/scaling/ARENA/RECIPE/. RUNS=DIR trains there.
+# On a clean clone the committed recipes are read from assets/ and docs/, not trained again.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup.sh
 runs=${RUNS:-runs/scaling}
 docs=docs/results/scaling
+# A clean clone: the committed recipes' networks (and training wall times) and tables are put
+# where the study reads them, so it trains and plays only what is not committed.
+for recipe in assets/pretrained/scaling/*/*; do
+  where="$runs/runs/${recipe#assets/pretrained/scaling/}"
+  [ -d "$where" ] || { mkdir -p "$(dirname "$where")"; cp -r "$recipe" "$where"; }
+done
+for table in "$docs"/tables/*/*; do
+  where="$runs/tables/${table#"$docs"/tables/}"
+  [ -d "$where" ] || { mkdir -p "$(dirname "$where")"; cp -r "$table" "$where"; }
+done
 .venv/bin/boxpush scale studies/scaling.toml --out "$runs" --workers "${WORKERS:-2}" \
   --recipes "${1:-}" --arenas "${2:-}"
 mkdir -p "$docs"

@@ -43,6 +43,22 @@ class BatchStep(NamedTuple):
     steps: np.ndarray  # (B,) steps taken in the episode, this one included
 
 
+def episode_ended(out: np.ndarray) -> np.ndarray:
+    """(B,) bool: the episodes a step's output out (B, N_OUT) ended, terminated or truncated."""
+    return (out[:, kernel.OUT_TERMINATED] != 0.0) | (out[:, kernel.OUT_TRUNCATED] != 0.0)
+
+
+def batch_step(out: np.ndarray, final_obs: np.ndarray, obs: np.ndarray) -> BatchStep:
+    """The BatchStep of a step's output columns out (B, N_OUT) (sim.kernel), the observations
+    of the poses reached, final_obs (B, D), and the next observations, obs (B, D)."""
+    flags = out[:, kernel.OUT_OBSTACLE:kernel.OUT_TRUNCATED + 1] != 0.0  # obstacle, wall, success,
+    terminated, truncated = flags[:, 3], flags[:, 4]  # terminated, truncated
+    return BatchStep(obs, out[:, kernel.OUT_REWARD], terminated, truncated, final_obs,
+                     out[:, kernel.OUT_X:kernel.OUT_THETA + 1], flags[:, 0] | flags[:, 1], flags[:, 0],
+                     flags[:, 1], flags[:, 2], out[:, kernel.OUT_DIS:kernel.OUT_GOAL + 1],
+                     out[:, kernel.OUT_STEPS].astype(np.int64))
+
+
 def validate_team_size(n_agents: object) -> int:
     """Team sizes are integers in 1..MAX_TEAM_SIZE."""
     if (isinstance(n_agents, bool) or not isinstance(n_agents, (int, np.integer))
@@ -273,6 +289,12 @@ class BatchedBoxPushing:
                              f"0..{N_ACTIONS - 1} (a1..a6), got {actions[env, agent]}")
         return actions
 
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What sim.kernel.step_batch advances in place, for a caller that steps the kinematic env
+        inside its own compiled loop (training.compiled_lockstep): world, state (B, N_STATE) and
+        the obstacles' discs (B, C, 3)."""
+        return self.world.data, self._state, self._discs
+
     def advance(self, actions: np.ndarray, final_obs: np.ndarray, out: np.ndarray) -> None:
         """The step of checked actions (B, n) int64 (negative: the agent sits out) into the
         caller's arrays: final_obs (B, D) float32 and out (B, N_OUT), the columns of sim.kernel.
@@ -287,7 +309,7 @@ class BatchedBoxPushing:
         contacts = np.column_stack([moved.obstacle_contact, moved.wall_contact])
         finish_batch(self.world.data, self._state, self._discs, contacts, final_obs, out, self.autoreset)
         if self.autoreset:
-            ended = (out[:, kernel.OUT_TERMINATED] != 0.0) | (out[:, kernel.OUT_TRUNCATED] != 0.0)
+            ended = episode_ended(out)
             if ended.any():
                 starts = np.tile(self.world.start, (int(ended.sum()), 1))
                 self.backend.reset(starts, np.flatnonzero(ended))
@@ -319,22 +341,24 @@ class BatchedBoxPushing:
         final_obs = np.empty((n, self.obs_size), dtype=np.float32)
         out = np.empty((n, N_OUT))
         self.advance(actions.astype(np.int64, copy=False), final_obs, out)
-        flags = out[:, kernel.OUT_OBSTACLE:kernel.OUT_TRUNCATED + 1] != 0.0  # obstacle, wall, success,
-        terminated, truncated = flags[:, 3], flags[:, 4]  # terminated, truncated
-        ended = terminated | truncated
-        steps = out[:, kernel.OUT_STEPS].astype(np.int64)
-        obs = final_obs
         if self.autoreset:
-            if ended.any():
-                obs = final_obs.copy()
-                if not self.scenario.variation.fixed:
-                    obs[ended] = self._next_layouts(np.flatnonzero(ended))
-                elif self.scenario.sensor.observe_team_size:  # the start, as each env's team sees it
-                    obs[ended] = self.observe(np.flatnonzero(ended))
-                else:
-                    obs[ended] = self.world.start_obs
+            obs = self.next_observations(out, final_obs)
         else:
-            self.done |= ended
-        return BatchStep(obs, out[:, kernel.OUT_REWARD], terminated, truncated, final_obs,
-                         out[:, kernel.OUT_X:kernel.OUT_THETA + 1], flags[:, 0] | flags[:, 1], flags[:, 0],
-                         flags[:, 1], flags[:, 2], out[:, kernel.OUT_DIS:kernel.OUT_GOAL + 1], steps)
+            obs = final_obs
+            self.done |= episode_ended(out)
+        return batch_step(out, final_obs, obs)
+
+    def next_observations(self, out: np.ndarray, final_obs: np.ndarray) -> np.ndarray:
+        """After an autoreset step whose output is out (B, N_OUT): final_obs, with the first
+        observation of the next episode where one ended (a drawn layout is put in place here)."""
+        ended = episode_ended(out)
+        if not ended.any():
+            return final_obs
+        obs = final_obs.copy()
+        if not self.scenario.variation.fixed:
+            obs[ended] = self._next_layouts(np.flatnonzero(ended))
+        elif self.scenario.sensor.observe_team_size:  # the start, as each env's team sees it
+            obs[ended] = self.observe(np.flatnonzero(ended))
+        else:
+            obs[ended] = self.world.start_obs
+        return obs

@@ -331,7 +331,7 @@ def test_truncation_terminal_stores_the_500th_step_as_terminal(tmp_path, monkeyp
     monkeypatch.setattr(BatchedBoxPushing, "step", step)
     config = TrainConfig(agents=3, episodes=2, scenario="contact_continue", truncation_terminal=True,
                          dqn=DQNConfig(buffer_size=600))
-    train_runs(config, [4], tmp_path, progress=False)
+    train_runs(config, [4], tmp_path, progress=False, loop="python")  # its store, watched
     truncated = [t for t, _ in ends]
     assert sum(truncated) >= 1
     assert [bool(s[0]) for s in stored] == [t or d for t, d in ends]

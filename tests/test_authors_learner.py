@@ -82,7 +82,7 @@ def test_the_target_is_copied_after_every_kth_learning_call(tmp_path, monkeypatc
     config = TrainConfig(agents=3, episodes=3, dqn=DQNConfig(
         buffer_size=100, learning_starts=7, train_every=3, target_update_every=4, target_update_unit=unit,
         init="authors"))
-    train_runs(config, [0], tmp_path, progress=False)
+    train_runs(config, [0], tmp_path, progress=False, loop="python")  # the lockstep's sync, watched
     steps, equal = map(np.array, zip(*seen))
     assert steps.tolist() == list(range(1, len(steps) + 1)) and len(steps) > 60
     learned = learns_at(config.dqn, steps)

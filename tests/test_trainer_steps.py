@@ -11,9 +11,14 @@ import training.trainer as trainer
 from agents.dqn import DQNConfig, RunReplay, StackedDQN
 from agents.scripted import ScriptedTeam
 from sim.batched import BatchedBoxPushing
+from training.compiled_lockstep import CompiledLockstep
 from training.config import TrainConfig
 from training.stats import read_metrics
 from training.trainer import run_dir, train_grid, train_runs
+
+# The tests that watch a step of the lockstep (`watch`, a patched method) train with loop "python":
+# the compiled lockstep does the same steps in one call, and tests/test_compiled_lockstep.py shows
+# it gives the Python lockstep's bits.
 
 
 def watch(monkeypatch, cls, name, record):
@@ -37,7 +42,7 @@ def test_truncated_transition_stores_the_final_observation_not_the_reset_one(tmp
     watch(monkeypatch, RunReplay, "add", lambda rep, _, runs, obs, act, rew, nxt, term: stored.append(
         (obs.copy(), nxt.copy(), term.copy())))
     config = TrainConfig(agents=3, episodes=2, scenario="contact_continue", dqn=DQNConfig(buffer_size=600))
-    train_runs(config, [4], tmp_path, progress=False)
+    train_runs(config, [4], tmp_path, progress=False, loop="python")
     assert len(steps) == len(stored)
     truncations = 0
     for t, ((final_obs, obs, truncated, terminated), (_s, s_next, terminal)) in enumerate(zip(steps, stored)):
@@ -68,7 +73,7 @@ def test_target_net_equals_online_net_after_every_fifth_step_and_differs_between
 
     watch(monkeypatch, trainer._Lockstep, "sync", check)
     config = TrainConfig(agents=3, episodes=4, dqn=DQNConfig(buffer_size=300))
-    train_runs(config, [0, 1], tmp_path, progress=False)
+    train_runs(config, [0, 1], tmp_path, progress=False, loop="python")
     assert seen["equal"] > 5 and seen["differ"] > 20
 
 
@@ -82,7 +87,7 @@ def test_epsilon_anneals_at_the_papers_rate_inside_the_trainer(tmp_path, monkeyp
 
     watch(monkeypatch, trainer._Lockstep, "plan", check)
     config = TrainConfig(agents=3, episodes=6, dqn=DQNConfig(buffer_size=300))
-    train_runs(config, [2], tmp_path, progress=False)
+    train_runs(config, [2], tmp_path, progress=False, loop="python")
     metrics = read_metrics(run_dir(tmp_path, 3, 2) / "metrics.csv")
     last_step = np.cumsum(metrics["steps"]) - 1  # the step at which each episode ended
     np.testing.assert_allclose(metrics["epsilon"], 1.0 - 0.995 * last_step / 100_000, rtol=0, atol=1e-12)
@@ -134,7 +139,7 @@ def test_metrics_rows_of_a_team_that_succeeds(tmp_path, monkeypatch):
     watch(monkeypatch, BatchedBoxPushing, "step", lambda env, out, *a: (
         rewards.append(float(out.reward[0])), ended.append(bool(out.terminated[0] | out.truncated[0]))))
     config = TrainConfig(agents=4, episodes=3, dqn=DQNConfig(buffer_size=300))
-    train_runs(config, [0], tmp_path, progress=False)
+    train_runs(config, [0], tmp_path, progress=False, loop="python")
     m = read_metrics(run_dir(tmp_path, 4, 0) / "metrics.csv")
     assert m["success"].tolist() == [1, 1, 1] and m["contact"].tolist() == [0, 0, 0]
     ends = np.flatnonzero(ended) + 1
@@ -155,7 +160,7 @@ def test_targets_sync_at_the_configured_interval(tmp_path, monkeypatch, every):
     steps = []
     watch(monkeypatch, trainer._Lockstep, "sync", lambda team, _: steps.append(int(team.t[0])))
     config = TrainConfig(agents=2, episodes=2, dqn=DQNConfig(buffer_size=300, target_update_every=every))
-    train_runs(config, [0], tmp_path, progress=False)
+    train_runs(config, [0], tmp_path, progress=False, loop="python")
     assert len(syncs) == sum(1 for t in steps if t % every == 0) and len(syncs) > 0
 
 
@@ -264,7 +269,7 @@ def test_each_agent_samples_its_own_numbers_and_the_loss_column_is_their_mean(tm
           rows=None, agent_index=None: calls.append((indices.copy(), loss.clone())))
     n, b, cap = 3, 32, 300
     config = TrainConfig(agents=n, episodes=3, dqn=DQNConfig(buffer_size=cap, learning_starts=1))
-    metrics = train_runs(config, [7], tmp_path, progress=False)[0].metrics
+    metrics = train_runs(config, [7], tmp_path, progress=False, loop="python")[0].metrics
     rng = np.random.default_rng(7)  # the run's generator, replayed
     assert len(calls) == int(metrics["steps"].sum())
     for t, (indices, _) in enumerate(calls):
@@ -278,27 +283,33 @@ def test_each_agent_samples_its_own_numbers_and_the_loss_column_is_their_mean(tm
         first += steps
 
 
-def test_a_resumed_run_learning_beside_fresh_ones_keeps_every_runs_bits(tmp_path):
+@pytest.mark.parametrize("loop", ["python", "compiled"])
+def test_a_resumed_run_learning_beside_fresh_ones_keeps_every_runs_bits(tmp_path, loop):
     """A resumed run is ahead of fresh ones, so for a while only some runs of the stack learn
-    (learning_starts): every run still ends as it does alone."""
+    (learning_starts): every run still ends as it does alone (alone: the Python lockstep)."""
     config = TrainConfig(episodes=2, checkpoint_every=1, dqn=DQNConfig(buffer_size=300, learning_starts=40))
     alone = {(n, seed): tmp_path / f"alone_{n}" for n, seed in ((2, 0), (3, 1))}
     for (n, seed), out in alone.items():
-        train_grid(config, [(n, seed)], out, progress=False)
+        train_grid(config, [(n, seed)], out, progress=False, loop="python")
     mixed = tmp_path / "mixed"
-    train_grid(replace(config, episodes=1), [(2, 0)], mixed, progress=False)  # its first episode
+    train_grid(replace(config, episodes=1), [(2, 0)], mixed, progress=False, loop=loop)  # its first episode
     done, part = run_dir(alone[(2, 0)], 2, 0), run_dir(mixed, 2, 0)
     state = torch.load(part / "checkpoint.pt", weights_only=True)
     assert int(state["steps"]) >= 1
     state["config"] = torch.load(done / "checkpoint.pt", weights_only=True)["config"]  # episodes 2
     torch.save(state, part / "checkpoint.pt")
     (part / "config.json").write_bytes((done / "config.json").read_bytes())
-    learned = []
-    original = trainer._Lockstep.learn
+    learned = []  # each lockstep's runs that learned
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(trainer._Lockstep, "learn",
-                      lambda team, plan: learned.append(plan.learn.tolist()) or original(team, plan))
-        train_grid(config, [(2, 0), (3, 1)], mixed, progress=False, resume=True)
+        if loop == "python":
+            original = trainer._Lockstep.learn
+            patch.setattr(trainer._Lockstep, "learn",
+                          lambda team, plan: learned.append(plan.learn.tolist()) or original(team, plan))
+        else:
+            add_losses = CompiledLockstep._add_losses
+            patch.setattr(CompiledLockstep, "_add_losses", lambda self, losses, flags: (
+                learned.extend(flags.tolist()), add_losses(self, losses, flags)))
+        train_grid(config, [(2, 0), (3, 1)], mixed, progress=False, resume=True, loop=loop)
     assert [True, False] in learned  # the resumed run learned while the fresh one did not yet
     for (n, seed), out in alone.items():
         for name in ("metrics.csv", "networks.pt"):

@@ -24,6 +24,10 @@ from sim.batched import MAX_TEAM_SIZE, PHYSICS
 from sim.scenario import Scenario, load_scenario, named_as_shipped, scenario_from_dict
 
 CONFIG_VERSION = 1
+# train_grid's `loop`, how a lockstep is stepped (not a setting: the same bits either way): auto
+# (compiled where training.compiled_lockstep covers the config, else Python), compiled (refused
+# where it does not) or python (the reference the tests compare with).
+LOOPS = ("auto", "compiled", "python")
 MAX_SEED = 2**63 - 1  # torch.Generator.manual_seed takes a signed 64-bit integer
 # Most runs (seeds) one command trains [assumed]: each holds its replay memories and env
 # row in memory at once, so this bounds the allocation (100x the paper's 10 seeds).

@@ -6,7 +6,7 @@ import argparse
 import time
 
 from sim.atomic import check_writable_dir
-from training.config import MAX_SEED, add_config_flags, config_from_args, parse_seeds
+from training.config import LOOPS, MAX_SEED, add_config_flags, config_from_args, parse_seeds
 
 
 def add_train_parser(commands: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -23,6 +23,10 @@ def add_train_parser(commands: argparse._SubParsersAction) -> argparse.ArgumentP
     runs.add_argument("--resume", action="store_true",
                       help="continue the runs in --out from their checkpoints, exactly")
     runs.add_argument("--no-progress", action="store_true", help="no progress bar")
+    runs.add_argument("--loop", choices=LOOPS, default="auto",
+                      help="how each lockstep is stepped: compiled (training.compiled_lockstep, many "
+                           "steps a call) or python (the reference), the same bits; auto (default): "
+                           "compiled where it covers the config")
     add_config_flags(parser)
     parser.set_defaults(run=train_main)
     return parser
@@ -41,5 +45,5 @@ def train_main(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     args.out = args.out or time.strftime("runs/%Y%m%d-%H%M%S")  # kept for the Ctrl-C hint (cli.main)
     check_writable_dir(args.out, "--out")
-    train_runs(config, seeds, args.out, progress=not args.no_progress, resume=args.resume)
+    train_runs(config, seeds, args.out, progress=not args.no_progress, resume=args.resume, loop=args.loop)
     return 0

@@ -64,10 +64,12 @@ from agents.dqn_config import learning_calls, learns_at
 from agents.policy import NETWORKS_FILE as NETWORKS
 from agents.policy import NETWORKS_KIND
 from sim.atomic import remove_stale_temps, write_bytes
-from sim.batched import BatchedBoxPushing
+from sim.batched import BatchedBoxPushing, batch_step
 from sim.kernel import agent_observation_size, with_agent_index
 from sim.regions import N_ACTIONS, region_distance
-from training.config import CONFIG_VERSION, TrainConfig
+from training.compiled_lockstep import CompiledLockstep
+from training.compiled_lockstep import refusal as compiled_refusal
+from training.config import CONFIG_VERSION, LOOPS, TrainConfig
 from training.run_config import check_run_config
 from training.run_lock import run_dir_lock
 from training.stats import read_metrics
@@ -283,7 +285,8 @@ class _Lockstep:
     so the others keep their bits (no arithmetic mixes runs).
     """
 
-    def __init__(self, base: TrainConfig, runs: list[_Run], states: list[dict | None]) -> None:
+    def __init__(self, base: TrainConfig, runs: list[_Run], states: list[dict | None],
+                 loop: str = "auto") -> None:
         cfg = base.resolved_dqn()  # update_kernel "auto" resolved, as config.json records it
         self.base, self.cfg = base, cfg
         sizes = np.array([run.n for run in runs], dtype=np.int64)
@@ -342,6 +345,23 @@ class _Lockstep:
         for k, run in enumerate(self.live):
             self.recorder.maybe_begin(int(self.env_rows[k]), run.episode)
         self.steps_done = 0  # env steps of all runs in this call
+        why_not = compiled_refusal(self) if loop != "python" else None
+        if loop == "compiled" and why_not:
+            raise ValueError(f"loop: {why_not}")
+        self.compiled = CompiledLockstep(self) if loop != "python" and not why_not else None
+
+    def compiled_steps(self) -> tuple[_StepPlan, _StepOutcome]:
+        """Steps 1-5 by the compiled lockstep, up to the first episode end: the last step's plan
+        (its epsilon and learn flags) and outcome, for `bookkeep`."""
+        eps, learn, out, final_obs = self.compiled.steps()
+        step = batch_step(out, final_obs, self.env.next_observations(out, final_obs))  # as env.step
+        rows = self.env_rows
+        self.obs = step.obs[rows]  # a drawn layout's first observation where an episode ended
+        ended = step.terminated[rows] | step.truncated[rows]
+        stored_terminal = ended if self.base.truncation_terminal else step.terminated[rows]
+        none = np.zeros(0)
+        outcome = _StepOutcome(step, step.reward[rows], stored_terminal, ended, {})
+        return _StepPlan(eps, learn, none, none), outcome
 
     def _set_layout(self, sizes: np.ndarray) -> None:
         """Where each run's learners sit in the stack, for team sizes `sizes` [K] of the runs in order."""
@@ -587,7 +607,7 @@ class _Lockstep:
 
 
 def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progress: bool = True,
-               resume: bool = False) -> list[RunResult]:
+               resume: bool = False, loop: str = "auto") -> list[RunResult]:
     """Train one run per seed of `config.agents` agents together; see the module docstring.
 
     Draws `OUT/learning_curve_n{N}.png` at the end.
@@ -599,7 +619,8 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
         found = sorted(p.name for p in out_dir.glob("n*_s*")) if out_dir.exists() else []
         raise ValueError(f"resume: no run of {config.agents} agents for these seeds in {out_dir} "
                          f"(found {found or 'nothing'})")
-    results = train_grid(config, [(config.agents, seed) for seed in seeds], out_dir, progress, resume)
+    results = train_grid(config, [(config.agents, seed) for seed in seeds], out_dir, progress, resume,
+                         loop=loop)
     from training.figures import plot_learning_curves  # matplotlib only once a run has finished
 
     plot_learning_curves({config.agents: [r.run_dir for r in results]},
@@ -608,9 +629,11 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
 
 
 def train_grid(base: TrainConfig, runs: list[tuple[int, int]], out_dir: Path | str, progress: bool = True,
-               resume: bool = False, refused: dict | None = None) -> list[RunResult]:
+               resume: bool = False, refused: dict | None = None, loop: str = "auto") -> list[RunResult]:
     """Train runs (team size, seed) of any team sizes together, in one lockstep; `base` sets all but
     the team size. With `resume`, runs that have started continue exactly and the others start.
+    `loop` steps the lockstep compiled (training.compiled_lockstep: "compiled", or "auto" where it
+    covers the config) or in Python ("python", the reference): the same bits either way.
 
     Every run has its own env row, generators and learners, so a run's bits are
     the same whatever else shares the stack: a grid in one process equals its
@@ -622,6 +645,8 @@ def train_grid(base: TrainConfig, runs: list[tuple[int, int]], out_dir: Path | s
     with its one-line reason in refused[(team size, seed)] while the others train (a sweep job).
     """
     torch.set_num_threads(1)  # tiny matmuls: a second thread only adds overhead
+    if loop not in LOOPS:
+        raise ValueError(f"loop: expected one of {', '.join(LOOPS)}, got {loop!r}")
     if not runs:
         raise ValueError("runs: expected at least one (team size, seed)")
     if len(set(runs)) != len(runs):
@@ -649,7 +674,7 @@ def train_grid(base: TrainConfig, runs: list[tuple[int, int]], out_dir: Path | s
         sizes = sorted({run.n for run in the_runs})
         stacks = ([[k for k, run in enumerate(the_runs) if run.n == n] for n in sizes]
                   if base.parameter_sharing else [list(range(len(the_runs)))])
-        teams = [_Lockstep(base, [the_runs[k] for k in ks], [states[k] for k in ks]) for ks in stacks]
+        teams = [_Lockstep(base, [the_runs[k] for k in ks], [states[k] for k in ks], loop) for ks in stacks]
         resumed_at = [run.steps for run in the_runs]  # env steps taken before this call
         bar = _progress_bar(the_runs, base, progress)
         started, last_shown = time.perf_counter(), 0.0
@@ -657,12 +682,15 @@ def train_grid(base: TrainConfig, runs: list[tuple[int, int]], out_dir: Path | s
             for team in teams:
                 if not team.live:
                     continue
-                plan = team.plan()
-                actions = team.act(plan)
-                step = team.step(actions)
-                team.store(actions, step)
-                team.learn(plan)
-                team.sync()
+                if team.compiled is not None:  # steps 1-5, up to the next episode end
+                    plan, step = team.compiled_steps()
+                else:
+                    plan = team.plan()
+                    actions = team.act(plan)
+                    step = team.step(actions)
+                    team.store(actions, step)
+                    team.learn(plan)
+                    team.sync()
                 team.bookkeep(plan, step, bar)
             if bar is not None and time.perf_counter() - last_shown > 0.5:
                 last_shown = time.perf_counter()
