@@ -15,7 +15,7 @@ import pytest
 
 from agents.dqn import DQNConfig
 from tests.resume import train_killed_then_resumed
-from training.compiled_lockstep import draws_needed
+from training.compiled_lockstep import draws_needed, put_after_draws
 from training.config import TrainConfig
 from training.trainer import run_dir, train_grid
 
@@ -59,6 +59,14 @@ def test_layouts_drawn_per_episode_are_the_same_runs(tmp_path):
     assert_same_runs(config, [(3, 0), (4, 1)], tmp_path)
 
 
+def test_a_team_pool_is_the_same_run(tmp_path):
+    """A pool of 5 networks, a team of 2..5 of them drawn per episode: only the members who play
+    store, in their own memories, and learn; the team is drawn at each episode end."""
+    config = TrainConfig(agents=5, episodes=12, team_pool_min=2, checkpoint_every=5,
+                         dqn=DQNConfig(buffer_size=300))
+    assert_same_runs(config, [(5, 0), (4, 1)], tmp_path)
+
+
 def test_truncations_stored_as_terminal_are_the_same_runs(tmp_path):
     """Contact continues, so episodes run to the 500-step cap; truncation_terminal stores it as terminal."""
     config = TrainConfig(agents=3, episodes=2, scenario="contact_continue", truncation_terminal=True,
@@ -82,8 +90,19 @@ def test_the_numbers_drawn_ahead_are_those_the_steps_use():
     assert needed.tolist() == [2 * 2 * 4 + 2 * 32, 2 * 3 * 4 + 2 * 3 * 32]
 
 
+def test_a_generator_put_after_its_draws_is_the_one_that_drew_them():
+    """Doubles drawn ahead, then given back: the same state, the kept half of a 32-bit draw too."""
+    drew, ahead = np.random.default_rng(3), np.random.default_rng(3)
+    drew.integers(0, 5), ahead.integers(0, 5)  # a 32-bit draw keeps the other half of its output
+    saved = ahead.bit_generator.state
+    drew.random(40)
+    ahead.random(100)
+    put_after_draws(ahead.bit_generator, saved, 40)
+    assert ahead.bit_generator.state == drew.bit_generator.state
+    assert ahead.integers(0, 5, 20).tolist() == drew.integers(0, 5, 20).tolist()
+
+
 @pytest.mark.parametrize("change, message", [
-    ({"team_pool_min": 2}, "team pool"),
     ({"parameter_sharing": True}, "parameter sharing"),
     ({"physics": "pymunk"}, "physics 'pymunk'"),
     ({"record_every": 2}, "record_every"),

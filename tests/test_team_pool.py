@@ -46,7 +46,7 @@ def test_a_member_who_sat_out_is_not_updated(tmp_path, monkeypatch):
     monkeypatch.setattr(trainer.StackedDQN, "update_from_replay", watch)
     config = TrainConfig(agents=4, episodes=4, team_pool_min=1,
                          dqn=DQNConfig(buffer_size=500, learning_starts=1))  # an update every step
-    train_runs(config, [2], tmp_path, progress=False)
+    train_runs(config, [2], tmp_path, progress=False, loop="python")  # its update call, watched
     m = read_metrics(run_dir(tmp_path, 4, 2) / "metrics.csv")
     expected = [members_of(mask) for mask, steps in zip(m["members"], m["steps"]) for _ in range(int(steps))]
     assert updated == expected

@@ -19,7 +19,7 @@ over agents are taken afterwards by torch, as the Python lockstep takes them (th
 same reduction, so the same float32 bits).
 
 It covers the lockstep the default config trains: the numba update kernel, a
-kinematic env, independent networks, no team pool and no recordings; `refusal`
+kinematic env, independent networks (a team pool too) and no recordings; `refusal`
 names what it does not cover, and the trainer then steps in Python. An episode's
 first observation (a drawn layout's, with scenario variation) is put in place by
 the env after the call (`BatchedBoxPushing.next_observations`), as `env.step` does.
@@ -44,7 +44,6 @@ def refusal(lockstep) -> str | None:
     base, env = lockstep.base, lockstep.env
     reasons = [
         (lockstep.cfg.update_kernel != "numba", f"update_kernel {lockstep.cfg.update_kernel!r} (numba only)"),
-        (lockstep.pool, "a team pool (team_pool_min)"),
         (lockstep.net.tied > 1, "parameter sharing"),
         (env.backend is not None, f"physics {base.physics!r} (kinematic only)"),
         (lockstep.agent_index, "sensor.observe_agent_index"),
@@ -53,6 +52,16 @@ def refusal(lockstep) -> str | None:
     ]
     found = [why for refused, why in reasons if refused]
     return f"the compiled lockstep does not cover {', '.join(found)}" if found else None
+
+
+def put_after_draws(bit_generator, state: dict, n: int) -> None:
+    """Set a PCG64 to where `state` is after n doubles drawn: a double takes one 64-bit output,
+    and leaves the half of a 32-bit draw kept for the next one (has_uint32, uinteger) as it
+    was, which `advance` would drop (a team pool's `integers` reads it)."""
+    bit_generator.state = state
+    bit_generator.advance(n)
+    after = bit_generator.state
+    bit_generator.state = {**after, "has_uint32": state["has_uint32"], "uinteger": state["uinteger"]}
 
 
 def draws_needed(cfg, t: np.ndarray, sizes: np.ndarray, n_steps: int) -> np.ndarray:
@@ -64,11 +73,11 @@ def draws_needed(cfg, t: np.ndarray, sizes: np.ndarray, n_steps: int) -> np.ndar
 
 
 @njit(cache=True, error_model="numpy")
-def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes, first,
+def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes, first, pool, playing,
               obs, t, ret, ep_steps, contact, distance, last,
               data, replay_actions, cursor, size,
               params, target, exp_avg, exp_avg_sq, adam_steps,
-              draws, used, loss_steps, learned, eps_out, final_obs, out,
+              draws, used, loss_steps, pool_loss, learned, eps_out, final_obs, out,
               eps_start, eps_end, eps_decay_starts, eps_decay_steps, learning_starts, train_every,
               batch, target_every, target_by_steps, learn_calls_offset, truncation_terminal,
               gamma, learning_rate, beta1, beta2, adam_eps):
@@ -78,9 +87,12 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
     out its last step's output), each live run's obs [K, D], step count t, episode accumulators
     (ret, ep_steps, contact, distance, last), replay row (data, replay_actions, cursor, size)
     and learners first[k] .. first[k] + sizes[k] - 1 (params, target, Adam moments and steps
-    [G, .]). draws [K, M] are run k's numbers in order, used[k] of them consumed; learned
-    [n_steps, K] and loss_steps [n_steps, G] record each step's updates and losses; eps_out
-    [K] the last step's epsilon."""
+    [G, .]). With a team pool (`pool`), only the members who play (playing [K, n]) store, in
+    their own replay row g (action column 0), and learn. draws [K, M] are run k's numbers in
+    order, used[k] of them consumed; learned [n_steps, K] and loss_steps [n_steps, G] record
+    each step's updates and losses, pool_loss [n_steps, K] a pool's mean over the members who
+    learned (float64, as training.trainer._Lockstep._learn_pool); eps_out [K] the last step's
+    epsilon."""
     n_runs, n_max = obs.shape[0], all_actions.shape[1]
     n_learners, d = params.shape[0], obs.shape[1]
     x = np.empty((n_learners, 1, d), dtype=np.float32)
@@ -91,6 +103,7 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
     runs = np.empty(n_learners, dtype=np.int64)
     agents = np.empty(n_learners, dtype=np.int64)
     picked = np.empty(n_learners, dtype=np.int64)
+    picked_run = np.empty(n_learners, dtype=np.int64)
     loss = np.empty(n_learners, dtype=np.float32)
     learns = np.empty(n_runs, dtype=np.bool_)
     for s in range(n_steps):
@@ -123,18 +136,25 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
             terminated = out[row, OUT_TERMINATED] != 0.0
             ended = terminated or out[row, OUT_TRUNCATED] != 0.0
             any_ended = any_ended or ended
-            slot = cursor[k]
-            data[k, slot, :d] = obs[k]
-            data[k, slot, d:2 * d] = final_obs[row]
-            data[k, slot, 2 * d] = np.float32(out[row, OUT_REWARD])
-            stored_terminal = ended if truncation_terminal else terminated
-            data[k, slot, 2 * d + 1] = np.float32(1.0 if stored_terminal else 0.0)
-            replay_actions[k, slot] = actions[k]
-            cursor[k] = (slot + 1) % data.shape[1]
-            size[k] = min(size[k] + 1, data.shape[1])
+            stored_terminal = np.float32(1.0 if (ended if truncation_terminal else terminated) else 0.0)
+            for i in range(sizes[k] if pool else 1):  # the run's row, or each playing member's
+                if pool and not playing[k, i]:
+                    continue
+                r = first[k] + i if pool else k
+                slot = cursor[r]
+                data[r, slot, :d] = obs[k]
+                data[r, slot, d:2 * d] = final_obs[row]
+                data[r, slot, 2 * d] = np.float32(out[row, OUT_REWARD])
+                data[r, slot, 2 * d + 1] = stored_terminal
+                if pool:
+                    replay_actions[r, slot, 0] = actions[k, i]
+                else:
+                    replay_actions[r, slot] = actions[k]
+                cursor[r] = (slot + 1) % data.shape[1]
+                size[r] = min(size[r] + 1, data.shape[1])
             obs[k] = final_obs[row]  # where the episode ended, the caller puts the next one's first
             for i in range(n_max):  # Fig. 11: the distance between consecutive push regions
-                if ep_steps[k] > 0:
+                if ep_steps[k] > 0 and (not pool or playing[k, i]):
                     moved = abs(actions[k, i] - last[k, i])
                     distance[k, i] += min(moved, N_ACTIONS - moved)
                 last[k, i] = actions[k, i]
@@ -148,12 +168,16 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
                 any_learns = True
                 n = sizes[k]
                 for i in range(n):  # learner i's minibatch follows the run's 2n exploration numbers
+                    if pool and not playing[k, i]:
+                        continue
                     g = first[k] + i
+                    r = g if pool else k
                     picked[n_picked] = g
-                    runs[n_picked] = k
-                    agents[n_picked] = i
+                    picked_run[n_picked] = k
+                    runs[n_picked] = r
+                    agents[n_picked] = 0 if pool else i
                     for j in range(batch):
-                        indices[n_picked, j] = np.int64(draws[k, used[k] + 2 * n + i * batch + j] * size[k])
+                        indices[n_picked, j] = np.int64(draws[k, used[k] + 2 * n + i * batch + j] * size[r])
                     n_picked += 1
                 used[k] += n * batch
             used[k] += 2 * sizes[k]
@@ -176,6 +200,14 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
                     exp_avg_sq[g] = sub_avg_sq[j]
                     adam_steps[g] = sub_steps[j]
                     loss_steps[s, g] = loss[j]
+            j = 0
+            while pool and j < n_picked:  # each learning run's mean over its members who learned
+                k, total, count = picked_run[j], 0.0, 0
+                while j < n_picked and picked_run[j] == k:
+                    total += np.float64(loss[j])
+                    count += 1
+                    j += 1
+                pool_loss[s, k] = total / count
         for k in range(n_runs):  # 5. target <- online (trainer._Lockstep.sync)
             if target_by_steps:
                 due = t[k] % target_every == 0
@@ -214,6 +246,7 @@ class CompiledLockstep:
         used = np.zeros(k_runs, dtype=np.int64)
         n_learners = ls.net.params.shape[0]
         loss_steps = np.zeros((n_steps, n_learners), dtype=np.float32)
+        pool_loss = np.zeros((n_steps, k_runs))
         learned = np.zeros((n_steps, k_runs), dtype=np.bool_)
         eps = np.empty(k_runs)
         final_obs = np.empty((env.n_envs, env.obs_size), dtype=np.float32)
@@ -223,20 +256,22 @@ class CompiledLockstep:
         net, replay = ls.net, ls.replay
         taken = run_steps(
             n_steps, *env.kernel_arrays(), active, ls.all_actions,
-            ls.env_rows, ls.sizes, ls.first, ls.obs, ls.t, ls.ep.ret, ls.ep.steps, ls.ep.contact,
+            ls.env_rows, ls.sizes, ls.first, ls.pool, ls.playing, ls.obs, ls.t, ls.ep.ret, ls.ep.steps, ls.ep.contact,
             ls.ep.distance, ls.ep.last, replay.data.numpy(), replay.actions.numpy(), replay.cursor,
             replay.size,
             net.params.numpy(), net.target.numpy(), net.exp_avg.numpy(), net.exp_avg_sq.numpy(),
-            net.adam_steps.numpy(), draws, used, loss_steps, learned, eps, final_obs, out,
+            net.adam_steps.numpy(), draws, used, loss_steps, pool_loss, learned, eps, final_obs, out,
             float(cfg.eps_start), float(cfg.eps_end), float(cfg.eps_decay_starts), float(cfg.eps_decay_steps),
             cfg.learning_starts, cfg.train_every, cfg.batch_size, cfg.target_update_every,
             cfg.target_update_unit == "steps", (cfg.learning_starts - 1) // cfg.train_every,
             base.truncation_terminal, np.float32(cfg.gamma), float(cfg.learning_rate),
             float(cfg.adam_beta1), float(cfg.adam_beta2), np.float32(cfg.adam_eps))
         for run, state, n in zip(ls.live, saved, used.tolist()):  # where the Python lockstep leaves it
-            run.rng.bit_generator.state = state
-            run.rng.bit_generator.advance(n)
-        self._add_losses(loss_steps[:taken], learned[:taken])
+            put_after_draws(run.rng.bit_generator, state, n)
+        if ls.pool:
+            self._add_pool_losses(pool_loss[:taken], learned[:taken])
+        else:
+            self._add_losses(loss_steps[:taken], learned[:taken])
         ls.steps_done += taken * k_runs
         self.chunk = int(np.clip(2 * taken, FIRST_CHUNK, MAX_CHUNK))
         return eps, learned[taken - 1], out, final_obs
@@ -254,5 +289,12 @@ class CompiledLockstep:
             block = losses.index_select(1, rows).view(losses.shape[0], ks.size, n)
             per_run[:, ks] = block.mean(2).numpy()
         for step_losses, runs in zip(per_run, learned):
+            ls.ep.loss_sum[runs] += step_losses[runs]
+            ls.ep.loss_n[runs] += 1
+
+    def _add_pool_losses(self, pool_loss: np.ndarray, learned: np.ndarray) -> None:
+        """A pool's per-step means over its members who learned, into its episode's loss sum."""
+        ls = self.lockstep
+        for step_losses, runs in zip(pool_loss, learned):
             ls.ep.loss_sum[runs] += step_losses[runs]
             ls.ep.loss_n[runs] += 1
