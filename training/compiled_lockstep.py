@@ -255,10 +255,9 @@ class CompiledLockstep:
         active = env.active if env.active is not None else everyone
         net, replay = ls.net, ls.replay
         taken = run_steps(
-            n_steps, *env.kernel_arrays(), active, ls.all_actions,
-            ls.env_rows, ls.sizes, ls.first, ls.pool, ls.playing, ls.obs, ls.t, ls.ep.ret, ls.ep.steps, ls.ep.contact,
-            ls.ep.distance, ls.ep.last, replay.data.numpy(), replay.actions.numpy(), replay.cursor,
-            replay.size,
+            n_steps, *env.kernel_arrays(), active, ls.all_actions, ls.env_rows, ls.sizes, ls.first,
+            ls.pool, ls.playing, ls.obs, ls.t, ls.ep.ret, ls.ep.steps, ls.ep.contact, ls.ep.distance,
+            ls.ep.last, replay.data.numpy(), replay.actions.numpy(), replay.cursor, replay.size,
             net.params.numpy(), net.target.numpy(), net.exp_avg.numpy(), net.exp_avg_sq.numpy(),
             net.adam_steps.numpy(), draws, used, loss_steps, pool_loss, learned, eps, final_obs, out,
             float(cfg.eps_start), float(cfg.eps_end), float(cfg.eps_decay_starts), float(cfg.eps_decay_steps),
