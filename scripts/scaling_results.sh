@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The scaling study of issue 23 (studies/scaling.toml), as committed under docs/results/scaling/:
 #   bash scripts/scaling_results.sh [RECIPES] [ARENAS]
-# trains every runnable recipe (or the comma-separated RECIPES) in every arena (or ARENAS) into
+# trains every runnable recipe (or the comma-separated RECIPES, each a recipe or ARENA/RECIPE for
+# one arena only) in every arena (or ARENAS) into
 # runs/scaling (10 seeds each; finished runs are skipped, started ones resume exactly, finished
 # tables are read back), tests each at run sizes 2-12 and on the held-out layouts, writes
 # scaling.csv, summary.csv, REPORT.md, figures/ and tables/ to docs/results/scaling and copies

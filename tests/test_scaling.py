@@ -145,6 +145,20 @@ def test_a_tiny_study_trains_tests_every_size_and_layout_and_resumes(tmp_path, m
     assert f"| baseline | paper | {walls['train']:.0f} s | {walls['tables']:.0f} s |" in report.read_text()
 
 
+def test_a_recipe_named_with_its_arena_runs_in_that_arena_only():
+    named = ("baseline", "paper/sharing_and_pool")
+    runs = [(a, r) for a in ("paper", "authors") for r in ("baseline", "sharing_and_pool", "team_pool")
+            if scaling.chosen(named, a, r)]
+    assert runs == [("paper", "baseline"), ("paper", "sharing_and_pool"), ("authors", "baseline")]
+    assert scaling.chosen((), "authors", "team_pool")  # none named: every recipe
+
+
+def test_the_cli_takes_a_recipe_in_one_arena_and_names_a_wrong_one(tmp_path, capsys):
+    assert cli_main(["scale", str(ROOT / "studies/scaling.toml"), "--out", str(tmp_path),
+                     "--recipes", "authors/magic"]) == 2
+    assert "--recipes: unknown ['authors/magic']" in capsys.readouterr().err
+
+
 def test_the_cli_names_unknown_recipes(tmp_path, capsys):
     assert cli_main(["scale", str(ROOT / "studies/scaling.toml"), "--out", str(tmp_path),
                      "--recipes", "baseline,magic"]) == 2

@@ -394,6 +394,12 @@ def goal_verdict(rows: list[dict], goal: dict) -> str:
     return "unresolved"
 
 
+def chosen(recipes: tuple[str, ...], arena: str, recipe: str) -> bool:
+    """Whether `recipe` runs in `arena` when `recipes` are named (none: every recipe): by its
+    name, in every arena, or as ARENA/RECIPE, in that arena only."""
+    return not recipes or recipe in recipes or f"{arena}/{recipe}" in recipes
+
+
 def run_scaling(
     study: ScalingStudy,
     out: Path,
@@ -402,7 +408,8 @@ def run_scaling(
     arenas: tuple[str, ...] = (),
     log=print,
 ) -> Path:
-    """Train, test and report the study's runnable recipes (those named, or all) in its arenas."""
+    """Train, test and report the study's runnable recipes (those named, or all) in its arenas
+    (those named, or all). A name ARENA/RECIPE picks that recipe in that arena only."""
     from training.transfer import estimate_cells
 
     started = time.perf_counter()
@@ -412,7 +419,7 @@ def run_scaling(
         if arenas and arena.name not in arenas:
             continue
         for recipe in study.recipes:
-            if not recipe.runnable or (recipes and recipe.name not in recipes):
+            if not recipe.runnable or not chosen(recipes, arena.name, recipe.name):
                 continue
             runs = out / "runs" / arena.name / recipe.name
             train_recipe(study, recipe, arena, runs, workers, log)
@@ -544,7 +551,8 @@ def add_scale_parser(commands: argparse._SubParsersAction) -> argparse.ArgumentP
     parser.add_argument("study", help="a scaling study file (studies/scaling.toml)")
     parser.add_argument("--out", required=True, help="study directory")
     parser.add_argument(
-        "--recipes", default="", help="comma-separated recipes to run (default: all runnable)"
+        "--recipes", default="", help="comma-separated recipes to run, a recipe in every arena or "
+                                      "ARENA/RECIPE in that arena only (default: all runnable)"
     )
     parser.add_argument("--arenas", default="", help="comma-separated arenas (default: all)")
     parser.add_argument("--workers", type=int, default=1, help="training worker processes (default 1)")
@@ -554,13 +562,17 @@ def add_scale_parser(commands: argparse._SubParsersAction) -> argparse.ArgumentP
 
 def scale_main(args: argparse.Namespace) -> int:
     study = load_scaling(args.study)
-    names = {"recipes": [r.name for r in study.recipes], "arenas": [a.name for a in study.arenas]}
+    names = {"recipes": [r.name for r in study.recipes] + [f"{a.name}/{r.name}" for a in study.arenas
+                                                             for r in study.recipes],
+             "arenas": [a.name for a in study.arenas]}
     chosen = {}
     for key in names:
         given = tuple(v for v in getattr(args, key).split(",") if v)
         unknown = sorted(set(given) - set(names[key]))
         if unknown:
-            raise ValueError(f"--{key}: unknown {unknown}; expected some of {names[key]}")
+            expected = [n for n in names[key] if "/" not in n]
+            raise ValueError(f"--{key}: unknown {unknown}; expected some of {expected}"
+                             + (" (or ARENA/RECIPE)" if key == "recipes" else ""))
         chosen[key] = given
     if args.workers < 1:
         raise ValueError(f"--workers: expected an integer >= 1, got {args.workers}")
