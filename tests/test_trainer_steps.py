@@ -306,9 +306,9 @@ def test_a_resumed_run_learning_beside_fresh_ones_keeps_every_runs_bits(tmp_path
             patch.setattr(trainer._Lockstep, "learn",
                           lambda team, plan: learned.append(plan.learn.tolist()) or original(team, plan))
         else:
-            add_losses = CompiledLockstep._add_losses
-            patch.setattr(CompiledLockstep, "_add_losses", lambda self, losses, flags: (
-                learned.extend(flags.tolist()), add_losses(self, losses, flags)))
+            steps = CompiledLockstep.steps
+            patch.setattr(CompiledLockstep, "steps", lambda self: (
+                (result := steps(self)), learned.extend(result[1].tolist()))[0])
         train_grid(config, [(2, 0), (3, 1)], mixed, progress=False, resume=True, loop=loop)
     assert [True, False] in learned  # the resumed run learned while the fresh one did not yet
     for (n, seed), out in alone.items():

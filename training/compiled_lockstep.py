@@ -231,8 +231,9 @@ class CompiledLockstep:
 
     def steps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
         """Locksteps up to and including the first in which a live run's episode ended (or a
-        chunk's worth): the last step's epsilon [K] and learn flags [K], the env's last step
-        output (out, final_obs, obs of every env row) for the bookkeeping."""
+        chunk's worth): the last step's epsilon [K], which runs learned at each step taken
+        [steps, K], and the env's output of the last step for every env row (out [B, N_OUT],
+        final_obs [B, D]), for the bookkeeping."""
         ls = self.lockstep
         cfg, env, base = ls.cfg, ls.env, ls.base
         k_runs = len(ls.live)
@@ -267,33 +268,22 @@ class CompiledLockstep:
             float(cfg.adam_beta1), float(cfg.adam_beta2), np.float32(cfg.adam_eps))
         for run, state, n in zip(ls.live, saved, used.tolist()):  # where the Python lockstep leaves it
             put_after_draws(run.rng.bit_generator, state, n)
-        if ls.pool:
-            self._add_pool_losses(pool_loss[:taken], learned[:taken])
-        else:
-            self._add_losses(loss_steps[:taken], learned[:taken])
+        per_run = pool_loss[:taken] if ls.pool else self._mean_losses(loss_steps[:taken])
+        for step_losses, runs in zip(per_run, learned[:taken]):  # into each episode's loss sum
+            ls.ep.loss_sum[runs] += step_losses[runs]
+            ls.ep.loss_n[runs] += 1
         ls.steps_done += taken * k_runs
         self.chunk = int(np.clip(2 * taken, FIRST_CHUNK, MAX_CHUNK))
-        return eps, learned[taken - 1], out, final_obs
+        return eps, learned[:taken], out, final_obs
 
-    def _add_losses(self, loss_steps: np.ndarray, learned: np.ndarray) -> None:
-        """Each run's mean loss over its agents, step by step, into its episode's loss sum, with
-        the torch reduction of _Lockstep.learn (over each team size's [runs, n] block)."""
+    def _mean_losses(self, loss_steps: np.ndarray) -> np.ndarray:
+        """[steps, K] each run's mean loss over its agents, step by step, by the torch reduction
+        of _Lockstep.learn (over each team size's [runs, n] block: the same float32 bits)."""
         ls = self.lockstep
-        if not learned.any():
-            return
-        per_run = np.zeros(learned.shape, dtype=np.float32)
+        per_run = np.zeros((loss_steps.shape[0], len(ls.live)), dtype=np.float32)
         losses = torch.from_numpy(loss_steps)
         for n, ks in ls.size_groups:
             rows = torch.from_numpy((ls.first[ks][:, None] + np.arange(n)).ravel())
             block = losses.index_select(1, rows).view(losses.shape[0], ks.size, n)
             per_run[:, ks] = block.mean(2).numpy()
-        for step_losses, runs in zip(per_run, learned):
-            ls.ep.loss_sum[runs] += step_losses[runs]
-            ls.ep.loss_n[runs] += 1
-
-    def _add_pool_losses(self, pool_loss: np.ndarray, learned: np.ndarray) -> None:
-        """A pool's per-step means over its members who learned, into its episode's loss sum."""
-        ls = self.lockstep
-        for step_losses, runs in zip(pool_loss, learned):
-            ls.ep.loss_sum[runs] += step_losses[runs]
-            ls.ep.loss_n[runs] += 1
+        return per_run

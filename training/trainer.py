@@ -353,7 +353,7 @@ class _Lockstep:
     def compiled_steps(self) -> tuple[_StepPlan, _StepOutcome]:
         """Steps 1-5 by the compiled lockstep, up to the first episode end: the last step's plan
         (its epsilon and learn flags) and outcome, for `bookkeep`."""
-        eps, learn, out, final_obs = self.compiled.steps()
+        eps, learned, out, final_obs = self.compiled.steps()
         step = batch_step(out, final_obs, self.env.next_observations(out, final_obs))  # as env.step
         rows = self.env_rows
         self.obs = step.obs[rows]  # a drawn layout's first observation where an episode ended
@@ -361,7 +361,7 @@ class _Lockstep:
         stored_terminal = ended if self.base.truncation_terminal else step.terminated[rows]
         none = np.zeros(0)
         outcome = _StepOutcome(step, step.reward[rows], stored_terminal, ended, {})
-        return _StepPlan(eps, learn, none, none), outcome
+        return _StepPlan(eps, learned[-1], none, none), outcome
 
     def _set_layout(self, sizes: np.ndarray) -> None:
         """Where each run's learners sit in the stack, for team sizes `sizes` [K] of the runs in order."""
