@@ -565,7 +565,7 @@ def scale_main(args: argparse.Namespace) -> int:
     names = {"recipes": [r.name for r in study.recipes] + [f"{a.name}/{r.name}" for a in study.arenas
                                                              for r in study.recipes],
              "arenas": [a.name for a in study.arenas]}
-    chosen = {}
+    picked = {}
     for key in names:
         given = tuple(v for v in getattr(args, key).split(",") if v)
         unknown = sorted(set(given) - set(names[key]))
@@ -573,10 +573,10 @@ def scale_main(args: argparse.Namespace) -> int:
             expected = [n for n in names[key] if "/" not in n]
             raise ValueError(f"--{key}: unknown {unknown}; expected some of {expected}"
                              + (" (or ARENA/RECIPE)" if key == "recipes" else ""))
-        chosen[key] = given
+        picked[key] = given
     if args.workers < 1:
         raise ValueError(f"--workers: expected an integer >= 1, got {args.workers}")
     check_writable_dir(args.out, "--out")
-    report = run_scaling(study, Path(args.out), args.workers, chosen["recipes"], chosen["arenas"])
+    report = run_scaling(study, Path(args.out), args.workers, picked["recipes"], picked["arenas"])
     print(f"scale: {report}")
     return 0
