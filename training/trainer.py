@@ -359,13 +359,9 @@ class _Lockstep:
         (its epsilon and learn flags) and outcome, for `bookkeep`."""
         eps, learned, out, final_obs = self.compiled.steps()
         step = batch_step(out, final_obs, self.env.next_observations(out, final_obs))  # as env.step
-        rows = self.env_rows
-        self.obs = step.obs[rows]  # a drawn layout's first observation where an episode ended
-        ended = step.terminated[rows] | step.truncated[rows]
-        stored_terminal = ended if self.base.truncation_terminal else step.terminated[rows]
+        self.obs = step.obs[self.env_rows]  # a drawn layout's first observation where an episode ended
         none = np.zeros(0)
-        outcome = _StepOutcome(step, step.reward[rows], stored_terminal, ended, {})
-        return _StepPlan(eps, learned[-1], none, none), outcome
+        return _StepPlan(eps, learned[-1], none, none), self._outcome(step, {})
 
     def _set_layout(self, sizes: np.ndarray) -> None:
         """Where each run's learners sit in the stack, for team sizes `sizes` [K] of the runs in order."""
@@ -458,7 +454,10 @@ class _Lockstep:
         """2. One step of every env."""
         self.all_actions[self.env_rows] = actions
         out = self.env.step(self.all_actions)
-        recorded = self.recorder.add(self.all_actions, out)
+        return self._outcome(out, self.recorder.add(self.all_actions, out))
+
+    def _outcome(self, out, recorded: dict) -> _StepOutcome:
+        """The env step `out` (a BatchStep of every env row) cut to the live runs."""
         rows = self.env_rows
         terminated, truncated = out.terminated[rows], out.truncated[rows]
         ended = terminated | truncated
