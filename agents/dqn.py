@@ -208,7 +208,7 @@ class StackedDQN:
         self.adam_steps = torch.zeros(self.params.shape[0], dtype=torch.int64)
         # update_kernel "auto" (the default) is the fused kernel where it computes this learner,
         # torch otherwise (agents.net_shape.resolve_update_kernel); "numba" it cannot is refused.
-        self.kernel = resolve_update_kernel(config, shape, tied)
+        self.kernel = resolve_update_kernel(config, shape)
         self._kernel = None  # kernel "numba": the module agents.numba_update
         if self.kernel == "numba":
             try:
@@ -259,11 +259,11 @@ class StackedDQN:
         are left exactly as they were, except that with tied groups a picked
         learner's whole group takes the step (the mean over its picked learners).
         """
-        if self.tied > 1 and rows is not None and not self._whole_groups(rows):
-            return self._update_tied_members(obs, actions, rewards, next_obs, terminal, rows)
         if self._kernel is not None:
             return self._update_by_kernel(self._kernel.batch_table(obs, actions, rewards, next_obs, terminal),
                                           rows)
+        if self.tied > 1 and rows is not None and not self._whole_groups(rows):
+            return self._update_tied_members(obs, actions, rewards, next_obs, terminal, rows)
         full = rows is None
         pick = (lambda name: getattr(self, name)) if full else (lambda name: getattr(self, name)[rows])
         params, exp_avg, exp_avg_sq = pick("params"), pick("exp_avg"), pick("exp_avg_sq")
@@ -324,31 +324,28 @@ class StackedDQN:
         """`update` on the minibatches `replay.sample(runs, agents, indices)`: learner i (row
         rows[i], or i) draws agent agents[i]'s transitions indices[i] [B] of run row runs[i].
         With `agent_index` [G'] (sensor.observe_agent_index) learner i's s and s' carry
-        agent_index[i] (sim.kernel.with_agent_index), torch only. The numba kernel reads the
-        transitions from the replay itself (the same values)."""
-        if agent_index is not None:
-            if self._kernel is not None:
-                raise ValueError("agent_index: the numba kernel reads the team's observation only")
-            obs, actions, rewards, next_obs, terminal = replay.sample(runs, agents, indices)
-            index = np.asarray(agent_index)[:, None]
-            obs, next_obs = (torch.from_numpy(with_agent_index(x.numpy(), index)) for x in (obs, next_obs))
-            return self.update(obs, actions, rewards, next_obs, terminal, rows=rows)
-        if self._kernel is None:
+        agent_index[i] (sim.kernel.with_agent_index). The numba kernel reads the transitions
+        from the replay itself, and the index as one more input (the same values)."""
+        if self._kernel is not None:
+            return self._update_by_kernel(self._kernel.replay_table(replay, runs, agents, indices), rows,
+                                          agent_index)
+        if agent_index is None:
             return self.update(*replay.sample(runs, agents, indices), rows=rows)
-        return self._update_by_kernel(self._kernel.replay_table(replay, runs, agents, indices), rows)
+        obs, actions, rewards, next_obs, terminal = replay.sample(runs, agents, indices)
+        index = np.asarray(agent_index)[:, None]
+        obs, next_obs = (torch.from_numpy(with_agent_index(x.numpy(), index)) for x in (obs, next_obs))
+        return self.update(obs, actions, rewards, next_obs, terminal, rows=rows)
 
-    def _update_by_kernel(self, table: tuple[np.ndarray, ...], rows: torch.Tensor | None) -> torch.Tensor:
+    def _update_by_kernel(self, table: tuple[np.ndarray, ...], rows: torch.Tensor | None,
+                          agent_index: np.ndarray | None = None) -> torch.Tensor:
         """`update` by agents.numba_update.fused_step on the minibatches `table` describes, in
-        place on the picked rows (copies when `rows` is given, then written back)."""
-        full = rows is None
-        pick = (lambda name: getattr(self, name)) if full else (lambda name: getattr(self, name)[rows])
-        params, exp_avg, exp_avg_sq, steps = (pick(name) for name in ("params", "exp_avg", "exp_avg_sq",
-                                                                     "adam_steps"))
-        loss = self._kernel.fused_step(self.config, params, pick("target"), exp_avg, exp_avg_sq, steps, table)
-        if not full:
-            self.params[rows], self.exp_avg[rows], self.exp_avg_sq[rows] = params, exp_avg, exp_avg_sq
-            self.adam_steps[rows] = steps
-        return loss
+        place on the picked rows (all when None; ascending where tied > 1: the kernel takes a
+        tied group's step once, with its picked learners' mean gradient)."""
+        picked = np.arange(self.params.shape[0]) if rows is None else rows.numpy()
+        if self.tied > 1 and (picked[1:] <= picked[:-1]).any():
+            raise ValueError("rows: expected ascending learner rows for a tied update")
+        return self._kernel.fused_step(self.config, self.params, self.target, self.exp_avg, self.exp_avg_sq,
+                                       self.adam_steps, table, picked, self.tied, agent_index)
 
     def sync_target(self, rows: torch.Tensor | None = None) -> None:
         """Copy the online nets of `rows` (all when None) to their target nets [paper: every 5 steps]."""

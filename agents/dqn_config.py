@@ -65,11 +65,10 @@ class DQNConfig:
                                     "authors (N(0, 0.3) weights, biases 0.1: the authors' code)")
     update_kernel: str = documented(
         "auto", "the update's arithmetic: numba (one fused kernel, 2-5x faster than torch, equal to "
-                "it to rounding, not to the bit; the paper's network, one per agent, and eq. (3) "
-                "targets only), torch (the reference), or auto: numba where it computes the learner, "
-                "torch otherwise (parameter_sharing, angle_encoding sincos, observe_velocity, "
-                "observe_motion, double_dqn, hidden != 16); config.json records the kernel a run "
-                "resolved to")
+                "it to rounding, not to the bit; 16 hidden units and eq. (3) targets only, any inputs, "
+                "shared parameters too), torch (the reference), or auto: numba where it computes the "
+                "learner, torch otherwise (double_dqn, hidden != 16); config.json records the kernel "
+                "a run resolved to")
 
     def __post_init__(self) -> None:
         if not isinstance(self.double_dqn, bool):

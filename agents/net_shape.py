@@ -54,34 +54,31 @@ class NetShape:
                 for name, (s, shape) in self.offsets.items()}
 
 
-# The network agents.numba_update's kernel is compiled for (its sizes are literals there): the
-# paper's 9 -> 16 -> 7, 9 inputs being angle_encoding "paper" without observe_velocity or observe_motion.
-FUSED_SHAPE = NetShape(9, 16, N_ACTIONS)
+# The hidden size agents.numba_update's kernel is compiled for (a literal there), of a dueling
+# network of N_ACTIONS advantages; its number of inputs is free.
+FUSED_HIDDEN = 16
 
 
-def fused_kernel_refusal(config: DQNConfig, shape: NetShape, tied: int) -> str | None:
+def fused_kernel_refusal(config: DQNConfig, shape: NetShape) -> str | None:
     """Why the fused kernel (update_kernel "numba") does not compute this learner, naming the
-    setting; None where it does: one network per agent (tied 1), FUSED_SHAPE, eq. (3)'s max target."""
+    setting; None where it does: eq. (3)'s max target, FUSED_HIDDEN hidden units and N_ACTIONS
+    actions, any number of inputs, one network per agent or tied groups (parameter sharing)."""
     if config.double_dqn:
         return ("dqn.update_kernel: 'numba' computes eq. (3)'s max target only, got double_dqn true; "
                 "use update_kernel 'torch' or 'auto'")
-    if tied != 1:
-        return ("dqn.update_kernel: 'numba' trains one network per agent, got parameter_sharing; "
-                "use update_kernel 'torch' or 'auto'")
-    if shape != FUSED_SHAPE:
-        return (f"dqn.update_kernel: 'numba' is compiled for the paper's network {FUSED_SHAPE} "
-                f"(angle_encoding 'paper', no observe_velocity or observe_motion, hidden 16), got {shape}; "
-                f"use update_kernel 'torch' or 'auto'")
+    if shape.hidden != FUSED_HIDDEN or shape.n_actions != N_ACTIONS:
+        return (f"dqn.update_kernel: 'numba' is compiled for the paper's network of {FUSED_HIDDEN} hidden "
+                f"units and {N_ACTIONS} actions, got {shape}; use update_kernel 'torch' or 'auto'")
     return None
 
 
-def resolve_update_kernel(config: DQNConfig, shape: NetShape, tied: int) -> str:
+def resolve_update_kernel(config: DQNConfig, shape: NetShape) -> str:
     """The update kernel a learner runs: "auto" is "numba" where `fused_kernel_refusal` finds
     nothing and "torch" otherwise; "torch" stays "torch"; "numba" it cannot compute is a
     ValueError naming the setting."""
     if config.update_kernel == "torch":
         return "torch"
-    refusal = fused_kernel_refusal(config, shape, tied)
+    refusal = fused_kernel_refusal(config, shape)
     if config.update_kernel == "auto":
         return "torch" if refusal else "numba"
     if refusal:

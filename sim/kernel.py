@@ -144,9 +144,14 @@ def agent_observation_size(scenario: Scenario) -> int:
     return observation_size(scenario) + (1 if scenario.sensor.observe_agent_index else 0)
 
 
+def agent_index_feature(index: np.ndarray) -> np.ndarray:
+    """The input an agent's index (...) is to a network: over TEAM_SIZE_UNIT, float32."""
+    return np.asarray(index, dtype=np.float32) / np.float32(TEAM_SIZE_UNIT)
+
+
 def with_agent_index(obs: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """obs (..., D) float32 with each row's agent index (...) over TEAM_SIZE_UNIT appended: (..., D + 1)."""
-    column = (np.asarray(index, dtype=np.float32) / np.float32(TEAM_SIZE_UNIT))[..., None]
+    """obs (..., D) float32 with each row's agent index feature (...) appended: (..., D + 1)."""
+    column = agent_index_feature(index)[..., None]
     return np.concatenate([obs, np.broadcast_to(column, obs.shape[:-1] + (1,))], axis=-1)
 
 

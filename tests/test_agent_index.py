@@ -42,10 +42,11 @@ def test_the_trainer_gives_each_learner_its_index_when_acting_and_learning(tmp_p
 
     monkeypatch.setattr(StackedDQN, "greedy", watch_greedy)
     monkeypatch.setattr(StackedDQN, "update", watch_update)
+    # The torch update and the Python lockstep, whose calls these patches see (the fused kernel
+    # reads the index as an input of its own: tests/test_numba_learner.py compares it with this).
     config = TrainConfig(agents=3, episodes=2, parameter_sharing=True, scenario=INDEXED,
-                         dqn=DQNConfig(buffer_size=500, learning_starts=5))
-    assert config.resolved_dqn().update_kernel == "torch"
-    train_runs(config, [0], tmp_path, progress=False)
+                         dqn=DQNConfig(buffer_size=500, learning_starts=5, update_kernel="torch"))
+    train_runs(config, [0], tmp_path, progress=False, loop="python")
     assert seen["greedy"] and all(np.allclose(g, [0, 1, 2]) for g in seen["greedy"])
     assert seen["update"]
     for s, s_next in seen["update"]:  # learner g's minibatch carries g's index, in s and s'

@@ -16,6 +16,7 @@ import pytest
 from agents.dqn import DQNConfig
 from tests.resume import train_killed_then_resumed
 from training.compiled_lockstep import draws_needed, put_after_draws
+from sim.scenario import load_scenario, with_changes
 from training.config import TrainConfig
 from training.trainer import run_dir, train_grid
 
@@ -103,7 +104,6 @@ def test_a_generator_put_after_its_draws_is_the_one_that_drew_them():
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"parameter_sharing": True}, "parameter sharing"),
     ({"physics": "pymunk"}, "physics 'pymunk'"),
     ({"record_every": 2}, "record_every"),
     ({"dqn": DQNConfig(update_kernel="torch")}, "update_kernel 'torch'"),
@@ -118,3 +118,20 @@ def test_loop_compiled_names_what_it_does_not_cover(tmp_path, change, message):
 def test_an_unknown_loop_is_refused_by_name(tmp_path):
     with pytest.raises(ValueError, match="loop: expected one of auto, compiled, python, got 'numba'"):
         train_grid(TrainConfig(episodes=1), [(3, 0)], tmp_path, progress=False, loop="numba")
+
+
+@pytest.mark.parametrize(("change", "sensor"), [
+    ({"parameter_sharing": True}, {}),
+    ({"parameter_sharing": True, "team_pool_min": 2}, {"observe_team_size": True}),
+    ({"parameter_sharing": True}, {"observe_agent_index": True}),
+    ({"team_pool_min": 2}, {"observe_motion": True}),
+], ids=["sharing", "sharing_pool_team_size", "agent_index", "pool_motion"])
+def test_the_scaling_studys_learner_readings_are_the_same_runs(tmp_path, change, sensor):
+    """One network per team (its group's mean gradient), with a pool of 5 of whom 2..5 play and
+    the team size as an input, with the agent's index as an input, and the box's motion as
+    inputs of a pool's members (studies/scaling.toml's recipes)."""
+    scenario = with_changes(load_scenario("paper_varied"), sensor=sensor)
+    config = replace(TrainConfig(agents=5, episodes=10, checkpoint_every=4, scenario=scenario,
+                                 dqn=DQNConfig(buffer_size=300)), **change)
+    assert config.resolved_dqn().update_kernel == "numba"
+    assert_same_runs(config, [(5, 0), (5, 1)], tmp_path)

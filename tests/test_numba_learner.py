@@ -73,22 +73,20 @@ def test_fused_update_matches_torch_after_20_updates(bench, rows, reward_scale):
 
 @needs_numba
 @pytest.mark.parametrize(("change", "match"), [({"double_dqn": True}, "double_dqn"),
-                                               ({"hidden": 8}, "paper's network"),
-                                               ({"tied": 2}, "parameter_sharing")])
+                                               ({"hidden": 8}, "network of 16 hidden units")])
 def test_the_kernel_refuses_what_it_does_not_compute(change, match):
-    config = DQNConfig(**{k: v for k, v in change.items() if k != "tied"})
+    config = DQNConfig(**change)
     shape = NetShape(hidden=config.hidden)
     with pytest.raises(ValueError, match=f"update_kernel.*{match}"):
         StackedDQN(replace(config, update_kernel="numba"), shape,
-                   init_params(shape, torch.Generator().manual_seed(0), 4), tied=change.get("tied", 1))
+                   init_params(shape, torch.Generator().manual_seed(0), 4))
 
 
-@pytest.mark.parametrize(("change", "name"), [({"parameter_sharing": True}, "parameter_sharing"),
-                                             ({"scenario": "angle_sincos"}, "sensor.angle_encoding"),
-                                             ({"scenario": "observe_velocity"}, "sensor.observe_velocity")])
+@pytest.mark.parametrize(("change", "name"), [({"double_dqn": True}, "dqn.double_dqn"),
+                                             ({"hidden": 32}, "dqn.hidden")])
 def test_a_config_the_kernel_cannot_train_is_refused_naming_the_field(change, name):
     with pytest.raises(ValueError, match=f"update_kernel.*{name}"):
-        TrainConfig(**change, dqn=DQNConfig(update_kernel="numba"))
+        TrainConfig(dqn=DQNConfig(update_kernel="numba", **change))
     with pytest.raises(ValueError, match="dqn.update_kernel: expected one of"):
         DQNConfig(update_kernel="cuda")
 
@@ -172,6 +170,73 @@ def test_the_kernel_stores_subnormal_adam_moments_as_zero(bench):
     assert (by_numba.exp_avg_sq[:, live] > np.finfo(np.float32).tiny).any()  # the others are kept
 
 
+def tied_pair(obs_size: int = 9):
+    """Torch and kernel stacks of 3 tied groups of 4 (parameter sharing), from the same start."""
+    shape = NetShape(obs_size=obs_size)
+    init = init_params(shape, torch.Generator().manual_seed(2), 3).repeat_interleave(4, dim=0)
+    return [StackedDQN(DQNConfig(update_kernel=kernel), shape, init, tied=4) for kernel in ("torch", "numba")]
+
+
+def assert_close_nets(by_numba: StackedDQN, by_torch: StackedDQN) -> None:
+    from agents.numba_update import ATOL
+
+    assert torch.equal(by_numba.adam_steps, by_torch.adam_steps)
+    for name in ("params", "exp_avg", "target"):
+        torch.testing.assert_close(getattr(by_numba, name), getattr(by_torch, name), rtol=0.0, atol=ATOL,
+                                   msg=name)
+    torch.testing.assert_close(by_numba.exp_avg_sq, by_torch.exp_avg_sq, rtol=1e-4, atol=1e-9)
+
+
+@needs_numba
+@pytest.mark.parametrize("rows", [None, torch.tensor([0, 2, 3, 8, 9, 10, 11])])
+def test_a_tied_groups_kernel_step_is_torchs_mean_gradient_step(bench, rows):
+    """Parameter sharing: each group of 4 takes one step with the mean of its learners'
+    gradients (rows: a team pool's members who played, the mean over those), and every row of
+    the group holds the result; groups without a picked learner are left as they were."""
+    setup = bench.Setup(12)
+    by_torch, by_numba = tied_pair()
+    start = by_numba.params.clone()
+    for step in range(20):
+        batch = setup.minibatch()
+        if rows is not None:
+            batch = tuple(x[rows] for x in batch)
+        torch.testing.assert_close(by_numba.update(*batch, rows=rows), by_torch.update(*batch, rows=rows),
+                                   rtol=1e-5, atol=1e-6)
+        if (step + 1) % 5 == 0:
+            by_torch.sync_target()
+            by_numba.sync_target()
+    assert_close_nets(by_numba, by_torch)
+    groups = by_numba.params.view(3, 4, -1)
+    assert torch.equal(groups, groups[:, :1].expand_as(groups))  # each group is one network
+    if rows is not None:  # group 1 (rows 4-7) had no picked learner
+        assert torch.equal(by_numba.params[4:8], start[4:8]) and (by_numba.adam_steps[4:8] == 0).all()
+    assert not torch.equal(by_numba.params[:4], start[:4])
+    with pytest.raises(ValueError, match="rows: expected ascending"):
+        by_numba.update(*tuple(x[[3, 1]] for x in setup.minibatch()), rows=torch.tensor([3, 1]))
+
+
+@needs_numba
+def test_the_kernel_reads_the_agents_index_as_torch_does(bench):
+    """sensor.observe_agent_index: each network reads the team's 9 observations and its agent's
+    index; the kernel reads the index as a tenth input, torch appends it to s and s'."""
+    setup = bench.Setup(12)
+    by_torch, by_numba = tied_pair(obs_size=10)
+    runs = np.repeat(np.arange(setup.n_runs), setup.n_agents)
+    agents = np.tile(np.arange(setup.n_agents), setup.n_runs)
+    for _ in range(10):
+        idx = setup.rng.integers(0, setup.config.buffer_size, (12, setup.config.batch_size))
+        losses = [net.update_from_replay(setup.replay, runs, agents, idx, agent_index=agents)
+                  for net in (by_torch, by_numba)]
+        torch.testing.assert_close(losses[1], losses[0], rtol=1e-5, atol=1e-6)
+    assert_close_nets(by_numba, by_torch)
+    read, zero = tied_pair(obs_size=10)[1], tied_pair(obs_size=10)[1]  # the index is an input
+    read.update_from_replay(setup.replay, runs, agents, idx, agent_index=agents)
+    zero.update_from_replay(setup.replay, runs, agents, idx, agent_index=np.zeros(12, dtype=np.int64))
+    assert not torch.equal(read.params, zero.params)
+    with pytest.raises(ValueError, match="agent_index: a network of 10 inputs reads 9 observations"):
+        read.update_from_replay(setup.replay, runs, agents, idx)
+
+
 # --- the default kernel (issue 20) ------------------------------------------------------------
 
 def test_a_fresh_config_trains_with_the_fused_kernel_and_records_it():
@@ -184,8 +249,16 @@ def test_a_fresh_config_trains_with_the_fused_kernel_and_records_it():
 
 
 @pytest.mark.parametrize("change", [{"parameter_sharing": True}, {"scenario": "angle_sincos"},
-                                    {"scenario": "observe_velocity"}, {"dqn": DQNConfig(double_dqn=True)},
-                                    {"dqn": DQNConfig(hidden=8)}])
+                                    {"scenario": "observe_velocity"}, {"team_pool_min": 2}])
+def test_auto_is_the_kernel_for_shared_networks_and_other_inputs(change):
+    """The kernel's input width is free and it takes a tied group's step: the learner readings
+    of the scaling study train with it by default, and config.json records it."""
+    config = TrainConfig(**change)
+    assert config.resolved_dqn().update_kernel == "numba"
+    assert config.learning_dict()["dqn"]["update_kernel"] == "numba"
+
+
+@pytest.mark.parametrize("change", [{"dqn": DQNConfig(double_dqn=True)}, {"dqn": DQNConfig(hidden=8)}])
 def test_auto_is_torch_where_the_kernel_does_not_compute_the_learner(change):
     """The declared rule (agents.net_shape.resolve_update_kernel): torch for the settings the
     kernel does not compute; config.json then leaves update_kernel out, as every torch run."""
@@ -194,9 +267,9 @@ def test_auto_is_torch_where_the_kernel_does_not_compute_the_learner(change):
     assert "update_kernel" not in config.learning_dict()["dqn"]
 
 
-@pytest.mark.parametrize(("shape", "tied", "kernel"), [(NetShape(), 1, "numba"), (NetShape(), 2, "torch"),
+@pytest.mark.parametrize(("shape", "tied", "kernel"), [(NetShape(), 1, "numba"), (NetShape(), 2, "numba"),
                                                        (NetShape(hidden=8), 1, "torch"),
-                                                       (NetShape(obs_size=10), 1, "torch")])
+                                                       (NetShape(obs_size=10), 1, "numba")])
 def test_a_learner_on_auto_takes_the_kernel_the_rule_gives(shape, tied, kernel):
     net = StackedDQN(DQNConfig(), shape, init_params(shape, torch.Generator().manual_seed(0), 4), tied=tied)
     assert net.kernel == kernel and (net._kernel is not None) == (kernel == "numba")
@@ -217,7 +290,9 @@ def test_a_committed_run_reads_as_a_torch_run(tmp_path):
         # out, torch being what a config without the field reads as).
         config = TrainConfig.from_dict(data["config"])
         after = "authors_2019" in path.parts or "authors_factors" in path.parts or "scaling" in path.parts
-        fused = after and not config.fused_kernel_misfits()
+        # Shared networks trained before the kernel computed them (16 Dec) resolved to torch.
+        shared_before = config.parameter_sharing and "sharing_and_pool" in path.parts and "paper" in path.parts
+        fused = after and not config.fused_kernel_misfits() and not shared_before
         assert ("update_kernel" in data["config"]["dqn"]) == fused, path
         assert config.dqn.update_kernel == ("numba" if fused else "torch"), path
         assert TrainConfig.from_dict(config.learning_dict()) == config, path

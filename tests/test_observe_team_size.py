@@ -47,7 +47,7 @@ def test_an_autoreset_start_keeps_each_envs_team():
 def test_a_pool_member_stores_each_episode_with_the_size_of_the_team_that_played_it(tmp_path):
     config = TrainConfig(agents=5, episodes=10, team_pool_min=2, parameter_sharing=True, scenario=COUNTED,
                          dqn=DQNConfig(buffer_size=6000, eps_decay_steps=2000))
-    assert config.resolved_dqn().update_kernel == "torch"  # the fused kernel takes 9 inputs
+    assert config.resolved_dqn().update_kernel == "numba"  # the fused kernel, 10 inputs, shared
     train_runs(config, [3], tmp_path, progress=False)
     d = run_dir(tmp_path, 5, 3)
     m = read_metrics(d / "metrics.csv")

@@ -109,7 +109,7 @@ def test_a_tiny_study_trains_tests_every_size_and_layout_and_resumes(tmp_path, m
     assert len(motion) == len(cells) and {c["train_agents"] for c in motion} == {"2"}
     recorded = json.loads((tmp_path / "runs/paper/motion/n2_s0/config.json").read_text())
     assert recorded["config"]["scenario"]["sensor"]["observe_motion"] is True
-    assert recorded["config"]["dqn"].get("update_kernel", "torch") == "torch"  # 12 inputs: not fused
+    assert recorded["config"]["dqn"]["update_kernel"] == "numba"  # 12 inputs: fused too
     train = [c for c in cells if c["layout"] == "train"]
     held = [c for c in cells if c["layout"] == "heldout_paper_two_obstacles"]
     assert sorted({(c["run_agents"], c["noise"]) for c in train}) == [

@@ -39,6 +39,22 @@ def test_finished_runs_are_skipped(tmp_path):
     assert len(finished) == 4
 
 
+def test_a_finished_run_of_the_other_kernel_is_read_back_under_auto(tmp_path):
+    """update_kernel "auto" resolves when a run starts, and its rule has grown (shared networks
+    train with the fused kernel since 17 Dec): a finished run that resolved otherwise is read
+    back as it is, an unfinished one is refused, as is a finished one asked for with the other
+    kernel by name."""
+    shared = replace(TINY, parameter_sharing=True)
+    sweep(replace(shared, dqn=replace(TINY.dqn, update_kernel="torch")), [2], [0], tmp_path / "a", workers=1)
+    jobs, finished = plan_jobs(shared, [2], [0], tmp_path / "a", workers=1)
+    assert jobs == [] and finished == [(2, 0)]
+    with pytest.raises(ValueError, match="update_kernel"):
+        plan_jobs(replace(shared, dqn=replace(TINY.dqn, update_kernel="numba")), [2], [0], tmp_path / "a")
+    (tmp_path / "a" / "n2_s0" / "networks.pt").unlink()  # now an unfinished torch run
+    with pytest.raises(ValueError, match="update_kernel.*--update-kernel torch"):
+        plan_jobs(shared, [2], [0], tmp_path / "a", workers=1)
+
+
 def test_jobs_are_dealt_by_seed_with_every_team_size():
     jobs, _ = plan_jobs(TINY, [3, 4, 5, 6], list(range(5)), Path("/nonexistent"), workers=2)
     assert [sorted({s for _, s in j.runs}) for j in jobs] == [[0, 2, 4], [1, 3]]

@@ -18,8 +18,9 @@ the same generator state as the Python lockstep's. The per-run means of the TD l
 over agents are taken afterwards by torch, as the Python lockstep takes them (the
 same reduction, so the same float32 bits).
 
-It covers the lockstep the default config trains: the numba update kernel, a
-kinematic env, independent networks (a team pool too) and no recordings; `refusal`
+It covers the lockstep the default config trains and the learner readings of the fused
+kernel: the numba update kernel, a kinematic env, independent or shared networks (a team
+pool too), the sensor's extra inputs and the agent's index, and no recordings; `refusal`
 names what it does not cover, and the trainer then steps in Python. An episode's
 first observation (a drawn layout's, with scenario variation) is put in place by
 the env after the call (`BatchedBoxPushing.next_observations`), as `env.step` does.
@@ -31,8 +32,9 @@ import numpy as np
 import torch
 from numba import njit
 
-from agents.numba_update import fused_update, greedy_kernel
-from sim.kernel import N_OUT, OUT_OBSTACLE, OUT_REWARD, OUT_TERMINATED, OUT_TRUNCATED, OUT_WALL, step_batch
+from agents.numba_update import fused_update, greedy_kernel, inputs_token, network_inputs
+from sim.kernel import (N_OUT, OUT_OBSTACLE, OUT_REWARD, OUT_TERMINATED, OUT_TRUNCATED, OUT_WALL, TEAM_SIZE_UNIT,
+                        step_batch)
 from sim.regions import N_ACTIONS
 
 FIRST_CHUNK = 16  # steps a first call draws numbers for; then twice the last call's steps
@@ -44,9 +46,7 @@ def refusal(lockstep) -> str | None:
     base, env = lockstep.base, lockstep.env
     reasons = [
         (lockstep.cfg.update_kernel != "numba", f"update_kernel {lockstep.cfg.update_kernel!r} (numba only)"),
-        (lockstep.net.tied > 1, "parameter sharing"),
         (env.backend is not None, f"physics {base.physics!r} (kinematic only)"),
-        (lockstep.agent_index, "sensor.observe_agent_index"),
         (base.record_every != 0, "record_every > 0"),
         (not env.autoreset, "an env without autoreset"),
     ]
@@ -76,7 +76,7 @@ def draws_needed(cfg, t: np.ndarray, sizes: np.ndarray, n_steps: int) -> np.ndar
 def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes, first, pool, playing,
               obs, t, ret, ep_steps, contact, distance, last,
               data, replay_actions, cursor, size,
-              params, target, exp_avg, exp_avg_sq, adam_steps,
+              params, target, exp_avg, exp_avg_sq, adam_steps, tied, index_unit, inputs,
               draws, used, loss_steps, pool_loss, learned, eps_out, final_obs, out,
               eps_start, eps_end, eps_decay_starts, eps_decay_steps, learning_starts, train_every,
               batch, target_every, target_by_steps, learn_calls_offset, truncation_terminal,
@@ -87,7 +87,10 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
     out its last step's output), each live run's obs [K, D], step count t, episode accumulators
     (ret, ep_steps, contact, distance, last), replay row (data, replay_actions, cursor, size)
     and learners first[k] .. first[k] + sizes[k] - 1 (params, target, Adam moments and steps
-    [G, .]). With a team pool (`pool`), only the members who play (playing [K, n]) store, in
+    [G, .] of len(inputs) inputs, agents.numba_update.inputs_token; rows g // tied one network,
+    with parameter sharing). A network one input wider
+    than the observation reads its agent's index over index_unit (sensor.observe_agent_index,
+    sim.kernel.agent_index_feature) after it. With a team pool (`pool`), only the members who play (playing [K, n]) store, in
     their own replay row g (action column 0), and learn. draws [K, M] are run k's numbers in
     order, used[k] of them consumed; learned [n_steps, K] and loss_steps [n_steps, G] record
     each step's updates and losses, pool_loss [n_steps, K] a pool's mean over the members who
@@ -95,7 +98,8 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
     epsilon."""
     n_runs, n_max = obs.shape[0], all_actions.shape[1]
     n_learners, d = params.shape[0], obs.shape[1]
-    x = np.empty((n_learners, 1, d), dtype=np.float32)
+    with_index = len(inputs) > d  # the network reads the agent's index too
+    x = np.empty((n_learners, 1, len(inputs)), dtype=np.float32)
     greedy = np.empty((n_learners, 1), dtype=np.int64)
     actions = np.zeros((n_runs, n_max), dtype=np.int64)
     env_actions = np.empty_like(all_actions)
@@ -104,6 +108,7 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
     agents = np.empty(n_learners, dtype=np.int64)
     picked = np.empty(n_learners, dtype=np.int64)
     picked_run = np.empty(n_learners, dtype=np.int64)
+    feature = np.empty(n_learners, dtype=np.float32)
     loss = np.empty(n_learners, dtype=np.float32)
     learns = np.empty(n_runs, dtype=np.bool_)
     for s in range(n_steps):
@@ -112,8 +117,10 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
             frac = min(max(np.float64(t[k]) - eps_decay_starts, 0.0) / eps_decay_steps, 1.0)
             eps_out[k] = eps_start + frac * (eps_end - eps_start)
             for i in range(sizes[k]):
-                x[first[k] + i, 0, :] = obs[k]
-        greedy_kernel(x, params, greedy)
+                x[first[k] + i, 0, :d] = obs[k]
+                if with_index:
+                    x[first[k] + i, 0, d] = np.float32(i) / index_unit
+        greedy_kernel(x, params, greedy, inputs)
         for k in range(n_runs):
             n, at = sizes[k], used[k]
             for i in range(n_max):
@@ -176,30 +183,18 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
                     picked_run[n_picked] = k
                     runs[n_picked] = r
                     agents[n_picked] = 0 if pool else i
+                    feature[n_picked] = np.float32(i) / index_unit
                     for j in range(batch):
                         indices[n_picked, j] = np.int64(draws[k, used[k] + 2 * n + i * batch + j] * size[r])
                     n_picked += 1
                 used[k] += n * batch
             used[k] += 2 * sizes[k]
-        if any_learns:
-            if n_picked == n_learners:
-                fused_update(data, replay_actions, runs, agents, indices, params, target, exp_avg,
-                             exp_avg_sq, adam_steps, loss, gamma, learning_rate, beta1, beta2, adam_eps)
-                loss_steps[s] = loss
-            else:  # the learning runs' rows, updated as copies and written back (StackedDQN)
-                rows = picked[:n_picked]
-                sub_params, sub_avg, sub_avg_sq = params[rows], exp_avg[rows], exp_avg_sq[rows]
-                sub_steps = adam_steps[rows]
-                fused_update(data, replay_actions, runs[:n_picked], agents[:n_picked], indices[:n_picked],
-                             sub_params, target[rows], sub_avg, sub_avg_sq, sub_steps, loss[:n_picked],
-                             gamma, learning_rate, beta1, beta2, adam_eps)
-                for j in range(n_picked):
-                    g = rows[j]
-                    params[g] = sub_params[j]
-                    exp_avg[g] = sub_avg[j]
-                    exp_avg_sq[g] = sub_avg_sq[j]
-                    adam_steps[g] = sub_steps[j]
-                    loss_steps[s, g] = loss[j]
+        if any_learns:  # the learning runs' learners, in place (ascending rows: whole tied groups)
+            fused_update(data, replay_actions, runs[:n_picked], agents[:n_picked], indices[:n_picked],
+                         feature[:n_picked], picked[:n_picked], tied, inputs, params, target, exp_avg, exp_avg_sq,
+                         adam_steps, loss[:n_picked], gamma, learning_rate, beta1, beta2, adam_eps)
+            for j in range(n_picked):
+                loss_steps[s, picked[j]] = loss[j]
             j = 0
             while pool and j < n_picked:  # each learning run's mean over its members who learned
                 k, total, count = picked_run[j], 0.0, 0
@@ -260,7 +255,8 @@ class CompiledLockstep:
             ls.pool, ls.playing, ls.obs, ls.t, ls.ep.ret, ls.ep.steps, ls.ep.contact, ls.ep.distance,
             ls.ep.last, replay.data.numpy(), replay.actions.numpy(), replay.cursor, replay.size,
             net.params.numpy(), net.target.numpy(), net.exp_avg.numpy(), net.exp_avg_sq.numpy(),
-            net.adam_steps.numpy(), draws, used, loss_steps, pool_loss, learned, eps, final_obs, out,
+            net.adam_steps.numpy(), net.tied, np.float32(TEAM_SIZE_UNIT),
+            inputs_token(network_inputs(net.params.shape[1])), draws, used, loss_steps, pool_loss, learned, eps, final_obs, out,
             float(cfg.eps_start), float(cfg.eps_end), float(cfg.eps_decay_starts), float(cfg.eps_decay_steps),
             cfg.learning_starts, cfg.train_every, cfg.batch_size, cfg.target_update_every,
             cfg.target_update_unit == "steps", (cfg.learning_starts - 1) // cfg.train_every,

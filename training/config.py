@@ -20,6 +20,7 @@ from agents.dqn_config import (
     DQNConfig,
     documented,
 )
+from agents.net_shape import FUSED_HIDDEN
 from sim.batched import MAX_TEAM_SIZE, PHYSICS
 from sim.scenario import Scenario, load_scenario, named_as_shipped, scenario_from_dict
 
@@ -95,21 +96,12 @@ class TrainConfig:
 
     def fused_kernel_misfits(self) -> list[str]:
         """The settings of this config that the fused kernel (agents.numba_update) does not
-        compute: it trains the paper's learner, one 9 -> 16 -> 7 network per agent (9 inputs:
-        angle_encoding "paper", no observe_velocity, observe_motion, observe_team_size or
-        observe_agent_index) with eq. (3)'s max target.
+        compute: it trains a dueling network of 16 hidden units per agent or per team (parameter
+        sharing), on any of the sensor's inputs, with eq. (3)'s max target.
         The same rule as agents.net_shape.fused_kernel_refusal, in settings; StackedDQN checks
         the latter."""
-        sensor = self.scenario.sensor
-        return [name for name, fine in (("parameter_sharing", not self.parameter_sharing),
-                                        ("scenario sensor.angle_encoding", sensor.angle_encoding == "paper"),
-                                        ("scenario sensor.observe_velocity", not sensor.observe_velocity),
-                                        ("scenario sensor.observe_motion", not sensor.observe_motion),
-                                        ("scenario sensor.observe_team_size", not sensor.observe_team_size),
-                                        ("scenario sensor.observe_agent_index",
-                                         not sensor.observe_agent_index),
-                                        ("dqn.double_dqn", not self.dqn.double_dqn),
-                                        ("dqn.hidden", self.dqn.hidden == 16)) if not fine]
+        return [name for name, fine in (("dqn.double_dqn", not self.dqn.double_dqn),
+                                        ("dqn.hidden", self.dqn.hidden == FUSED_HIDDEN)) if not fine]
 
     def resolved_dqn(self) -> DQNConfig:
         """`dqn` with the update kernel the runs train with: "auto" (the default) is "numba", the
@@ -120,9 +112,9 @@ class TrainConfig:
         if kernel != "torch":
             misfits = self.fused_kernel_misfits()
         if kernel == "numba" and misfits:
-            raise ValueError(f"dqn.update_kernel: 'numba' is compiled for the paper's learner (one "
-                             f"9 -> 16 -> 7 network per agent, eq. (3) targets), which {misfits[0]} "
-                             f"changes; use update_kernel 'torch' or 'auto'")
+            raise ValueError(f"dqn.update_kernel: 'numba' is compiled for the paper's learner (a "
+                             f"dueling network of {FUSED_HIDDEN} hidden units, eq. (3) targets), which "
+                             f"{misfits[0]} changes; use update_kernel 'torch' or 'auto'")
         if kernel == "auto":
             kernel = "torch" if misfits else "numba"
         return self.dqn if kernel == self.dqn.update_kernel else replace(self.dqn, update_kernel=kernel)

@@ -63,9 +63,16 @@ def read_train_config(path: Path) -> TrainConfig:
     return config
 
 
-def check_run_config(path: Path, config: TrainConfig, seed: int) -> None:
-    """A ValueError naming `path` and the fields, unless the run there is `config` with `seed`."""
+def check_run_config(path: Path, config: TrainConfig, seed: int, finished: bool = False) -> None:
+    """A ValueError naming `path` and the fields, unless the run there is `config` with `seed`.
+    A `finished` run asked for with update_kernel "auto" may hold either kernel: auto resolves
+    when a run starts (agents.net_shape.resolve_update_kernel, whose rule has grown), and the
+    run's config.json records what it resolved to, so a finished run is read back as it is."""
     data = read_run_config(path)
+    if finished and config.dqn.update_kernel == "auto" and isinstance(data.get("config"), dict):
+        recorded = (data["config"].get("dqn") or {}).get("update_kernel", "torch")
+        if recorded in ("torch", "numba"):
+            config = replace(config, dqn=replace(config.dqn, update_kernel=recorded))
     expected = {"version": CONFIG_VERSION, "seed": seed, "n_agents": config.agents}
     for key, value in expected.items():
         if data[key] != value:

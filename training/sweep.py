@@ -76,9 +76,10 @@ def plan_jobs(base: TrainConfig, team_sizes: list[int], seeds: list[int], out_di
     todo, finished = [], []
     for seed in seeds:
         for n in sorted(team_sizes):
+            done = (run_dir(out_dir, n, seed) / NETWORKS_FILE).exists()
             if (run_dir(out_dir, n, seed) / CONFIG).exists():
-                check_run_config(run_dir(out_dir, n, seed) / CONFIG, replace(base, agents=n), seed)
-            if (run_dir(out_dir, n, seed) / NETWORKS_FILE).exists():
+                check_run_config(run_dir(out_dir, n, seed) / CONFIG, replace(base, agents=n), seed, done)
+            if done:
                 finished.append((n, seed))
             else:
                 todo.append((n, seed))
