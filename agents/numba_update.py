@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from numba import njit
 
-from agents.net_shape import FUSED_HIDDEN, NetShape, fused_kernel_refusal
+from agents.net_shape import FUSED_HIDDEN, NetShape
 from sim.kernel import agent_index_feature
 from sim.regions import N_ACTIONS
 
@@ -49,7 +49,8 @@ FLOAT32_TINY = np.float32(np.finfo(np.float32).tiny)  # the smallest normal floa
 
 
 def network_inputs(n_params: int) -> int:
-    """The inputs D of a network whose flat rows [W1 (D x H), b1 (H), W2 (H x O), b2 (O)] are n_params wide."""
+    """The inputs D of a network whose flat rows [W1 (D x H), b1 (H), W2 (H x O), b2 (O)] are
+    n_params wide."""
     return (n_params - HIDDEN - HIDDEN * N_OUT - N_OUT) // HIDDEN
 
 
@@ -125,8 +126,9 @@ def fused_update(data, action_table, runs, agents, indices, index_feature, rows,
     transitions indices[j] [B] of table row runs[j], with agent agents[j]'s actions, read where
     they lie (`replay_table`, `batch_table`): data [R, C, 2D + 2] float32 rows (s, s', r,
     terminal) and action_table [R, C, N] int64; the indices are in range, as Numba does not
-    check. The networks have len(inputs) inputs (`inputs_token`); one of D + 1 reads index_feature[j] (its agent's index,
-    sim.kernel.agent_index_feature) after the D of the table. Rows g // tied are tied groups
+    check. The networks have len(inputs) inputs (`inputs_token`); one of D + 1 reads
+    index_feature[j] (its agent's index, sim.kernel.agent_index_feature) after the D of the
+    table. Rows g // tied are tied groups
     (parameter sharing), rows ascending so that a group's learners are consecutive: the
     group takes one step with the mean of its learners' gradients, and every row of the
     group is that step's result (with tied 1 each learner its own step). loss_out [L] float32.
@@ -278,8 +280,9 @@ def fused_update(data, action_table, runs, agents, indices, index_feature, rows,
 @njit(cache=True, fastmath=False)
 def greedy_kernel(obs, params, actions, inputs):
     """argmax_a Q(s, a) (ties: the lowest action) of each learner g for its obs [G, B, D], into
-    actions [G, B] (D = len(inputs), `inputs_token`): agents.dqn.greedy_actions by the kernel's own forward pass (`forward_lanes`),
-    so the actions a numba run takes are those of its own Q."""
+    actions [G, B] (D = len(inputs), `inputs_token`): agents.dqn.greedy_actions by the
+    kernel's own forward pass (`forward_lanes`), so the actions a numba run takes are those of
+    its own Q."""
     n_learners, batch = obs.shape[0], obs.shape[1]
     d = len(inputs)
     x_t = np.empty((d, batch), dtype=np.float32)
@@ -342,8 +345,8 @@ def fused_step(config, params: torch.Tensor, target: torch.Tensor, exp_avg: torc
     feature = (np.zeros(rows.size, dtype=np.float32) if agent_index is None
                else agent_index_feature(agent_index))
     loss = np.empty(rows.size, dtype=np.float32)
-    fused_update(*table, feature, rows, tied, inputs_token(net_inputs), params.numpy(), target.numpy(), exp_avg.numpy(),
-                 exp_avg_sq.numpy(), adam_steps.numpy(), loss, np.float32(config.gamma),
+    fused_update(*table, feature, rows, tied, inputs_token(net_inputs), params.numpy(), target.numpy(),
+                 exp_avg.numpy(), exp_avg_sq.numpy(), adam_steps.numpy(), loss, np.float32(config.gamma),
                  float(config.learning_rate), float(config.adam_beta1), float(config.adam_beta2),
                  np.float32(config.adam_eps))
     return torch.from_numpy(loss)

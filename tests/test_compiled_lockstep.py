@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from agents.dqn import DQNConfig
+from sim.scenario import load_scenario, with_changes
 from tests.resume import train_killed_then_resumed
 from training.compiled_lockstep import draws_needed, put_after_draws
-from sim.scenario import load_scenario, with_changes
 from training.config import TrainConfig
 from training.trainer import run_dir, train_grid
 

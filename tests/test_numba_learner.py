@@ -291,7 +291,8 @@ def test_a_committed_run_reads_as_a_torch_run(tmp_path):
         config = TrainConfig.from_dict(data["config"])
         after = "authors_2019" in path.parts or "authors_factors" in path.parts or "scaling" in path.parts
         # Shared networks trained before the kernel computed them (16 Dec) resolved to torch.
-        shared_before = config.parameter_sharing and "sharing_and_pool" in path.parts and "paper" in path.parts
+        shared_before = (config.parameter_sharing and "sharing_and_pool" in path.parts
+                         and "paper" in path.parts)
         fused = after and not config.fused_kernel_misfits() and not shared_before
         assert ("update_kernel" in data["config"]["dqn"]) == fused, path
         assert config.dqn.update_kernel == ("numba" if fused else "torch"), path

@@ -33,8 +33,16 @@ import torch
 from numba import njit
 
 from agents.numba_update import fused_update, greedy_kernel, inputs_token, network_inputs
-from sim.kernel import (N_OUT, OUT_OBSTACLE, OUT_REWARD, OUT_TERMINATED, OUT_TRUNCATED, OUT_WALL, TEAM_SIZE_UNIT,
-                        step_batch)
+from sim.kernel import (
+    N_OUT,
+    OUT_OBSTACLE,
+    OUT_REWARD,
+    OUT_TERMINATED,
+    OUT_TRUNCATED,
+    OUT_WALL,
+    TEAM_SIZE_UNIT,
+    step_batch,
+)
 from sim.regions import N_ACTIONS
 
 FIRST_CHUNK = 16  # steps a first call draws numbers for; then twice the last call's steps
@@ -88,9 +96,9 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
     (ret, ep_steps, contact, distance, last), replay row (data, replay_actions, cursor, size)
     and learners first[k] .. first[k] + sizes[k] - 1 (params, target, Adam moments and steps
     [G, .] of len(inputs) inputs, agents.numba_update.inputs_token; rows g // tied one network,
-    with parameter sharing). A network one input wider
-    than the observation reads its agent's index over index_unit (sensor.observe_agent_index,
-    sim.kernel.agent_index_feature) after it. With a team pool (`pool`), only the members who play (playing [K, n]) store, in
+    with parameter sharing). A network one input wider than the observation reads its agent's
+    index over index_unit (sensor.observe_agent_index, sim.kernel.agent_index_feature) after
+    it. With a team pool (`pool`), only the members who play (playing [K, n]) store, in
     their own replay row g (action column 0), and learn. draws [K, M] are run k's numbers in
     order, used[k] of them consumed; learned [n_steps, K] and loss_steps [n_steps, G] record
     each step's updates and losses, pool_loss [n_steps, K] a pool's mean over the members who
@@ -191,8 +199,9 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
             used[k] += 2 * sizes[k]
         if any_learns:  # the learning runs' learners, in place (ascending rows: whole tied groups)
             fused_update(data, replay_actions, runs[:n_picked], agents[:n_picked], indices[:n_picked],
-                         feature[:n_picked], picked[:n_picked], tied, inputs, params, target, exp_avg, exp_avg_sq,
-                         adam_steps, loss[:n_picked], gamma, learning_rate, beta1, beta2, adam_eps)
+                         feature[:n_picked], picked[:n_picked], tied, inputs, params, target, exp_avg,
+                         exp_avg_sq, adam_steps, loss[:n_picked], gamma, learning_rate, beta1, beta2,
+                         adam_eps)
             for j in range(n_picked):
                 loss_steps[s, picked[j]] = loss[j]
             j = 0
@@ -256,7 +265,8 @@ class CompiledLockstep:
             ls.ep.last, replay.data.numpy(), replay.actions.numpy(), replay.cursor, replay.size,
             net.params.numpy(), net.target.numpy(), net.exp_avg.numpy(), net.exp_avg_sq.numpy(),
             net.adam_steps.numpy(), net.tied, np.float32(TEAM_SIZE_UNIT),
-            inputs_token(network_inputs(net.params.shape[1])), draws, used, loss_steps, pool_loss, learned, eps, final_obs, out,
+            inputs_token(network_inputs(net.params.shape[1])), draws, used, loss_steps, pool_loss, learned,
+            eps, final_obs, out,
             float(cfg.eps_start), float(cfg.eps_end), float(cfg.eps_decay_starts), float(cfg.eps_decay_steps),
             cfg.learning_starts, cfg.train_every, cfg.batch_size, cfg.target_update_every,
             cfg.target_update_unit == "steps", (cfg.learning_starts - 1) // cfg.train_every,
