@@ -196,6 +196,14 @@ class _Run:
         self._csv_rows = len(self.rows) if self._csv else 0
 
 
+def metrics_row(episode: int, ret: float, success: bool, contact: bool, steps: int, eps: float,
+                loss_sum: float, loss_n: int, distance: np.ndarray) -> list:
+    """One metrics.csv row: the episode's numbers, its mean TD loss (nan without an update) and
+    each agent's distance."""
+    loss = loss_sum / loss_n if loss_n else math.nan
+    return [episode, ret, int(success), int(contact), steps, eps, loss, *(int(d) for d in distance)]
+
+
 class _EpisodeAccumulators:
     """What the current episode of each live run has gathered so far (row k: live run k)."""
 
@@ -223,9 +231,8 @@ class _EpisodeAccumulators:
 
     def row(self, k: int, n: int, episode: int, success: bool, eps: float) -> list:
         """Live run k's metrics row; it has n agents (the columns past n are a smaller team's padding)."""
-        loss = float(self.loss_sum[k] / self.loss_n[k]) if self.loss_n[k] else math.nan
-        return [episode, float(self.ret[k]), int(success), int(self.contact[k]), int(self.steps[k]), eps,
-                loss, *(int(d) for d in self.distance[k, :n])]
+        return metrics_row(episode, float(self.ret[k]), success, bool(self.contact[k]), int(self.steps[k]), eps,
+                           float(self.loss_sum[k]), int(self.loss_n[k]), self.distance[k, :n])
 
     def reset(self, k: int) -> None:
         for name in ("ret", "steps", "contact", "distance", "last", "loss_sum", "loss_n"):
@@ -354,10 +361,19 @@ class _Lockstep:
             raise ValueError(f"loop: {why_not}")
         self.compiled = CompiledLockstep(self) if loop != "python" and not why_not else None
 
-    def compiled_steps(self) -> tuple[_StepPlan, _StepOutcome]:
-        """Steps 1-5 by the compiled lockstep, up to the first episode end: the last step's plan
-        (its epsilon and learn flags) and outcome, for `bookkeep`."""
-        eps, learned, out, final_obs = self.compiled.steps()
+    def compiled_steps(self, bar) -> tuple[_StepPlan, _StepOutcome]:
+        """Steps 1-5 by the compiled lockstep, up to the first episode end `bookkeep` must see:
+        the last step's plan (its epsilon and learn flags) and outcome; the ends passed on the
+        way have their metrics rows here (the bookkeeping of an end without a checkpoint)."""
+        eps, learned, out, final_obs, passed = self.compiled.steps()
+        for end in passed:
+            run = self.live[end.k]
+            _check_finite(run, self.net.params[self._learners(np.array([end.k]))], end.loss_sum, end.loss_n)
+            run.rows.append(metrics_row(run.episode, end.ret, end.success, end.contact, end.steps, end.eps,
+                                        end.loss_sum, end.loss_n, end.distance[:run.n]))
+            run.episode += 1
+            if bar is not None:
+                bar.update(1)
         step = batch_step(out, final_obs, self.env.next_observations(out, final_obs))  # as env.step
         self.obs = step.obs[self.env_rows]  # a drawn layout's first observation where an episode ended
         none = np.zeros(0)
@@ -685,8 +701,8 @@ def train_grid(base: TrainConfig, runs: list[tuple[int, int]], out_dir: Path | s
             for team in teams:
                 if not team.live:
                     continue
-                if team.compiled is not None:  # steps 1-5, up to the next episode end
-                    plan, step = team.compiled_steps()
+                if team.compiled is not None:  # steps 1-5, up to the next episode end to keep
+                    plan, step = team.compiled_steps(bar)
                 else:
                     plan = team.plan()
                     actions = team.act(plan)
