@@ -328,6 +328,23 @@ class BatchedBoxPushing:
         self._state[envs] = state
         return obs
 
+    def layouts_ahead(self, envs: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """The start poses (K, count, 3) and discs (K, count, C, 3) of the next `count` drawn
+        layouts of envs `envs`, for a caller that begins their episodes inside its own compiled
+        loop (training.compiled_lockstep), then tells `layouts_begun`."""
+        seeds = np.repeat(self.layout_seeds[envs], count)
+        episodes = (self.episodes[envs][:, None] + 1 + np.arange(count)).ravel()
+        starts, discs = draw_layouts(self.scenario, self.world, seeds, episodes, self._layout_memo)
+        return (starts.reshape(envs.size, count, 3),
+                discs.reshape((envs.size, count) + self.world.circles.shape))
+
+    def layouts_begun(self, envs: np.ndarray, starts: np.ndarray, used: np.ndarray) -> None:
+        """Envs `envs` began used[k] of their layouts ahead (`layouts_ahead`) in the caller's loop,
+        which set their state and discs (as `_next_layouts`): count them as this env's own."""
+        began = used > 0
+        self.episodes[envs[began]] += used[began]
+        self._starts[envs[began]] = starts[began, used[began] - 1]
+
     def step(self, actions: object) -> BatchStep:
         if not self._started:
             raise RuntimeError("step() before reset(): call reset() first")

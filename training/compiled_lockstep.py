@@ -8,11 +8,11 @@ on the same arrays (numpy views of the trainer's tensors) and with the same kern
 `sim.kernel.step_batch` for the env, `agents.numba_update.greedy_kernel` for the
 greedy actions and `fused_update` for the learner (eqs. 2-4). It returns to Python
 after the first step in which an episode ended that step 6 (bookkeep) must see: every
-end with a team pool or drawn layouts (the next team or layout is drawn in Python), else
-a run's next checkpoint or last episode. The ends it passes on the way come back as
-events (the episode's return, success, steps, epsilon, distances), from which the
-trainer writes their metrics rows, the run having begun its next episode at the fixed
-start in the call. A run trains to the same bits either way (tests/test_compiled_lockstep.py
+end with a team pool (the next team is drawn from the run's generator), else a run's
+next checkpoint or last episode, or the end after its layouts drawn ahead. The ends it
+passes on the way come back as events (the episode's return, success, steps, epsilon,
+distances), from which the trainer writes their metrics rows, the run having begun its
+next episode in the call (at the fixed start, or in the next drawn layout). A run trains to the same bits either way (tests/test_compiled_lockstep.py
 compares them); passing ends took a grid worker's 20 runs from some 7,700 calls per 400
 episodes to 183, and halved its wall time.
 
@@ -26,9 +26,9 @@ same reduction, so the same float32 bits).
 It covers the lockstep the default config trains and the learner readings of the fused
 kernel: the numba update kernel, a kinematic env, independent or shared networks (a team
 pool too), the sensor's extra inputs and the agent's index, and no recordings; `refusal`
-names what it does not cover, and the trainer then steps in Python. An episode's
-first observation (a drawn layout's, with scenario variation) is put in place by
-the env after the call (`BatchedBoxPushing.next_observations`), as `env.step` does.
+names what it does not cover, and the trainer then steps in Python. The first observation
+of the episode after the last step is put in place by the env after the call
+(`BatchedBoxPushing.next_observations`), as `env.step` does.
 """
 
 from __future__ import annotations
@@ -49,12 +49,17 @@ from sim.kernel import (
     OUT_TRUNCATED,
     OUT_WALL,
     TEAM_SIZE_UNIT,
+    THETA,
+    X,
+    Y,
+    observe_batch,
     step_batch,
 )
 from sim.regions import N_ACTIONS
 
 FIRST_CHUNK = 16  # steps a first call draws numbers for; then twice the last call's steps
 MAX_CHUNK = 1024
+LAYOUTS_AHEAD = 16  # drawn layouts a call may begin per run (each some 30 us of Python to draw)
 
 
 def refusal(lockstep) -> str | None:
@@ -94,7 +99,7 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
               data, replay_actions, cursor, size,
               params, target, exp_avg, exp_avg_sq, adam_steps, tied, index_unit, inputs,
               draws, used, loss_steps, pool_loss, learned, eps_out, final_obs, out,
-              ends_left, start_obs, ev_run, ev_step, ev_ret, ev_success, ev_contact, ev_steps, ev_eps,
+              ends_left, start_obs, layout_starts, layout_discs, layouts_used, ev_run, ev_step, ev_ret, ev_success, ev_contact, ev_steps, ev_eps,
               ev_distance,
               eps_start, eps_end, eps_decay_starts, eps_decay_steps, learning_starts, train_every,
               batch, target_every, target_by_steps, learn_calls_offset, truncation_terminal,
@@ -103,8 +108,10 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
     ended that the caller must see: run k's ends_left[k]-th end from here (its next checkpoint
     or its last episode; 1: the next). The steps taken and the episode ends passed before that
     step (events): each one's run, step, return, success, contact, steps, epsilon and
-    distances into ev_* [E], its accumulators reset and its next episode begun at start_obs
-    [D] (a fixed layout's first observation). Arrays are the trainer's own, advanced in place: the env
+    distances into ev_* [E], its accumulators reset and its next episode begun: with drawn
+    layouts (layout_starts [K, L, 3] not empty) in run k's next one, layouts_used[k] of them
+    used, observed as `BatchedBoxPushing._next_layouts` does; else at the fixed start,
+    observed (its team size in the state) where start_obs is empty, else start_obs [D]. Arrays are the trainer's own, advanced in place: the env
     (world, state, discs, active [B, n] and all_actions [B, n] of every env row; final_obs and
     out its last step's output), each live run's obs [K, D], step count t, episode accumulators
     (ret, ep_steps, contact, distance, last), replay row (data, replay_actions, cursor, size)
@@ -258,7 +265,18 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
                     distance[k, i] = 0
                     last[k, i] = 0
                 ret[k], ep_steps[k], contact[k] = 0.0, 0, False
-                obs[k] = start_obs
+                row = env_rows[k]
+                if layout_starts.shape[1] > 0:  # the env's next drawn layout, as _next_layouts
+                    j = layouts_used[k]
+                    layouts_used[k] += 1
+                    state[row, X] = layout_starts[k, j, 0]
+                    state[row, Y] = layout_starts[k, j, 1]
+                    state[row, THETA] = layout_starts[k, j, 2]
+                    discs[row] = layout_discs[k, j]
+                if start_obs.shape[0] == 0 or layout_starts.shape[1] > 0:
+                    observe_batch(world, state[row:row + 1], discs[row:row + 1], obs[k:k + 1])
+                else:
+                    obs[k] = start_obs
     return n_steps, n_events
 
 
@@ -289,18 +307,21 @@ class CompiledLockstep:
         step taken [steps, K], the env's output of the last step for every env row (out [B,
         N_OUT], final_obs [B, D]), and the episode ends passed on the way, in order.
 
-        With a fixed layout and no team pool an episode's end needs nothing of Python but its
-        metrics row until the run's next checkpoint or last episode, so the call goes on past
-        such ends (a grid of 20 runs ends an episode every other step); otherwise it stops at
-        each end, where the env draws the next layout or the pool its next team."""
+        Without a team pool an episode's end needs nothing of Python but its metrics row (and,
+        with drawn layouts, the next layouts, drawn here ahead: LAYOUTS_AHEAD a run) until the
+        run's next checkpoint or last episode, so the call goes on past such ends (a grid of 20
+        runs ends an episode every other step); a pool's call stops at each end, where the
+        pool draws its next team from the run's generator."""
         ls = self.lockstep
         cfg, env, base = ls.cfg, ls.env, ls.base
         k_runs = len(ls.live)
-        passing = (not ls.pool and env.scenario.variation.fixed
-                   and not env.scenario.sensor.observe_team_size)  # start_obs is every episode's first
+        passing = not ls.pool
+        drawn = not env.scenario.variation.fixed
         if passing:
             ends_left = np.array([min(run.config.checkpoint_every - run.episode % run.config.checkpoint_every,
                                       base.episodes - run.episode) for run in ls.live], dtype=np.int64)
+            if drawn:  # the end after the last layout drawn ahead is the bookkeeping's
+                np.minimum(ends_left, LAYOUTS_AHEAD + 1, out=ends_left)
             n_steps = self.chunk
         else:  # no episode can outlast the step cap: draw no more numbers than its steps use
             ends_left = np.ones(k_runs, dtype=np.int64)
@@ -321,6 +342,11 @@ class CompiledLockstep:
         everyone = np.ones((env.n_envs, env.n_agents), dtype=np.bool_)
         active = env.active if env.active is not None else everyone
         net, replay = ls.net, ls.replay
+        ahead = LAYOUTS_AHEAD if passing and drawn else 0
+        layout_starts, layout_discs = env.layouts_ahead(ls.env_rows, ahead)
+        layouts_used = np.zeros(k_runs, dtype=np.int64)
+        start_obs = (env.world.start_obs if not env.scenario.sensor.observe_team_size
+                     else np.zeros(0, dtype=np.float32))
         room = k_runs * n_steps if passing else 0  # at most one end a run and step
         events = (np.empty(room, dtype=np.int64), np.empty(room, dtype=np.int64), np.empty(room),
                   np.empty(room, dtype=np.bool_), np.empty(room, dtype=np.bool_), np.empty(room, dtype=np.int64),
@@ -332,12 +358,13 @@ class CompiledLockstep:
             net.params.numpy(), net.target.numpy(), net.exp_avg.numpy(), net.exp_avg_sq.numpy(),
             net.adam_steps.numpy(), net.tied, np.float32(TEAM_SIZE_UNIT),
             inputs_token(network_inputs(net.params.shape[1])), draws, used, loss_steps, pool_loss, learned,
-            eps, final_obs, out, ends_left, env.world.start_obs, *events,
+            eps, final_obs, out, ends_left, start_obs, layout_starts, layout_discs, layouts_used, *events,
             float(cfg.eps_start), float(cfg.eps_end), float(cfg.eps_decay_starts), float(cfg.eps_decay_steps),
             cfg.learning_starts, cfg.train_every, cfg.batch_size, cfg.target_update_every,
             cfg.target_update_unit == "steps", (cfg.learning_starts - 1) // cfg.train_every,
             base.truncation_terminal, np.float32(cfg.gamma), float(cfg.learning_rate),
             float(cfg.adam_beta1), float(cfg.adam_beta2), np.float32(cfg.adam_eps))
+        env.layouts_begun(ls.env_rows, layout_starts, layouts_used)
         for run, state, n in zip(ls.live, saved, used.tolist()):  # where the Python lockstep leaves it
             put_after_draws(run.rng.bit_generator, state, n)
         per_run = pool_loss[:taken] if ls.pool else self._mean_losses(loss_steps[:taken])
