@@ -135,3 +135,11 @@ def test_the_scaling_studys_learner_readings_are_the_same_runs(tmp_path, change,
                                  dqn=DQNConfig(buffer_size=300)), **change)
     assert config.resolved_dqn().update_kernel == "numba"
     assert_same_runs(config, [(5, 0), (5, 1)], tmp_path)
+
+
+def test_a_fixed_start_seen_with_the_team_size_is_the_same_run(tmp_path):
+    """sensor.observe_team_size at the fixed start: an episode the call begins is observed as
+    its team sees it (the state's team column), as the env's own reset does; runs of 3 and 5."""
+    scenario = with_changes(load_scenario("paper"), sensor={"observe_team_size": True})
+    config = TrainConfig(episodes=8, checkpoint_every=5, scenario=scenario, dqn=DQNConfig(buffer_size=300))
+    assert_same_runs(config, [(3, 0), (5, 1)], tmp_path)
