@@ -131,6 +131,23 @@ def test_every_env_steps_in_its_layout_exactly_as_the_fixed_world_of_that_layout
         assert varied.episodes.tolist() != [0, 2, 4, 6]
 
 
+def test_layouts_drawn_ahead_are_the_next_episodes_and_count_once_begun():
+    """BatchedBoxPushing.layouts_ahead / layouts_begun (the compiled lockstep begins episodes in
+    its own loop): the next layouts of (seed, episode), and an env that began some of them draws
+    the one after them next, as if it had stepped through them itself."""
+    env = BatchedBoxPushing(3, 3, scenario=VARIED)
+    env.reset(layout_seeds=[5, 6, 7], episodes=[0, 2, 4])
+    starts, discs = env.layouts_ahead(np.array([2, 0]), 3)
+    assert starts.shape == (2, 3, 3) and discs.shape == (2, 3) + env.world.circles.shape
+    for k, (b, first) in enumerate(((2, 5), (0, 1))):
+        for j in range(3):
+            pose, disc = draw_layout(VARIED, env.world, [5, 6, 7][b], first + j)
+            assert np.array_equal(starts[k, j], pose) and np.array_equal(discs[k, j], disc)
+    env.layouts_begun(np.array([2, 0]), starts, np.array([2, 0]))
+    assert env.episodes.tolist() == [0, 2, 6]  # env 0 began none of its layouts ahead
+    assert env.episode_scenario(2).start_pose == tuple(starts[0, 1].tolist())
+
+
 def test_the_pymunk_backend_refuses_a_varied_scenario_by_name():
     with pytest.raises(ValueError, match="scenario variation: the pymunk backend"):
         BatchedBoxPushing(2, 3, physics="pymunk", scenario=VARIED)
