@@ -12,9 +12,10 @@ end with a team pool (the next team is drawn from the run's generator), else a r
 next checkpoint or last episode, or the end after its layouts drawn ahead. The ends it
 passes on the way come back as events (the episode's return, success, steps, epsilon,
 distances), from which the trainer writes their metrics rows, the run having begun its
-next episode in the call (at the fixed start, or in the next drawn layout). A run trains to the same bits either way (tests/test_compiled_lockstep.py
-compares them); passing ends took a grid worker's 20 runs from some 7,700 calls per 400
-episodes to 183, and halved its wall time.
+next episode in the call (at the fixed start, or in the next drawn layout). A run
+trains to the same bits either way (tests/test_compiled_lockstep.py compares them);
+passing ends took a grid worker's 20 runs from some 7,700 calls per 400 episodes to
+183, and halved its wall time.
 
 Each run's random numbers are drawn ahead from its own generator, as many as the
 steps of the call could use, and the generator is then put where the steps taken
@@ -99,8 +100,8 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
               data, replay_actions, cursor, size,
               params, target, exp_avg, exp_avg_sq, adam_steps, tied, index_unit, inputs,
               draws, used, loss_steps, pool_loss, learned, eps_out, final_obs, out,
-              ends_left, start_obs, layout_starts, layout_discs, layouts_used, ev_run, ev_step, ev_ret, ev_success, ev_contact, ev_steps, ev_eps,
-              ev_distance,
+              ends_left, start_obs, layout_starts, layout_discs, layouts_used,
+              ev_run, ev_step, ev_ret, ev_success, ev_contact, ev_steps, ev_eps, ev_distance,
               eps_start, eps_end, eps_decay_starts, eps_decay_steps, learning_starts, train_every,
               batch, target_every, target_by_steps, learn_calls_offset, truncation_terminal,
               gamma, learning_rate, beta1, beta2, adam_eps):
@@ -111,7 +112,8 @@ def run_steps(n_steps, world, state, discs, active, all_actions, env_rows, sizes
     distances into ev_* [E], its accumulators reset and its next episode begun: with drawn
     layouts (layout_starts [K, L, 3] not empty) in run k's next one, layouts_used[k] of them
     used, observed as `BatchedBoxPushing._next_layouts` does; else at the fixed start,
-    observed (its team size in the state) where start_obs is empty, else start_obs [D]. Arrays are the trainer's own, advanced in place: the env
+    observed (its team size in the state) where start_obs is empty, else start_obs [D].
+    Arrays are the trainer's own, advanced in place: the env
     (world, state, discs, active [B, n] and all_actions [B, n] of every env row; final_obs and
     out its last step's output), each live run's obs [K, D], step count t, episode accumulators
     (ret, ep_steps, contact, distance, last), replay row (data, replay_actions, cursor, size)
@@ -349,7 +351,8 @@ class CompiledLockstep:
                      else np.zeros(0, dtype=np.float32))
         room = k_runs * n_steps if passing else 0  # at most one end a run and step
         events = (np.empty(room, dtype=np.int64), np.empty(room, dtype=np.int64), np.empty(room),
-                  np.empty(room, dtype=np.bool_), np.empty(room, dtype=np.bool_), np.empty(room, dtype=np.int64),
+                  np.empty(room, dtype=np.bool_), np.empty(room, dtype=np.bool_),
+                  np.empty(room, dtype=np.int64),
                   np.empty(room), np.empty((room, env.n_agents), dtype=np.int64))
         taken, n_events = run_steps(
             n_steps, *env.kernel_arrays(), active, ls.all_actions, ls.env_rows, ls.sizes, ls.first,
@@ -370,7 +373,8 @@ class CompiledLockstep:
         per_run = pool_loss[:taken] if ls.pool else self._mean_losses(loss_steps[:taken])
         ev_run, ev_step, ev_ret, ev_success, ev_contact, ev_steps, ev_eps, ev_distance = events
         passed, e = [], 0
-        for s, (step_losses, runs) in enumerate(zip(per_run, learned[:taken])):  # into each episode's loss sum
+        # Each step's losses into its episode's loss sum; a passed end closes its episode's sum.
+        for s, (step_losses, runs) in enumerate(zip(per_run, learned[:taken])):
             ls.ep.loss_sum[runs] += step_losses[runs]
             ls.ep.loss_n[runs] += 1
             while e < n_events and ev_step[e] == s:  # an episode passed here: its loss, then the next's

@@ -231,8 +231,8 @@ class _EpisodeAccumulators:
 
     def row(self, k: int, n: int, episode: int, success: bool, eps: float) -> list:
         """Live run k's metrics row; it has n agents (the columns past n are a smaller team's padding)."""
-        return metrics_row(episode, float(self.ret[k]), success, bool(self.contact[k]), int(self.steps[k]), eps,
-                           float(self.loss_sum[k]), int(self.loss_n[k]), self.distance[k, :n])
+        return metrics_row(episode, float(self.ret[k]), success, bool(self.contact[k]), int(self.steps[k]),
+                           eps, float(self.loss_sum[k]), int(self.loss_n[k]), self.distance[k, :n])
 
     def reset(self, k: int) -> None:
         for name in ("ret", "steps", "contact", "distance", "last", "loss_sum", "loss_n"):
