@@ -143,3 +143,13 @@ def test_a_fixed_start_seen_with_the_team_size_is_the_same_run(tmp_path):
     scenario = with_changes(load_scenario("paper"), sensor={"observe_team_size": True})
     config = TrainConfig(episodes=8, checkpoint_every=5, scenario=scenario, dqn=DQNConfig(buffer_size=300))
     assert_same_runs(config, [(3, 0), (5, 1)], tmp_path)
+
+
+def test_calls_of_a_single_step_train_the_same_runs(tmp_path, monkeypatch):
+    """A call's length (its chunk, capped by MAX_RUN_STEPS over the live runs) changes no bit:
+    with the cap at 3 run-steps, two runs step one lockstep a call."""
+    from training import compiled_lockstep
+
+    monkeypatch.setattr(compiled_lockstep, "MAX_RUN_STEPS", 3)
+    config = TrainConfig(agents=3, episodes=6, checkpoint_every=4, dqn=DQNConfig(buffer_size=300))
+    assert_same_runs(config, [(3, 0), (3, 1)], tmp_path)

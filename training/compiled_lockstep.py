@@ -60,6 +60,9 @@ from sim.regions import N_ACTIONS
 
 FIRST_CHUNK = 16  # steps a first call draws numbers for; then twice the last call's steps
 MAX_CHUNK = 1024
+# Runs x steps of one call at most: the numbers drawn ahead (2 n + n B doubles a run and step)
+# stay under some 100 MB for a stack of 200 runs of 6 agents (the authors' grid's workers).
+MAX_RUN_STEPS = 1 << 16
 LAYOUTS_AHEAD = 16  # drawn layouts a call may begin per run (each some 30 us of Python to draw)
 
 
@@ -324,7 +327,7 @@ class CompiledLockstep:
                                       base.episodes - run.episode) for run in ls.live], dtype=np.int64)
             if drawn:  # the end after the last layout drawn ahead is the bookkeeping's
                 np.minimum(ends_left, LAYOUTS_AHEAD + 1, out=ends_left)
-            n_steps = self.chunk
+            n_steps = max(1, min(self.chunk, MAX_RUN_STEPS // k_runs))
         else:  # no episode can outlast the step cap: draw no more numbers than its steps use
             ends_left = np.ones(k_runs, dtype=np.int64)
             n_steps = int(min(self.chunk, (env.scenario.episode.max_steps - ls.ep.steps).min()))
