@@ -191,7 +191,8 @@ def test_cli_flags_and_errors(tmp_path, capsys):
 
 
 def _train_cmd(out: Path, *extra: str) -> list[str]:
-    return [sys.executable, str(ROOT / "train.py"), "--agents", "3", "--episodes", "40", "--seeds", "0-1",
+    # 300 episodes: long enough (some 3 s with the compiled lockstep) for the kill to land mid-run.
+    return [sys.executable, str(ROOT / "train.py"), "--agents", "3", "--episodes", "300", "--seeds", "0-1",
             "--checkpoint-every", "3", "--buffer-size", "300", "--eps-decay-steps", "3000",
             "--no-progress", "--out", str(out), *extra]
 
