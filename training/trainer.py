@@ -22,9 +22,11 @@ of `_Lockstep` each; `plan` first draws each run's random numbers):
    right after every `target_update_every`-th learning call of the run, target <- online;
 6. bookkeep: at an episode end, the metrics row, recordings, checkpoints.
 
-Steps 1-5 run as one compiled call up to the next episode end
-(`training.compiled_lockstep`) wherever it covers the config, with the same
-bits as these methods (`loop="python"`, the reference the tests watch).
+Steps 1-5 run as one compiled call (`training.compiled_lockstep`) wherever it
+covers the config, up to the next episode end that needs step 6 here (a
+checkpoint, a run's last episode, a team pool's next team; the other ends come
+back as events whose metrics rows `compiled_steps` writes), with the same bits
+as these methods (`loop="python"`, the reference the tests watch).
 
 A run that has played its episodes stops acting and learning and is
 dropped from the stacks. Since no arithmetic mixes runs, a seed trained
