@@ -35,9 +35,13 @@ for recipe in "$runs"/runs/*/*; do  # each recipe's training wall times
   cp "$recipe/timings.json" "assets/pretrained/scaling/${recipe#"$runs"/runs/}/"
 done
 for run in "$runs"/runs/*/*/n*_s*; do
-  [ -f "$run/networks.pt" ] || continue
   where="assets/pretrained/scaling/${run#"$runs"/runs/}"
-  mkdir -p "$where"
-  cp "$run/networks.pt" "$run/config.json" "$where/"
+  if [ -f "$run/networks.pt" ]; then  # a DQN recipe's networks
+    mkdir -p "$where"
+    cp "$run/networks.pt" "$run/config.json" "$where/"
+  elif [ -f "$run/policy.pt" ]; then  # an sb3_ppo recipe's actor, with its learning curve
+    mkdir -p "$where"
+    cp "$run/policy.pt" "$run/config.json" "$run/metrics.csv" "$where/"
+  fi
 done
 echo "results: $docs/REPORT.md; networks: assets/pretrained/scaling/"

@@ -50,7 +50,8 @@ STUDY_KEYS = (
     "recipe",
 )
 ARENA_KEYS = ("name", "train", "held_out", "settings", "eval")
-RECIPE_KEYS = ("name", "hypothesis", "train_sizes", "settings", "scenario_changes", "kind", "status")
+RECIPE_KEYS = ("name", "hypothesis", "train_sizes", "settings", "scenario_changes", "kind", "status", "runs_of")
+RECIPE_KINDS = ("dqn", "sb3_ppo")
 SCALING_COLUMNS = (
     "recipe",
     "arena",
@@ -89,10 +90,24 @@ class Recipe:
     # Scenario fields laid over the arena's training and held-out scenarios (an input, e.g.
     # sensor.observe_motion): the recipe's networks see the same observation in every layout.
     scenario_changes: dict = field(default_factory=dict)
+    # Another recipe whose runs this one plays (the same training, its own evaluation: e.g. one
+    # PPO policy sampled and greedy); "": its own runs.
+    runs_of: str = ""
 
     @property
     def runnable(self) -> bool:
         return self.status == "declared"
+
+    @property
+    def runs_name(self) -> str:
+        """The directory name of the runs this recipe plays (runs/ARENA/NAME)."""
+        return self.runs_of or self.name
+
+    def ppo(self):
+        """The PPOSettings of an sb3_ppo recipe (training.ppo)."""
+        from training.ppo import ppo_settings
+
+        return ppo_settings(self.settings, f"recipe {self.name}: settings")
 
     def world(self, scenario: str):
         """The scenario `scenario` as this recipe's networks see it (its scenario_changes)."""
@@ -192,10 +207,9 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
             raise ValueError(
                 f"{where}: recipe {name}: status: expected 'declared' or 'not_implemented', got {status!r}"
             )
-        if status == "declared" and item.get("kind", "dqn") != "dqn":
+        if item.get("kind", "dqn") not in RECIPE_KINDS:
             raise ValueError(
-                f"{where}: recipe {name}: kind {item.get('kind')!r} is declared only (status "
-                "'not_implemented') until the runner supports it"
+                f"{where}: recipe {name}: kind: expected one of {RECIPE_KINDS}, got {item.get('kind')!r}"
             )
         recipes.append(
             Recipe(
@@ -206,8 +220,10 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
                 item.get("kind", "dqn"),
                 status,
                 dict(item.get("scenario_changes", {})),
+                str(item.get("runs_of", "")),
             )
         )
+        _check_runs_of(recipes, where)
         for scenario in [a["train"] for a in data.get("arena", []) if recipes[-1].runnable]:
             try:
                 recipes[-1].world(scenario)
@@ -246,12 +262,36 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
         goal=dict(goal),
     )
     for recipe in study.recipes:  # every runnable recipe's settings are valid in every arena
-        if recipe.runnable:
+        if recipe.runnable and recipe.kind == "sb3_ppo":
+            try:
+                recipe.ppo()
+            except ValueError as err:
+                raise ValueError(f"{where}: {err}") from None
+        elif recipe.runnable:
             for arena in study.arenas:
                 study.config(
                     recipe, arena, recipe.train_sizes[0], f"{where}: recipe {recipe.name} in {arena.name}"
                 )
     return study
+
+
+def _check_runs_of(recipes: list[Recipe], where: str) -> None:
+    """The last recipe's runs_of names an earlier recipe of its kind, sizes and training."""
+    recipe = recipes[-1]
+    if not recipe.runs_of:
+        return
+    earlier = {r.name: r for r in recipes[:-1]}
+    source = earlier.get(recipe.runs_of)
+    if source is None:
+        raise ValueError(f"{where}: recipe {recipe.name}: runs_of: expected an earlier recipe, one of "
+                         f"{sorted(earlier)}, got {recipe.runs_of!r}")
+    if recipe.kind != "sb3_ppo" or source.kind != "sb3_ppo":
+        raise ValueError(f"{where}: recipe {recipe.name}: runs_of: expected sb3_ppo recipes (a DQN "
+                         "recipe's evaluation has no settings of its own)")
+    trained = (source.train_sizes, source.scenario_changes, source.ppo().training(), source.runs_name)
+    if (recipe.train_sizes, recipe.scenario_changes, recipe.ppo().training(), source.runs_name) != trained:
+        raise ValueError(f"{where}: recipe {recipe.name}: runs_of {recipe.runs_of!r}: expected the same "
+                         "train_sizes, scenario_changes and training settings as that recipe")
 
 
 def load_scaling(path: str | Path) -> ScalingStudy:
@@ -270,9 +310,19 @@ def train_recipe(
     from training.sweep import sweep
     from training.timings import record_timing
 
-    base = study.config(recipe, arena, recipe.train_sizes[0])
     runs.mkdir(parents=True, exist_ok=True)
     started, load = time.perf_counter(), os.getloadavg()[0]
+    if recipe.kind == "sb3_ppo":
+        from training.ppo import train_ppo_grid
+
+        trained = train_ppo_grid(recipe.ppo(), recipe.world(arena.train), list(recipe.train_sizes),
+                                 list(study.seeds), runs, workers,
+                                 log=lambda m: log(f"scale: {arena.name}/{recipe.name}: {m}"))
+        if trained:
+            record_timing(runs, TRAIN_TIMING, time.perf_counter() - started, runs=trained,
+                          load_1min_start=round(load, 2), load_1min_end=round(os.getloadavg()[0], 2))
+        return
+    base = study.config(recipe, arena, recipe.train_sizes[0])
     outcomes = sweep(
         base,
         list(recipe.train_sizes),
@@ -314,11 +364,19 @@ def table_cells(
         seeds = [runs / f"n{n}_s{s}" for s in study.seeds]
         for m in study.run_sizes:
             for noise in noises:
-                cells.append(
-                    evaluate_cell(
-                        seeds, m, noise, "kinematic", study.eval_episodes, options=options, scenario=scenario
-                    )
-                )
+                if recipe.kind == "sb3_ppo":  # one shared policy: no assignment of members to play
+                    from training.ppo import evaluate_ppo_cell
+
+                    if options.noise != "uniform":
+                        raise ValueError(f"arena {arena.name}: eval.noise {options.noise!r}: the sb3_ppo "
+                                         "recipes take uniform noise only")
+
+                    cell = evaluate_ppo_cell(seeds, m, noise, study.eval_episodes, recipe.ppo().eval_policy,
+                                             scenario, options.max_steps)
+                else:
+                    cell = evaluate_cell(seeds, m, noise, "kinematic", study.eval_episodes, options=options,
+                                         scenario=scenario)
+                cells.append(cell)
                 progress(f"{arena.name}/{recipe.name} {layout}: train {n} -> run {m}, noise {noise:.0%}")
     write_transfer(cells, out)
     record_timing(out, TABLE_TIMING, time.perf_counter() - started, cells=len(cells),
@@ -421,7 +479,7 @@ def run_scaling(
         for recipe in study.recipes:
             if not recipe.runnable or not chosen(recipes, arena.name, recipe.name):
                 continue
-            runs = out / "runs" / arena.name / recipe.name
+            runs = out / "runs" / arena.name / recipe.runs_name
             train_recipe(study, recipe, arena, runs, workers, log)
             tables = out / "tables" / arena.name / recipe.name
             layouts = {
