@@ -234,14 +234,12 @@ def train_ppo(settings: PPOSettings, scenario: Scenario, n_agents: int, seed: in
 
         bar = tqdm(total=settings.box_steps * n_agents, unit="step", desc=f"ppo n{n_agents} s{seed}",
                    dynamic_ncols=True)
-    started = time.perf_counter()
     model.learn(settings.box_steps * n_agents, callback=_metrics_callback(env, rows, bar))
     if bar is not None:
         bar.close()
-    wall = time.perf_counter() - started
     buffer = io.BytesIO()
     torch.save({"format": POLICY_FORMAT, "n_agents": n_agents, "obs_size": env.env.obs_size,
-                "actor": actor_weights(model.policy), "wall_s": round(wall, 1)}, buffer)
+                "actor": actor_weights(model.policy)}, buffer)
     table = io.StringIO(newline="")
     writer = csv.DictWriter(table, fieldnames=METRICS_COLUMNS)
     writer.writeheader()
