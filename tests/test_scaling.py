@@ -37,6 +37,9 @@ TINY = {
 }
 
 
+PPO = {"name": "x", "train_sizes": [3], "hypothesis": "h", "kind": "sb3_ppo"}
+
+
 def read_rows(path: Path) -> list[dict]:
     with path.open(newline="") as f:
         return list(csv.DictReader(f))
@@ -47,7 +50,10 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
     assert [r.name for r in study.recipes if r.runnable] == ["baseline", "parameter_sharing", "team_pool",
                                                              "sharing_and_pool", "pool_motion",
                                                              "sharing_motion", "sharing_pool_motion",
-                                                             "team_size_input", "agent_index"]
+                                                             "team_size_input", "agent_index", "sb3_ppo",
+                                                             "sb3_ppo_greedy"]
+    greedy = next(r for r in study.recipes if r.name == "sb3_ppo_greedy")
+    assert greedy.runs_name == "sb3_ppo" and greedy.ppo().eval_policy == "greedy"
     assert study.run_sizes == tuple(range(2, 13)) and study.seeds == tuple(range(10))
     assert [a.train for a in study.arenas] == ["paper_varied", "authors_2019_varied"]
     pool = next(r for r in study.recipes if r.name == "team_pool")
@@ -60,8 +66,19 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
     ({"recipe": [{"name": "x", "train_sizes": [3]}]}, r"recipe x: hypothesis: expected a sentence"),
     ({"recipe": [{"name": "x", "train_sizes": [], "hypothesis": "h"}]}, r"recipe x: train_sizes"),
     ({"arena": [{"name": "p", "train": "nowhere"}]}, r"arena p: scenario: 'nowhere' is neither"),
-    ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h", "kind": "sb3_ppo"}]},
-     r"recipe x: kind 'sb3_ppo' is declared only"),
+    ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h", "kind": "a2c"}]},
+     r"recipe x: kind: expected one of \('dqn', 'sb3_ppo'\), got 'a2c'"),
+    ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h", "kind": "sb3_ppo",
+                  "settings": {"boxes": 0}}]}, r"recipe x: settings: sb3_ppo.boxes: expected an integer >= 1"),
+    ({"recipe": [PPO, {**PPO, "name": "y", "runs_of": "z"}]},
+     r"recipe y: runs_of: expected an earlier recipe, one of \['x'\], got 'z'"),
+    ({"recipe": [PPO, {**PPO, "name": "y", "runs_of": "x", "settings": {"box_steps": 64}}]},
+     r"recipe y: runs_of 'x': expected the same train_sizes, scenario_changes and training settings"),
+    ({"recipe": [PPO, {**PPO, "name": "y", "runs_of": "x", "settings": {"eval_policy": "greedy"},
+                       "train_sizes": [4]}]}, r"recipe y: runs_of 'x': expected the same train_sizes"),
+    ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h"},
+                 {"name": "y", "train_sizes": [3], "hypothesis": "h", "runs_of": "x"}]},
+     r"recipe y: runs_of: expected sb3_ppo recipes"),
     ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h",
                   "scenario_changes": {"sensor": {"sees": True}}}]}, r"recipe x: scenario_changes: .*'sees'"),
     ({"goal": {"noise": 0.3}}, r"goal.noise: expected one of the noises"),

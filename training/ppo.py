@@ -25,7 +25,6 @@ import csv
 import io
 import json
 import math
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, fields
@@ -77,7 +76,8 @@ class PPOSettings:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
                 raise ValueError(f"sb3_ppo.{name}: expected a number in [{low}, {high}], got {value!r}")
         if self.eval_policy not in EVAL_POLICIES:
-            raise ValueError(f"sb3_ppo.eval_policy: expected one of {EVAL_POLICIES}, got {self.eval_policy!r}")
+            raise ValueError(f"sb3_ppo.eval_policy: expected one of {EVAL_POLICIES}, "
+                             f"got {self.eval_policy!r}")
 
     def training(self) -> dict:
         """The settings that make a run (all but eval_policy): two recipes that differ only in
@@ -112,6 +112,7 @@ def _vec_env_class():
 
             self.env = BatchedBoxPushing(boxes, n_agents, scenario=scenario)
             self.n_agents = n_agents
+            self.render_mode = None  # SB3's VecEnv asks its envs for one; these draw nothing
             super().__init__(boxes * n_agents, observation_space_of(self.env.scenario),
                              spaces.Discrete(N_ACTIONS))
             self.layout_seed = 0
@@ -171,8 +172,9 @@ def team_vec_env(boxes: int, n_agents: int, scenario: Scenario):
     return _vec_env_class()(boxes, n_agents, scenario)
 
 
-def build_ppo(settings: PPOSettings, env, seed: int):
-    """SB3's PPO with its MlpPolicy (64 x 64 tanh actor and critic) on `env`."""
+def build_ppo(settings: PPOSettings, env, seed: int | None):
+    """SB3's PPO with its MlpPolicy (64 x 64 tanh actor and critic) on `env`; seed None for an
+    env that cannot be seeded (SuperSuit's vector env has no seed(): bench/ppo_envs.py)."""
     from stable_baselines3 import PPO
 
     rollout = settings.n_steps * env.num_envs
@@ -267,7 +269,8 @@ def load_policy(run: Path) -> dict:
     try:
         data = torch.load(path, weights_only=True)
     except Exception as err:  # torch raises several types for a truncated or foreign file
-        raise ValueError(f"{path}: cannot be read as an sb3_ppo policy ({type(err).__name__}: {err})") from None
+        raise ValueError(f"{path}: cannot be read as an sb3_ppo policy "
+                         f"({type(err).__name__}: {err})") from None
     if not isinstance(data, dict) or data.get("format") != POLICY_FORMAT:
         got = data.get("format") if isinstance(data, dict) else type(data).__name__
         raise ValueError(f"{path}: policy format {got!r}, expected {POLICY_FORMAT}")

@@ -50,7 +50,8 @@ STUDY_KEYS = (
     "recipe",
 )
 ARENA_KEYS = ("name", "train", "held_out", "settings", "eval")
-RECIPE_KEYS = ("name", "hypothesis", "train_sizes", "settings", "scenario_changes", "kind", "status", "runs_of")
+RECIPE_KEYS = ("name", "hypothesis", "train_sizes", "settings", "scenario_changes", "kind", "status",
+               "runs_of")
 RECIPE_KINDS = ("dqn", "sb3_ppo")
 SCALING_COLUMNS = (
     "recipe",
