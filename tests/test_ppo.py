@@ -208,3 +208,26 @@ def test_a_tiny_study_trains_once_and_plays_the_runs_sampled_and_greedy(tmp_path
     stamps = {p: p.stat().st_mtime_ns for p in tmp_path.glob("runs/paper/ppo/n*/policy.pt")}
     run_scaling(study, tmp_path, workers=1, log=lambda m: None)  # finished: read back, not trained
     assert stamps == {p: p.stat().st_mtime_ns for p in tmp_path.glob("runs/paper/ppo/n*/policy.pt")}
+
+
+def test_a_timeout_is_marked_for_sb3_to_bootstrap_and_a_contact_is_not():
+    pytest.importorskip("stable_baselines3")
+    from training.ppo import team_vec_env
+
+    env = team_vec_env(2, 3, capped(load_scenario("paper"), 3))
+    env.seed(0)
+    first = env.reset()
+    for step in range(3):  # 3 pushes of a3 move the box far from every wall and the obstacle
+        obs, _, done, infos = env.step(np.full(6, 2))
+        assert done.tolist() == [step == 2] * 6
+    assert all(info["TimeLimit.truncated"] and not info["is_success"] for info in infos)
+    np.testing.assert_array_equal(obs, first)  # the next episode's start
+    assert not np.array_equal(infos[0]["terminal_observation"], first[0])  # the pose it reached
+    env = team_vec_env(1, 2, load_scenario("paper"))
+    env.seed(0)
+    env.reset()
+    for _ in range(100):  # a2 + a3 push straight on, into the obstacle on the start-goal line
+        _, _, done, infos = env.step(np.array([1, 2]))
+        if done[0]:
+            break
+    assert done.all() and infos[0]["TimeLimit.truncated"] is False
