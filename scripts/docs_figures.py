@@ -285,7 +285,9 @@ def scaling_block() -> str:
         cells = [interval(found[recipe, arena, part]) for part in parts]
         walls = [e for path in sorted((directory / "tables" / arena / recipe).glob("*/timings.json"))
                  for e in json.loads(path.read_text())]
-        train = json.loads((ROOT / "assets/pretrained/scaling" / arena / recipe / "timings.json").read_text())
+        trained = ROOT / "assets/pretrained/scaling" / arena / recipe / "timings.json"
+        # A recipe that plays another's runs (runs_of) has tables and no training of its own.
+        train = json.loads(trained.read_text()) if trained.is_file() else []
         wall = sum(e["wall_s"] for e in train + walls if e["command"] in ("scale train", "scale table"))
         goal = found[recipe, arena, "worst"]["goal"]
         lines.append(f"| {recipe} | {arena} | " + " | ".join(cells) + f" | {goal} | {wall / 60:.0f} min |")

@@ -18,7 +18,10 @@ bootstrap (training.transfer.estimate_cells). DIR holds:
 - `REPORT.md` and `figures/`: heat maps of train x run success per recipe and arena, success
   against run size, and each stage's wall time (the `timings.json` that training adds to
   `runs/<arena>/<recipe>/` and each table to its directory, with the load averages around it).
-A recipe with `status = "not_implemented"` is listed with its hypothesis and no numbers.
+A recipe with `status = "not_implemented"` is listed with its hypothesis and no numbers. A recipe
+of `kind = "sb3_ppo"` trains SB3's PPO with one policy shared by the agents (training.ppo, the
+interop extra) and is tested by the same cells; `runs_of = "RECIPE"` plays an earlier sb3_ppo
+recipe's runs (the same training settings) its own way, e.g. greedily instead of sampled.
 """
 
 from __future__ import annotations
