@@ -26,6 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 from sim.atomic import write_text  # noqa: E402
 from training.ablate_report import paper_triangles  # noqa: E402
+from training.scaling import load_scaling  # noqa: E402
 
 RESULTS = ROOT / "docs" / "results"
 README = ROOT / "README.md"
@@ -273,6 +274,7 @@ def scaling_block() -> str:
     directory = RESULTS / "scaling"
     summary = rows(directory / "summary.csv")
     pairs = list(dict.fromkeys((r["recipe"], r["arena"]) for r in summary))
+    plays_others = {r.name for r in load_scaling(ROOT / "studies/scaling.toml").recipes if r.runs_of}
     found = {(r["recipe"], r["arena"], r["part"]): r for r in summary}
     lines = [f"The scaling study (`studies/scaling.toml`, docs/results/scaling) at "
              f"{100 * float(summary[0]['noise']):.0f} % noise: success (%) with its 95 % seed-bootstrap "
@@ -285,9 +287,9 @@ def scaling_block() -> str:
         cells = [interval(found[recipe, arena, part]) for part in parts]
         walls = [e for path in sorted((directory / "tables" / arena / recipe).glob("*/timings.json"))
                  for e in json.loads(path.read_text())]
-        trained = ROOT / "assets/pretrained/scaling" / arena / recipe / "timings.json"
         # A recipe that plays another's runs (runs_of) has tables and no training of its own.
-        train = json.loads(trained.read_text()) if trained.is_file() else []
+        trained = ROOT / "assets/pretrained/scaling" / arena / recipe / "timings.json"
+        train = [] if recipe in plays_others else json.loads(trained.read_text())
         wall = sum(e["wall_s"] for e in train + walls if e["command"] in ("scale train", "scale table"))
         goal = found[recipe, arena, "worst"]["goal"]
         lines.append(f"| {recipe} | {arena} | " + " | ".join(cells) + f" | {goal} | {wall / 60:.0f} min |")

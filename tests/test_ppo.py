@@ -184,15 +184,26 @@ def test_a_run_is_exact_kept_when_finished_and_refused_under_other_settings(tmp_
     assert json.loads((first / "config.json").read_text())["settings"]["box_steps"] == 1024
 
 
-def test_a_tiny_study_trains_once_and_plays_the_runs_sampled_and_greedy(tmp_path):
+def test_a_tiny_study_trains_once_and_plays_the_runs_sampled_and_greedy(tmp_path, monkeypatch):
     pytest.importorskip("stable_baselines3")
+    import training.ppo
     from training.scaling import parse_scaling, run_scaling
+
+    played = []  # (policy, step cap) of every cell played
+    evaluate = training.ppo.evaluate_ppo_cell
+
+    def spy(runs, run_agents, noise, episodes, policy, scenario, max_steps=None, seed=0):
+        played.append((policy, max_steps))
+        return evaluate(runs, run_agents, noise, episodes, policy, scenario, max_steps, seed)
+
+    monkeypatch.setattr(training.ppo, "evaluate_ppo_cell", spy)
 
     settings = {"box_steps": 256, "boxes": 4, "n_steps": 16}
     study = parse_scaling({
         "run_sizes": [2, 4], "noises": [0.0, 0.1], "seeds": "0-1", "eval_episodes": 3,
         "goal": {"noise": 0.1, "every_run_size": 0.9, "held_out": 0.8},
-        "arena": [{"name": "paper", "train": "paper_varied", "held_out": ["heldout_paper_two_obstacles"]}],
+        "arena": [{"name": "paper", "train": "paper_varied", "held_out": ["heldout_paper_two_obstacles"],
+                   "eval": {"assignment": "cyclic", "max_steps": 50}}],
         "recipe": [{"name": "ppo", "train_sizes": [3], "hypothesis": "h", "kind": "sb3_ppo",
                     "settings": settings},
                    {"name": "ppo_greedy", "train_sizes": [3], "hypothesis": "h", "kind": "sb3_ppo",
@@ -205,6 +216,7 @@ def test_a_tiny_study_trains_once_and_plays_the_runs_sampled_and_greedy(tmp_path
     by_recipe = [r.split(",")[0] for r in rows[1:]]
     # each recipe: 2 run sizes x 2 noises in training layouts, 2 run sizes held out
     assert by_recipe.count("ppo") == 6 and by_recipe.count("ppo_greedy") == 6
+    assert played == [("sampled", 50)] * 6 + [("greedy", 50)] * 6  # each its own way, the arena's cap
     stamps = {p: p.stat().st_mtime_ns for p in tmp_path.glob("runs/paper/ppo/n*/policy.pt")}
     run_scaling(study, tmp_path, workers=1, log=lambda m: None)  # finished: read back, not trained
     assert stamps == {p: p.stat().st_mtime_ns for p in tmp_path.glob("runs/paper/ppo/n*/policy.pt")}
@@ -231,3 +243,34 @@ def test_a_timeout_is_marked_for_sb3_to_bootstrap_and_a_contact_is_not():
         if done[0]:
             break
     assert done.all() and infos[0]["TimeLimit.truncated"] is False
+
+
+def test_training_boxes_draw_layouts_apart_from_the_evaluations():
+    pytest.importorskip("stable_baselines3")
+    from training.ppo import TRAIN_LAYOUT_BASE, team_vec_env
+
+    env = team_vec_env(4, 2, load_scenario("paper_varied"))
+    env.seed(3)
+    env.reset()
+    np.testing.assert_array_equal(env.env.layout_seeds, TRAIN_LAYOUT_BASE * 4 + np.arange(4))
+
+
+def test_a_run_is_renamed_into_place_policy_last_and_a_broken_config_is_named(tmp_path, monkeypatch):
+    pytest.importorskip("stable_baselines3")
+    import os
+
+    from training.ppo import train_ppo
+
+    renamed = []
+    replace = os.replace
+
+    def recording(src, dst):
+        renamed.append(os.path.basename(dst))
+        replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", recording)
+    run = train_ppo(TINY, load_scenario("paper"), 3, 0, tmp_path / "run")
+    assert renamed[-1] == POLICY_FILE and sorted(renamed) == ["config.json", "metrics.csv", POLICY_FILE]
+    (run / "config.json").write_text("{")  # a finished run whose settings file was cut short
+    with pytest.raises(ValueError, match=r"config.json: a finished sb3_ppo run's settings cannot be read"):
+        train_ppo(TINY, load_scenario("paper"), 3, 0, run)

@@ -5,8 +5,10 @@ policy acts for all of them, as SuperSuit's PettingZoo-to-vector path sets it up
 (`pettingzoo_env_to_vec_env_v1`, then `concat_vec_envs_v1`; examples/supersuit_sb3.py). Here
 the boxes of a run step together in one BatchedBoxPushing behind SB3's VecEnv interface
 (`TeamVecEnv`): the same envs, observations, shared reward and episode ends as SuperSuit's
-path (tests/test_ppo.py compares them step by step), at the batched env's speed (SuperSuit's
-path steps every box in Python: docs/results/scaling/notes.md has both figures).
+path (tests/test_ppo.py compares them step by step), twice as fast under the same PPO
+(bench/ppo_envs.py), seeded (SuperSuit's vector env has no seed()), and with SB3's
+`TimeLimit.truncated` on a timeout, which SuperSuit's path does not set (so SB3 would take a
+timeout there for a terminal state and not bootstrap it; docs/assumptions.md).
 
 A run is trained in one call and written at its end (`policy.pt`, `config.json`,
 `metrics.csv`, all or none): a killed run restarts from its first step, which costs one run's
@@ -75,6 +77,13 @@ class PPOSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
                 raise ValueError(f"sb3_ppo.{name}: expected a number in [{low}, {high}], got {value!r}")
+        if self.box_steps % (self.boxes * self.n_steps):
+            raise ValueError(f"sb3_ppo.box_steps: expected a multiple of boxes x n_steps "
+                             f"({self.boxes} x {self.n_steps}: whole rollouts), got {self.box_steps}")
+        if self.boxes * self.n_steps < 2 * self.minibatches:
+            raise ValueError(f"sb3_ppo.minibatches: expected at most boxes x n_steps / 2 "
+                             f"({self.boxes * self.n_steps // 2}: minibatches of 2 or more), "
+                             f"got {self.minibatches}")
         if self.eval_policy not in EVAL_POLICIES:
             raise ValueError(f"sb3_ppo.eval_policy: expected one of {EVAL_POLICIES}, "
                              f"got {self.eval_policy!r}")
@@ -183,12 +192,12 @@ def build_ppo(settings: PPOSettings, env, seed: int | None):
                ent_coef=settings.ent_coef, seed=seed, device="cpu", verbose=0)
 
 
-def _metrics_callback(env, rows: list[dict], bar):
+def _metrics_callback(env, rows: list[dict]):
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Metrics(BaseCallback):
         """A metrics row per rollout: the episodes that ended in it, their success rate and mean
-        return; the progress bar moves by the rollout's timesteps."""
+        return."""
 
         def _on_step(self) -> bool:
             return True
@@ -200,9 +209,6 @@ def _metrics_callback(env, rows: list[dict], bar):
             rows.append({"timesteps": self.num_timesteps, "episodes": done,
                          "success_rate": f"{rate:.4f}",
                          "mean_return": f"{np.mean([r for _, r in ended]):.2f}" if ended else "nan"})
-            if bar is not None:
-                bar.update(self.num_timesteps - bar.n)
-                bar.set_postfix(success=f"{rate:.0%}" if ended else "-")
 
     return Metrics()
 
@@ -213,14 +219,17 @@ def run_config(settings: PPOSettings, scenario: Scenario, n_agents: int, seed: i
             "settings": settings.training(), "scenario": scenario.to_dict(), "scenario_name": scenario.name}
 
 
-def train_ppo(settings: PPOSettings, scenario: Scenario, n_agents: int, seed: int, out: Path,
-              progress: bool = False) -> Path:
+def train_ppo(settings: PPOSettings, scenario: Scenario, n_agents: int, seed: int, out: Path) -> Path:
     """Train one run into `out` (policy.pt, config.json, metrics.csv, written together at the
     end); a finished run of the same settings is kept, one of other settings refused."""
     out = Path(out)
     wanted = run_config(settings, scenario, n_agents, seed)
     if (out / POLICY_FILE).is_file():
-        found = json.loads((out / "config.json").read_text())
+        try:
+            found = json.loads((out / "config.json").read_text())
+        except (OSError, ValueError) as err:
+            raise ValueError(f"{out / 'config.json'}: a finished sb3_ppo run's settings cannot be read "
+                             f"({type(err).__name__}: {err}); remove the run to train it again") from None
         if found != wanted:
             differing = sorted(k for k in wanted if found.get(k) != wanted[k])
             raise ValueError(f"{out}: a finished sb3_ppo run of other settings ({differing}); "
@@ -230,15 +239,7 @@ def train_ppo(settings: PPOSettings, scenario: Scenario, n_agents: int, seed: in
     env = team_vec_env(settings.boxes, n_agents, scenario)
     model = build_ppo(settings, env, seed)
     rows: list[dict] = []
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=settings.box_steps * n_agents, unit="step", desc=f"ppo n{n_agents} s{seed}",
-                   dynamic_ncols=True)
-    model.learn(settings.box_steps * n_agents, callback=_metrics_callback(env, rows, bar))
-    if bar is not None:
-        bar.close()
+    model.learn(settings.box_steps * n_agents, callback=_metrics_callback(env, rows))
     buffer = io.BytesIO()
     torch.save({"format": POLICY_FORMAT, "n_agents": n_agents, "obs_size": env.env.obs_size,
                 "actor": actor_weights(model.policy)}, buffer)
@@ -247,9 +248,11 @@ def train_ppo(settings: PPOSettings, scenario: Scenario, n_agents: int, seed: in
     writer.writeheader()
     writer.writerows(rows)
     out.mkdir(parents=True, exist_ok=True)
-    write_files({out / "metrics.csv": table.getvalue().encode(),
+    # write_files renames in the reverse order of its entries: policy.pt, whose presence means
+    # finished, is renamed last.
+    write_files({out / POLICY_FILE: buffer.getvalue(),
                  out / "config.json": (json.dumps(wanted, indent=1) + "\n").encode(),
-                 out / POLICY_FILE: buffer.getvalue()})  # last: its presence means finished
+                 out / "metrics.csv": table.getvalue().encode()})
     return out
 
 
@@ -339,8 +342,14 @@ def evaluate_ppo_cell(runs: list[Path], run_agents: int, noise: float, episodes:
 
     loaded = [load_policy(run) for run in runs]
     n_trained = loaded[0]["n_agents"]
-    if any(p["n_agents"] != n_trained for p in loaded):
-        raise ValueError("runs: expected sb3_ppo runs of one team size")
+    sizes = {str(run): p["n_agents"] for run, p in zip(runs, loaded)}
+    if len(set(sizes.values())) > 1:
+        raise ValueError(f"runs: expected sb3_ppo runs of one team size, got {sizes}")
+    observed = BatchedBoxPushing(1, run_agents, scenario=scenario).obs_size
+    for run, p in zip(runs, loaded):
+        if p["obs_size"] != observed:
+            raise ValueError(f"{run}: its policy reads {p['obs_size']} inputs, scenario {scenario.name!r} "
+                             f"observes {observed}; play it in the world it was trained in")
     rng = np.random.default_rng([seed, n_trained, run_agents, round(noise * 1000)])
     success = play_policies([p["actor"] for p in loaded], run_agents, noise, episodes, rng, scenario,
                             policy, max_steps, layout_seed=seed)

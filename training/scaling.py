@@ -120,7 +120,8 @@ class Recipe:
         base = load_scenario(scenario)
         if not self.scenario_changes:
             return base
-        return base.overlay(self.scenario_changes, name=f"{base.name}+{self.name}")
+        # Named after the runs it trains: a recipe that plays another's runs sees their world.
+        return base.overlay(self.scenario_changes, name=f"{base.name}+{self.runs_name}")
 
 
 @dataclass(frozen=True)
@@ -267,10 +268,7 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
     )
     for recipe in study.recipes:  # every runnable recipe's settings are valid in every arena
         if recipe.runnable and recipe.kind == "sb3_ppo":
-            try:
-                recipe.ppo()
-            except ValueError as err:
-                raise ValueError(f"{where}: {err}") from None
+            _check_ppo(recipe, list(study.arenas), where)
         elif recipe.runnable:
             for arena in study.arenas:
                 study.config(
@@ -280,22 +278,51 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
 
 
 def _check_runs_of(recipes: list[Recipe], where: str) -> None:
-    """The last recipe's runs_of names an earlier recipe of its kind, sizes and training."""
+    """The last recipe's runs_of names an earlier sb3_ppo recipe with runs of its own and the same
+    train sizes, scenario changes and training settings."""
     recipe = recipes[-1]
     if not recipe.runs_of:
         return
     earlier = {r.name: r for r in recipes[:-1]}
     source = earlier.get(recipe.runs_of)
+    here = f"{where}: recipe {recipe.name}: runs_of"
     if source is None:
-        raise ValueError(f"{where}: recipe {recipe.name}: runs_of: expected an earlier recipe, one of "
-                         f"{sorted(earlier)}, got {recipe.runs_of!r}")
+        raise ValueError(f"{here}: expected an earlier recipe, one of {sorted(earlier)}, "
+                         f"got {recipe.runs_of!r}")
     if recipe.kind != "sb3_ppo" or source.kind != "sb3_ppo":
-        raise ValueError(f"{where}: recipe {recipe.name}: runs_of: expected sb3_ppo recipes (a DQN "
-                         "recipe's evaluation has no settings of its own)")
-    trained = (source.train_sizes, source.scenario_changes, source.ppo().training(), source.runs_name)
-    if (recipe.train_sizes, recipe.scenario_changes, recipe.ppo().training(), source.runs_name) != trained:
-        raise ValueError(f"{where}: recipe {recipe.name}: runs_of {recipe.runs_of!r}: expected the same "
-                         "train_sizes, scenario_changes and training settings as that recipe")
+        raise ValueError(f"{here}: expected sb3_ppo recipes (a DQN recipe's evaluation has no settings "
+                         "of its own)")
+    if source.runs_of:
+        raise ValueError(f"{here}: {source.name!r} plays {source.runs_of!r}'s runs; name {source.runs_of!r}")
+    try:
+        trained = (source.train_sizes, source.scenario_changes, source.ppo().training())
+        mine = (recipe.train_sizes, recipe.scenario_changes, recipe.ppo().training())
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
+    if mine != trained:
+        raise ValueError(f"{here} {recipe.runs_of!r}: expected the same train_sizes, scenario_changes and "
+                         "training settings as that recipe")
+
+
+def _check_ppo(recipe: Recipe, arenas: list[Arena], where: str) -> None:
+    """An sb3_ppo recipe's settings, and the test protocols and worlds of the arenas it plays in:
+    one shared policy takes uniform noise and plays every member itself (the assignment of
+    members to networks means nothing for it); its input is the team's one observation, so no
+    agent index. The arenas' learner settings are the DQN learner's: PPO keeps its own."""
+    here = f"{where}: recipe {recipe.name}"
+    try:
+        recipe.ppo()
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
+    for arena in arenas:
+        options = eval_options(arena.eval, f"{where}: arena {arena.name}")
+        for name, allowed in (("noise", "uniform"), ("extra_members", "copy"), ("members", "own")):
+            if getattr(options, name) != allowed:
+                raise ValueError(f"{here}: arena {arena.name}'s eval.{name} {getattr(options, name)!r}: "
+                                 f"an sb3_ppo recipe is played with {name} {allowed!r} only")
+        if recipe.world(arena.train).sensor.observe_agent_index:
+            raise ValueError(f"{here}: sensor.observe_agent_index in arena {arena.name}: one shared PPO "
+                             "policy reads the team's one observation, without an index")
 
 
 def load_scaling(path: str | Path) -> ScalingStudy:
@@ -371,9 +398,6 @@ def table_cells(
                 if recipe.kind == "sb3_ppo":  # one shared policy: no assignment of members to play
                     from training.ppo import evaluate_ppo_cell
 
-                    if options.noise != "uniform":
-                        raise ValueError(f"arena {arena.name}: eval.noise {options.noise!r}: the sb3_ppo "
-                                         "recipes take uniform noise only")
 
                     cell = evaluate_ppo_cell(seeds, m, noise, study.eval_episodes, recipe.ppo().eval_policy,
                                              scenario, options.max_steps)
