@@ -51,7 +51,7 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
                                                              "sharing_and_pool", "pool_motion",
                                                              "sharing_motion", "sharing_pool_motion",
                                                              "team_size_input", "agent_index", "sb3_ppo",
-                                                             "sb3_ppo_greedy"]
+                                                             "sb3_ppo_greedy", "sb3_ppo_4x"]
     greedy = next(r for r in study.recipes if r.name == "sb3_ppo_greedy")
     assert greedy.runs_name == "sb3_ppo" and greedy.ppo().eval_policy == "greedy"
     assert study.run_sizes == tuple(range(2, 13)) and study.seeds == tuple(range(10))
