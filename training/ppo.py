@@ -12,8 +12,8 @@ timeout there for a terminal state and not bootstrap it; docs/assumptions.md).
 
 A run is trained in one call and written at its end (`policy.pt`, `config.json`,
 `metrics.csv`, all or none): a killed run restarts from its first step, which costs one run's
-minute, and a finished one is skipped. The evaluation needs no SB3: `policy.pt` holds the
-actor's weights, and `PolicyTeam` computes the action distribution with torch.
+time (1-3 minutes here), and a finished one is skipped. The evaluation needs no SB3: `policy.pt`
+holds the actor's weights, and `action_logits` computes SB3's action distribution with torch.
 
 Every agent of a box observes the same state (the paper's 9 sensor values of the box, Sec. 3.2),
 so a shared policy gives every agent the same distribution: sampled, the agents of a team
