@@ -41,7 +41,7 @@ for run in "$runs"/runs/*/*/n*_s*; do
     cp "$run/networks.pt" "$run/config.json" "$where/"
   elif [ -f "$run/policy.pt" ]; then  # an sb3_ppo recipe's actor, with its learning curve
     mkdir -p "$where"
-    cp "$run/policy.pt" "$run/config.json" "$run/metrics.csv" "$where/"
+    cp "$run/policy.pt" "$run/ppo_config.json" "$run/metrics.csv" "$where/"
   fi
 done
 echo "results: $docs/REPORT.md; networks: assets/pretrained/scaling/"

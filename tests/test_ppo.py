@@ -169,7 +169,7 @@ def test_a_run_is_exact_kept_when_finished_and_refused_under_other_settings(tmp_
     scenario = load_scenario("paper_varied")
     first = train_ppo(TINY, scenario, 3, 1, tmp_path / "a")
     second = train_ppo(TINY, scenario, 3, 1, tmp_path / "b")
-    for name in (POLICY_FILE, "metrics.csv", "config.json"):
+    for name in (POLICY_FILE, "metrics.csv", "ppo_config.json"):
         assert (first / name).read_bytes() == (second / name).read_bytes()
     other = train_ppo(TINY, scenario, 3, 2, tmp_path / "c")
     assert (other / POLICY_FILE).read_bytes() != (first / POLICY_FILE).read_bytes()  # the seed counts
@@ -181,7 +181,8 @@ def test_a_run_is_exact_kept_when_finished_and_refused_under_other_settings(tmp_
     rows = (first / "metrics.csv").read_text().splitlines()
     assert rows[0] == "timesteps,episodes,success_rate,mean_return"
     assert [int(r.split(",")[0]) for r in rows[1:]] == [768 * k for k in range(1, 5)]  # 8 boxes x 3 x 32
-    assert json.loads((first / "config.json").read_text())["settings"]["box_steps"] == 1024
+    assert json.loads((first / "ppo_config.json").read_text())["settings"]["box_steps"] == 1024
+    assert not (first / "config.json").exists()  # no DQN tool takes it for a TrainConfig
 
 
 def test_a_tiny_study_trains_once_and_plays_the_runs_sampled_and_greedy(tmp_path, monkeypatch):
@@ -270,7 +271,8 @@ def test_a_run_is_renamed_into_place_policy_last_and_a_broken_config_is_named(tm
 
     monkeypatch.setattr(os, "replace", recording)
     run = train_ppo(TINY, load_scenario("paper"), 3, 0, tmp_path / "run")
-    assert renamed[-1] == POLICY_FILE and sorted(renamed) == ["config.json", "metrics.csv", POLICY_FILE]
-    (run / "config.json").write_text("{")  # a finished run whose settings file was cut short
-    with pytest.raises(ValueError, match=r"config.json: a finished sb3_ppo run's settings cannot be read"):
+    assert renamed[-1] == POLICY_FILE and sorted(renamed) == ["metrics.csv", POLICY_FILE, "ppo_config.json"]
+    (run / "ppo_config.json").write_text("{")  # a finished run whose settings file was cut short
+    with pytest.raises(ValueError, match=r"ppo_config.json: a finished sb3_ppo run's settings cannot be "
+                                         r"read"):
         train_ppo(TINY, load_scenario("paper"), 3, 0, run)

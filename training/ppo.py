@@ -10,7 +10,7 @@ path (tests/test_ppo.py compares them step by step), twice as fast under the sam
 `TimeLimit.truncated` on a timeout, which SuperSuit's path does not set (so SB3 would take a
 timeout there for a terminal state and not bootstrap it; docs/assumptions.md).
 
-A run is trained in one call and written at its end (`policy.pt`, `config.json`,
+A run is trained in one call and written at its end (`policy.pt`, `ppo_config.json`,
 `metrics.csv`, all or none): a killed run restarts from its first step, which costs one run's
 time (1-3 minutes here), and a finished one is skipped. The evaluation needs no SB3: `policy.pt`
 holds the actor's weights, and `action_logits` computes SB3's action distribution with torch.
@@ -43,6 +43,8 @@ from sim.regions import N_ACTIONS
 from sim.scenario import Scenario, scenario_from_dict
 
 POLICY_FILE = "policy.pt"
+# A run's settings: not config.json, which every DQN tool reads as a TrainConfig.
+SETTINGS_FILE = "ppo_config.json"
 POLICY_FORMAT = 1  # policy.pt's layout; a file of another format is refused, naming both
 METRICS_COLUMNS = ("timesteps", "episodes", "success_rate", "mean_return")
 EVAL_POLICIES = ("sampled", "greedy")
@@ -214,21 +216,21 @@ def _metrics_callback(env, rows: list[dict]):
 
 
 def run_config(settings: PPOSettings, scenario: Scenario, n_agents: int, seed: int) -> dict:
-    """What config.json records of a run: enough to tell a finished run of other settings."""
+    """What ppo_config.json records of a run: enough to tell a finished run of other settings."""
     return {"kind": "sb3_ppo", "format": POLICY_FORMAT, "n_agents": n_agents, "seed": seed,
             "settings": settings.training(), "scenario": scenario.to_dict(), "scenario_name": scenario.name}
 
 
 def train_ppo(settings: PPOSettings, scenario: Scenario, n_agents: int, seed: int, out: Path) -> Path:
-    """Train one run into `out` (policy.pt, config.json, metrics.csv, written together at the
+    """Train one run into `out` (policy.pt, ppo_config.json, metrics.csv, written together at the
     end); a finished run of the same settings is kept, one of other settings refused."""
     out = Path(out)
     wanted = run_config(settings, scenario, n_agents, seed)
     if (out / POLICY_FILE).is_file():
         try:
-            found = json.loads((out / "config.json").read_text())
+            found = json.loads((out / SETTINGS_FILE).read_text())
         except (OSError, ValueError) as err:
-            raise ValueError(f"{out / 'config.json'}: a finished sb3_ppo run's settings cannot be read "
+            raise ValueError(f"{out / SETTINGS_FILE}: a finished sb3_ppo run's settings cannot be read "
                              f"({type(err).__name__}: {err}); remove the run to train it again") from None
         if found != wanted:
             differing = sorted(k for k in wanted if found.get(k) != wanted[k])
@@ -251,7 +253,7 @@ def train_ppo(settings: PPOSettings, scenario: Scenario, n_agents: int, seed: in
     # write_files renames in the reverse order of its entries: policy.pt, whose presence means
     # finished, is renamed last.
     write_files({out / POLICY_FILE: buffer.getvalue(),
-                 out / "config.json": (json.dumps(wanted, indent=1) + "\n").encode(),
+                 out / SETTINGS_FILE: (json.dumps(wanted, indent=1) + "\n").encode(),
                  out / "metrics.csv": table.getvalue().encode()})
     return out
 
