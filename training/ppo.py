@@ -24,6 +24,7 @@ The study evaluates both (`eval_policy`), declared in studies/scaling.toml befor
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
 import math
@@ -108,6 +109,7 @@ def ppo_settings(settings: dict, where: str) -> PPOSettings:
         raise ValueError(f"{where}: {err}") from None
 
 
+@functools.cache  # one class: every TeamVecEnv is an instance of the same type
 def _vec_env_class():
     from stable_baselines3.common.vec_env import VecEnv
 
