@@ -13,7 +13,8 @@ seeds=${2:-0-9}
 episodes=${3:-1000}
 cross_episodes=${4:-100}
 # The committed grids were trained with the torch update (before the fused kernel became the
-# default): KERNEL=torch, the default here, gives their bits again; KERNEL=auto trains new ones.
+# default): KERNEL=torch, the default here, gives their bits again on a CPU whose MKL and ATen code
+# paths are those that trained them (docs/training.md, "Across machines"); KERNEL=auto trains new ones.
 kernel=${KERNEL:-torch}
 case "$physics" in
   kinematic) other=pymunk ;;

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -46,7 +45,6 @@ BACKENDS = ("kinematic", "pymunk")
 MODELS = ("viscous", "coulomb")
 PAPER = load_scenario("paper")
 START = np.array(PAPER.start_pose)
-REPO = Path(__file__).resolve().parents[1]
 
 
 def with_momentum(model: str, scenario=PAPER, **changes):
@@ -156,22 +154,6 @@ def test_momentum_training_is_deterministic(tmp_path):
                            tmp_path / str(i), progress=False)
         metrics.append((tmp_path / str(i) / "n3_s0" / "metrics.csv").read_bytes())
     assert metrics[0] == metrics[1]
-
-
-@pytest.mark.slow
-def test_committed_seed0_kinematic_run_reproduces(tmp_path):
-    torch = pytest.importorskip("torch")
-    from agents.dqn_config import DQNConfig
-    from training import trainer
-    from training.config import TrainConfig
-
-    # The committed run is a torch run (its config.json records no update kernel): the step
-    # written once gives it again bit for bit with the torch update.
-    committed = REPO / "assets" / "pretrained" / "kinematic" / "n3_s0" / "networks.pt"
-    config = TrainConfig(agents=3, episodes=5000, dqn=DQNConfig(update_kernel="torch"))
-    trainer.train_runs(config, [0], tmp_path, progress=False)
-    ours = torch.load(tmp_path / "n3_s0" / "networks.pt", weights_only=True)["params"]
-    assert torch.equal(ours, torch.load(committed, weights_only=True)["params"])
 
 
 # --- calibration and glide ---------------------------------------------------------------------

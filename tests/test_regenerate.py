@@ -78,3 +78,26 @@ def test_a_cell_of_the_scaling_study_replays_byte_for_byte():
         cell = evaluate_cell(runs, 12, 0.1, "kinematic", 100, scenario=load_scenario(scenario or layout))
         row = csv_table(TRANSFER_COLUMNS, [cell.row()]).decode().splitlines(keepends=True)[1]
         assert row == committed_row(tables / layout / "transfer.csv", 8, 12, 0.1), layout
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("run", ["authors_2019/n3_s0", "scaling/paper/baseline/n3_s0"])
+def test_a_committed_run_of_the_fused_learner_retrains_bit_for_bit(run, tmp_path):
+    """Trained again from its config.json, a committed run of the fused (numba) learner gives its
+    networks.pt again bit for bit. Its arithmetic is the same on every x86-64 target Numba compiles
+    for (the learner and the step have no fast-math; the generic target and this machine's AVX2
+    train the same bits). The committed kinematic grid's torch-learner runs are not replayed here:
+    torch's CPU arithmetic (its MKL matmuls, its vectorised kernels, `uniform_` among them) gives
+    other bits on another CPU, so they replay only where they were trained (docs/reliability.md)."""
+    import torch
+
+    from training import trainer
+    from training.run_config import read_train_config
+
+    committed = ASSETS / run
+    config = read_train_config(committed / "config.json")
+    assert config.dqn.update_kernel == "numba"
+    seed = int(committed.name.split("_s")[1])
+    trainer.train_runs(config, [seed], tmp_path, progress=False)
+    ours = torch.load(tmp_path / committed.name / "networks.pt", weights_only=True)["params"]
+    assert torch.equal(ours, torch.load(committed / "networks.pt", weights_only=True)["params"])
