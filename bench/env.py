@@ -4,7 +4,9 @@ Run: .venv/bin/python bench/env.py [--physics kinematic|pymunk] [--scenario pape
 With pymunk, --substeps sets the scenario's pymunk.substeps (default: the scenario's).
 --json prints the figures as one JSON object instead.
 Actions are uniformly random (the trainer's regime while epsilon is high:
-many contacts and auto-resets). Each figure is the best of --repeats runs.
+many contacts and auto-resets). Each figure is the best of --repeats runs. From
+sim.batched.THREADED_MIN_BOXES boxes a step runs on all of Numba's threads; B = 1000
+is also measured on one (a pool's worker's step).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import json
 import platform
 import time
 
+import numba
 import numpy as np
 
 from sim import BatchedBoxPushing, BoxPushingEnv, Scenario, load_scenario
@@ -44,6 +47,16 @@ def batched_box_steps_per_s(physics: str, scenario: Scenario, n_envs: int, n_ste
     return n_steps * n_envs / (time.perf_counter() - started)
 
 
+def cpu_model() -> str:
+    """The processor's name (figures differ by 1.5x between this project's machines), else the
+    architecture."""
+    try:
+        with open("/proc/cpuinfo") as info:
+            return next(line.split(":", 1)[1].strip() for line in info if line.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.processor() or platform.machine()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--physics", default="kinematic")
@@ -65,10 +78,15 @@ def main() -> None:
     for n_envs, n_steps in ((1, 5_000), (100, 1_000), (1000, 300)):
         figures[f"batched_{n_envs}_box_steps_per_s"] = max(
             batched_box_steps_per_s(args.physics, scenario, n_envs, n_steps) for _ in range(args.repeats))
-    machine = f"{platform.processor() or platform.machine()}, numpy {np.__version__}"
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    figures["batched_1000_one_thread_box_steps_per_s"] = max(
+        batched_box_steps_per_s(args.physics, scenario, 1000, 300) for _ in range(args.repeats))
+    numba.set_num_threads(threads)
+    machine = f"{cpu_model()}, numpy {np.__version__}, numba {numba.__version__}"
     if args.json:
         print(json.dumps({"physics": args.physics, "scenario": scenario.name, **where,
-                          "cpu": machine, "repeats": args.repeats, **figures}))
+                          "cpu": machine, "threads": threads, "repeats": args.repeats, **figures}))
         return
     print(f"# {args.physics}{config}, scenario {scenario.name}, 4 agents, random actions, best of "
           f"{args.repeats}; {machine}")
@@ -76,6 +94,9 @@ def main() -> None:
     for n_envs in (1, 100, 1000):
         best = figures[f"batched_{n_envs}_box_steps_per_s"]
         print(f"batched, B = {n_envs:>4}:         {best:>12,.0f} box-steps/s ({1e6 / best:.2f} us each)")
+    best = figures["batched_1000_one_thread_box_steps_per_s"]
+    print(f"batched, B = 1000, one thread: {best:>12,.0f} box-steps/s ({1e6 / best:.2f} us each; "
+          f"{threads} threads above)")
 
 
 if __name__ == "__main__":

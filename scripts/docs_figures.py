@@ -195,12 +195,15 @@ def performance_block() -> str:
     env_file, learner_file = bench / "env.json", bench / "learner.json"
     if env_file.exists():
         e = json.loads(env_file.read_text())
-        where = f"{e['machine']}, {e['date']}, load {e['load_1min']}"
+        where = f"{e['machine']}, {e['cpu'].split(',')[0]}, {e['date']}, load {e['load_1min']}"
         cmd = "`.venv/bin/python bench/env.py --json`"
         lines += [f"| single env (PettingZoo API), 4 agents, random actions | {e['single_env_steps_per_s']:,.0f} "
                   f"steps/s | {where} | {cmd} |"]
         lines += [f"| batched env, B = {b} | {e[f'batched_{b}_box_steps_per_s']:,.0f} box-steps/s | {where} | "
                   f"{cmd} |" for b in (1, 100, 1000)]
+        if "batched_1000_one_thread_box_steps_per_s" in e:
+            lines += [f"| batched env, B = 1000, one thread (of {e['threads']} above) | "
+                      f"{e['batched_1000_one_thread_box_steps_per_s']:,.0f} box-steps/s | {where} | {cmd} |"]
     if learner_file.exists():
         m = json.loads(learner_file.read_text())
         where = f"{m['machine']}, {m['date']}, load {m['load_1min']}"

@@ -12,10 +12,11 @@ from __future__ import annotations
 from dataclasses import asdict
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from sim import kernel
-from sim.kernel import N_OUT, World, finish_batch, motions_into, observe_batch, step_batch
+from sim.kernel import N_OUT, World, finish_batch, motions_into, observe_batch, step_batch, step_batch_threads
 from sim.layouts import draw_layouts
 from sim.regions import N_ACTIONS, action_counts
 from sim.scenario import Scenario, Variation, load_scenario
@@ -24,6 +25,10 @@ PHYSICS = ("kinematic", "pymunk")
 # Largest team [assumed]: ten times the paper's largest (6); a step's swept contact test and
 # pymunk substeps grow with the summed pushes, so this bounds one step's time and memory.
 MAX_TEAM_SIZE = 64
+# Boxes from which a kinematic step runs on all of Numba's threads (numba.set_num_threads; a
+# pool's workers run on one): 100 boxes stepped on two threads took 0.52 us each against 0.93 on
+# one, and a step of 16 takes some 15 us, about what a parallel region costs to start.
+THREADED_MIN_BOXES = 64
 # Columns of BatchStep.reward_terms, in the order of eq. (10).
 REWARD_TERMS = ("distance", "rotation", "collision", "goal")
 
@@ -300,7 +305,12 @@ class BatchedBoxPushing:
         caller's arrays: final_obs (B, D) float32 and out (B, N_OUT), the columns of sim.kernel.
         The single env steps this way on arrays it keeps; `step` checks and wraps it."""
         if self.backend is None:
-            step_batch(self.world.data, self._state, self._discs, actions, final_obs, out, self.autoreset)
+            threads = numba.get_num_threads() if self.n_envs >= THREADED_MIN_BOXES else 1  # a call: 3 us
+            if threads > 1:
+                step_batch_threads(self.world.data, self._state, self._discs, actions, final_obs, out,
+                                   self.autoreset, threads)
+            else:
+                step_batch(self.world.data, self._state, self._discs, actions, final_obs, out, self.autoreset)
             return
         moved = self.backend.step(action_counts(np.maximum(actions, 0), actions >= 0))
         motions_into(self._state, moved.poses)

@@ -37,7 +37,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from sim.regions import N_ACTIONS, PUSH_REGIONS, push_effects
 from sim.scenario import Scenario
@@ -244,6 +246,21 @@ def unpack(world):
 
 
 # --- geometry of one pose ---------------------------------------------------------------------
+
+@njit(cache=True, error_model="numpy")
+def wrap360(angle):
+    """angle % 360.0 [deg], the same bits (Python's float modulo), without the fmod call where
+    one subtraction or addition gives them (fmod took 7 % of a step): for angle in [180, 720]
+    angle - 360 is exact (Sterbenz), which fmod's result is; for angle in [-360, 0) Python's
+    modulo adds 360 to fmod's result, the angle itself."""
+    if 0.0 < angle < 360.0:
+        return angle
+    if 360.0 <= angle < 720.0:
+        return angle - 360.0
+    if -360.0 <= angle < 0.0:
+        return angle + 360.0
+    return angle % 360.0
+
 
 @njit(cache=True, error_model="numpy")
 def rect_point_distance(half_x, half_y, qx, qy):
@@ -686,7 +703,7 @@ def goal_polar(geo, x, y, theta):
     """(distance box centre -> goal point [px] (eq. 6), goal angle [deg] in [0, 360): from the
     direction box centre -> goal to the box x axis (eqs. 5 and 7))."""
     to_goal = math.atan2(geo[GOAL_Y] - y, geo[GOAL_X] - x)
-    return math.hypot(x - geo[GOAL_X], y - geo[GOAL_Y]), (theta - math.degrees(to_goal)) % 360.0
+    return math.hypot(x - geo[GOAL_X], y - geo[GOAL_Y]), wrap360(theta - math.degrees(to_goal))
 
 
 @njit(cache=True, error_model="numpy")
@@ -856,7 +873,7 @@ def move_box(geo, effects, regions, walls, circles, dots, points, counts, rects,
                                              math.nan, math.nan, ux * ds, uy * ds, sign * dth)
                 obstacle, wall = obstacle or hit_o, wall or hit_w
                 px, py, pt = px + ux * ds, py + uy * ds, pt + sign * dth
-    return x + dx, y + dy, (theta + turn) % 360.0, vx, vy, spin, obstacle, wall
+    return x + dx, y + dy, wrap360(theta + turn), vx, vy, spin, obstacle, wall
 
 
 # --- the step of a batch ----------------------------------------------------------------------
@@ -906,7 +923,7 @@ def record_motion(row, x, y, theta):
     """The state row's MOVE_* from its pose to the pose (x, y, theta) the step reached; the turn
     wrapped to [-180, 180)."""
     row[MOVE_X], row[MOVE_Y] = x - row[X], y - row[Y]
-    row[MOVE_TURN] = (theta - row[THETA] + 180.0) % 360.0 - 180.0
+    row[MOVE_TURN] = wrap360(theta - row[THETA] + 180.0) - 180.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -928,17 +945,30 @@ def restart(geo, row):
     row[STEPS], row[TOUCHED] = 0.0, 0.0
 
 
+@intrinsic
+def borrowed(typingctx, array):
+    """`array` without its reference: views of it (a box's row, the world's tables) then make no
+    atomic increment and decrement of a reference count, which took 22 % of a step of 1000 boxes
+    (perf, 22 Dec) and, on two threads, made them contend for one cache line. Valid while
+    `array` is, which the caller of a step holds for the call."""
+    def codegen(context, builder, signature, args):
+        source = context.make_array(signature.args[0])(context, builder, value=args[0])
+        view = context.make_array(signature.args[0])(context, builder)
+        for field in ("nitems", "itemsize", "data", "shape", "strides"):
+            setattr(view, field, getattr(source, field))
+        view.meminfo = cgutils.get_null_value(view.meminfo.type)
+        view.parent = cgutils.get_null_value(view.parent.type)
+        return view._getvalue()
+    return array(array), codegen
+
+
 @njit(cache=True, error_model="numpy")
-def step_batch(world, state, discs, actions, obs, out, autoreset):
-    """One kinematic step of every box. `state` (B, N_STATE) is advanced in place among each
-    box's obstacles discs (B, C, 3) (the scenario's, or its episode's drawn layout); `actions`
-    (B, n) are the agents' regions 0..5, negative for one who sits out; the observation of the
-    pose reached goes into obs (B, D), the rest into out (B, N_OUT). With `autoreset` a box
-    whose episode ended is put back at the start (its obs row stays the final one)."""
+def step_boxes(world, state, discs, actions, obs, out, autoreset, first, last):
+    """`step_batch` of the boxes first..last-1, on borrowed arrays."""
     geo, effects, regions, walls, sensed, _, dots, points = unpack(world)
     counts = np.zeros(N_ACTIONS)
     rects = np.zeros((1 + N_ACTIONS, 4))
-    for b in range(state.shape[0]):
+    for b in range(first, last):
         circles = discs[b]
         counts[:] = 0.0
         for i in range(actions.shape[1]):
@@ -952,6 +982,29 @@ def step_batch(world, state, discs, actions, obs, out, autoreset):
         finish_box(geo, sensed, circles, dots, row, obstacle, wall, obs[b], out[b])
         if autoreset and (out[b, OUT_TERMINATED] != 0.0 or out[b, OUT_TRUNCATED] != 0.0):
             restart(geo, row)
+
+
+@njit(cache=True, error_model="numpy")
+def step_batch(world, state, discs, actions, obs, out, autoreset):
+    """One kinematic step of every box. `state` (B, N_STATE) is advanced in place among each
+    box's obstacles discs (B, C, 3) (the scenario's, or its episode's drawn layout); `actions`
+    (B, n) are the agents' regions 0..5, negative for one who sits out; the observation of the
+    pose reached goes into obs (B, D), the rest into out (B, N_OUT). With `autoreset` a box
+    whose episode ended is put back at the start (its obs row stays the final one)."""
+    step_boxes(borrowed(world), borrowed(state), borrowed(discs), borrowed(actions), borrowed(obs),
+               borrowed(out), autoreset, 0, state.shape[0])
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def step_batch_threads(world, state, discs, actions, obs, out, autoreset, shares):
+    """`step_batch` in `shares` contiguous shares of the boxes on Numba's threads: a box's step
+    reads and writes only its own rows, so the bits are `step_batch`'s."""
+    world, state, discs, actions = borrowed(world), borrowed(state), borrowed(discs), borrowed(actions)
+    obs, out = borrowed(obs), borrowed(out)
+    n_boxes = state.shape[0]
+    for share in prange(shares):
+        step_boxes(world, state, discs, actions, obs, out, autoreset, share * n_boxes // shares,
+                   (share + 1) * n_boxes // shares)
 
 
 @njit(cache=True, error_model="numpy")

@@ -206,3 +206,51 @@ def test_velocities_are_zero_without_momentum_and_carried_with_it():
     gliding.step(np.array([[1, 2]]))
     vx, vy, spin = gliding.velocities[0]
     assert vx > 0 and vy == 0.0 and spin == 0.0
+
+
+@pytest.mark.parametrize("scenario", ["paper", "momentum_coulomb", "agent_bodies", "authors_2019",
+                                      "paper_varied"])
+def test_a_step_in_shares_on_threads_is_the_one_thread_steps_bits(scenario):
+    """sim.kernel.step_batch_threads (a large batch's step) against step_batch, bit for bit, over
+    300 steps of 150 boxes with contacts, auto-resets, members who sit out and, in paper_varied,
+    each box's own obstacles. 7 shares: uneven ones, whatever the number of threads."""
+    from sim.kernel import N_OUT, step_batch, step_batch_threads
+
+    env = BatchedBoxPushing(150, 5, scenario=scenario)
+    env.reset()
+    world, state, discs = env.kernel_arrays()
+    arrays = {name: (state.copy(), discs.copy(), np.zeros((150, env.obs_size), np.float32),
+                     np.zeros((150, N_OUT))) for name in ("one", "shares")}
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        actions = np.where(rng.random((150, 5)) < 0.2, -1, rng.integers(0, 6, (150, 5)))
+        step_batch(world, *arrays["one"][:2], actions, *arrays["one"][2:], True)
+        step_batch_threads(world, *arrays["shares"][:2], actions, *arrays["shares"][2:], True, 7)
+        for one, shares in zip(arrays["one"], arrays["shares"]):
+            np.testing.assert_array_equal(one, shares)
+    assert arrays["one"][3][:, 0].std() > 0  # the boxes went their own ways
+
+
+def test_a_large_batch_steps_on_numbas_threads_with_the_same_bits():
+    """From THREADED_MIN_BOXES boxes the batched env steps on all of Numba's threads; one
+    thread (a pool's worker) or many give the same steps."""
+    import numba
+
+    from sim.batched import THREADED_MIN_BOXES
+
+    def run() -> list[np.ndarray]:
+        env = BatchedBoxPushing(THREADED_MIN_BOXES, 4)
+        env.reset()
+        rng = np.random.default_rng(5)
+        return [env.step(rng.integers(0, 6, (THREADED_MIN_BOXES, 4))).obs for _ in range(200)]
+
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = run()
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        many = run()
+    finally:
+        numba.set_num_threads(threads)
+    for a, b in zip(one, many):
+        np.testing.assert_array_equal(a, b)

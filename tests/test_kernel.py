@@ -336,3 +336,21 @@ def test_a_bearing_on_a_sector_boundary_opens_the_next_sector(bearing, sector) -
              225: (-1.0, -1.0), 270: (0.0, -1.0), 315: (1.0, -1.0)}
     u, v = exact.get(bearing, (math.cos(math.radians(bearing)), math.sin(math.radians(bearing))))
     assert octant(u, v) == sector
+
+
+def test_wrap360_is_pythons_float_modulo_bit_for_bit():
+    """The kernel's angle wrap against `angle % 360.0` on its fast ranges' edges, signed zeros,
+    a negative angle that rounds to 360, the infinities, and random angles near and far."""
+    from sim.kernel import wrap360
+
+    rng = np.random.default_rng(0)
+    edges = [0.0, -0.0, 180.0, -180.0, 360.0, -360.0, 720.0, -720.0, 1e-300, -1e-300, -1e-17, 5e-324,
+             -5e-324, np.nextafter(360.0, 0.0), np.nextafter(720.0, 0.0), np.nextafter(-360.0, 0.0),
+             np.nextafter(-360.0, -1e9), np.inf, -np.inf]
+    angles = np.concatenate([edges, rng.uniform(-361.0, 721.0, 20_000), rng.uniform(-1e6, 1e6, 2_000),
+                             rng.uniform(-1.0, 1.0, 2_000) * 1e-12])
+    expected = np.array([a % 360.0 if math.isfinite(a) else math.nan for a in angles.tolist()])
+    got = np.array([wrap360(a) for a in angles.tolist()])
+    same = (got.view(np.int64) == expected.view(np.int64)) | (np.isnan(got) & np.isnan(expected))
+    assert same.all(), angles[~same][:5]
+    assert np.isnan(wrap360(np.nan))

@@ -600,10 +600,10 @@ def run_study(plan: Plan, log=print) -> dict:
     with ExitStack() as stack:
         # --workers > 1: the tables' cells are played in that many processes, too.
         if plan.workers > 1:
-            from training.sweep import exit_with_parent
+            from training.sweep import start_worker
 
             pool = stack.enter_context(ProcessPoolExecutor(
-                plan.workers, mp_context=get_context("spawn"), initializer=exit_with_parent,
+                plan.workers, mp_context=get_context("spawn"), initializer=start_worker,
                 initargs=(os.getpid(),)))
         else:
             pool = None

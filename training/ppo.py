@@ -28,6 +28,7 @@ import functools
 import io
 import json
 import math
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, fields
@@ -386,7 +387,10 @@ def train_ppo_grid(settings: PPOSettings, scenario: Scenario, sizes: list[int], 
             n, s, wall = _train_job(job)
             log(f"sb3_ppo: n{n}_s{s} trained in {wall:.0f} s")
         return len(jobs)
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+    from training.sweep import start_worker  # one Numba thread a worker, and gone with its parent
+
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=start_worker,
+                             initargs=(os.getpid(),)) as pool:
         for i, (n, s, wall) in enumerate(pool.map(_train_job, jobs), 1):
             log(f"sb3_ppo: n{n}_s{s} trained in {wall:.0f} s ({i}/{len(jobs)})")
     return len(jobs)

@@ -29,6 +29,8 @@ from dataclasses import dataclass, replace
 from multiprocessing import get_context
 from pathlib import Path
 
+import numba
+
 from agents.policy import NETWORKS_FILE
 from training.config import TrainConfig
 from training.run_config import check_run_config
@@ -111,14 +113,18 @@ def run_job(job: SweepJob) -> JobOutcome:
     return JobOutcome(job.runs, failed, time.perf_counter() - started)
 
 
-def exit_with_parent(parent_pid: int) -> None:
-    """In a worker: a daemon thread that ends this process once `parent_pid` is gone.
+def start_worker(parent_pid: int) -> None:
+    """In a pool's worker: one Numba thread, and a daemon thread that ends this process once
+    `parent_pid` is gone.
 
-    A killed sweep's workers are re-parented; without this they would train
-    on unsupervised and then block forever writing their result to the dead
-    parent. Exiting abruptly is safe: every file is written atomically, the
-    run lock dies with the process, and a resumed sweep continues the runs.
+    The workers share the cores, so a large batch's step runs on one thread in each
+    (sim.batched.THREADED_MIN_BOXES). A killed sweep's workers are re-parented; without the
+    watch they would train on unsupervised and then block forever writing their result to the
+    dead parent. Exiting abruptly is safe: every file is written atomically, the run lock dies
+    with the process, and a resumed sweep continues the runs.
     """
+    numba.set_num_threads(1)
+
     def watch() -> None:
         while os.getppid() == parent_pid:
             time.sleep(PARENT_POLL_S)
@@ -174,7 +180,7 @@ def run_local(jobs: list[SweepJob], workers: int, report, tick=lambda: None) -> 
     """Jobs on `workers` spawned processes; `report(outcome)` as each finishes, `tick()` between."""
     outcomes = []
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                             initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
+                             initializer=start_worker, initargs=(os.getpid(),)) as pool:
         pending = {pool.submit(run_job, job) for job in jobs}
         while pending:
             done, pending = wait(pending, timeout=PROGRESS_POLL_S, return_when=FIRST_COMPLETED)
