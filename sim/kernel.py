@@ -1,7 +1,8 @@
 """The kinematic step, written once: per-box functions on floats, compiled by Numba.
 
 One definition serves a batch of B envs (`step_batch`, the trainer's and the
-evaluator's) and a single env (`BoxPushingEnv`, the same function on B = 1).
+evaluator's; `step_batch_threads`, the same boxes' steps in shares on Numba's
+threads) and a single env (`BoxPushingEnv`, the same function on B = 1).
 A step of one box, in order (the paper's Sec. 4.2):
 
 1. pushes: the agents per region give the summed push (box frame) and turn,

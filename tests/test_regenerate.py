@@ -81,14 +81,16 @@ def test_a_cell_of_the_scaling_study_replays_byte_for_byte():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("run", ["authors_2019/n3_s0", "scaling/paper/baseline/n3_s0"])
+@pytest.mark.parametrize("run", ["authors_2019/n3_s0", "authors_2019/n6_s7"])
 def test_a_committed_run_of_the_fused_learner_retrains_bit_for_bit(run, tmp_path):
     """Trained again from its config.json, a committed run of the fused (numba) learner gives its
     networks.pt again bit for bit. Its arithmetic is the same on every x86-64 target Numba compiles
     for (the learner and the step have no fast-math; the generic target and this machine's AVX2
-    train the same bits). The committed kinematic grid's torch-learner runs are not replayed here:
-    torch's CPU arithmetic (its MKL matmuls, its vectorised kernels, `uniform_` among them) gives
-    other bits on another CPU, so they replay only where they were trained (docs/reliability.md)."""
+    train the same bits), and the authors' initial weights (torch's `normal_`, biases filled) were
+    drawn alike under every ATen CPU capability tried. Not replayed here: runs of the default
+    init, whose `uniform_` draws other numbers under another capability, and the committed
+    kinematic grid's torch-learner runs, whose matmuls and kernels follow the CPU too: they
+    retrain to their bits only on a CPU like the one that trained them (docs/training.md)."""
     import torch
 
     from training import trainer
