@@ -59,7 +59,7 @@ MUTANTS = (
            "return x + dx, y + dy, theta + turn, vx, vy, spin, obstacle, wall"),
     kernel("the angle wrap's fast range past 720 (fmod's result is no longer one subtraction)",
            "if 360.0 <= angle < 720.0:", "if 360.0 <= angle < 1080.0:"),
-    kernel("the angle wrap's negative range: -0.0 kept (Python's modulo gives +0.0)",
+    kernel("the angle wrap's first range takes -0.0 as it is (Python's modulo gives +0.0)",
            "if 0.0 < angle < 360.0:", "if 0.0 <= angle < 360.0:"),
     kernel("the threaded step's shares leave the last box of each out",
            "(share + 1) * n_boxes // shares)", "(share + 1) * n_boxes // shares - 1)"),
