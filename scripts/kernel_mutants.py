@@ -62,7 +62,7 @@ MUTANTS = (
     kernel("the angle wrap's first range takes -0.0 as it is (Python's modulo gives +0.0)",
            "if 0.0 < angle < 360.0:", "if 0.0 <= angle < 360.0:"),
     kernel("the threaded step's shares leave the last box of each out",
-           "(share + 1) * n_boxes // shares)", "(share + 1) * n_boxes // shares - 1)"),
+           "(share + 1) * n_boxes // shares)\n", "(share + 1) * n_boxes // shares - 1)\n"),
     kernel("the threaded step's shares overlap (a box stepped twice)",
            "autoreset, share * n_boxes // shares,", "autoreset, max(share * n_boxes // shares - 1, 0),"),
     kernel("success at the corner's x without |sin| (the box's length ignored when turned)",

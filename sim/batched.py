@@ -307,10 +307,12 @@ class BatchedBoxPushing:
         if self.backend is None:
             threads = numba.get_num_threads() if self.n_envs >= THREADED_MIN_BOXES else 1  # a call: 3 us
             if threads > 1:
-                step_batch_threads(self.world.data, self._state, self._discs, actions, final_obs, out,
-                                   self.autoreset, threads)
-            else:
-                step_batch(self.world.data, self._state, self._discs, actions, final_obs, out, self.autoreset)
+                before = self._state.copy()  # where a box's error on a thread is stepped again from
+                if not step_batch_threads(self.world.data, self._state, self._discs, actions, final_obs, out,
+                                          self.autoreset, threads):
+                    return
+                self._state[:] = before  # the one-thread step raises the error and leaves its state
+            step_batch(self.world.data, self._state, self._discs, actions, final_obs, out, self.autoreset)
             return
         moved = self.backend.step(action_counts(np.maximum(actions, 0), actions >= 0))
         motions_into(self._state, moved.poses)

@@ -996,16 +996,32 @@ def step_batch(world, state, discs, actions, obs, out, autoreset):
                borrowed(out), autoreset, 0, state.shape[0])
 
 
+@njit(cache=True, error_model="numpy")
+def step_share(world, state, discs, actions, obs, out, autoreset, first, last):
+    """`step_boxes` of the boxes first..last-1 on one of Numba's threads: whether a box's step
+    raised. An exception raised on a thread other than the caller's is lost, so it is caught here
+    (a try in the threaded loop itself would keep it from running in parallel)."""
+    try:
+        step_boxes(world, state, discs, actions, obs, out, autoreset, first, last)
+    except Exception:  # noqa: BLE001 (Numba catches no narrower class)
+        return True
+    return False
+
+
 @njit(cache=True, error_model="numpy", parallel=True)
 def step_batch_threads(world, state, discs, actions, obs, out, autoreset, shares):
     """`step_batch` in `shares` contiguous shares of the boxes on Numba's threads: a box's step
-    reads and writes only its own rows, so the bits are `step_batch`'s."""
+    reads and writes only its own rows, so the bits are `step_batch`'s. Returns whether a box's
+    step raised; the state is then partly advanced, and the caller steps again from its copy on
+    one thread (`step_batch`) for the error itself."""
     world, state, discs, actions = borrowed(world), borrowed(state), borrowed(discs), borrowed(actions)
     obs, out = borrowed(obs), borrowed(out)
     n_boxes = state.shape[0]
+    failed = np.zeros(shares, dtype=np.bool_)
     for share in prange(shares):
-        step_boxes(world, state, discs, actions, obs, out, autoreset, share * n_boxes // shares,
-                   (share + 1) * n_boxes // shares)
+        failed[share] = step_share(world, state, discs, actions, obs, out,
+                                   autoreset, share * n_boxes // shares, (share + 1) * n_boxes // shares)
+    return failed.any()
 
 
 @njit(cache=True, error_model="numpy")

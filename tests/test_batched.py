@@ -254,3 +254,40 @@ def test_a_large_batch_steps_on_numbas_threads_with_the_same_bits():
         numba.set_num_threads(threads)
     for a, b in zip(one, many):
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_boxs_error_on_a_thread_is_raised_as_on_one_thread():
+    """An exception raised on one of Numba's threads is lost: the threaded step reports that a
+    share failed, wherever the box, and the env steps again on one thread from the state
+    before, so it raises the box's own error and leaves the one-thread step's state."""
+    import numba
+
+    from sim import kernel
+    from sim.batched import THREADED_MIN_BOXES
+
+    n = THREADED_MIN_BOXES
+    for box in (0, n // 2, n - 1):  # the first share's, the main thread's or another's, the last
+        env = BatchedBoxPushing(n, 4, scenario="momentum_viscous")
+        env.reset()
+        world, state, discs = env.kernel_arrays()
+        state[box, kernel.VX] = np.inf
+        obs, out = np.zeros((n, env.obs_size), np.float32), np.zeros((n, kernel.N_OUT))
+        actions = np.zeros((n, 4), dtype=np.int64)
+        assert kernel.step_batch_threads(world, state.copy(), discs, actions, obs, out, True, 4)
+        state[box, kernel.VX] = 0.0
+        assert not kernel.step_batch_threads(world, state.copy(), discs, actions, obs, out, True, 4)
+
+    threads = numba.get_num_threads()
+    left = []
+    try:
+        for n_threads in (1, numba.config.NUMBA_NUM_THREADS):
+            numba.set_num_threads(n_threads)
+            env = BatchedBoxPushing(n, 4, scenario="momentum_viscous")
+            env.reset()
+            env.kernel_arrays()[1][n // 2 + 1, kernel.VX] = np.inf
+            with pytest.raises(FloatingPointError, match="non-finite velocity"):
+                env.step(np.zeros((n, 4), dtype=np.int64))
+            left.append(env.kernel_arrays()[1].copy())
+    finally:
+        numba.set_num_threads(threads)
+    np.testing.assert_array_equal(left[0], left[1])
