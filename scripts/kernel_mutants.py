@@ -99,10 +99,10 @@ MUTANTS = (
            "td_error = targets[b] - (out_t[1 + taken, b] + out_t[0, b])"),
     update("Adam: the first moment's bias correction dropped", "step_size = np.float32(learning_rate / (1.0 - beta1 ** step))",
            "step_size = np.float32(learning_rate)"),
-    update("Adam: the second moment without beta2's decay", "v = exp_avg_sq[g, k] * beta2_f + keep2 * grad[k] * grad[k]",
-           "v = exp_avg_sq[g, k] + keep2 * grad[k] * grad[k]"),
-    update("eq. (4): the first layer's bias gradient halved", "grad[B1 + h] = acc_h[h]",
-           "grad[B1 + h] = acc_h[h] * np.float32(0.5)"),
+    update("Adam: the second moment without beta2's decay", "v = exp_avg_sq[g, k] * beta2_f + keep2 * group_grad[k] * group_grad[k]",
+           "v = exp_avg_sq[g, k] + keep2 * group_grad[k] * group_grad[k]"),
+    update("eq. (4): the first layer's bias gradient halved", "grad[b1 + h] = acc_h[h]",
+           "grad[b1 + h] = acc_h[h] * np.float32(0.5)"),
 )
 
 
