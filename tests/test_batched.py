@@ -1,6 +1,8 @@
 """The batched env: hand-computed SPEC cases of one step, and batch-size independence
 (B envs in one batch equal B envs stepped one by one)."""
 
+from contextlib import contextmanager
+
 import numpy as np
 import pytest
 
@@ -231,6 +233,19 @@ def test_a_step_in_shares_on_threads_is_the_one_thread_steps_bits(scenario):
     assert arrays["one"][3][:, 0].std() > 0  # the boxes went their own ways
 
 
+@contextmanager
+def numba_threads(n: int):
+    """Numba's thread count set to n inside the block, and put back after it."""
+    import numba
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(n)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
+
+
 def test_a_large_batch_steps_on_numbas_threads_with_the_same_bits():
     """From THREADED_MIN_BOXES boxes the batched env steps on all of Numba's threads; one
     thread (a pool's worker) or many give the same steps."""
@@ -244,14 +259,10 @@ def test_a_large_batch_steps_on_numbas_threads_with_the_same_bits():
         rng = np.random.default_rng(5)
         return [env.step(rng.integers(0, 6, (THREADED_MIN_BOXES, 4))).obs for _ in range(200)]
 
-    threads = numba.get_num_threads()
-    try:
-        numba.set_num_threads(1)
+    with numba_threads(1):
         one = run()
-        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    with numba_threads(numba.config.NUMBA_NUM_THREADS):
         many = run()
-    finally:
-        numba.set_num_threads(threads)
     for a, b in zip(one, many):
         np.testing.assert_array_equal(a, b)
 
@@ -277,17 +288,12 @@ def test_a_boxs_error_on_a_thread_is_raised_as_on_one_thread():
         state[box, kernel.VX] = 0.0
         assert not kernel.step_batch_threads(world, state.copy(), discs, actions, obs, out, True, 4)
 
-    threads = numba.get_num_threads()
     left = []
-    try:
-        for n_threads in (1, numba.config.NUMBA_NUM_THREADS):
-            numba.set_num_threads(n_threads)
-            env = BatchedBoxPushing(n, 4, scenario="momentum_viscous")
-            env.reset()
-            env.kernel_arrays()[1][n // 2 + 1, kernel.VX] = np.inf
-            with pytest.raises(FloatingPointError, match="non-finite velocity"):
-                env.step(np.zeros((n, 4), dtype=np.int64))
-            left.append(env.kernel_arrays()[1].copy())
-    finally:
-        numba.set_num_threads(threads)
+    for n_threads in (1, numba.config.NUMBA_NUM_THREADS):
+        env = BatchedBoxPushing(n, 4, scenario="momentum_viscous")
+        env.reset()
+        env.kernel_arrays()[1][n // 2 + 1, kernel.VX] = np.inf
+        with numba_threads(n_threads), pytest.raises(FloatingPointError, match="non-finite velocity"):
+            env.step(np.zeros((n, 4), dtype=np.int64))
+        left.append(env.kernel_arrays()[1].copy())
     np.testing.assert_array_equal(left[0], left[1])
