@@ -26,7 +26,10 @@ import numpy as np
 import torch
 from numba import njit
 
+from agents import net_shape
 from agents.net_shape import FUSED_HIDDEN, NetShape
+from sim import regions
+from sim.jit_cache import invalidate_stale
 from sim.kernel import agent_index_feature
 from sim.regions import N_ACTIONS
 
@@ -350,3 +353,6 @@ def fused_step(config, params: torch.Tensor, target: torch.Tensor, exp_avg: torc
                  float(config.learning_rate), float(config.adam_beta1), float(config.adam_beta2),
                  np.float32(config.adam_eps))
     return torch.from_numpy(loss)
+
+
+invalidate_stale(globals(), [net_shape, regions])  # their constants are frozen into the update

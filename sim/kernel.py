@@ -42,6 +42,8 @@ from numba import njit, prange
 from numba.core import cgutils
 from numba.extending import intrinsic
 
+from sim import regions
+from sim.jit_cache import invalidate_stale
 from sim.regions import N_ACTIONS, PUSH_REGIONS, push_effects
 from sim.scenario import Scenario
 
@@ -63,8 +65,8 @@ MOMENTUM_CODES = {"none": 0, "viscous": 1, "coulomb": 2}
  MOMENTUM, DT, SUBSTEPS, GAIN, KEEP, SPEED_LOSS, SPIN_LOSS, VISCOUS_TRAVEL, AGENT_SIZE,
  SCALE_X, SCALE_Y, SCALE_SPIN, N_WALLS, N_SENSED, N_CIRCLES, START_X, START_Y, START_THETA,
  N_DOTS, DOTS_SENSED, N_POINTS, CHECKPOINTS, SENSOR_POINTS, STRICT_GOAL, CONTACT_VOIDS, ROTATION_TURN,
- DOT_RADIUS, POINTS_REACH, OBSERVE_MOTION, MOTION_UNIT, TURN_UNIT, OBSERVE_TEAM_SIZE) = range(51)
-N_GEO = 51
+ DOT_RADIUS, POINTS_REACH, OBSERVE_MOTION, MOTION_UNIT, TURN_UNIT, OBSERVE_TEAM_SIZE, BOX_REACH) = range(52)
+N_GEO = 52
 # Columns of a batch's state (B, N_STATE): the pose, the velocity it carries, the goal distance
 # and angle of the pose (eqs. 6-7 compare them across a step), the steps taken in the episode
 # and whether it touched anything yet.
@@ -200,6 +202,7 @@ class World:
             # The unit of the observed motion: four pushes' displacement and turn [assumed].
             MOTION_UNIT: 4.0 * scenario.pushes.distance, TURN_UNIT: 4.0 * spin_unit,
             OBSERVE_TEAM_SIZE: s.observe_team_size,
+            BOX_REACH: np.hypot(scenario.box.half_width, scenario.box.half_length),  # libm hypot, as the step
         }
         for index, value in values.items():
             geo[index] = float(value)
@@ -263,6 +266,39 @@ def wrap360(angle):
     return angle % 360.0
 
 
+# The cosine and sine of every heading that is a multiple of 1/HEADING_STEPS deg in [-360, 720),
+# the range of a heading plus a step's turn before it is wrapped (`heading`).
+HEADING_STEPS = 8
+HEADING_FIRST, HEADING_END = -360 * HEADING_STEPS, 720 * HEADING_STEPS
+
+
+def heading_table() -> np.ndarray:
+    """(HEADING_END - HEADING_FIRST, 2): cos and sin of k / HEADING_STEPS deg, k from
+    HEADING_FIRST, by the C library as the compiled step calls it (tests/test_kernel.py checks
+    the bits)."""
+    rads = [math.radians(k / HEADING_STEPS) for k in range(HEADING_FIRST, HEADING_END)]
+    return np.array([(math.cos(rad), math.sin(rad)) for rad in rads])
+
+
+HEADINGS = heading_table()  # frozen into the compiled step as a constant
+
+
+@njit(cache=True, error_model="numpy")
+def heading(theta):
+    """(cos, sin) of theta [deg], the bits of math.cos and math.sin of math.radians(theta):
+    looked up where theta is a nonzero multiple of 1/HEADING_STEPS deg in the table's range.
+    Kinematic pushes turn a box by whole degrees, so its headings, the ends of its motion and
+    the first halvings of the swept test are such; sincos took 16 % of a step (perf, 22 Dec).
+    Zero is left to the C library for the sign of sin(-0.0)."""
+    q = theta * HEADING_STEPS  # exact: a power of two
+    if q != 0.0 and HEADING_FIRST <= q < HEADING_END:
+        k = int(q)
+        if k == q:
+            return HEADINGS[k - HEADING_FIRST, 0], HEADINGS[k - HEADING_FIRST, 1]
+    rad = math.radians(theta)
+    return math.cos(rad), math.sin(rad)
+
+
 @njit(cache=True, error_model="numpy")
 def rect_point_distance(half_x, half_y, qx, qy):
     """[px] from the point (qx, qy) to the centred rectangle of half extents (half_x, half_y); 0 inside."""
@@ -312,7 +348,7 @@ def body_rects(geo, effects_regions, counts, rects):
     """
     hw, hl = geo[HW], geo[HL]
     rects[0, 0], rects[0, 1], rects[0, 2], rects[0, 3] = 0.0, 0.0, hw, hl
-    reach = math.hypot(hw, hl)
+    reach = geo[BOX_REACH]
     n = 1
     size = geo[AGENT_SIZE]
     if size > 0.0:
@@ -361,8 +397,7 @@ def discs_gap(discs, rects, n_rects, reach, need, x, y, theta, c, s):
             gap = min(gap, bound)
             continue
         if c != c:
-            rad = math.radians(theta)
-            c, s = math.cos(rad), math.sin(rad)
+            c, s = heading(theta)
         qx, qy = c * dx + s * dy, c * dy - s * dx  # the centre in the box frame
         for j in range(n_rects):
             out_x = abs(qx - rects[j, 0]) - rects[j, 2]
@@ -395,8 +430,7 @@ def gaps_at(walls, circles, dots, rects, n_rects, reach, need, x, y, theta, c, s
             wall_gap = min(wall_gap, bound)
             continue
         if c != c:
-            rad = math.radians(theta)
-            c, s = math.cos(rad), math.sin(rad)
+            c, s = heading(theta)
         for j in range(n_rects):
             # The rectangle's centre and half extents along the wall and across it.
             rx = x + c * rects[j, 0] - s * rects[j, 1] - walls[i, WALL_X0]
@@ -511,10 +545,8 @@ def swept_contact(geo, walls, circles, dots, rects, n_rects, reach, x, y, theta,
     # frame is measured to each rectangle exactly (its stray bounds the turn).
     phi = math.radians(turn)
     if c != c:
-        rad = math.radians(theta)
-        c, s = math.cos(rad), math.sin(rad)
-    rad = math.radians(theta + turn)
-    c1, s1 = math.cos(rad), math.sin(rad)
+        c, s = heading(theta)
+    c1, s1 = heading(theta + turn)
     open_o = not obstacle and go0 + go1 <= rate
     if open_o:
         hit, maybe = obstacle_chords(circles, rects, n_rects, reach, x, y, c, s, dx, dy, turn, c1, s1)
@@ -746,8 +778,7 @@ def observe_into(geo, sensed_walls, circles, dots, x, y, c, s, alpha, row, out):
 def set_headings(state):
     """The COS and SIN columns of each state's heading."""
     for b in range(state.shape[0]):
-        rad = math.radians(state[b, THETA])
-        state[b, COS], state[b, SIN] = math.cos(rad), math.sin(rad)
+        state[b, COS], state[b, SIN] = heading(state[b, THETA])
 
 
 @njit(cache=True, error_model="numpy")
@@ -759,8 +790,7 @@ def observe_batch(world, state, discs, obs):
         row, circles = state[b], discs[b]
         d, alpha = goal_polar(geo, row[X], row[Y], row[THETA])
         row[DISTANCE], row[ANGLE] = d, alpha
-        rad = math.radians(row[THETA])
-        row[COS], row[SIN] = math.cos(rad), math.sin(rad)
+        row[COS], row[SIN] = heading(row[THETA])
         observe_into(geo, sensed, circles, dots, row[X], row[Y], row[COS], row[SIN], alpha, row, obs[b])
 
 
@@ -851,9 +881,9 @@ def move_box(geo, effects, regions, walls, circles, dots, points, counts, rects,
                 and math.isfinite(vx) and math.isfinite(vy) and math.isfinite(spin)):
             raise FloatingPointError("momentum: a box reached a non-finite pose or velocity")
     if geo[CHECKPOINTS] != 0.0:
-        rad = math.radians(theta + turn)
+        c1, s1 = heading(theta + turn)
         obstacle, wall = checkpoint_contact(walls, circles, dots, points, geo[POINTS_REACH], geo[DOT_RADIUS],
-                                            x + dx, y + dy, math.cos(rad), math.sin(rad))
+                                            x + dx, y + dy, c1, s1)
     elif not coulomb:
         obstacle, wall = swept_contact(geo, walls, circles, dots, rects, n_rects, reach, x, y, theta, c, s,
                                        dx, dy, turn)
@@ -888,8 +918,7 @@ def finish_box(geo, sensed, circles, dots, row, obstacle, wall, obs_row, out_row
     x, y, theta = row[X], row[Y], row[THETA]
     contact = obstacle or wall
     touched = row[TOUCHED] != 0.0 or contact
-    rad = math.radians(theta)
-    c, s = math.cos(rad), math.sin(rad)
+    c, s = heading(theta)
     corner_x = x + geo[HW] * abs(c) + geo[HL] * abs(s)  # the box's farthest x
     reached = corner_x > geo[SUCCESS_X] if geo[STRICT_GOAL] != 0.0 else corner_x >= geo[SUCCESS_X]
     success = reached and not (touched and geo[CONTACT_VOIDS] != 0.0)
@@ -938,8 +967,7 @@ def motions_into(state, poses):
 def restart(geo, row):
     """Autoreset of one box: back at the start pose, at rest, no steps, nothing touched."""
     row[X], row[Y], row[THETA] = geo[START_X], geo[START_Y], geo[START_THETA]
-    rad = math.radians(row[THETA])
-    row[COS], row[SIN] = math.cos(rad), math.sin(rad)
+    row[COS], row[SIN] = heading(row[THETA])
     row[VX], row[VY], row[SPIN] = 0.0, 0.0, 0.0
     row[MOVE_X], row[MOVE_Y], row[MOVE_TURN] = 0.0, 0.0, 0.0
     row[DISTANCE], row[ANGLE] = goal_polar(geo, row[X], row[Y], row[THETA])
@@ -1122,7 +1150,7 @@ def _box_sweeps(world, starts, motions, hits):
     geo, _, _, walls, _, circles, dots, _ = unpack(world)
     rects = np.zeros((1, 4))
     rects[0, 2], rects[0, 3] = geo[HW], geo[HL]
-    reach = math.hypot(geo[HW], geo[HL])
+    reach = geo[BOX_REACH]
     for b in range(starts.shape[0]):
         obstacle, wall = swept_contact(geo, walls, circles, dots, rects, 1, reach, starts[b, 0], starts[b, 1],
                                        starts[b, 2], math.nan, math.nan, motions[b, 0], motions[b, 1],
@@ -1137,3 +1165,6 @@ def box_sweeps(world: World, starts: np.ndarray, motions: np.ndarray) -> tuple[n
     _box_sweeps(world.data, np.ascontiguousarray(starts, dtype=np.float64),
                 np.ascontiguousarray(motions, dtype=np.float64), hits)
     return hits[:, 0], hits[:, 1]
+
+
+invalidate_stale(globals(), [regions])  # N_ACTIONS and PUSH_REGIONS are frozen into the step

@@ -354,3 +354,28 @@ def test_wrap360_is_pythons_float_modulo_bit_for_bit():
     same = (got.view(np.int64) == expected.view(np.int64)) | (np.isnan(got) & np.isnan(expected))
     assert same.all(), angles[~same][:5]
     assert np.isnan(wrap360(np.nan))
+
+
+def test_heading_is_the_c_librarys_cosine_and_sine_bit_for_bit():
+    """The kernel's looked-up heading against cos and sin of the radians as the compiled step
+    called them before the table: every entry, the table's ends and just past them, signed zeros,
+    non-multiples, NaN and the infinities."""
+    from numba import njit
+
+    from sim.kernel import HEADING_END, HEADING_FIRST, HEADING_STEPS, heading
+
+    @njit
+    def libm(theta):
+        rad = math.radians(theta)
+        return math.cos(rad), math.sin(rad)
+
+    rng = np.random.default_rng(0)
+    entries = np.arange(HEADING_FIRST, HEADING_END) / HEADING_STEPS
+    edges = [0.0, -0.0, HEADING_FIRST / HEADING_STEPS, HEADING_END / HEADING_STEPS,
+             np.nextafter(HEADING_END / HEADING_STEPS, 0.0), (HEADING_FIRST - 1) / HEADING_STEPS,
+             1.0 / 16.0, 1e-300, -5e-324, np.inf, -np.inf, np.nan]
+    angles = np.concatenate([entries, edges, rng.uniform(-400.0, 760.0, 20_000)]).tolist()
+    got = np.array([heading(a) for a in angles])
+    expected = np.array([libm(a) for a in angles])
+    same = (got.view(np.int64) == expected.view(np.int64)) | (np.isnan(got) & np.isnan(expected))
+    assert same.all(), np.array(angles)[~same.all(axis=1)][:5]

@@ -40,7 +40,10 @@ import numpy as np
 import torch
 from numba import njit
 
+from agents import net_shape, numba_update
 from agents.numba_update import fused_update, greedy_kernel, inputs_token, network_inputs
+from sim import kernel, regions
+from sim.jit_cache import invalidate_stale
 from sim.kernel import (
     N_OUT,
     OUT_OBSTACLE,
@@ -402,3 +405,7 @@ class CompiledLockstep:
             block = losses.index_select(1, rows).view(losses.shape[0], ks.size, n)
             per_run[:, ks] = block.mean(2).numpy()
         return per_run
+
+
+# The step, the update and their constants are compiled into the lockstep.
+invalidate_stale(globals(), [kernel, numba_update, net_shape, regions])
