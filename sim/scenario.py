@@ -534,52 +534,6 @@ def _load_named(name: str) -> Scenario:
     return scenario_from_dict(table)
 
 
-# The flat fields of the Layout that recordings of format 1 store, by their place in a scenario.
-_LAYOUT_FIELDS = {
-    "arena_width": ("arena", "width"), "arena_height": ("arena", "height"),
-    "walls_sensed": ("sensor", "walls_sensed"), "box_width": ("box", "width"),
-    "box_length": ("box", "length"), "goal_x": ("goal", "x"), "goal_y": ("goal", "y"),
-    "start_x": ("start", "x"), "start_y": ("start", "y"), "start_theta": ("start", "theta"),
-    "sensor_range": ("sensor", "range"), "max_steps": ("episode", "max_steps"),
-    "push_distance": ("pushes", "distance"), "push_rotation": ("pushes", "rotation"),
-    "contact_resolution": ("contact", "resolution"), "distance_coef": ("reward", "distance_coef"),
-    "rotation_offset": ("reward", "rotation_offset"), "collision_reward": ("reward", "collision"),
-    "goal_reward": ("reward", "goal"), "weight_distance": ("reward", "weight_distance"),
-    "weight_rotation": ("reward", "weight_rotation"), "weight_collision": ("reward", "weight_collision"),
-    "weight_goal": ("reward", "weight_goal"), "pymunk_dt": ("pymunk", "dt"),
-    "pymunk_substeps": ("pymunk", "substeps"), "pymunk_rest_fraction": ("pymunk", "rest_fraction"),
-    "pymunk_friction": ("pymunk", "friction"), "pymunk_max_move": ("pymunk", "max_move"),
-    "viscous_speed_left": ("momentum", "viscous_speed_left"),
-    "coulomb_speed_left": ("momentum", "coulomb_speed_left"), "agent_size": ("agents", "size"),
-}
-
-
-def scenario_from_layout(values: dict, name: str = "paper") -> Scenario:
-    """The scenario of the flat layout fields that recordings of format 1 stored (before
-    scenarios): the paper's, with those fields in their sections."""
-    if not isinstance(values, dict):
-        raise ValueError(f"layout: expected a table of fields, got {values!r}")
-    changes: dict = {}
-    for key, value in values.items():
-        if key in _LAYOUT_FIELDS:
-            section, field_name = _LAYOUT_FIELDS[key]
-            changes.setdefault(section, {})[field_name] = value
-        elif key == "walls":
-            w, h = float(values.get("arena_width", 600.0)), float(values.get("arena_height", 480.0))
-            ends = {"top": [0.0, h, w, h], "bottom": [0.0, 0.0, w, 0.0], "left": [0.0, 0.0, 0.0, h]}
-            changes.setdefault("arena", {})["walls"] = [ends[wall] for wall in value]
-        elif key not in ("obstacle_x", "obstacle_y", "obstacle_radius"):
-            raise ValueError(f"layout: unknown field {key!r}")
-    if "goal" in changes and "x" in changes["goal"]:
-        changes["goal"]["success_x"] = changes["goal"]["x"]
-    if {"obstacle_x", "obstacle_y", "obstacle_radius"} & set(values):
-        default = Obstacle()
-        changes["obstacle"] = [{"x": values.get("obstacle_x", default.x),
-                                "y": values.get("obstacle_y", default.y),
-                                "radius": values.get("obstacle_radius", default.radius)}]
-    return load_scenario("paper").overlay(changes, name=name)
-
-
 def scenario_json(scenario: Scenario) -> str:
     """A canonical text of the resolved scenario, for comparing two runs' worlds."""
     return json.dumps(scenario.to_dict(), sort_keys=True)

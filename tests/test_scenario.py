@@ -4,9 +4,10 @@ import math
 
 import pytest
 
+from render.recording import scenario_from_layout
 from sim.batched import BatchedBoxPushing
 from sim.kernel import World
-from sim.scenario import SCENARIO_DIR, Obstacle, Scenario, load_scenario, scenario_from_layout, scenario_json
+from sim.scenario import SCENARIO_DIR, Obstacle, Scenario, load_scenario, scenario_json
 
 PAPER = load_scenario("paper")
 
