@@ -249,6 +249,15 @@ def unpack(world):
     return geo, effects, regions, walls, sensed, circles, dots, points
 
 
+# Numba compiles each function on its own, and a call of one passes every array as a struct
+# and counts its references (NRT_incref and NRT_decref took 9 % of a step even on borrowed
+# arrays). So what a box's step calls once (the motion, the finish, the sensor, the reward) and
+# the gap of one pose are inlined into the step (inline="always"), the same arithmetic in the
+# same order. 22 Dec, B = 1000 on one thread, alternated three times: 1.29-1.34 M box-steps/s
+# -> 1.88-1.92 M, for 75 s of compile on first use against 33 s. The swept test itself stays a
+# call: it evaluates gaps at three places and the Coulomb path calls it again, and inlining it
+# too (2.0 M) took 190 s.
+
 # --- geometry of one pose ---------------------------------------------------------------------
 
 @njit(cache=True, error_model="numpy")
@@ -337,7 +346,7 @@ def segment_rect_distance(half_x, half_y, x0, y0, x1, y1):
     return nearest
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def body_rects(geo, effects_regions, counts, rects):
     """The rectangles (box frame: centre x, y, half extents x, y) of the box and of its pushing
     agents' bodies into `rects` (7, 4); returns how many, and the farthest body point [px].
@@ -385,7 +394,7 @@ def overlap_depth(half_x, half_y, x0, y0, x1, y1):
     return depth
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def discs_gap(discs, rects, n_rects, reach, need, x, y, theta, c, s):
     """(gap, c, s): the least gap [px] of the bodies `rects` at the pose (x, y, theta) to the
     discs (x, y, radius), as `gaps_at` gives it, and the heading's cosine and sine if it made them."""
@@ -407,7 +416,7 @@ def discs_gap(discs, rects, n_rects, reach, need, x, y, theta, c, s):
     return gap, c, s
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def gaps_at(walls, circles, dots, rects, n_rects, reach, need, x, y, theta, c, s):
     """(obstacle gap, wall gap) [px] of the bodies `rects` at the pose (x, y, theta): the least
     distance to an obstacle disc and to a wall (segment or dot), minus the depth of the deepest
@@ -632,7 +641,7 @@ def arc_mask(first_u, first_v, last_u, last_v):
     return ((run << first) | (run >> (N_SECTORS - first))) & FULL_MASK
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def centre_sectors(discs, big_r, x, y, c, s):
     """The sectors of the discs' centres strictly within `big_r` of the box at (x, y) whose x
     axis is (c, s) (the points sensor: the authors' code)."""
@@ -645,7 +654,7 @@ def centre_sectors(discs, big_r, x, y, c, s):
     return mask
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def sector_mask(geo, sensed_walls, circles, dots, x, y, c, s):
     """s1..s8 of the box at (x, y) whose x axis is (c, s), as a mask. The arcs sensor: the
     bearing interval of each obstacle disc, each sensed wall dot and each sensed wall clipped
@@ -662,7 +671,7 @@ def sector_mask(geo, sensed_walls, circles, dots, x, y, c, s):
     return mask | segment_arcs(sensed_walls, big_r, x, y, c, s)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def disc_arcs(discs, big_r, x, y, c, s):
     """The sectors of the bearing intervals of the discs (x, y, radius) clipped to the sensor
     disc of radius `big_r` about the box at (x, y) whose x axis is (c, s) (Fig. 3)."""
@@ -693,7 +702,7 @@ def disc_arcs(discs, big_r, x, y, c, s):
     return mask
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def segment_arcs(sensed_walls, big_r, x, y, c, s):
     """The sectors of the bearing intervals of the wall segments clipped to the sensor disc of
     radius `big_r` about the box at (x, y) whose x axis is (c, s)."""
@@ -731,7 +740,7 @@ def segment_arcs(sensed_walls, big_r, x, y, c, s):
     return mask
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def goal_polar(geo, x, y, theta):
     """(distance box centre -> goal point [px] (eq. 6), goal angle [deg] in [0, 360): from the
     direction box centre -> goal to the box x axis (eqs. 5 and 7))."""
@@ -739,7 +748,7 @@ def goal_polar(geo, x, y, theta):
     return math.hypot(x - geo[GOAL_X], y - geo[GOAL_Y]), wrap360(theta - math.degrees(to_goal))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def observe_into(geo, sensed_walls, circles, dots, x, y, c, s, alpha, row, out):
     """The observation of the box at (x, y), x axis (c, s), goal angle `alpha`, into the row
     `out`: s1..s8, s9
@@ -840,7 +849,7 @@ def checkpoint_contact(walls, circles, dots, points, reach, margin, x, y, c, s):
     return obstacle, wall
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def move_box(geo, effects, regions, walls, circles, dots, points, counts, rects, row):
     """Steps 1-3 of the module docstring for one box: the pose reached, the velocity it carries
     on, and (obstacle, wall) contact during the step (or at its end, the checkpoints model)."""
@@ -909,7 +918,7 @@ def move_box(geo, effects, regions, walls, circles, dots, points, counts, rects,
 
 # --- the step of a batch ----------------------------------------------------------------------
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def finish_box(geo, sensed, circles, dots, row, obstacle, wall, obs_row, out_row):
     """Steps 4-7 of the module docstring for the box whose state `row` holds the pose its step
     reached (and the goal distance and angle, and the heading's COS and SIN, of the pose
@@ -948,7 +957,7 @@ def finish_box(geo, sensed, circles, dots, row, obstacle, wall, obs_row, out_row
     out_row[OUT_STEPS] = row[STEPS]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def record_motion(row, x, y, theta):
     """The state row's MOVE_* from its pose to the pose (x, y, theta) the step reached; the turn
     wrapped to [-180, 180)."""
@@ -963,7 +972,7 @@ def motions_into(state, poses):
         record_motion(state[b], poses[b, 0], poses[b, 1], poses[b, 2])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def restart(geo, row):
     """Autoreset of one box: back at the start pose, at rest, no steps, nothing touched."""
     row[X], row[Y], row[THETA] = geo[START_X], geo[START_Y], geo[START_THETA]
@@ -1020,8 +1029,9 @@ def step_batch(world, state, discs, actions, obs, out, autoreset):
     (B, n) are the agents' regions 0..5, negative for one who sits out; the observation of the
     pose reached goes into obs (B, D), the rest into out (B, N_OUT). With `autoreset` a box
     whose episode ended is put back at the start (its obs row stays the final one)."""
+    n_boxes = state.shape[0]
     step_boxes(borrowed(world), borrowed(state), borrowed(discs), borrowed(actions), borrowed(obs),
-               borrowed(out), autoreset, 0, state.shape[0])
+               borrowed(out), autoreset, n_boxes - n_boxes, n_boxes)  # first: an int64, not a literal 0
 
 
 @njit(cache=True, error_model="numpy")
