@@ -102,9 +102,12 @@ class DQNConfig:
             raise ValueError(f"dqn.learning_starts: expected >= 1, got {self.learning_starts!r}")
         if self.eps_decay_starts < 0:
             raise ValueError(f"dqn.eps_decay_starts: expected an integer >= 0, got {self.eps_decay_starts!r}")
-        for name in ("gamma", "eps_start", "eps_end", "adam_beta1", "adam_beta2"):
+        for name in ("gamma", "eps_start", "eps_end"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"dqn.{name}: expected a value in [0, 1], got {getattr(self, name)!r}")
+        for name in ("adam_beta1", "adam_beta2"):  # as torch.optim.Adam: at 1 a bias correction is 0
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ValueError(f"dqn.{name}: expected a value in [0, 1), got {getattr(self, name)!r}")
         if self.learning_rate <= 0 or self.adam_eps <= 0:
             bad = "learning_rate" if self.learning_rate <= 0 else "adam_eps"
             raise ValueError(f"dqn.{bad}: expected > 0, got {getattr(self, bad)!r}")

@@ -24,7 +24,10 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from agents import net_shape
 from agents.net_shape import FUSED_HIDDEN, NetShape
@@ -64,7 +67,38 @@ def inputs_token(n_inputs: int) -> tuple[int, ...]:
     return (0,) * n_inputs
 
 
-@njit(cache=True, fastmath=False)
+@intrinsic
+def prefetch(typingctx, array, flat_index):
+    """Ask the CPU to bring element `flat_index` of the C-contiguous `array` into its caches
+    (llvm.prefetch: a read, kept in every level); no effect on any value."""
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, value=args[0]).data
+        byte_pointer = ir.IntType(8).as_pointer()
+        int32 = ir.IntType(32)
+        function = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [byte_pointer, int32, int32, int32]),
+            "llvm.prefetch.p0")
+        address = builder.bitcast(builder.gep(data, [args[1]]), byte_pointer)
+        builder.call(function, [address, int32(0), int32(3), int32(1)])  # read, keep, data cache
+        return context.get_dummy_value()
+    return types.void(array, flat_index), codegen
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
+def prefetch_minibatch(data, action_table, run, agent, indices, j):
+    """Prefetch learner j's minibatch rows of the replay tables (`fused_update`): the rows lie at
+    random in a replay of megabytes, and waiting for them was 24 % of an update (perf, 22 Dec:
+    the loads of `load_inputs`); asked for one learner ahead, they arrive during its predecessor's
+    arithmetic."""
+    width, n_agents, capacity = data.shape[2], action_table.shape[2], data.shape[1]
+    for b in range(indices.shape[1]):
+        row = run * capacity + indices[j, b]
+        prefetch(data, row * width)
+        prefetch(data, row * width + width - 1)  # a row of 2D + 2 floats may span two lines
+        prefetch(action_table, row * n_agents + agent)
+
+
+@njit(cache=True, fastmath=False, error_model="numpy")
 def forward_lanes(x_t, net, g, batch, pre_t, hidden_t, out_t, inputs):
     """The forward pass (agents.dqn.forward) of a whole minibatch under learner g's row of `net`.
 
@@ -96,7 +130,7 @@ def forward_lanes(x_t, net, g, batch, pre_t, hidden_t, out_t, inputs):
             out_t[o, b] = acc + bias
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def advantage_mean(out_t, b):
     """mean_a A(s_b, a) of `forward_lanes`' output column b, the advantages summed in order."""
     adv_sum = np.float32(0.0)
@@ -105,20 +139,23 @@ def advantage_mean(out_t, b):
     return adv_sum / np.float32(N_ACTIONS)
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def load_inputs(x_t, data, run, indices, j, first_column, index_value):
     """x_t [D, B] <- learner j's minibatch of observations (columns first_column.. of table row
     `run`, transitions indices[j] [B]) and, where the network reads one more input, its agent's index."""
-    d_table = (data.shape[2] - 2) // 2
+    width, capacity = data.shape[2], data.shape[1]
+    d_table = (width - 2) // 2
+    flat = data.reshape(-1)  # one index an element: Numba wraps each signed index on its own
     for b in range(indices.shape[1]):
+        start = np.uint64((run * capacity + indices[j, b]) * width + first_column)
         for i in range(d_table):
-            x_t[i, b] = data[run, indices[j, b], first_column + i]
+            x_t[i, b] = flat[start + np.uint64(i)]
     if x_t.shape[0] > d_table:
         for b in range(indices.shape[1]):
             x_t[d_table, b] = index_value
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def fused_update(data, action_table, runs, agents, indices, index_feature, rows, tied, inputs,
                  params, target, exp_avg, exp_avg_sq, adam_steps, loss_out,
                  gamma, learning_rate, beta1, beta2, eps):
@@ -169,11 +206,15 @@ def fused_update(data, action_table, runs, agents, indices, index_feature, rows,
     group_grad = np.empty(n_params, dtype=np.float32)  # its tied group's sum, then mean
 
     j = 0
+    if n_learners > 0:
+        prefetch_minibatch(data, action_table, runs[0], agents[0], indices, 0)
     while j < n_learners:
         group = rows[j] // tied
         count = 0
         while j < n_learners and rows[j] // tied == group:
             g, run, agent = rows[j], runs[j], agents[j]
+            if j + 1 < n_learners:
+                prefetch_minibatch(data, action_table, runs[j + 1], agents[j + 1], indices, j + 1)
             # Eq. (3): y = r + gamma (1 - terminal) max_a' Q_target(s', a'); a terminal s' has no future.
             load_inputs(x_t, data, run, indices, j, d_table, index_feature[j])
             forward_lanes(x_t, target, g, batch, pre_t, hidden_t, out_t, inputs)
@@ -280,7 +321,7 @@ def fused_update(data, action_table, runs, agents, indices, index_feature, rows,
             adam_steps[member] = adam_steps[g]
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, error_model="numpy")
 def greedy_kernel(obs, params, actions, inputs):
     """argmax_a Q(s, a) (ties: the lowest action) of each learner g for its obs [G, B, D], into
     actions [G, B] (D = len(inputs), `inputs_token`): agents.dqn.greedy_actions by the

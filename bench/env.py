@@ -4,7 +4,9 @@ Run: .venv/bin/python bench/env.py [--physics kinematic|pymunk] [--scenario pape
 With pymunk, --substeps sets the scenario's pymunk.substeps (default: the scenario's).
 --json prints the figures as one JSON object instead.
 Actions are uniformly random (the trainer's regime while epsilon is high:
-many contacts and auto-resets). Each figure is the best of --repeats runs. From
+many contacts and auto-resets). Each figure is the best of --repeats runs, with
+their median beside it (`..._median` in --json): this project's machines swing by 2x
+within minutes, and a run of 1000 boxes lasts a tenth of a second. From
 sim.batched.THREADED_MIN_BOXES boxes a step runs on all of Numba's threads; B = 1000
 is also measured on one (a pool's worker's step).
 """
@@ -14,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import statistics
 import time
 
 import numba
@@ -47,6 +50,11 @@ def batched_box_steps_per_s(physics: str, scenario: Scenario, n_envs: int, n_ste
     return n_steps * n_envs / (time.perf_counter() - started)
 
 
+def best_and_median(name: str, samples: list[float]) -> dict[str, float]:
+    """{name: the best sample, name_median: their median}."""
+    return {name: max(samples), f"{name}_median": statistics.median(samples)}
+
+
 def cpu_model() -> str:
     """The processor's name (figures differ by 1.5x between this project's machines), else the
     architecture."""
@@ -73,15 +81,15 @@ def main() -> None:
         config = f", {scenario.pymunk.substeps} substeps of {scenario.pymunk.dt:.4g} s"
     where = measured_on()  # before the timed work loads the machine
     BatchedBoxPushing(1, 4, physics=args.physics, scenario=scenario).reset()  # compiled before timing
-    figures = {"single_env_steps_per_s": max(single_env_steps_per_s(args.physics, scenario, 20_000)
-                                             for _ in range(args.repeats))}
+    figures = best_and_median("single_env_steps_per_s", [
+        single_env_steps_per_s(args.physics, scenario, 20_000) for _ in range(args.repeats)])
     for n_envs, n_steps in ((1, 5_000), (100, 1_000), (1000, 300)):
-        figures[f"batched_{n_envs}_box_steps_per_s"] = max(
-            batched_box_steps_per_s(args.physics, scenario, n_envs, n_steps) for _ in range(args.repeats))
+        figures |= best_and_median(f"batched_{n_envs}_box_steps_per_s", [
+            batched_box_steps_per_s(args.physics, scenario, n_envs, n_steps) for _ in range(args.repeats)])
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
-    figures["batched_1000_one_thread_box_steps_per_s"] = max(
-        batched_box_steps_per_s(args.physics, scenario, 1000, 300) for _ in range(args.repeats))
+    figures |= best_and_median("batched_1000_one_thread_box_steps_per_s", [
+        batched_box_steps_per_s(args.physics, scenario, 1000, 300) for _ in range(args.repeats)])
     numba.set_num_threads(threads)
     machine = f"{cpu_model()}, numpy {np.__version__}, numba {numba.__version__}"
     if args.json:
@@ -89,14 +97,20 @@ def main() -> None:
                           "cpu": machine, "threads": threads, "repeats": args.repeats, **figures}))
         return
     print(f"# {args.physics}{config}, scenario {scenario.name}, 4 agents, random actions, best of "
-          f"{args.repeats}; {machine}")
-    print(f"single env (PettingZoo API): {figures['single_env_steps_per_s']:>12,.0f} steps/s")
+          f"{args.repeats} (and their median); {machine}")
+    def median(name: str) -> str:
+        return f"median {figures[f'{name}_median']:,.0f}"
+
+    print(f"single env (PettingZoo API): {figures['single_env_steps_per_s']:>12,.0f} steps/s "
+          f"({median('single_env_steps_per_s')})")
     for n_envs in (1, 100, 1000):
-        best = figures[f"batched_{n_envs}_box_steps_per_s"]
-        print(f"batched, B = {n_envs:>4}:         {best:>12,.0f} box-steps/s ({1e6 / best:.2f} us each)")
+        name = f"batched_{n_envs}_box_steps_per_s"
+        best = figures[name]
+        print(f"batched, B = {n_envs:>4}:         {best:>12,.0f} box-steps/s ({1e6 / best:.2f} us each; "
+              f"{median(name)})")
     best = figures["batched_1000_one_thread_box_steps_per_s"]
     print(f"batched, B = 1000, one thread: {best:>12,.0f} box-steps/s ({1e6 / best:.2f} us each; "
-          f"{threads} threads above)")
+          f"{median('batched_1000_one_thread_box_steps_per_s')}; {threads} threads above)")
 
 
 if __name__ == "__main__":

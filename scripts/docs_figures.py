@@ -197,13 +197,22 @@ def performance_block() -> str:
         e = json.loads(env_file.read_text())
         where = f"{e['machine']}, {e['cpu'].split(',')[0]}, {e['date']}, load {e['load_1min']}"
         cmd = "`.venv/bin/python bench/env.py --json`"
-        lines += [f"| single env (PettingZoo API), 4 agents, random actions | {e['single_env_steps_per_s']:,.0f} "
-                  f"steps/s | {where} | {cmd} |"]
-        lines += [f"| batched env, B = {b} | {e[f'batched_{b}_box_steps_per_s']:,.0f} box-steps/s | {where} | "
-                  f"{cmd} |" for b in (1, 100, 1000)]
+        repeats = e["repeats"]
+
+        def figure(name: str, unit: str) -> str:
+            """The best of the repeats, and their median where the file has it (from 22 Dec)."""
+            best = f"{e[name]:,.0f} {unit}"
+            if f"{name}_median" in e:
+                best += f" (median of {repeats}: {e[f'{name}_median']:,.0f})"
+            return best
+
+        lines += [f"| single env (PettingZoo API), 4 agents, random actions, best of {repeats} | "
+                  f"{figure('single_env_steps_per_s', 'steps/s')} | {where} | {cmd} |"]
+        lines += [f"| batched env, B = {b} | {figure(f'batched_{b}_box_steps_per_s', 'box-steps/s')} | "
+                  f"{where} | {cmd} |" for b in (1, 100, 1000)]
         if "batched_1000_one_thread_box_steps_per_s" in e:
             lines += [f"| batched env, B = 1000, one thread (of {e['threads']} above) | "
-                      f"{e['batched_1000_one_thread_box_steps_per_s']:,.0f} box-steps/s | {where} | {cmd} |"]
+                      f"{figure('batched_1000_one_thread_box_steps_per_s', 'box-steps/s')} | {where} | {cmd} |"]
     if learner_file.exists():
         m = json.loads(learner_file.read_text())
         where = f"{m['machine']}, {m['date']}, load {m['load_1min']}"

@@ -91,6 +91,15 @@ def test_a_config_the_kernel_cannot_train_is_refused_naming_the_field(change, na
         DQNConfig(update_kernel="cuda")
 
 
+@pytest.mark.parametrize("name", ["adam_beta1", "adam_beta2"])
+def test_an_adam_beta_of_one_is_refused_naming_the_field(name):
+    # At beta 1 a bias correction 1 - beta^t is 0: torch.optim.Adam refuses it, and the fused
+    # kernel, compiled with IEEE division (error_model "numpy"), would step by inf.
+    with pytest.raises(ValueError, match=rf"dqn.{name}: expected a value in \[0, 1\), got 1.0"):
+        DQNConfig(**{name: 1.0})
+    assert getattr(DQNConfig(**{name: 0.0}), name) == 0.0
+
+
 @needs_numba
 def test_a_numba_run_repeats_bit_for_bit_and_records_its_kernel(tmp_path):
     from agents.policy import load_networks
