@@ -131,12 +131,16 @@ def forward_lanes(x_t, net, g, batch, pre_t, hidden_t, out_t, inputs):
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
-def advantage_mean(out_t, b):
-    """mean_a A(s_b, a) of `forward_lanes`' output column b, the advantages summed in order."""
-    adv_sum = np.float32(0.0)
+def advantage_means(out_t, means):
+    """means [B] <- mean_a A(s_b, a) of each column b of `forward_lanes`' output: a sample's
+    advantages summed in order from 0, the batch innermost so that the samples share lanes."""
+    for b in range(means.shape[0]):
+        means[b] = np.float32(0.0)
     for o in range(1, N_OUT):
-        adv_sum += out_t[o, b]
-    return adv_sum / np.float32(N_ACTIONS)
+        for b in range(means.shape[0]):
+            means[b] += out_t[o, b]
+    for b in range(means.shape[0]):
+        means[b] /= np.float32(N_ACTIONS)
 
 
 @njit(cache=True, fastmath=False, error_model="numpy")
@@ -201,6 +205,9 @@ def fused_update(data, action_table, runs, agents, indices, index_feature, rows,
     hidden_bh = np.empty((batch, HIDDEN), dtype=np.float32)
     d_pre_bh = np.empty((batch, HIDDEN), dtype=np.float32)
     targets = np.empty(batch, dtype=np.float32)
+    adv_means = np.empty(batch, dtype=np.float32)
+    d_means = np.empty(batch, dtype=np.float32)
+    taken = np.empty(batch, dtype=np.int64)
     acc_h = np.empty(HIDDEN, dtype=np.float32)
     grad = np.empty(n_params, dtype=np.float32)  # one learner's gradient
     group_grad = np.empty(n_params, dtype=np.float32)  # its tied group's sum, then mean
@@ -218,31 +225,35 @@ def fused_update(data, action_table, runs, agents, indices, index_feature, rows,
             # Eq. (3): y = r + gamma (1 - terminal) max_a' Q_target(s', a'); a terminal s' has no future.
             load_inputs(x_t, data, run, indices, j, d_table, index_feature[j])
             forward_lanes(x_t, target, g, batch, pre_t, hidden_t, out_t, inputs)
+            # Sample by sample as torch computes them, the batch innermost (lanes): targets holds
+            # max_a' Q_target(s', a') until the last pass makes it y.
+            advantage_means(out_t, adv_means)
             for b in range(batch):
-                adv_mean = advantage_mean(out_t, b)
-                best = (out_t[1, b] - adv_mean) + out_t[0, b]  # Q = (A - mean A) + V, torch's order
-                for o in range(2, N_OUT):
-                    best = max(best, (out_t[o, b] - adv_mean) + out_t[0, b])
+                targets[b] = (out_t[1, b] - adv_means[b]) + out_t[0, b]  # Q = (A - mean A) + V, torch's order
+            for o in range(2, N_OUT):
+                for b in range(batch):
+                    targets[b] = max(targets[b], (out_t[o, b] - adv_means[b]) + out_t[0, b])
+            for b in range(batch):
                 row = indices[j, b]
                 reward, terminal = data[run, row, 2 * d_table], data[run, row, 2 * d_table + 1]
-                targets[b] = reward + gamma * (one - terminal) * best
+                targets[b] = reward + gamma * (one - terminal) * targets[b]
 
             # Online forward pass on s and the loss of eq. (2), mean_b (y - Q(s, a))^2.
             load_inputs(x_t, data, run, indices, j, 0, index_feature[j])
             forward_lanes(x_t, params, g, batch, pre_t, hidden_t, out_t, inputs)
+            advantage_means(out_t, adv_means)
             loss = zero
             for b in range(batch):
-                adv_mean = advantage_mean(out_t, b)
-                taken = action_table[run, indices[j, b], agent]
-                td_error = targets[b] - ((out_t[1 + taken, b] - adv_mean) + out_t[0, b])
+                taken[b] = action_table[run, indices[j, b], agent]
+                td_error = targets[b] - ((out_t[1 + taken[b], b] - adv_means[b]) + out_t[0, b])
                 loss += td_error * td_error
                 # Eq. (4): dL/dQ(s, a) = -2 (y - Q) / B on the taken action only; through
                 # Q = V + A - mean(A): dV = dQ_a, dA_j = [j = a] dQ_a - dQ_a / A.
-                d_q = td_error * d_loss_scale
-                d_mean = d_q / n_actions_f
-                d_out_t[0, b] = d_q
-                for a in range(N_ACTIONS):
-                    d_out_t[1 + a, b] = (d_q if a == taken else zero) - d_mean
+                d_out_t[0, b] = td_error * d_loss_scale
+                d_means[b] = d_out_t[0, b] / n_actions_f
+            for a in range(N_ACTIONS):
+                for b in range(batch):
+                    d_out_t[1 + a, b] = (d_out_t[0, b] if a == taken[b] else zero) - d_means[b]
             loss_out[j] = loss / np.float32(batch)
 
             # Eq. (4) through the head into the hidden layer: d_pre = d_out W2^T, zero where the ReLU was off.
@@ -333,16 +344,17 @@ def greedy_kernel(obs, params, actions, inputs):
     pre_t = np.empty((HIDDEN, batch), dtype=np.float32)
     hidden_t = np.empty((HIDDEN, batch), dtype=np.float32)
     out_t = np.empty((N_OUT, batch), dtype=np.float32)
+    adv_means = np.empty(batch, dtype=np.float32)
     for g in range(n_learners):
         for b in range(batch):
             for i in range(d):
                 x_t[i, b] = obs[g, b, i]
         forward_lanes(x_t, params, g, batch, pre_t, hidden_t, out_t, inputs)
+        advantage_means(out_t, adv_means)
         for b in range(batch):
-            adv_mean = advantage_mean(out_t, b)
-            best, best_q = 0, (out_t[1, b] - adv_mean) + out_t[0, b]  # Q = (A - mean A) + V, torch's order
+            best, best_q = 0, (out_t[1, b] - adv_means[b]) + out_t[0, b]  # Q = (A - mean A) + V, torch's order
             for a in range(1, N_ACTIONS):
-                q = (out_t[1 + a, b] - adv_mean) + out_t[0, b]
+                q = (out_t[1 + a, b] - adv_means[b]) + out_t[0, b]
                 if q > best_q:
                     best, best_q = a, q
             actions[g, b] = best
