@@ -351,8 +351,8 @@ def greedy_kernel(obs, params, actions, inputs):
                 x_t[i, b] = obs[g, b, i]
         forward_lanes(x_t, params, g, batch, pre_t, hidden_t, out_t, inputs)
         advantage_means(out_t, adv_means)
-        for b in range(batch):
-            best, best_q = 0, (out_t[1, b] - adv_means[b]) + out_t[0, b]  # Q = (A - mean A) + V, torch's order
+        for b in range(batch):  # Q = (A - mean A) + V, torch's order
+            best, best_q = 0, (out_t[1, b] - adv_means[b]) + out_t[0, b]
             for a in range(1, N_ACTIONS):
                 q = (out_t[1 + a, b] - adv_means[b]) + out_t[0, b]
                 if q > best_q:
