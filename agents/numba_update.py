@@ -208,7 +208,8 @@ def fused_update(data, action_table, runs, agents, indices, index_feature, rows,
     adv_means = np.empty(batch, dtype=np.float32)
     d_means = np.empty(batch, dtype=np.float32)
     taken = np.empty(batch, dtype=np.int64)
-    acc_h = np.empty(HIDDEN, dtype=np.float32)
+    acc_oh = np.empty((N_OUT, HIDDEN), dtype=np.float32)  # dW2's sums, by output
+    acc_ih = np.empty((d + 1, HIDDEN), dtype=np.float32)  # dW1's by input, then db1's
     grad = np.empty(n_params, dtype=np.float32)  # one learner's gradient
     group_grad = np.empty(n_params, dtype=np.float32)  # its tied group's sum, then mean
 
@@ -273,34 +274,38 @@ def fused_update(data, action_table, runs, agents, indices, index_feature, rows,
                     d_pre_bh[b, h] = d_pre_t[h, b]
             # The parameter gradient, sums over the batch: dW2 = hidden^T d_out, db2 = sum_b d_out,
             # dW1 = x^T d_pre, db1 = sum_b d_pre.
+            # Every unit's sum runs over b in order; all units advance together a sample at a
+            # time, so the sums are independent chains (one unit at a time waited on each add).
+            for o in range(N_OUT):
+                for h in range(HIDDEN):
+                    acc_oh[o, h] = zero
+            for b in range(batch):
+                for o in range(N_OUT):
+                    dv = d_out_t[o, b]
+                    for h in range(HIDDEN):
+                        acc_oh[o, h] += hidden_bh[b, h] * dv
             for o in range(N_OUT):
                 bias_sum = zero
-                for h in range(HIDDEN):
-                    acc_h[h] = zero
                 for b in range(batch):
-                    dv = d_out_t[o, b]
-                    bias_sum += dv
-                    for h in range(HIDDEN):
-                        acc_h[h] += hidden_bh[b, h] * dv
+                    bias_sum += d_out_t[o, b]
                 grad[b2 + o] = bias_sum
                 for h in range(HIDDEN):
-                    grad[w2 + h * N_OUT + o] = acc_h[h]
-            for h in range(HIDDEN):
-                acc_h[h] = zero
+                    grad[w2 + h * N_OUT + o] = acc_oh[o, h]
+            for i in range(d + 1):  # rows 0..D-1: dW1, row D: db1
+                for h in range(HIDDEN):
+                    acc_ih[i, h] = zero
             for b in range(batch):
                 for h in range(HIDDEN):
-                    acc_h[h] += d_pre_bh[b, h]
-            for h in range(HIDDEN):
-                grad[b1 + h] = acc_h[h]
-            for i in range(d):
-                for h in range(HIDDEN):
-                    acc_h[h] = zero
-                for b in range(batch):
+                    acc_ih[d, h] += d_pre_bh[b, h]
+                for i in range(d):
                     x = x_t[i, b]
                     for h in range(HIDDEN):
-                        acc_h[h] += x * d_pre_bh[b, h]
+                        acc_ih[i, h] += x * d_pre_bh[b, h]
+            for h in range(HIDDEN):
+                grad[b1 + h] = acc_ih[d, h]
+            for i in range(d):
                 for h in range(HIDDEN):
-                    grad[i * HIDDEN + h] = acc_h[h]
+                    grad[i * HIDDEN + h] = acc_ih[i, h]
             for k in range(n_params):  # a tied group's gradients summed in learner order
                 group_grad[k] = grad[k] if count == 0 else group_grad[k] + grad[k]
             count += 1

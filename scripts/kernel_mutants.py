@@ -103,8 +103,8 @@ MUTANTS = (
            "step_size = np.float32(learning_rate)"),
     update("Adam: the second moment without beta2's decay", "v = exp_avg_sq[g, k] * beta2_f + keep2 * group_grad[k] * group_grad[k]",
            "v = exp_avg_sq[g, k] + keep2 * group_grad[k] * group_grad[k]"),
-    update("eq. (4): the first layer's bias gradient halved", "grad[b1 + h] = acc_h[h]",
-           "grad[b1 + h] = acc_h[h] * np.float32(0.5)"),
+    update("eq. (4): the first layer's bias gradient halved", "grad[b1 + h] = acc_ih[d, h]",
+           "grad[b1 + h] = acc_ih[d, h] * np.float32(0.5)"),
 )
 
 
