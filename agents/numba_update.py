@@ -52,6 +52,7 @@ assert {name: start for name, (start, _) in NetShape(9, HIDDEN, N_ACTIONS).offse
 # (up to 4e-7 seen after one update). A wrong term would move a step by O(lr) = 1e-3.
 ATOL = 1e-5
 FLOAT32_TINY = np.float32(np.finfo(np.float32).tiny)  # the smallest normal float32, 1.2e-38
+FLOATS_PER_LINE = 16  # float32 values in a 64-byte cache line
 
 
 def network_inputs(n_params: int) -> int:
@@ -93,8 +94,9 @@ def prefetch_minibatch(data, action_table, run, agent, indices, j):
     width, n_agents, capacity = data.shape[2], action_table.shape[2], data.shape[1]
     for b in range(indices.shape[1]):
         row = run * capacity + indices[j, b]
-        prefetch(data, row * width)
-        prefetch(data, row * width + width - 1)  # a row of 2D + 2 floats may span two lines
+        for column in range(0, width, FLOATS_PER_LINE):  # every cache line the row touches
+            prefetch(data, row * width + column)
+        prefetch(data, row * width + width - 1)
         prefetch(action_table, row * n_agents + agent)
 
 
