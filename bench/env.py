@@ -98,6 +98,7 @@ def main() -> None:
         return
     print(f"# {args.physics}{config}, scenario {scenario.name}, 4 agents, random actions, best of "
           f"{args.repeats} (and their median); {machine}")
+
     def median(name: str) -> str:
         return f"median {figures[f'{name}_median']:,.0f}"
 
