@@ -224,8 +224,8 @@ def test_intervals_are_reproducible_bit_for_bit(tmp_path):
     for top in (None, 5):
         assert intervals(cells, top) == intervals(cells, top)
     for name in ("a", "b"):
-        write_evaluation(cells, tmp_path / name, None, 5, "a protocol line.")
-    for file in ("transfer.csv", "transfer_top5.csv", SUMMARY_FILE):
+        write_evaluation(cells, tmp_path / name, None, 5, "a protocol line.", seeds_of(cells))
+    for file in ("transfer.csv", "transfer_top5.csv", SUMMARY_FILE, "transfer_per_seed.csv"):
         assert (tmp_path / "a" / file).read_bytes() == (tmp_path / "b" / file).read_bytes()
 
 
@@ -249,9 +249,40 @@ def test_a_constant_table_gives_degenerate_intervals(top):
 
 # --- writers and the command --------------------------------------------------------------------
 
+def seeds_of(cells):
+    """Seeds 10, 11, ... of every trained size: names that are not the runs' positions."""
+    return {c.train_agents: list(range(10, 10 + len(c.per_run))) for c in cells}
+
+
+def test_the_per_seed_table_recomputes_the_top_selection(tmp_path):
+    """transfer_per_seed.csv holds what the top-k table ranks: its rows give each cell's kept seeds
+    (ranked by the levels above 0, lowest first) and so the top table's success, and the means over
+    every seed give transfer.csv's."""
+    cells = cells_of(grid(8))
+    write_evaluation(cells, tmp_path, None, 3, "The protocol.", seeds_of(cells))
+    with (tmp_path / "transfer_per_seed.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == sum(len(c.per_run) for c in cells)
+    by_cell = {}
+    for r in rows:
+        by_cell.setdefault((int(r["train_agents"]), int(r["run_agents"])), {}).setdefault(
+            int(r["seed"]), {})[float(r["noise"])] = float(r["success"])
+    with (tmp_path / "transfer_top3.csv").open() as handle:
+        top_rows = list(csv.DictReader(handle))
+    for row in top_rows:
+        seeds = by_cell[(int(row["train_agents"]), int(row["run_agents"]))]
+        levels = sorted(p for p in NOISES if p > 0)
+        ranked = sorted(seeds, key=lambda s: tuple(-seeds[s][p] for p in levels) + (s,))[:3]
+        assert float(row["success"]) == pytest.approx(np.mean([seeds[s][float(row["noise"])] for s in ranked]))
+    for cell in cells:
+        seeds = by_cell[(cell.train_agents, cell.run_agents)]
+        assert cell.success == pytest.approx(np.mean([seeds[s][cell.noise] for s in seeds]))
+    with pytest.raises(ValueError, match="seeds: trained size 3 names 2 seeds"):
+        write_evaluation(cells, tmp_path / "short", None, 3, "The protocol.", {**seeds_of(cells), 3: [0, 1]})
+
 def test_the_top_table_and_the_summary(tmp_path):
     cells = cells_of({(3, 3): HAND, (3, 4): HAND[::-1], (4, 3): HAND})
-    write_evaluation(cells, tmp_path, None, 4, "The protocol.")
+    write_evaluation(cells, tmp_path, None, 4, "The protocol.", seeds_of(cells))
     with (tmp_path / "transfer.csv").open() as handle:
         assert tuple(csv.DictReader(handle).fieldnames) == TRANSFER_COLUMNS
     with (tmp_path / "transfer_top4.csv").open() as handle:

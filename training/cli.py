@@ -13,6 +13,7 @@ from agents.rollout import run_episodes
 from agents.scripted import ScriptedTeam
 from sim.batched import MAX_TEAM_SIZE, BatchedBoxPushing
 from training.ablate import add_ablate_parser
+from training.claims import add_claims_parser
 from training.compare import add_compare_parser
 from training.config import MAX_SEED
 from training.experiment_commands import add_evaluate_parser, add_report_parser, add_sweep_parser
@@ -71,6 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_report_parser(commands)
     add_ablate_parser(commands)
     add_scale_parser(commands)
+    add_claims_parser(commands)
     return parser
 
 

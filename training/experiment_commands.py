@@ -15,7 +15,7 @@ from training.timings import read_timings, record_timing
 # Most episodes per network set that `evaluate` plays at once [assumed]: all of a cell's
 # episodes step in one batch, so this bounds its memory (100x the paper's 1000).
 MAX_EVALUATE_EPISODES = 100_000
-TRANSFER_FILES = ("transfer.csv", "transfer.md", "transfer_summary.md")
+TRANSFER_FILES = ("transfer.csv", "transfer.md", "transfer_summary.md", "transfer_per_seed.csv")
 TOP_FILES = "transfer_top*.csv"  # a top-k selection's table, one per k (training.transfer.top_file)
 REPORT_FILE = "REPORT.md"
 
@@ -161,7 +161,7 @@ def evaluate_main(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from training.figures import discover_runs
+    from training.figures import RUN_NAME, discover_runs
     from training.transfer import (
         EVAL_CHOICES,
         EvalOptions,
@@ -228,7 +228,8 @@ def evaluate_main(args: argparse.Namespace) -> int:
                 f"{args.assignment}, extra members {args.extra_members}, episodes capped at {cap} "
                 f"steps, evaluation seed {args.seed}"
                 + ("" if scenario is None else f", scenario {scenario.name}") + ".")
-    written = write_evaluation(cells, out, load_paper_results(), top, protocol)
+    seeds = {n: [int(RUN_NAME.match(path.name)[2]) for path in paths] for n, paths in runs.items()}
+    written = write_evaluation(cells, out, load_paper_results(), top, protocol, seeds)
     for stale in sorted(set(held_tops) - {path.name for path in written}):
         # Only under --force (refused otherwise): a table of another selection no longer matches.
         (out / stale).unlink()

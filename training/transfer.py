@@ -60,6 +60,9 @@ SELECTED_COLUMNS = TRANSFER_COLUMNS + ("std", "selected")
 SUMMARY_FILE = "transfer_summary.md"
 # transfer_summary.csv: the summary's numbers, for the docs' generated figures (scripts/docs_figures.py).
 SUMMARY_CSV = "transfer_summary.csv"
+# Every seed's success in every cell: what a top-k selection ranks, so it can be recomputed.
+PER_SEED_FILE = "transfer_per_seed.csv"
+PER_SEED_COLUMNS = ("train_agents", "run_agents", "noise", "physics", "seed", "success")
 SUMMARY_COLUMNS = ("selection", "physics", "noise", "part", "success", "ci_low", "ci_high", "cells")
 # Seed of the summaries' and the top-k cells' bootstrap; trained size N resamples its seeds with
 # [BOOTSTRAP_SEED, N], so a cell's interval does not depend on which other cells were played.
@@ -314,14 +317,31 @@ def top_file(k: int) -> str:
     return f"transfer_top{k}.csv"
 
 
+def per_seed_rows(cells: list[TransferCell], seeds: dict[int, list[int]]) -> list[dict]:
+    """A row per cell and seed: `seeds[N]` names the runs of trained size N in the order of each
+    cell's per_run."""
+    rows = []
+    for cell in cells:
+        names = seeds[cell.train_agents]
+        if len(names) != len(cell.per_run):
+            raise ValueError(f"seeds: trained size {cell.train_agents} names {len(names)} seeds, its "
+                             f"cells hold {len(cell.per_run)} runs")
+        rows += [{"train_agents": cell.train_agents, "run_agents": cell.run_agents, "noise": cell.noise,
+                  "physics": cell.physics, "seed": seed, "success": success}
+                 for seed, success in zip(names, cell.per_run)]
+    return rows
+
+
 def write_evaluation(cells: list[TransferCell], out_dir: Path, paper: dict | None, top: int | None,
-                     protocol: str) -> list[Path]:
+                     protocol: str, seeds: dict[int, list[int]]) -> list[Path]:
     """What `boxpush evaluate` writes, all or none replaced: transfer.csv and transfer.md; with
     `top`, transfer_top{top}.csv (the same cells over each one's `top` best seeds); and
     transfer_summary.md (down, up, diagonal, down - up with their intervals, over all seeds and
     over the top ones), headed by `protocol`, a line saying how the cells were played, and its
-    numbers in transfer_summary.csv."""
+    numbers in transfer_summary.csv; transfer_per_seed.csv, each seed's success in each cell
+    (`seeds`: {trained size: the seeds of its runs, in the cells' order})."""
     files = transfer_files(cells, out_dir, paper)
+    files[out_dir / PER_SEED_FILE] = csv_table(PER_SEED_COLUMNS, per_seed_rows(cells, seeds))
     counts = {cell.networks for cell in cells}
     seeds = f" {counts.pop()}" if len(counts) == 1 else ""  # named where every size has as many
     selections = {f"all{seeds} seeds": estimate_cells(cells, None)}
