@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.atomic import write_text
+from training.claims import claims_section
 from training.figures import discover_runs
 from training.stats import read_metrics
 from training.transfer import EvalOptions, evaluate_cell, load_paper_results, paper_table
@@ -115,7 +116,12 @@ def main() -> None:
              "and failures: [sweep/REPORT.md](sweep/REPORT.md).", "",
              "## Tables 2-4 side by side", "",
              f"Success (%) per cell: the paper | the authors' reading, mean of the top {args.top} seeds | "
-             "all seeds | our SPEC reading (`docs/results/kinematic`, 10 seeds, our test).", ""]
+             "all seeds | our SPEC reading (`docs/results/kinematic`, 10 seeds, our test).", "",
+             f"The top {args.top}: for each (trained, running) pair of team sizes, its seeds ranked by their "
+             "success in that pair's cell at 10 % noise, ties broken by 30 %, then 50 %, then the lower "
+             f"seed; the same {args.top} seeds give the pair's cell at every noise level (the authors' "
+             "`select_seed_based_on_csv.py`; `training.stats.top_seeds`). Every seed's success per cell "
+             "is in `eval_authors/transfer_per_seed.csv`, so the selection can be recomputed.", ""]
     for noise in (0.1, 0.3, 0.5):
         lines += side_by_side(noise, paper, top, everyone, spec, args.top)
     lines += ["## Summaries with intervals", "", "### Tested the authors' way", ""]
@@ -126,7 +132,7 @@ def main() -> None:
         title, _, directory = text.partition("=")
         lines += ["", f"### {title}", ""]
         lines += (Path(directory) / "transfer_summary.md").read_text().split("\n", 2)[2].splitlines()
-    write_text(args.out / "REPORT.md", "\n".join(lines).rstrip() + "\n")
+    write_text(args.out / "REPORT.md", claims_section(args.out, "\n".join(lines).rstrip() + "\n"))
 
 
 if __name__ == "__main__":

@@ -129,16 +129,21 @@ def transfer_block() -> str:
 
 
 def study_block(directory: Path, title: str) -> str:
-    """Each variant's down - up at NOISE and its difference from the variant's reference."""
+    """Each variant's down - up at NOISE and its difference from the variant's reference, marked
+    by whether it survives the study's multiple-comparison correction (multiple_comparisons.csv)."""
     diffs = {(r["variant"], r["part"]): r for r in rows(directory / "differences.csv")
              if float(r["noise"]) == NOISE}
+    corrected = {(r["variant"], r["part"]): r for r in rows(directory / "multiple_comparisons.csv")
+                 if float(r["noise"]) == NOISE}
     table = rows(directory / "ablations.csv")
     lines = [f"{title}: down - up at {100 * NOISE:.0f} % noise per variant with its 95 % seed-bootstrap "
              "interval, and its difference from the variant's reference (paired over seeds); "
-             "**bold** where the interval excludes 0 (a finding), the rest unresolved.", "",
+             "**bold** where the difference survives the correction for the study's many comparisons "
+             "(Holm for each declared variant's down - up, Benjamini-Hochberg for the rest: a finding), "
+             "† where its interval excludes 0 but the correction does not keep it; the rest unresolved.", "",
              "| variant | seeds | diagonal | down - up | diagonal minus the reference's | down - up minus the "
              "reference's |", "|---|---|---|---|---|---|"]
-    findings = 0
+    excluding = findings = 0
     for row in table:
         s = study_parts(directory / "intervals.csv", row["variant"])
         if not s:
@@ -150,11 +155,13 @@ def study_block(directory: Path, title: str) -> str:
                 cells.append("")
                 continue
             text = f"{interval(d, True)} ({d['reference']})"
-            findings += d["verdict"] == "finding"
-            cells.append(f"**{text}**" if d["verdict"] == "finding" else text)
+            survives = corrected[row["variant"], part]["survives"] == "true"
+            excluding += d["verdict"] == "finding"
+            findings += survives
+            cells.append(f"**{text}**" if survives else f"{text} †" if d["verdict"] == "finding" else text)
         lines.append(f"| {row['variant']} | {row['seeds']} | {interval(s['diagonal'])} | "
                      f"{interval(s['down - up'], True)} | " + " | ".join(cells) + " |")
-    lines += ["", f"{findings} of the differences above exclude 0."]
+    lines += ["", f"{excluding} of the differences above exclude 0; {findings} survive the correction."]
     return "\n".join(lines)
 
 
@@ -311,28 +318,18 @@ def scaling_block() -> str:
 def factors_notes_block() -> str:
     """docs/results/authors_factors/notes.md's table: per variant of the factor study at NOISE, the
     diagonal, down, up and down - up (intervals.csv), and for every train variant down - up with
-    untrained extra members (its tables/VARIANT/authors_extra_fresh cells, each seed's success in
-    meta.json, under the same seed bootstrap as the study's)."""
-    from training.transfer import TransferCell, estimate_cells, summarise
-
+    untrained extra members (interaction_intervals.csv, the same seed bootstrap as the study's)."""
     directory = RESULTS / "authors_factors"
+    extras = {r["train_variant"]: r for r in rows(directory / "interaction_intervals.csv")
+              if r["eval_variant"] == "authors_extra_fresh" and float(r["noise"]) == NOISE
+              and r["part"] == "down - up"}
     lines = ["| variant | kind | diagonal | down | up | down - up | down - up, extras untrained |",
              "|---|---|---|---|---|---|---|"]
     for row in rows(directory / "ablations.csv"):
         s = study_parts(directory / "intervals.csv", row["variant"])
         if not s:
             continue
-        extras = directory / "tables" / row["variant"] / "authors_extra_fresh"
-        untrained = ""
-        if (extras / "meta.json").exists():
-            per_run = json.loads((extras / "meta.json").read_text())["per_run"]
-            cells = [TransferCell(int(c["train_agents"]), int(c["run_agents"]), float(c["noise"]),
-                                  c["physics"], float(c["success"]), float(c["ci_low"]), float(c["ci_high"]),
-                                  int(c["episodes"]), int(c["networks"]), tuple(runs))
-                     for c, runs in zip(rows(extras / "transfer.csv"), per_run, strict=True)]
-            gap = next(x for x in summarise(estimate_cells(cells, None))
-                       if x.noise == NOISE and x.part == "down - up")
-            untrained = f"{100 * gap.success:+.1f} [{100 * gap.ci_low:+.1f}, {100 * gap.ci_high:+.1f}]"
+        untrained = interval(extras[row["variant"]], True) if row["variant"] in extras else ""
         lines.append(f"| {row['variant']} | {row['kind']} | {interval(s['diagonal'])} | "
                      f"{interval(s['down'])} | {interval(s['up'])} | {interval(s['down - up'], True)} | "
                      f"{untrained} |")

@@ -72,7 +72,18 @@ ABLATION_COLUMNS = (
 )
 INTERACTION_COLUMNS = ("train_variant", "eval_variant", "noise", "diag", "down", "up", "greedy_seeds")
 INTERVAL_COLUMNS = ("variant", "noise", "part", "success", "ci_low", "ci_high", "cells", "seeds")
+INTERACTION_INTERVAL_COLUMNS = ("train_variant", "eval_variant", "noise", "part", "success", "ci_low", "ci_high",
+                                "cells", "seeds")
 DIFFERENCE_COLUMNS = ("variant", "reference", "noise", "part", "difference", "ci_low", "ci_high", "verdict")
+COMPARISON_COLUMNS = ("variant", "reference", "noise", "part", "difference", "p_value", "family", "method",
+                      "adjusted_p", "survives")
+# The declared family: each variant declared before results, its down - up at 10 % random actions
+# minus its reference's, the question the study was declared to answer (a lower triangle, p. 9,
+# Table 2). Holm keeps the chance of any false finding among them at ALPHA; every other difference
+# (other parts and noise levels, variants added after results) is exploratory, and
+# Benjamini-Hochberg keeps the expected share of false findings among its survivors at ALPHA.
+PRIMARY_NOISE, PRIMARY_PART = 0.1, "down - up"
+ALPHA = 0.05
 # What a table's meta.json records about its networks besides their bytes: where they lay and the
 # settings their variant declared (whose spelling changes: `momentum = "viscous"` became `scenario =
 # "momentum_viscous"`). A stored table is reused wherever its networks lie and however the study
@@ -84,8 +95,11 @@ STATUSES = ("declared", "not_implemented")
 VARIANT_KEYS = ("name", "kind", "hypothesis", "based_on", "settings", "eval", "status",
                 "added_after_results", "reference")
 STUDY_KEYS = ("name", "description", "team_sizes", "noises", "eval_episodes", "interaction_noise",
-              "interaction_evals",
+              "interaction_evals", "amendments",
               "variant")
+AMENDMENT_KEYS = ("commit", "date", "change", "why", "results_seen")
+COMMIT = re.compile(r"^[0-9a-f]{7,40}$")
+DATE = re.compile(r"^\d{4}-\d{2}-\d{2}$")
 NAME = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
 DEFAULT_EVAL = "default"  # the tables directory of a train variant's own (default) evaluation
 LAST = 200  # training episodes summarised per run, as `boxpush report` does
@@ -115,6 +129,46 @@ class Variant:
 
 
 @dataclass(frozen=True)
+class Amendment:
+    """A change to a study file after it was declared: where it landed, what and why, and whether
+    results of the study had been seen when it was made (then its variants are not pre-declared)."""
+
+    commit: str
+    date: str
+    change: str
+    why: str
+    results_seen: bool
+
+
+def parse_amendments(raw: object, where: str) -> tuple[Amendment, ...]:
+    """The study file's `amendments` ([[amendments]] in TOML); every error names the entry and key."""
+    if raw is None:
+        return ()
+    if not isinstance(raw, list):
+        raise ValueError(f"{where}: amendments: expected a list of tables ([[amendments]]), got {raw!r}")
+    out = []
+    for i, item in enumerate(raw):
+        here = f"{where}: amendments {i + 1}"
+        if not isinstance(item, dict):
+            raise ValueError(f"{here}: expected a table, got {item!r}")
+        if sorted(item) != sorted(AMENDMENT_KEYS):
+            raise ValueError(f"{here}: expected exactly the keys {list(AMENDMENT_KEYS)}, got {sorted(item)}")
+        if not isinstance(item["commit"], str) or not COMMIT.match(item["commit"]):
+            raise ValueError(f"{here}: commit: expected a git commit (7-40 hex digits), "
+                             f"got {item['commit']!r}")
+        if not isinstance(item["date"], str) or not DATE.match(item["date"]):
+            raise ValueError(f"{here}: date: expected YYYY-MM-DD, got {item['date']!r}")
+        for key in ("change", "why"):
+            if not isinstance(item[key], str) or not item[key].strip():
+                raise ValueError(f"{here}: {key}: expected a sentence, got {item[key]!r}")
+        if not isinstance(item["results_seen"], bool):
+            raise ValueError(f"{here}: results_seen: expected true or false, got {item['results_seen']!r}")
+        out.append(Amendment(item["commit"], item["date"], item["change"].strip(), item["why"].strip(),
+                             item["results_seen"]))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
 class Study:
     name: str
     description: str
@@ -125,6 +179,7 @@ class Study:
     interaction_noise: float = 0.1
     # The eval variants the interaction table crosses with every train variant (empty: all of them).
     interaction_evals: tuple[str, ...] = ()
+    amendments: tuple[Amendment, ...] = ()
 
     def variant(self, name: str) -> Variant:
         return next(v for v in self.variants if v.name == name)
@@ -193,7 +248,7 @@ def parse_study(data: dict, where: str = "study") -> Study:
             raise ValueError(f"{where}: {key}: expected a string, got {data[key]!r}")
     return Study(data.get("name", ""), data.get("description", ""), tuple(variants),
                  tuple(sorted(sizes)), tuple(float(p) for p in sorted(noises)), episodes, float(inter),
-                 tuple(crossed))
+                 tuple(crossed), parse_amendments(data.get("amendments"), where))
 
 
 def parse_variant(item: object, where: str) -> Variant:
@@ -577,7 +632,7 @@ def variant_row(plan: Plan, variant: Variant, cells: list | None, summary: dict,
 
 def csv_bytes(rows: list[dict], columns: tuple[str, ...]) -> bytes:
     buf = io.StringIO(newline="")
-    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n", extrasaction="ignore")
     writer.writeheader()
     writer.writerows(rows)
     return buf.getvalue().encode()
@@ -618,17 +673,21 @@ def run_study(plan: Plan, log=print) -> dict:
             summary = training_summary(plan, train)
             own_train = train_walls.get(variant.name, 0.0) if variant.kind == "train" else 0.0
             results[variant.name] = (cells, variant_row(plan, variant, cells, summary, own_train + wall))
-        interactions = run_interactions(plan, log, pool) if plan.interactions else []
+        interactions, interaction_intervals = run_interactions(plan, log, pool) if plan.interactions else ([], [])
     write_bytes(plan.out / "ablations.csv", csv_bytes([row for _, row in results.values()], ABLATION_COLUMNS))
     intervals = interval_rows(results)
     write_bytes(plan.out / "intervals.csv", csv_bytes(intervals, INTERVAL_COLUMNS))
     differences = difference_rows(study, results)
     write_bytes(plan.out / "differences.csv", csv_bytes(differences, DIFFERENCE_COLUMNS))
+    comparisons = comparison_rows(study, differences)
+    write_bytes(plan.out / "multiple_comparisons.csv", csv_bytes(comparisons, COMPARISON_COLUMNS))
     if plan.interactions:  # with --no-interactions no table is claimed
         write_bytes(plan.out / "interactions.csv", csv_bytes(interactions, INTERACTION_COLUMNS))
+        write_bytes(plan.out / "interaction_intervals.csv",
+                    csv_bytes(interaction_intervals, INTERACTION_INTERVAL_COLUMNS))
     from training.ablate_report import write_ablation_report
 
-    write_ablation_report(plan, results, interactions, intervals, differences)
+    write_ablation_report(plan, results, interactions, intervals, differences, comparisons)
     return results
 
 
@@ -674,7 +733,7 @@ def difference_rows(study: Study, results: dict) -> list[dict]:
     variant share networks, seed by seed, and two train variants share the seed of each run (its
     initial weights and first exploration). verdict: "finding" when the interval excludes 0, else
     "unresolved"."""
-    from training.stats import percentile_interval
+    from training.stats import bootstrap_p_value, percentile_interval
     from training.transfer import estimate_cells, summary_parts
 
     parts = {name: summary_parts(estimate_cells(cells, None))
@@ -694,8 +753,32 @@ def difference_rows(study: Study, results: dict) -> list[dict]:
             rows.append({"variant": variant.name, "reference": reference, "noise": key[1], "part": key[2],
                          "difference": f"{value - ref_value:.4f}", "ci_low": f"{low:.4f}",
                          "ci_high": f"{high:.4f}",
-                         "verdict": "finding" if low > 0 or high < 0 else "unresolved"})
+                         "verdict": "finding" if low > 0 or high < 0 else "unresolved",
+                         "p_value": bootstrap_p_value(resampled - ref_resampled)})
     return rows
+
+
+def comparison_rows(study: Study, differences: list[dict]) -> list[dict]:
+    """Rows of multiple_comparisons.csv: every difference of `difference_rows` with its bootstrap
+    p-value, its family (declared or exploratory, see PRIMARY_NOISE), the p-value adjusted within
+    the family (Holm, Benjamini-Hochberg) and whether it survives at ALPHA."""
+    from training.stats import benjamini_hochberg_adjusted, holm_adjusted
+
+    declared = {v.name for v in study.variants if not v.added_after_results}
+    families = {"declared": [], "exploratory": []}
+    for row in differences:
+        primary = (row["variant"] in declared and float(row["noise"]) == PRIMARY_NOISE
+                   and row["part"] == PRIMARY_PART)
+        families["declared" if primary else "exploratory"].append(row)
+    out = []
+    for family, method, adjust in (("declared", "holm", holm_adjusted),
+                                   ("exploratory", "benjamini-hochberg", benjamini_hochberg_adjusted)):
+        rows = families[family]
+        for row, adjusted in zip(rows, adjust([row["p_value"] for row in rows])):
+            out.append({**{k: row[k] for k in ("variant", "reference", "noise", "part", "difference")},
+                        "p_value": f"{row['p_value']:.4f}", "family": family, "method": method,
+                        "adjusted_p": f"{adjusted:.4f}", "survives": str(adjusted < ALPHA).lower()})
+    return out
 
 
 def read_wall(plan: Plan, variant: Variant) -> float:
@@ -707,15 +790,18 @@ def read_wall(plan: Plan, variant: Variant) -> float:
     return float(json.loads(path.read_text()).get("wall_s", 0.0))
 
 
-def run_interactions(plan: Plan, log=print, pool=None) -> list[dict]:
+def run_interactions(plan: Plan, log=print, pool=None) -> tuple[list[dict], list[dict]]:
     """Every selected eval variant on the networks of every selected train variant, at one noise
-    (cells played in `pool`'s processes when given)."""
+    (cells played in `pool`'s processes when given): the rows of interactions.csv, and of
+    interaction_intervals.csv (each pair's parts with their seed-bootstrap intervals)."""
+    from training.transfer import estimate_cells, summarise
+
     study, noise = plan.study, plan.study.interaction_noise
     trains = [v for v in study.variants if v.kind == "train" and plan.selected(v)]
     evals = [v for v in study.variants if v.kind == "eval" and plan.selected(v)
              and (not study.interaction_evals or v.name in study.interaction_evals)]
     noises = tuple(sorted({0.0, noise}))  # noise 0 too, for greedy_seeds
-    rows = []
+    rows, intervals = [], []
     for train in trains:
         for ev in [None, *evals]:
             name, options = (DEFAULT_EVAL if ev is None else ev.name), table_options(train, ev)
@@ -727,7 +813,11 @@ def run_interactions(plan: Plan, log=print, pool=None) -> list[dict]:
             rows.append({"train_variant": train.name, "eval_variant": name, "noise": noise,
                          "diag": f"{diag:.4f}", "down": f"{down:.4f}", "up": f"{up:.4f}",
                          "greedy_seeds": f"{won}/{total}"})
-    return rows
+            intervals += [{"train_variant": train.name, "eval_variant": name, "noise": x.noise, "part": x.part,
+                           "success": f"{x.success:.4f}", "ci_low": f"{x.ci_low:.4f}",
+                           "ci_high": f"{x.ci_high:.4f}", "cells": x.cells, "seeds": cells[0].networks}
+                          for x in summarise(estimate_cells(cells, None)) if x.noise == noise]
+    return rows, intervals
 
 
 # --- command line ----------------------------------------------------------------------------

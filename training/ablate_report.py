@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.atomic import write_text
+from training.claims import claims_section
 from training.timings import machine
 from training.transfer import load_paper_results, paper_table
 
@@ -54,9 +55,10 @@ def _points(value: str) -> str:
     return f"{100 * float(value):+.1f}"
 
 
-def _interval(row: dict | None, signed: bool = False) -> str:
-    """A summary or difference row as "value [low, high]" in points ("" for none); a difference
-    whose interval excludes 0 in bold."""
+def _interval(row: dict | None, signed: bool = False, survivors: set | None = None) -> str:
+    """A summary or difference row as "value [low, high]" in points ("" for none). A difference
+    whose interval excludes 0 is in bold where it survives the multiple-comparison correction
+    (`survivors`: its (variant, noise, part)), else marked with a dagger."""
     if row is None:
         return ""
     value = row.get("difference", row.get("success"))
@@ -64,11 +66,66 @@ def _interval(row: dict | None, signed: bool = False) -> str:
         return ""
     fmt = _points if signed else _pct
     text = f"{fmt(value)} [{fmt(row['ci_low'])}, {fmt(row['ci_high'])}]"
-    return f"**{text}**" if row.get("verdict") == "finding" else text
+    if row.get("verdict") != "finding":
+        return text
+    return f"**{text}**" if (row["variant"], float(row["noise"]), row["part"]) in survivors else f"{text} †"
+
+
+def comparison_lines(comparisons: list[dict]) -> list[str]:
+    """The REPORT section that says how many differences survive the correction, and which."""
+    from training.ablate import ALPHA, PRIMARY_NOISE, PRIMARY_PART
+
+    lines = ["", "## Many comparisons, corrected", "",
+             f"A difference is a finding only after correction for the number made "
+             f"(`multiple_comparisons.csv`). Each difference's two-sided p-value is read from its "
+             f"paired bootstrap resamples (twice the smaller share at or beyond 0, with +1: "
+             f"`training.stats.bootstrap_p_value`). The **declared** family is each variant declared "
+             f"before results, its {PRIMARY_PART} at {100 * PRIMARY_NOISE:.0f} % noise minus its reference's "
+             f"(the question the study was declared for), corrected by **Holm** (family-wise error "
+             f"at {ALPHA}); every other difference (other parts and noise levels, variants added "
+             f"after results) is **exploratory**, corrected by **Benjamini-Hochberg** (false-discovery "
+             f"rate at {ALPHA}). In the tables above, bold: survives; †: its interval excludes 0 "
+             f"but it does not survive.", "",
+             "| family | method | differences | p < 0.05, uncorrected | survive the correction |",
+             "|---|---|---|---|---|"]
+    for family in ("declared", "exploratory"):
+        rows = [r for r in comparisons if r["family"] == family]
+        if not rows:
+            continue
+        raw = sum(float(r["p_value"]) < ALPHA for r in rows)
+        lines.append(f"| {family} | {rows[0]['method']} | {len(rows)} | {raw} | "
+                     f"{sum(r['survives'] == 'true' for r in rows)} |")
+    declared = [r for r in comparisons if r["family"] == "declared"]
+    kept = [r for r in comparisons if r["family"] == "exploratory" and r["survives"] == "true"
+            and float(r["noise"]) == PRIMARY_NOISE]
+    for title, rows in ((f"The declared family ({PRIMARY_PART} at {100 * PRIMARY_NOISE:.0f} %, points):", declared),
+                        (f"The exploratory differences at {100 * PRIMARY_NOISE:.0f} % noise that survive (the other "
+                         "noise levels' are in the csv):", kept)):
+        if rows:
+            lines += ["", title, "", "| variant | reference | part | difference | p | adjusted p | survives |",
+                      "|---|---|---|---|---|---|---|"]
+            lines += [f"| {r['variant']} | {r['reference']} | {r['part']} | {_points(r['difference'])} | "
+                      f"{r['p_value']} | {r['adjusted_p']} | {'**yes**' if r['survives'] == 'true' else 'no'} |"
+                      for r in rows]
+    return lines
+
+
+def amendment_lines(study) -> list[str]:
+    """The REPORT section listing the study file's amendments (what changed after it was declared)."""
+    lines = ["", "## Amendments to the declaration", ""]
+    if not study.amendments:
+        return lines + ["None: every line of the study file stands as it was declared, before any result."]
+    seen = sum(a.results_seen for a in study.amendments)
+    lines += [f"{len(study.amendments)} amendment(s) to the study file after it was declared, "
+              f"{seen} of them after results had been seen (the study file's `amendments`):", "",
+              "| commit | date | what changed | why | results seen |", "|---|---|---|---|---|"]
+    lines += [f"| {a.commit} | {a.date} | {a.change} | {a.why} | {'yes' if a.results_seen else 'no'} |"
+              for a in study.amendments]
+    return lines
 
 
 def write_ablation_report(plan, results: dict, interactions: list[dict], intervals: list[dict],
-                          differences: list[dict]) -> Path:
+                          differences: list[dict], comparisons: list[dict]) -> Path:
     from training.figures import plot_transfer_heatmaps
 
     study, out = plan.study, plan.out
@@ -82,8 +139,12 @@ def write_ablation_report(plan, results: dict, interactions: list[dict], interva
              "up = trained < running; down - up >= 30 points would be the paper's lower triangle. "
              "Brackets: 95 % seed-bootstrap intervals (each trained size's seeds resampled, every "
              "cell recomputed); a difference from a variant's reference is paired over seeds and "
-             "in bold, a finding, only where its interval excludes 0; the rest are unresolved. "
-             "greedy_seeds: runs (team size x seed) whose same-size team at noise 0 succeeds.", ""]
+             "in bold, a finding, only where its interval excludes 0 and it survives the "
+             "multiple-comparison correction (see below); the rest are unresolved. "
+             "greedy_seeds: runs (team size x seed) whose same-size team at noise 0 succeeds; train "
+             "success, success return and final epsilon: the mean over a variant's runs of the last 200 "
+             "training episodes' success, of the return of the successful ones among them and of the "
+             "exploration rate at the end of training; episodes: training episodes per run.", ""]
     networks = {name: path for name, path in plan.networks.items()}
     if networks:
         lines += ["Networks reused, not trained here: "
@@ -91,6 +152,7 @@ def write_ablation_report(plan, results: dict, interactions: list[dict], interva
     summary = {(r["variant"], float(r["noise"]), r["part"]): r for r in intervals}
     diffs = {(r["variant"], float(r["noise"]), r["part"]): r for r in differences}
     references = {r["variant"]: r["reference"] for r in differences}
+    survivors = {(r["variant"], float(r["noise"]), r["part"]) for r in comparisons if r["survives"] == "true"}
     lines += ["## The table (noise 10 %)", "",
               "| variant | kind | based on | diag_10 | down_10 | up_10 | down - up | down - up minus the "
               "reference's | greedy_seeds | train success | success return | final epsilon | episodes |",
@@ -107,12 +169,13 @@ def write_ablation_report(plan, results: dict, interactions: list[dict], interva
         mark = " (added after results)" if row["added_after_results"] == "true" else ""
         name = row["variant"]
         gap = _interval(summary.get((name, 0.1, "down - up")), signed=True) or _gap(row, "10")
-        versus = _interval(diffs.get((name, 0.1, "down - up")), signed=True)
+        versus = _interval(diffs.get((name, 0.1, "down - up")), signed=True, survivors=survivors)
         versus = f"{versus} ({references[name]})" if versus else ""
         lines.append(f"| {name}{mark} | {row['kind']} | {row['based_on']} | "
                      f"{_interval(summary.get((name, 0.1, 'diagonal'))) or _pct(row['diag_10'])} | "
                      f"{_interval(summary.get((name, 0.1, 'down'))) or _pct(row['down_10'])} | "
-                     f"{_interval(summary.get((name, 0.1, 'up'))) or _pct(row['up_10'])} | {gap} | {versus} | "
+                     f"{_interval(summary.get((name, 0.1, 'up'))) or _pct(row['up_10'])} | {gap} | "
+                     f"{versus} | "
                      f"{row['greedy_seeds']} | {_pct(row['train_success'])} | {row['success_return']} | "
                      f"{row['final_epsilon']} | {row['episodes']} |")
     lines += ["", "## Every noise level", "",
@@ -133,14 +196,17 @@ def write_ablation_report(plan, results: dict, interactions: list[dict], interva
         noises = [n for n in study.noises if any(float(r["noise"]) == n for r in differences)]
         lines += ["", "## Difference from the reference (points, 95 % paired seed-bootstrap interval)", "",
                   "Each variant minus its reference (the baseline, or the train variant an eval variant "
-                  "runs); bold: a finding (the interval excludes 0); the rest unresolved.", "",
+                  "runs); bold: a finding (the interval excludes 0 and the difference survives the "
+                  "correction below); †: the interval excludes 0, the correction does not keep it; the "
+                  "rest unresolved.", "",
                   "| variant | reference | " + " | ".join(f"{p} {round(100 * n)}" for n in noises
                                                         for p in ("diag", "down - up")) + " |",
                   "|---" * (2 + 2 * len(noises)) + "|"]
         for name, reference in references.items():
             lines.append(f"| {name} | {reference} | " + " | ".join(
-                _interval(diffs.get((name, n, part)), signed=True)
+                _interval(diffs.get((name, n, part)), signed=True, survivors=survivors)
                 for n in noises for part in ("diagonal", "down - up")) + " |")
+        lines += comparison_lines(comparisons)
     if interactions:
         evals = list(dict.fromkeys(r["eval_variant"] for r in interactions))
         noise = interactions[0]["noise"]
@@ -161,6 +227,7 @@ def write_ablation_report(plan, results: dict, interactions: list[dict], interva
         after = ", added after results were seen" if variant.added_after_results else ""
         lines.append(f"- `{variant.name}` ({variant.kind}, {ran}{after}): {variant.hypothesis} "
                      f"[{what}]")
+    lines += amendment_lines(study)
     lines += ["", "## Heatmaps", ""]
     paper_tables = {n: _paper_matrix(n, sizes) for n in study.noises}
     for name, (cells, _) in results.items():
@@ -174,7 +241,7 @@ def write_ablation_report(plan, results: dict, interactions: list[dict], interva
     notes = out / "notes.md"
     lines += ["## Analysis", "", notes.read_text().strip() if notes.exists() else
               "_No analysis yet: DIR/notes.md is written by a person after reading the numbers._", ""]
-    return write_text(out / "REPORT.md", "\n".join(lines) + "\n")
+    return write_text(out / "REPORT.md", claims_section(out, "\n".join(lines) + "\n"))
 
 
 def _paper_matrix(noise: float, sizes: list[int]) -> np.ndarray | None:

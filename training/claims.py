@@ -37,11 +37,11 @@ import argparse
 import csv
 import math
 import re
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import tomllib
 
 from sim.atomic import write_text
 from training.stats import top_seeds
@@ -56,7 +56,9 @@ TESTS = {
     "includes_zero": (1, False),
     "greater": (2, False), "order": (None, False), "best": (None, False),
     "equals": (1, True), "between": (1, True), "ratio_between": (2, True), "same": (2, False),
+    "finding": (1, False),
 }
+CORRECTIONS_FILE = "multiple_comparisons.csv"  # beside a study's differences.csv (training.ablate)
 STATISTICS = ("row", "count", "mean", "width", "top_mean")
 VALUE_COLUMNS = ("success", "difference", "value")
 CLAIM_REF = re.compile(r"<!-- claim: ([\w-]+)/([\w-]+) -->(.*?)<!-- end claim -->", flags=re.S)
@@ -71,6 +73,7 @@ class Measured:
     low: float
     high: float
     has_interval: bool
+    row: dict | None = None  # the csv row a row measure read, for the "finding" test
 
 
 @dataclass(frozen=True)
@@ -98,16 +101,19 @@ def _matches(row: dict, where: dict, where_name: str) -> bool:
     for column, wanted in where.items():
         if column not in row:
             raise ValueError(f"{where_name}: column {column!r} is not in the file (it has {sorted(row)})")
-        have = row[column]
-        if isinstance(wanted, bool):  # csv writes true/false (or True/False)
-            if have.lower() != str(wanted).lower():
-                return False
-        elif isinstance(wanted, (int, float)):
-            if _number(have) is None or not math.isclose(float(have), wanted, rel_tol=0, abs_tol=1e-9):
-                return False
-        elif have != str(wanted):
+        if not any(_equal(row[column], one) for one in (wanted if isinstance(wanted, list) else [wanted])):
             return False
     return True
+
+
+def _equal(have: str, wanted) -> bool:
+    """A csv cell against a claims.toml value: booleans as csv writes them (true/false or True/False),
+    numbers as numbers, the rest as text."""
+    if isinstance(wanted, bool):
+        return have.lower() == str(wanted).lower()
+    if isinstance(wanted, (int, float)):
+        return _number(have) is not None and math.isclose(float(have), wanted, rel_tol=0, abs_tol=1e-9)
+    return have == str(wanted)
 
 
 def read_rows(path: Path, name: str) -> list[dict]:
@@ -145,10 +151,10 @@ def measure(result_dir: Path, spec: dict, name: str) -> Measured:
             low, high = float(row["ci_low"]), float(row["ci_high"])
             if statistic == "width":
                 return Measured(high - low, high - low, high - low, False)
-            return Measured(value, low, high, True)
+            return Measured(value, low, high, True, row)
         if statistic == "width":
             raise ValueError(f"{name}.statistic: width needs a row with ci_low and ci_high")
-        return Measured(value, value, value, False)
+        return Measured(value, value, value, False, row)
     if not chosen:
         raise ValueError(f"{name}.where: no row of {spec['file']} matches {where}")
     column = _value_column(chosen[0], spec, name)
@@ -236,6 +242,23 @@ def decide(test: str, measured: list[Measured], value) -> str:
     return "holds" if all(v == "holds" for v in verdicts) else "unresolved"
 
 
+def survives(result_dir: Path, measures: dict, measured: Measured, name: str) -> str:
+    """The "finding" test: a difference (a row of a study's differences.csv) holds only where the
+    multiple-comparison correction beside it (CORRECTIONS_FILE) keeps it; else it is unresolved,
+    whatever its interval."""
+    spec = next(iter(measures.values()))
+    row = measured.row
+    keys = ("variant", "reference", "noise", "part")
+    if row is None or any(k not in row for k in keys):
+        raise ValueError(f"{name}: the finding test takes one row of a differences.csv (with {', '.join(keys)})")
+    path = (result_dir / spec["file"]).parent / CORRECTIONS_FILE
+    rows = [r for r in read_rows(path, f"{name}.file (its {CORRECTIONS_FILE})")
+            if all(r[k] == row[k] for k in keys)]
+    if len(rows) != 1:
+        raise ValueError(f"{name}: {path} holds {len(rows)} rows for {[row[k] for k in keys]}, expected one")
+    return "holds" if rows[0]["survives"] == "true" else "unresolved"
+
+
 def _fmt(m: Measured, scale: float, signed: bool, digits: int) -> str:
     def one(x: float) -> str:
         return f"{scale * x:+.{digits}f}" if signed else f"{scale * x:.{digits}f}"
@@ -281,8 +304,10 @@ def check_claim(result: str, result_dir: Path, item: object, where: str, seen: s
         raise ValueError(f"{where}.value: test {test} takes no value")
     fmt = item.get("format", {})
     scale, signed, digits = fmt.get("scale", 100), fmt.get("signed", False), fmt.get("digits", 1)
-    measured = {name: measure(result_dir, spec, f"{where}.measures.{name}") for name, spec in measures.items()}
-    verdict = decide(test, list(measured.values()), value)
+    measured = {name: measure(result_dir, spec, f"{where}.measures.{name}")
+                for name, spec in measures.items()}
+    verdict = (survives(result_dir, measures, next(iter(measured.values())), f"{where}.measures")
+               if test == "finding" else decide(test, list(measured.values()), value))
     if len(measured) == 1:
         shown = _fmt(next(iter(measured.values())), scale, signed, digits)
     else:
@@ -341,24 +366,38 @@ def all_results(root: Path = RESULTS_DIR) -> list[Path]:
     return sorted(p.parent for p in root.glob(f"*/{CLAIMS_FILE}"))
 
 
-def rendered_texts(root: Path, verdicts: dict[tuple[str, str], Verdict], texts: list[Path]) -> dict[Path, str]:
+def render(text: str, where: str, verdicts: dict[tuple[str, str], Verdict], report_of: str | None) -> str:
+    """`text` with its claim references expanded and, for the REPORT.md of result `report_of`,
+    its claims block (appended as a "## Claims" section where it has none)."""
+    new = expand_references(text, verdicts, where)
+    mine = [v for v in verdicts.values() if v.result == report_of]
+    if not mine:
+        return new
+    block = claims_block(mine)
+    if CLAIMS_BLOCK.search(new):
+        return CLAIMS_BLOCK.sub(lambda m: m.group(1) + block + "\n" + m.group(3), new)
+    return (new.rstrip("\n") + "\n\n## Claims\n\n<!-- generated: claims -->\n" + block
+            + "\n<!-- end generated: claims -->\n")
+
+
+def every_verdict(root: Path) -> dict[tuple[str, str], Verdict]:
+    return {(v.result, v.claim_id): v for d in all_results(root) for v in check_result(d)}
+
+
+def rendered_texts(verdicts: dict[tuple[str, str], Verdict], texts: list[Path]) -> dict[Path, str]:
     """{file: its text as the claims render it}: the REPORT.md claims blocks and every reference."""
-    by_result: dict[str, list[Verdict]] = {}
-    for v in verdicts.values():
-        by_result.setdefault(v.result, []).append(v)
-    fresh = {}
-    for path in texts:
-        text = path.read_text()
-        new = expand_references(text, verdicts, str(path))
-        if path.name == "REPORT.md" and path.parent.name in by_result:
-            block = claims_block(by_result[path.parent.name])
-            if CLAIMS_BLOCK.search(new):
-                new = CLAIMS_BLOCK.sub(lambda m: m.group(1) + block + "\n" + m.group(3), new)
-            else:
-                new = new.rstrip("\n") + "\n\n## Claims\n\n<!-- generated: claims -->\n" + block + \
-                    "\n<!-- end generated: claims -->\n"
-        fresh[path] = new
-    return fresh
+    return {path: render(path.read_text(), str(path), verdicts,
+                         path.parent.name if path.name == "REPORT.md" else None) for path in texts}
+
+
+def claims_section(result_dir: Path, text: str) -> str:
+    """A REPORT.md's `text` as a report writer leaves it: with the claims of `result_dir` (when it
+    has a claims.toml) and the references to the claims of every result beside it expanded."""
+    if not (result_dir / CLAIMS_FILE).is_file():
+        return text
+    verdicts = every_verdict(result_dir.parent)
+    verdicts |= {(v.result, v.claim_id): v for v in check_result(result_dir)}
+    return render(text, str(result_dir / "REPORT.md"), verdicts, result_dir.name)
 
 
 def claim_texts(root: Path) -> list[Path]:
@@ -386,7 +425,8 @@ def claims_main(args: argparse.Namespace) -> int:
     root = Path(args.root)
     if args.all == bool(args.results):
         raise ValueError("results: name results (R ...) or pass --all, not both or neither")
-    dirs = all_results(root) if args.all else [Path(r) if Path(r).is_dir() else root / r for r in args.results]
+    dirs = (all_results(root) if args.all
+            else [Path(r) if Path(r).is_dir() else root / r for r in args.results])
     verdicts = {}
     for d in dirs:
         for v in check_result(d):
@@ -396,9 +436,8 @@ def claims_main(args: argparse.Namespace) -> int:
     texts = claim_texts(root) if args.all else [p for d in dirs for p in (d / "notes.md", d / "REPORT.md")
                                                   if p.is_file()]
     if args.all or args.write:
-        every = verdicts if not args.write or args.all else {
-            (v.result, v.claim_id): v for d in all_results(root) for v in check_result(d)} | verdicts
-        fresh = rendered_texts(root, every, texts)
+        every = verdicts if args.all else every_verdict(root) | verdicts
+        fresh = rendered_texts(every, texts)
         if args.write:
             for path, text in fresh.items():
                 if text != path.read_text():
@@ -409,7 +448,8 @@ def claims_main(args: argparse.Namespace) -> int:
             if stale:
                 print(f"claims: stale text(s), rewrite with boxpush claims --all --write: {', '.join(stale)}")
                 return 1
+    disagreements = ", ".join(f"{v.result}/{v.claim_id} computes {v.verdict}, stated {v.stated}"
+                              for v in wrong)
     print(f"claims: {len(verdicts) - len(wrong)} of {len(verdicts)} verdicts as the texts state"
-          + (": " + ", ".join(f"{v.result}/{v.claim_id} computes {v.verdict}, stated {v.stated}" for v in wrong)
-             if wrong else ""))
+          + (f": {disagreements}" if wrong else ""))
     return 1 if wrong else 0

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.atomic import write_text
+from training.claims import claims_section
 from training.config import PHYSICS
 from training.figures import (
     discover_runs,
@@ -286,4 +287,4 @@ def write_report(directory: str | Path, out: str | Path | None = None, media: bo
     notes = directory / "notes.md"
     if notes.exists():
         lines += ["## Analysis", "", notes.read_text().strip(), ""]
-    return write_text(out / "REPORT.md", "\n".join(lines) + "\n")
+    return write_text(out / "REPORT.md", claims_section(directory, "\n".join(lines) + "\n"))

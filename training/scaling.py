@@ -37,7 +37,17 @@ from pathlib import Path
 import numpy as np
 
 from sim.atomic import check_writable_dir, write_bytes, write_text
-from training.ablate import NAME, Variant, eval_options, read_study_file, train_config
+from training.ablate import (
+    NAME,
+    Amendment,
+    Variant,
+    eval_options,
+    parse_amendments,
+    read_study_file,
+    train_config,
+)
+from training.ablate_report import amendment_lines
+from training.claims import claims_section
 from training.config import parse_seeds
 
 STUDY_KEYS = (
@@ -51,6 +61,7 @@ STUDY_KEYS = (
     "goal",
     "arena",
     "recipe",
+    "amendments",
 )
 ARENA_KEYS = ("name", "train", "held_out", "settings", "eval")
 RECIPE_KEYS = ("name", "hypothesis", "train_sizes", "settings", "scenario_changes", "kind", "status",
@@ -136,6 +147,7 @@ class ScalingStudy:
     eval_episodes: int
     held_out_noise: float
     goal: dict
+    amendments: tuple[Amendment, ...] = ()
 
     def config(self, recipe: Recipe, arena: Arena, agents: int, where: str = ""):
         """The TrainConfig of a recipe in an arena: the arena's settings, the recipe's over them,
@@ -265,6 +277,7 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
         eval_episodes=episodes,
         held_out_noise=float(data.get("held_out_noise", 0.1)),
         goal=dict(goal),
+        amendments=parse_amendments(data.get("amendments"), where),
     )
     for recipe in study.recipes:  # every runnable recipe's settings are valid in every arena
         if recipe.runnable and recipe.kind == "sb3_ppo":
@@ -588,6 +601,15 @@ def write_report(
         f"{wall:.0f} s. Success (%) with its 95 % seed-bootstrap interval; the goal: "
         f"{study.goal}.",
         "",
+        f"The columns, at {study.goal.get('noise', 0.1):.0%} noise: **diagonal**, the mean over the "
+        "cells whose run size is a train size of the recipe; **down**, over the cells run with fewer "
+        "agents than trained; **up**, with more; **worst cell**, the lowest success over run sizes "
+        f"{study.run_sizes[0]}-{study.run_sizes[-1]} of the train size whose lowest is highest (the "
+        "one team a designer would pick; its interval resamples seeds and takes that minimum and "
+        "maximum again in each resample); **held out**, the mean over every held-out layout and run "
+        "size; **goal**: met where the worst cell's and the held-out interval's low ends clear the "
+        "goal, missed where either high end falls short of it, else unresolved.",
+        "",
         "| recipe | arena | diagonal | down | up | worst cell | held out | goal |",
         "|---|---|---|---|---|---|---|---|",
     ]
@@ -612,10 +634,11 @@ def write_report(
         lines.append(f"| {recipe} | {arena} | {wall['train']:.0f} s | {wall['tables']:.0f} s | "
                      f"{wall['load']:.1f} |")
     lines += ["", f"All stages: {total:.0f} s ({total / 3600:.2f} h).",
-              "", "## Recipes, declared before their results", ""]
+              "", "## Recipes and their hypotheses", ""]
     for recipe in study.recipes:
         note = "" if recipe.runnable else " (not implemented yet: no numbers)"
         lines.append(f"- **{recipe.name}**{note}, trained at {list(recipe.train_sizes)}: {recipe.hypothesis}")
+    lines += amendment_lines(study)
     lines += ["", "## Figures", ""]
     for recipe, arena in verdicts:
         rows = [r for r in cells_rows if r["recipe"] == recipe and r["arena"] == arena]
@@ -625,7 +648,7 @@ def write_report(
             f"![{recipe} in {arena}](figures/{heat.name}) ![{recipe} in {arena}](figures/{curve.name})",
             "",
         ]
-    write_text(out / "REPORT.md", "\n".join(lines) + "\n")
+    write_text(out / "REPORT.md", claims_section(out, "\n".join(lines) + "\n"))
 
 
 def add_scale_parser(commands: argparse._SubParsersAction) -> argparse.ArgumentParser:

@@ -111,3 +111,37 @@ def top_seeds(per_seed: np.ndarray, rank_by: list[int], k: int,
     keys = [rows] + [-per_seed[rows, column] for column in reversed(rank_by)]
     order = np.lexsort(keys, axis=-1)
     return np.take_along_axis(rows, order[:, :k], axis=1)
+
+
+def bootstrap_p_value(resampled: np.ndarray) -> float:
+    """Two-sided bootstrap p-value of "the difference is 0" from a difference's resamples: twice
+    the smaller tail share of resamples at or beyond 0, with the +1 that keeps a p-value from a
+    finite number of resamples above 0 (Davison & Hinkley 1997, eq. 4.11), capped at 1."""
+    resampled = np.asarray(resampled, dtype=np.float64)
+    tail = min(int((resampled <= 0).sum()), int((resampled >= 0).sum()))
+    return min(1.0, 2.0 * (tail + 1) / (resampled.size + 1))
+
+
+def holm_adjusted(p_values: list[float]) -> list[float]:
+    """Holm's step-down adjusted p-values (family-wise error): the i-th smallest p times (m - i),
+    made non-decreasing in that order, capped at 1; in the order given."""
+    m = len(p_values)
+    order = sorted(range(m), key=lambda i: p_values[i])
+    adjusted, running = [0.0] * m, 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p_values[i]))
+        adjusted[i] = running
+    return adjusted
+
+
+def benjamini_hochberg_adjusted(p_values: list[float]) -> list[float]:
+    """Benjamini-Hochberg adjusted p-values (false discovery rate): the i-th smallest p times m / i,
+    made non-increasing from the largest down, capped at 1; in the order given."""
+    m = len(p_values)
+    order = sorted(range(m), key=lambda i: p_values[i])
+    adjusted, running = [0.0] * m, 1.0
+    for rank in range(m - 1, -1, -1):
+        i = order[rank]
+        running = min(running, m * p_values[i] / (rank + 1))
+        adjusted[i] = running
+    return adjusted
