@@ -29,6 +29,7 @@ mkdir -p "$docs"
 cp "$runs/scaling.csv" "$runs/summary.csv" "$runs/REPORT.md" "$docs/"
 rm -rf "$docs/figures" "$docs/tables"
 cp -r "$runs/figures" "$runs/tables" "$docs/"
+.venv/bin/boxpush claims scaling --write  # the REPORT's claims block, from the committed claims.toml
 for recipe in "$runs"/runs/*/*; do  # each recipe's training wall times
   [ -f "$recipe/timings.json" ] || continue
   mkdir -p "assets/pretrained/scaling/${recipe#"$runs"/runs/}"

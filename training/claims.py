@@ -54,7 +54,7 @@ TESTS = {
     "above": (1, True), "below": (1, True), "inside": (1, True), "outside": (1, True),
     "positive": (1, False), "negative": (1, False), "excludes_zero": (1, False),
     "includes_zero": (1, False),
-    "greater": (2, False), "order": (None, False), "best": (None, False),
+    "greater": (2, False), "order": (None, False), "best": (None, False), "worst": (None, False),
     "equals": (1, True), "between": (1, True), "ratio_between": (2, True), "same": (2, False),
     "finding": (1, False),
 }
@@ -234,8 +234,12 @@ def decide(test: str, measured: list[Measured], value) -> str:
         return "holds" if math.isclose(first.value, measured[1].value, rel_tol=0, abs_tol=1e-9) else "false"
     if test == "greater":
         return _separate(measured[0], measured[1])
-    pairs = (list(zip(measured, measured[1:])) if test == "order"
-             else [(first, other) for other in measured[1:]])  # best: the first above every other
+    if test == "order":
+        pairs = list(zip(measured, measured[1:]))
+    elif test == "best":  # the first above every other
+        pairs = [(first, other) for other in measured[1:]]
+    else:  # worst: the first below every other
+        pairs = [(other, first) for other in measured[1:]]
     verdicts = [_separate(a, b) for a, b in pairs]
     if "false" in verdicts:
         return "false"
@@ -435,6 +439,7 @@ def claims_main(args: argparse.Namespace) -> int:
     wrong = [v for v in verdicts.values() if not v.agrees]
     texts = claim_texts(root) if args.all else [p for d in dirs for p in (d / "notes.md", d / "REPORT.md")
                                                   if p.is_file()]
+    stale = []
     if args.all or args.write:
         every = verdicts if args.all else every_verdict(root) | verdicts
         fresh = rendered_texts(every, texts)
@@ -447,9 +452,8 @@ def claims_main(args: argparse.Namespace) -> int:
             stale = [str(p) for p, text in fresh.items() if text != p.read_text()]
             if stale:
                 print(f"claims: stale text(s), rewrite with boxpush claims --all --write: {', '.join(stale)}")
-                return 1
     disagreements = ", ".join(f"{v.result}/{v.claim_id} computes {v.verdict}, stated {v.stated}"
                               for v in wrong)
     print(f"claims: {len(verdicts) - len(wrong)} of {len(verdicts)} verdicts as the texts state"
           + (f": {disagreements}" if wrong else ""))
-    return 1 if wrong else 0
+    return 1 if wrong or stale else 0

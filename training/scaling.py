@@ -601,7 +601,7 @@ def write_report(
         f"{wall:.0f} s. Success (%) with its 95 % seed-bootstrap interval; the goal: "
         f"{study.goal}.",
         "",
-        f"The columns, at {study.goal.get('noise', 0.1):.0%} noise: **diagonal**, the mean over the "
+        f"The columns, at {100 * study.goal.get('noise', 0.1):.0f} % noise: **diagonal**, the mean over the "
         "cells whose run size is a train size of the recipe; **down**, over the cells run with fewer "
         "agents than trained; **up**, with more; **worst cell**, the lowest success over run sizes "
         f"{study.run_sizes[0]}-{study.run_sizes[-1]} of the train size whose lowest is highest (the "
