@@ -17,9 +17,9 @@ from pathlib import Path
 
 import sim.batched
 from sim.scenario import load_scenario
-from training.ablate import eval_options
+from training.studies.ablate import eval_options
+from training.studies.transfer import evaluate_cell
 from training.timings import measured_on
-from training.transfer import evaluate_cell
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -7,7 +7,7 @@ the scenario and free-form metadata as JSON) and loaded back unchanged.
 
 Recording: `Recorder`, fed the actions and the `BatchStep` of every step
 of a batched rollout someone else drives (the trainer, or
-`training.recordings.record_episodes`, which runs a policy the way
+`training.studies.recordings.record_episodes`, which runs a policy the way
 `agents.rollout.run_episodes` does); it hands back each episode of the envs
 it watches as it ends, auto-reset included. Nothing here runs a policy:
 render/ imports only sim.

@@ -24,10 +24,10 @@ from pathlib import Path
 import numpy as np
 
 from sim.atomic import write_text
-from training.claims import claims_section
-from training.figures import discover_runs
+from training.reports.claims import claims_section
+from training.rundir import discover_runs
 from training.stats import read_metrics
-from training.transfer import EvalOptions, evaluate_cell, load_paper_results, paper_table
+from training.studies.transfer import EvalOptions, evaluate_cell, load_paper_results, paper_table
 
 LAST = 200  # training episodes summarised per run, as `boxpush report` does
 TRAINING_COLUMNS = ("team_size", "seed", "greedy_success", "last200_success", "final_epsilon",

@@ -25,8 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sim.atomic import write_text  # noqa: E402
-from training.ablate_report import paper_triangles  # noqa: E402
-from training.scaling import load_scaling  # noqa: E402
+from training.reports.ablate_report import paper_triangles  # noqa: E402
+from training.studies.scaling import load_scaling  # noqa: E402
 
 RESULTS = ROOT / "docs" / "results"
 README = ROOT / "README.md"

@@ -15,7 +15,7 @@ import sys
 import numpy as np
 
 from agents.dqn_config import DQNConfig
-from training.figures import discover_runs
+from training.rundir import discover_runs
 from training.stats import read_metrics
 
 LAST = 200  # episodes of the training success [paper: the tables' networks are the final ones]

@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 
-from training.figures import discover_runs
+from training.rundir import discover_runs
 from training.stats import read_metrics
 
 LAST = 200  # episodes, as the training summaries and final_epsilon.py

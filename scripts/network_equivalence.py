@@ -17,8 +17,8 @@ import argparse
 
 import numpy as np
 
-from training.figures import discover_runs
-from training.transfer import evaluate_cell
+from training.rundir import discover_runs
+from training.studies.transfer import evaluate_cell
 
 BOOTSTRAP = 10_000
 

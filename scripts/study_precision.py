@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from training.ablate import read_table, triangles
+from training.studies.ablate import read_table, triangles
 
 STUDY = Path(__file__).resolve().parents[1] / "docs" / "results" / "ablations"
 

@@ -8,7 +8,8 @@ import pytest
 
 from training import trainer
 from training.config import TrainConfig
-from training.trainer import run_dir, train_runs
+from training.rundir import run_dir
+from training.trainer import train_runs
 
 
 def train_killed_then_resumed(config: TrainConfig, seed: int, out: Path, kill_after: int) -> Path:

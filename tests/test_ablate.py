@@ -28,11 +28,12 @@ from agents.dqn_config import DQNConfig
 from sim.batched import BatchedBoxPushing
 from sim.scenario import load_scenario
 from training import trainer
-from training.ablate import load_study, parse_study, train_config
 from training.cli import main
 from training.config import TrainConfig
+from training.rundir import check_finished_runs
+from training.studies.ablate import load_study, parse_study, train_config
+from training.studies.transfer import EvalOptions, non_greedy_noise, team_members
 from training.trainer import train_runs
-from training.transfer import EvalOptions, non_greedy_noise, team_members
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = """
@@ -151,7 +152,7 @@ def test_a_rerun_retrains_and_replays_nothing(tiny, monkeypatch):
     before = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.name in kept}
     assert len(before) == 2 * 4 + 2 * 2  # two runs, two tables
     monkeypatch.setattr("training.trainer.train_grid", lambda *a, **k: pytest.fail("retrained"))
-    monkeypatch.setattr("training.transfer.evaluate_cell", lambda *a, **k: pytest.fail("replayed"))
+    monkeypatch.setattr("training.studies.transfer.evaluate_cell", lambda *a, **k: pytest.fail("replayed"))
     assert main(["ablate", str(study), "--out", str(out), *ARGS]) == 0
     assert {p: p.stat().st_mtime_ns for p in before} == before
 
@@ -435,7 +436,7 @@ def test_parameter_sharing_trains_one_network_per_team(tmp_path):
 def test_the_papers_triangles_are_its_table_2_cells():
     """Table 2 (noise 10 %), SPEC.md: diagonal 94.2, 99.9, 88.8, 94.6; below it 65.0, 80.6, 90.6,
     99.2, 97.9, 96.0; above it 5.7, 0.0, 0.1, 0.0, 0.1, 0.0."""
-    from training.ablate_report import paper_triangles
+    from training.reports.ablate_report import paper_triangles
 
     diag, down, up = paper_triangles(0.1, [3, 4, 5, 6])
     assert diag == pytest.approx((94.2 + 99.9 + 88.8 + 94.6) / 400)
@@ -454,7 +455,7 @@ def test_a_moved_study_directory_resumes_and_no_interactions_writes_no_table(tin
     shutil.copytree(out, moved)
     (moved / "interactions.csv").unlink()
     monkeypatch.setattr("training.trainer.train_grid", lambda *a, **k: pytest.fail("retrained"))
-    monkeypatch.setattr("training.transfer.evaluate_cell", lambda *a, **k: pytest.fail("replayed"))
+    monkeypatch.setattr("training.studies.transfer.evaluate_cell", lambda *a, **k: pytest.fail("replayed"))
     assert main(["ablate", str(study), "--out", str(moved), *ARGS, "--no-interactions"]) == 0
     assert not (moved / "interactions.csv").exists()
     strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in read_rows(moved / "ablations.csv")]
@@ -463,13 +464,11 @@ def test_a_moved_study_directory_resumes_and_no_interactions_writes_no_table(tin
 
 
 def test_networks_of_a_variant_run_longer_are_taken_and_other_settings_refused(tmp_path):
-    from training.ablate import check_networks_dir
-
     # A variant run on until epsilon annealed keeps its own length (its row states it).
     coulomb, viscous = "momentum_coulomb", "momentum_viscous"
     train_runs(TrainConfig(agents=3, episodes=3, scenario=coulomb), [0], tmp_path, progress=False)
-    check_networks_dir(TrainConfig(episodes=2, scenario=coulomb), "coulomb", tmp_path, [3], [0])
+    check_finished_runs(tmp_path, TrainConfig(episodes=2, scenario=coulomb), [3], [0], "variant coulomb")
     with pytest.raises(ValueError, match="scenario.momentum.model"):
-        check_networks_dir(TrainConfig(episodes=2, scenario=viscous), "viscous", tmp_path, [3], [0])
+        check_finished_runs(tmp_path, TrainConfig(episodes=2, scenario=viscous), [3], [0], "variant viscous")
     with pytest.raises(ValueError, match=r"lacks finished runs \(team size, seed\) \[\(3, 1\)\]"):
-        check_networks_dir(TrainConfig(episodes=2, scenario=coulomb), "coulomb", tmp_path, [3], [0, 1])
+        check_finished_runs(tmp_path, TrainConfig(episodes=2, scenario=coulomb), [3], [0, 1], "variant coulomb")

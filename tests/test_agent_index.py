@@ -10,8 +10,9 @@ from agents.policy import GreedyTeam, load_networks
 from sim import BoxPushingEnv, load_scenario
 from sim.kernel import agent_observation_size, observation_size
 from training.config import TrainConfig
-from training.trainer import run_dir, train_runs
-from training.transfer import evaluate_cell
+from training.rundir import run_dir
+from training.studies.transfer import evaluate_cell
+from training.trainer import train_runs
 
 INDEXED = load_scenario("paper").overlay({"sensor": {"observe_agent_index": True}}, name="indexed")
 

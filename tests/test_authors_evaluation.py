@@ -19,10 +19,10 @@ import pytest
 from agents.policy import GreedyTeam, load_networks
 from agents.rollout import run_episodes
 from sim import BatchedBoxPushing, load_scenario
-from training.ablate import eval_options
 from training.cli import main
 from training.stats import bootstrap_interval, top_seeds
-from training.transfer import (
+from training.studies.ablate import eval_options
+from training.studies.transfer import (
     SELECTED_COLUMNS,
     SUMMARY_FILE,
     TRANSFER_COLUMNS,
@@ -368,7 +368,7 @@ def test_exploring_extra_members_touch_only_the_extra_members():
 
 def test_fresh_extra_members_start_from_the_runs_own_init():
     """A run trained from the authors' N(0, 0.3) init fills its extra members from that init."""
-    from training.transfer import run_init
+    from training.studies.transfer import run_init
 
     authors = Path(__file__).resolve().parents[1] / "assets" / "pretrained" / "authors_2019"
     assert run_init([authors / "n3_s0", authors / "n3_s1"]) == "authors"

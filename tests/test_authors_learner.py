@@ -14,8 +14,9 @@ from agents.dqn_config import DQNConfig, epsilon, learning_calls, learns_at
 from training import trainer
 from training.config import TrainConfig, add_config_flags, config_from_args
 from training.learners import read_learner
+from training.rundir import run_dir
 from training.stats import read_metrics
-from training.trainer import run_dir, train_runs
+from training.trainer import train_runs
 
 ROOT = Path(__file__).resolve().parents[1]
 # The overlay's learner with a warm-up short enough for a few episodes, and a target copy

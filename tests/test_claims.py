@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from training.claims import Measured, check_result, decide, measure
 from training.cli import main
+from training.reports.claims import Measured, check_result, decide, measure
 from training.stats import top_seeds
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -7,7 +7,7 @@ import numpy as np
 
 from sim.scenario import load_scenario
 from training.cli import main
-from training.compare import compare_sequence, replay
+from training.studies.compare import compare_sequence, replay
 
 
 def test_compare_cli_writes_numbers_and_a_png(tmp_path, capsys):

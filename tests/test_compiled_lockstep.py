@@ -18,7 +18,8 @@ from sim.scenario import load_scenario, with_changes
 from tests.resume import train_killed_then_resumed
 from training.compiled_lockstep import draws_needed, put_after_draws
 from training.config import TrainConfig
-from training.trainer import run_dir, train_grid
+from training.rundir import run_dir
+from training.trainer import train_grid
 
 FILES = ("metrics.csv", "networks.pt", "checkpoint.pt")
 

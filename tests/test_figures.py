@@ -3,13 +3,13 @@ import csv
 import imageio.v3 as iio
 import numpy as np
 
-from training.figures import (
-    discover_runs,
+from training.reports.figures import (
     plot_agent_distances,
     plot_learning_curves,
     plot_success_rates,
     plot_transfer_heatmaps,
 )
+from training.rundir import discover_runs
 
 
 def fake_run(path, n_agents, seed, episodes=400):

@@ -16,7 +16,8 @@ from sim.kernel import start_problem
 from sim.layouts import draw_layout, draw_layouts
 from tests.resume import train_killed_then_resumed
 from training.config import TrainConfig
-from training.trainer import run_dir, train_grid, train_runs
+from training.rundir import run_dir
+from training.trainer import train_grid, train_runs
 
 ROOT = Path(__file__).resolve().parent.parent
 SPREAD = {"start_x": 60.0, "start_y": 120.0, "start_theta": 20.0, "obstacle_x": 40.0, "obstacle_y": 80.0}

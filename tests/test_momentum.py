@@ -471,8 +471,8 @@ def test_render_and_evaluate_use_the_runs_scenario_unless_a_flag_overrides(tmp_p
                               reason="training/ is not ported to sim.scenario yet")
     from render.recording import Recording
     from training.config import TrainConfig
+    from training.studies.transfer import evaluate_cell
     from training.trainer import train_runs
-    from training.transfer import evaluate_cell
 
     train_runs(TrainConfig(agents=3, episodes=4, scenario="momentum_coulomb"), [0], tmp_path, progress=False)
     run = tmp_path / "n3_s0"
@@ -490,7 +490,7 @@ def test_render_and_evaluate_use_the_runs_scenario_unless_a_flag_overrides(tmp_p
         assert not np.allclose(rec.poses[:len(replay)], replayed_poses(rec.regions, other)[:len(replay)],
                                atol=1e-3)
     # evaluate: the env of every cell is built in the run's coulomb scenario, or in the override.
-    import training.transfer as transfer
+    import training.studies.transfer as transfer
 
     built = []
 
@@ -510,8 +510,8 @@ def test_a_run_that_sees_the_velocity_trains_and_is_evaluated_on_12_numbers(tmp_
                         reason="training/ is not ported to sim.scenario yet")
     from agents.policy import load_networks
     from training.config import TrainConfig
+    from training.studies.transfer import evaluate_cell
     from training.trainer import train_runs
-    from training.transfer import evaluate_cell
 
     train_runs(TrainConfig(agents=3, episodes=3, scenario="observe_velocity"), [0], tmp_path, progress=False)
     run = tmp_path / "n3_s0"

@@ -4,17 +4,17 @@ are parsed, checked and shown."""
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
+import tomllib
 
-from training.ablate import comparison_rows, difference_rows, parse_study
-from training.ablate_report import amendment_lines
-from training.scaling import parse_scaling
+from training.reports.ablate_report import amendment_lines
 from training.stats import benjamini_hochberg_adjusted, bootstrap_p_value, holm_adjusted
-from training.transfer import TransferCell
+from training.studies.ablate import comparison_rows, difference_rows, parse_study
+from training.studies.scaling import parse_scaling
+from training.studies.transfer import TransferCell
 
 # Holm (1979) and Benjamini & Hochberg (1995) by hand for p = (0.01, 0.04, 0.03, 0.005), m = 4:
 # sorted 0.005, 0.01, 0.03, 0.04 -> Holm 4*0.005, 3*0.01, 2*0.03, 1*0.04 made non-decreasing

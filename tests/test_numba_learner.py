@@ -22,7 +22,7 @@ import torch
 
 from agents.dqn import DQNConfig, NetShape, StackedDQN, init_params
 from training.config import TrainConfig
-from training.run_config import check_run_config
+from training.rundir import check_run_config
 
 ROOT = Path(__file__).resolve().parents[1]
 HAS_NUMBA = importlib.util.find_spec("numba") is not None
@@ -103,7 +103,7 @@ def test_an_adam_beta_of_one_is_refused_naming_the_field(name):
 @needs_numba
 def test_a_numba_run_repeats_bit_for_bit_and_records_its_kernel(tmp_path):
     from agents.policy import load_networks
-    from training.run_config import read_run_config
+    from training.rundir import read_run_config
     from training.trainer import train_runs
 
     config = TrainConfig(agents=3, episodes=12, dqn=DQNConfig(update_kernel="numba"))

@@ -8,8 +8,9 @@ from agents.dqn import DQNConfig
 from sim import BatchedBoxPushing, BoxPushingEnv, load_scenario
 from sim.kernel import TEAM_SIZE_UNIT, observation_size
 from training.config import TrainConfig
+from training.rundir import run_dir
 from training.stats import read_metrics
-from training.trainer import run_dir, train_runs
+from training.trainer import train_runs
 
 COUNTED = load_scenario("paper").overlay({"sensor": {"observe_team_size": True}}, name="counted")
 PAPER = load_scenario("paper")

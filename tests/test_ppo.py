@@ -16,13 +16,13 @@ from training.ppo import (
     POLICY_FILE,
     PPOSettings,
     action_logits,
-    evaluate_ppo_cell,
     load_policy,
     play_policies,
     policy_actions,
     ppo_settings,
 )
-from training.transfer import capped
+from training.studies.scaling import evaluate_ppo_cell
+from training.studies.transfer import capped
 
 TINY = PPOSettings(box_steps=1024, boxes=8, n_steps=32)
 
@@ -188,7 +188,7 @@ def test_a_run_is_exact_kept_when_finished_and_refused_under_other_settings(tmp_
 def test_a_tiny_study_trains_once_and_plays_the_runs_sampled_and_greedy(tmp_path, monkeypatch):
     pytest.importorskip("stable_baselines3")
     import training.ppo
-    from training.scaling import parse_scaling, run_scaling
+    from training.studies.scaling import parse_scaling, run_scaling
 
     played = []  # (policy, step cap) of every cell played
     evaluate = training.ppo.evaluate_ppo_cell

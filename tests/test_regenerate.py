@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from training.figures import discover_runs
-from training.transfer import TRANSFER_COLUMNS, EvalOptions, csv_table, evaluate_cell
+from training.rundir import discover_runs
+from training.studies.transfer import TRANSFER_COLUMNS, EvalOptions, csv_table, evaluate_cell
 
 ROOT = Path(__file__).resolve().parent.parent
 ASSETS = ROOT / "assets" / "pretrained"
@@ -94,7 +94,7 @@ def test_a_committed_run_of_the_fused_learner_retrains_bit_for_bit(run, tmp_path
     import torch
 
     from training import trainer
-    from training.run_config import read_train_config
+    from training.rundir import read_train_config
 
     committed = ASSETS / run
     config = read_train_config(committed / "config.json")

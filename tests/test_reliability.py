@@ -25,8 +25,8 @@ from sim.batched import BatchedBoxPushing
 from sim.env import BoxPushingEnv
 from sim.scenario import load_scenario
 from training.cli import main
-from training.run_config import config_differences
 from training.run_lock import run_dir_lock
+from training.rundir import config_differences
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_TRAIN = ["--agents", "2", "--episodes", "4", "--checkpoint-every", "2", "--buffer-size", "200",
@@ -66,7 +66,7 @@ def no_work(monkeypatch):
     def forbidden(*args, **kwargs):
         raise AssertionError("work started before the arguments were checked")
 
-    monkeypatch.setattr("training.transfer.evaluate_cell", forbidden)
+    monkeypatch.setattr("training.studies.transfer.evaluate_cell", forbidden)
     monkeypatch.setattr("training.trainer._Lockstep", forbidden)
     monkeypatch.setattr("training.sweep.run_local", forbidden)
 

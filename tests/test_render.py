@@ -30,7 +30,7 @@ from sim.scene import (
     agent_squares,
     render_scene,
 )
-from training.recordings import record_episodes
+from training.studies.recordings import record_episodes
 
 SCENARIO = load_scenario("paper")
 

@@ -17,7 +17,7 @@ from sim.batched import BatchedBoxPushing
 from sim.scenario import load_scenario
 from sim.scene import BOX
 from training.cli import main
-from training.recordings import record_episodes
+from training.studies.recordings import record_episodes
 
 SCENARIO = load_scenario("paper")
 

@@ -5,7 +5,7 @@ import shutil
 import numpy as np
 
 from training.cli import main
-from training.report import matrix, triangle_means
+from training.reports.report import matrix, triangle_means
 
 
 def test_triangles():

@@ -1,4 +1,4 @@
-"""The scaling study runner (training.scaling, `boxpush scale`): the declared study parses, a tiny
+"""The scaling study runner (training.studies.scaling, `boxpush scale`): the declared study parses, a tiny
 study trains, tests every run size and held-out layout, summarises with intervals, resumes from
 its tables, and refuses bad declarations by name."""
 
@@ -11,7 +11,7 @@ import pytest
 
 from training import scaling
 from training.cli import main as cli_main
-from training.scaling import (
+from training.studies.scaling import (
     SCALING_COLUMNS,
     SUMMARY_COLUMNS,
     goal_verdict,
@@ -19,8 +19,8 @@ from training.scaling import (
     parse_scaling,
     worst_cell,
 )
+from training.studies.transfer import CellEstimate, TransferCell
 from training.timings import read_timings
-from training.transfer import CellEstimate, TransferCell
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -162,7 +162,7 @@ def test_a_tiny_study_trains_tests_every_size_and_layout_and_resumes(tmp_path, m
     def no_play(*args, **kwargs):
         raise AssertionError("a stored table was played again")
 
-    monkeypatch.setattr("training.transfer.evaluate_cell", no_play)
+    monkeypatch.setattr("training.studies.transfer.evaluate_cell", no_play)
     scaling.run_scaling(study, tmp_path, log=lambda m: None)
     assert (tmp_path / "scaling.csv").read_bytes() == before
     # Each stage's wall time was kept once (the second call did nothing), and the report sums them.

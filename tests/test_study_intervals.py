@@ -10,8 +10,8 @@ import io
 import numpy as np
 import pytest
 
-from training.ablate import difference_rows, networks_digest, parse_study, same_table
-from training.transfer import (
+from training.studies.ablate import difference_rows, networks_digest, parse_study, same_table
+from training.studies.transfer import (
     SUMMARY_COLUMNS,
     TransferCell,
     estimate_cells,

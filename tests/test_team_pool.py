@@ -8,8 +8,9 @@ from agents.dqn import DQNConfig, NetShape, StackedDQN, init_params
 from tests.resume import train_killed_then_resumed
 from training import trainer
 from training.config import TrainConfig
+from training.rundir import run_dir
 from training.stats import read_metrics
-from training.trainer import run_dir, train_runs
+from training.trainer import train_runs
 
 POOL = TrainConfig(agents=5, episodes=12, checkpoint_every=4, team_pool_min=2,
                    dqn=DQNConfig(buffer_size=5000, eps_decay_steps=2000))

@@ -18,8 +18,9 @@ from agents.rollout import run_episodes
 from sim.batched import BatchedBoxPushing
 from training.cli import main as cli_main
 from training.config import TrainConfig, parse_seeds
+from training.rundir import run_dir
 from training.stats import read_metrics
-from training.trainer import metric_columns, run_dir, train_grid, train_runs
+from training.trainer import metric_columns, train_grid, train_runs
 
 ROOT = Path(__file__).resolve().parents[1]
 # Small enough to be quick, long enough that learning starts, targets sync,

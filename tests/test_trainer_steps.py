@@ -13,8 +13,9 @@ from agents.scripted import ScriptedTeam
 from sim.batched import BatchedBoxPushing
 from training.compiled_lockstep import CompiledLockstep
 from training.config import TrainConfig
+from training.rundir import run_dir
 from training.stats import read_metrics
-from training.trainer import run_dir, train_grid, train_runs
+from training.trainer import train_grid, train_runs
 
 # The tests that watch a step of the lockstep (`watch`, a patched method) train with loop "python":
 # the compiled lockstep does the same steps in one call, and tests/test_compiled_lockstep.py shows

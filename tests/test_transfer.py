@@ -12,7 +12,8 @@ from agents.rollout import run_episodes
 from sim import BatchedBoxPushing, load_scenario
 from sim.kernel import box_vertices
 from training.cli import main
-from training.transfer import evaluate_cell, play_transfer, run_scenario
+from training.rundir import runs_scenario
+from training.studies.transfer import evaluate_cell, play_transfer
 
 
 @pytest.fixture(scope="module")
@@ -112,12 +113,12 @@ def test_a_team_that_touches_and_then_crosses_the_line_has_not_succeeded():
 
 def test_runs_are_played_in_their_recorded_scenario_and_mixed_worlds_are_refused(tmp_path):
     # The pretrained runs' config.json predate scenarios ("on_contact": "terminate"): the paper's.
-    assert run_scenario(MIXED) == load_scenario("paper")
+    assert runs_scenario(MIXED) == load_scenario("paper")
     other = tmp_path / "n3_s3"
     shutil.copytree(MIXED[1], other)
     config = other / "config.json"
     config.write_text(config.read_text().replace('"on_contact": "terminate"', '"on_contact": "continue"'))
-    assert run_scenario([other]) == load_scenario("contact_continue")
+    assert runs_scenario([other]) == load_scenario("contact_continue")
     with pytest.raises(ValueError, match=r"runs: .*n3_s3 was trained in scenario 'contact_continue', "
                                          r"but .*n3_s0 in 'paper' \(another world\)"):
         evaluate_cell([MIXED[0], other], 3, 0.0, "kinematic", 2)

@@ -23,6 +23,7 @@ from agents.dqn_config import (
 from agents.net_shape import FUSED_HIDDEN
 from sim.batched import MAX_TEAM_SIZE, PHYSICS
 from sim.scenario import Scenario, load_scenario, named_as_shipped, scenario_from_dict
+from training.learners import read_learner
 
 CONFIG_VERSION = 1
 # train_grid's `loop`, how a lockstep is stepped (not a setting: the same bits either way): auto
@@ -181,6 +182,14 @@ def scenario_table(scenario: Scenario) -> dict:
     return table
 
 
+def capped(scenario: Scenario, max_steps: int | None) -> Scenario:
+    """`scenario` with its episodes cut at `max_steps` steps (a timeout is no success: only the
+    goal is); None: `scenario` as it is. The scenario's own rule bounds the value."""
+    if max_steps is None:
+        return scenario
+    return scenario.overlay({"episode": {"max_steps": max_steps}}, name=scenario.name)
+
+
 def legacy_scenario(settings: dict) -> Scenario:
     """The scenario of a pre-scenario config.json's env settings: the paper's with those laid
     over it (momentum "viscous" -> momentum.model, obstacle_offset -> the obstacle's y, ...)."""
@@ -247,8 +256,6 @@ def config_from_args(args: argparse.Namespace, cls: type = TrainConfig) -> objec
     config = cls(**values)
     learner = getattr(args, "learner", None) if cls is TrainConfig else None
     if learner is not None:
-        from training.learners import read_learner
-
         settings = read_learner(learner)
         dqn = {k: v for k, v in settings.pop("dqn").items()
                if getattr(config.dqn, k) == getattr(DQNConfig(), k)}
@@ -275,3 +282,37 @@ def parse_seeds(text: str) -> list[int]:
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds: a seed repeats in {text!r}")
     return seeds
+
+
+def config_from_settings(settings: dict, agents: int, episodes: int, where: str) -> TrainConfig:
+    """The one TrainConfig of a study variant or a scaling recipe: the defaults with `settings` (any
+    flag of `boxpush train`; DQNConfig fields flat, `double_dqn = true`, or under `dqn`; a
+    `learner` overlay, training.learners, under them). `episodes` in settings overrides `episodes`;
+    a bad setting is a ValueError starting with `where`."""
+    train_fields = {f.name for f in fields(TrainConfig)} - {"dqn", "agents"}
+    dqn_fields = {f.name for f in fields(DQNConfig)}
+    top, dqn = {"agents": agents, "episodes": episodes}, {}
+    settings = dict(settings)
+    if "learner" in settings:  # a learner overlay (training.learners) under the settings given
+        try:
+            learner = read_learner(settings.pop("learner"))
+        except ValueError as err:
+            raise ValueError(f"{where}: settings: {err}") from None
+        dqn.update(learner.pop("dqn"))
+        top.update(learner)
+    for key, value in settings.items():
+        if key == "dqn" and isinstance(value, dict):
+            dqn.update(value)
+        elif key in train_fields:
+            top[key] = value
+        elif key in dqn_fields:
+            dqn[key] = value
+        else:
+            raise ValueError(f"{where}: settings: unknown field {key!r}; expected a field "
+                             f"of TrainConfig ({sorted(train_fields)}) or DQNConfig ({sorted(dqn_fields)})")
+    try:
+        return TrainConfig(**top, dqn=DQNConfig(**dqn))
+    except TypeError as err:
+        raise ValueError(f"{where}: settings: {err}") from None
+    except ValueError as err:
+        raise ValueError(f"{where}: settings: {err}") from None

@@ -37,12 +37,16 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from gymnasium import spaces
 
+from agents.rollout import run_episodes
 from sim.atomic import write_files
 from sim.batched import BatchedBoxPushing
 from sim.env import observation_space_of
 from sim.regions import N_ACTIONS
 from sim.scenario import Scenario, scenario_from_dict
+from training.config import capped
+from training.sweep import start_worker
 
 POLICY_FILE = "policy.pt"
 # A run's settings: not config.json, which every DQN tool reads as a TrainConfig.
@@ -122,8 +126,6 @@ def _vec_env_class():
         SB3's `terminal_observation` and `TimeLimit.truncated` in the ending step's infos."""
 
         def __init__(self, boxes: int, n_agents: int, scenario: Scenario) -> None:
-            from gymnasium import spaces
-
             self.env = BatchedBoxPushing(boxes, n_agents, scenario=scenario)
             self.n_agents = n_agents
             self.render_mode = None  # SB3's VecEnv asks its envs for one; these draw nothing
@@ -309,10 +311,7 @@ def play_policies(actors: list, run_agents: int, noise: float, episodes: int, rn
                   layout_seed: int = 0) -> np.ndarray:
     """(runs * episodes,) success of `episodes` episodes per run with teams of `run_agents`
     sharing the run's policy, each member acting at random with probability `noise`, in the
-    layouts of (`layout_seed`, e), as training.transfer.play_transfer plays the DQN recipes."""
-    from agents.rollout import run_episodes
-    from training.transfer import capped
-
+    layouts of (`layout_seed`, e), as training.studies.transfer.play_transfer plays the DQN recipes."""
     torch.set_num_threads(1)
     n_runs = len(actors)
     envs = np.arange(n_runs * episodes)
@@ -335,33 +334,6 @@ def play_policies(actors: list, run_agents: int, noise: float, episodes: int, rn
         stats = run_episodes(env, team, noise=noise, rng=rng, compact=True, on_keep=keep,
                              layout_seed=layout_seed, layout_episodes=np.arange(n_runs * episodes) % episodes)
     return stats.success
-
-
-def evaluate_ppo_cell(runs: list[Path], run_agents: int, noise: float, episodes: int, policy: str,
-                      scenario: Scenario, max_steps: int | None = None, seed: int = 0):
-    """The TransferCell of teams of `run_agents` sharing each run's policy (one run per seed), as
-    training.transfer.evaluate_cell makes a DQN recipe's: its random numbers seeded by (seed,
-    trained size, run size, noise), the layouts by `seed`."""
-    from training.stats import bootstrap_interval
-    from training.transfer import TransferCell
-
-    loaded = [load_policy(run) for run in runs]
-    n_trained = loaded[0]["n_agents"]
-    sizes = {str(run): p["n_agents"] for run, p in zip(runs, loaded)}
-    if len(set(sizes.values())) > 1:
-        raise ValueError(f"runs: expected sb3_ppo runs of one team size, got {sizes}")
-    observed = BatchedBoxPushing(1, run_agents, scenario=scenario).obs_size
-    for run, p in zip(runs, loaded):
-        if p["obs_size"] != observed:
-            raise ValueError(f"{run}: its policy reads {p['obs_size']} inputs, scenario {scenario.name!r} "
-                             f"observes {observed}; play it in the world it was trained in")
-    rng = np.random.default_rng([seed, n_trained, run_agents, round(noise * 1000)])
-    success = play_policies([p["actor"] for p in loaded], run_agents, noise, episodes, rng, scenario,
-                            policy, max_steps, layout_seed=seed)
-    per_run = success.reshape(len(runs), episodes).mean(axis=1)
-    mean, low, high = bootstrap_interval(per_run)
-    return TransferCell(n_trained, run_agents, noise, "kinematic", mean, low, high, episodes, len(runs),
-                        tuple(float(v) for v in per_run))
 
 
 def _train_job(args: tuple) -> tuple[int, int, float]:
@@ -387,7 +359,6 @@ def train_ppo_grid(settings: PPOSettings, scenario: Scenario, sizes: list[int], 
             n, s, wall = _train_job(job)
             log(f"sb3_ppo: n{n}_s{s} trained in {wall:.0f} s")
         return len(jobs)
-    from training.sweep import start_worker  # one Numba thread a worker, and gone with its parent
 
     with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=start_worker,
                              initargs=(os.getpid(),)) as pool:

@@ -30,11 +30,12 @@ from multiprocessing import get_context
 from pathlib import Path
 
 import numba
+from tqdm import tqdm
 
 from agents.policy import NETWORKS_FILE
 from training.config import TrainConfig
-from training.run_config import check_run_config
-from training.trainer import CONFIG, run_dir, train_grid
+from training.rundir import CONFIG, check_run_config, run_dir
+from training.trainer import train_grid
 
 PARENT_POLL_S = 0.5  # how often a local worker checks that the sweep that started it lives
 PROGRESS_POLL_S = 2.0  # how often the sweep's progress bar reads its runs' metrics.csv
@@ -141,8 +142,6 @@ class SweepProgress:
         self.dirs = [run_dir(job.out_dir, n, seed) for job in jobs for n, seed in job.runs]
         self.bar = None
         if show:
-            from tqdm import tqdm
-
             self.bar = tqdm(total=len(self.dirs) * episodes, unit="ep", desc="sweep", dynamic_ncols=True)
         self.tick()
 
@@ -251,15 +250,5 @@ def sweep(base: TrainConfig, team_sizes: list[int], seeds: list[int], out_dir: P
             outcomes = run_local(jobs, workers, report, bar.tick)
     finally:
         bar.close()
-    plot_sweep_curves(out_dir, team_sizes, seeds)
     return outcomes
 
-
-def plot_sweep_curves(out_dir: Path, team_sizes: list[int], seeds: list[int]) -> None:
-    """`OUT/learning_curve_n{N}.png` of every team size with a finished run, from all its finished seeds."""
-    from training.figures import plot_learning_curves  # matplotlib only here, in the parent
-
-    for n in sorted(team_sizes):
-        dirs = [run_dir(out_dir, n, s) for s in seeds if (run_dir(out_dir, n, s) / NETWORKS_FILE).exists()]
-        if dirs:
-            plot_learning_curves({n: dirs}, out_dir / f"learning_curve_n{n}.png")

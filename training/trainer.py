@@ -64,11 +64,13 @@ from typing import NamedTuple
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from agents.dqn import NetShape, RunReplay, StackedDQN, epsilon, init_params
 from agents.dqn_config import learning_calls, learns_at
 from agents.policy import NETWORKS_FILE as NETWORKS
 from agents.policy import NETWORKS_KIND
+from render.recording import Recorder
 from sim.atomic import remove_stale_temps, write_bytes
 from sim.batched import BatchedBoxPushing, batch_step
 from sim.kernel import agent_observation_size, with_agent_index
@@ -76,19 +78,13 @@ from sim.regions import N_ACTIONS, region_distance
 from training.compiled_lockstep import CompiledLockstep
 from training.compiled_lockstep import refusal as compiled_refusal
 from training.config import CONFIG_VERSION, LOOPS, TrainConfig
-from training.run_config import check_run_config
 from training.run_lock import run_dir_lock
+from training.rundir import CONFIG, METRICS, check_run_config, run_dir
 from training.stats import read_metrics
 
 CHECKPOINT = "checkpoint.pt"
 RECORDINGS = "recordings"
-METRICS = "metrics.csv"
-CONFIG = "config.json"
 CHECKPOINT_KIND = "boxpush-train-checkpoint"
-
-
-def run_dir(out_dir: Path | str, n_agents: int, seed: int) -> Path:
-    return Path(out_dir) / f"n{n_agents}_s{seed}"
 
 
 def metric_columns(n_agents: int, pool: bool = False) -> list[str]:
@@ -629,10 +625,7 @@ class _Lockstep:
 
 def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progress: bool = True,
                resume: bool = False, loop: str = "auto") -> list[RunResult]:
-    """Train one run per seed of `config.agents` agents together; see the module docstring.
-
-    Draws `OUT/learning_curve_n{N}.png` at the end.
-    """
+    """Train one run per seed of `config.agents` agents together; see the module docstring."""
     if not seeds:
         raise ValueError("seeds: expected at least one seed")
     out_dir = Path(out_dir)
@@ -640,13 +633,7 @@ def train_runs(config: TrainConfig, seeds: list[int], out_dir: Path | str, progr
         found = sorted(p.name for p in out_dir.glob("n*_s*")) if out_dir.exists() else []
         raise ValueError(f"resume: no run of {config.agents} agents for these seeds in {out_dir} "
                          f"(found {found or 'nothing'})")
-    results = train_grid(config, [(config.agents, seed) for seed in seeds], out_dir, progress, resume,
-                         loop=loop)
-    from training.figures import plot_learning_curves  # matplotlib only once a run has finished
-
-    plot_learning_curves({config.agents: [r.run_dir for r in results]},
-                         out_dir / f"learning_curve_n{config.agents}.png")
-    return results
+    return train_grid(config, [(config.agents, seed) for seed in seeds], out_dir, progress, resume, loop=loop)
 
 
 def train_grid(base: TrainConfig, runs: list[tuple[int, int]], out_dir: Path | str, progress: bool = True,
@@ -739,8 +726,6 @@ class _EpisodeRecorder:
     """
 
     def __init__(self, env: BatchedBoxPushing, every: int) -> None:
-        from render.recording import Recorder  # numpy only; no pygame
-
         self.every = every
         self.recorder = Recorder(env, envs=[]) if every else None
 
@@ -805,7 +790,6 @@ def _write_networks(run: _Run, params: torch.Tensor, shape: NetShape) -> None:
 def _progress_bar(runs: list[_Run], config: TrainConfig, progress: bool):
     if not progress:
         return None
-    from tqdm import tqdm
 
     sizes = sorted({run.n for run in runs})
     teams = f"n{sizes[0]}" if len(sizes) == 1 else f"n{sizes[0]}-{sizes[-1]}"

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 
 from sim.atomic import write_text
-from training.claims import claims_section
+from training.reports.claims import claims_section
+from training.reports.figures import plot_sweep_curves, plot_transfer_heatmaps
+from training.studies.ablate import ALPHA, PRIMARY_NOISE, PRIMARY_PART, AblationResults, Plan
+from training.studies.transfer import load_paper_results, paper_table
 from training.timings import machine
-from training.transfer import load_paper_results, paper_table
-
-BASELINE = "baseline"  # the variant the differences are taken from, when the study has it
 
 
 def paper_triangles(noise: float, sizes: list[int]) -> tuple[float, float, float] | None:
@@ -73,8 +73,6 @@ def _interval(row: dict | None, signed: bool = False, survivors: set | None = No
 
 def comparison_lines(comparisons: list[dict]) -> list[str]:
     """The REPORT section that says how many differences survive the correction, and which."""
-    from training.ablate import ALPHA, PRIMARY_NOISE, PRIMARY_PART
-
     lines = ["", "## Many comparisons, corrected", "",
              f"A difference is a finding only after correction for the number made "
              f"(`multiple_comparisons.csv`). Each difference's two-sided p-value is read from its "
@@ -124,11 +122,19 @@ def amendment_lines(study) -> list[str]:
     return lines
 
 
-def write_ablation_report(plan, results: dict, interactions: list[dict], intervals: list[dict],
-                          differences: list[dict], comparisons: list[dict]) -> Path:
-    from training.figures import plot_transfer_heatmaps
+def report_study(plan: Plan, tabulated: AblationResults) -> Path:
+    """The study's figures and REPORT.md: each train variant trained here gets its sweep's learning
+    curves (runs/<variant>/learning_curve_n{N}.png), then the REPORT."""
+    for variant in plan.study.variants:
+        if variant.kind == "train" and plan.selected(variant) and variant.name not in plan.networks:
+            plot_sweep_curves(plan.runs_dir(variant.name), list(plan.study.team_sizes), list(plan.seeds))
+    return write_ablation_report(plan, tabulated)
 
+
+def write_ablation_report(plan: Plan, tabulated: AblationResults) -> Path:
     study, out = plan.study, plan.out
+    results, interactions, intervals = tabulated.variants, tabulated.interactions, tabulated.intervals
+    differences, comparisons = tabulated.differences, tabulated.comparisons
     sizes = list(study.team_sizes)
     rows = [row for _, row in results.values()]
     lines = [f"# Ablation study: {study.name or 'unnamed'}", "", study.description.strip(), "",

@@ -13,57 +13,36 @@ from the paper, the likely causes are a person's reading, not a script's.
 
 from __future__ import annotations
 
-import csv
 import os
 import time
 from pathlib import Path
 
 import numpy as np
 
+from render.animation import recording_frames, write_animation, write_image
+from render.gallery import gallery_image
+from render.trace import trace_image
 from sim.atomic import write_text
-from training.claims import claims_section
 from training.config import PHYSICS
-from training.figures import (
-    discover_runs,
+from training.reports.claims import claims_section
+from training.reports.figures import (
     plot_agent_distances,
     plot_learning_curves,
     plot_success_rates,
     plot_transfer_heatmaps,
 )
-from training.run_config import read_run_config, read_train_config
+from training.rundir import discover_runs, read_run_config, read_train_config
 from training.stats import (
     WINDOW,
     episodes_to_convergence,
     read_metrics,
     successful_return_curve,
 )
+from training.studies.recordings import record_run
+from training.studies.transfer import load_paper_results, paper_table, read_transfer
 from training.timings import machine, read_timings
-from training.transfer import TRANSFER_COLUMNS, load_paper_results, paper_table
 
 LAST = 200  # episodes at the end of training summarised per run
-
-
-def read_transfer(path: Path) -> list[dict]:
-    """Rows of a transfer.csv with numbers parsed; [] when the file is missing."""
-    if not path.exists():
-        return []
-    with path.open(newline="") as handle:
-        reader = csv.DictReader(handle)
-        missing = [key for key in TRANSFER_COLUMNS if key not in (reader.fieldnames or [])]
-        if missing:
-            raise ValueError(f"{path}: column(s) {missing} missing; expected a transfer.csv of "
-                             "boxpush evaluate")
-        rows = list(reader)
-    for line, row in enumerate(rows, start=2):
-        try:
-            for key in ("train_agents", "run_agents", "episodes", "networks"):
-                row[key] = int(row[key])
-            for key in ("noise", "success", "ci_low", "ci_high"):
-                row[key] = float(row[key])
-        except (TypeError, ValueError):
-            raise ValueError(f"{path}: line {line}: column {key!r} is {row[key]!r}, "
-                             "expected a number") from None
-    return rows
 
 
 def matrix(rows: list[dict], noise: float, sizes: list[int], physics: str | None = None) -> np.ndarray:
@@ -190,10 +169,6 @@ def render_section(directory: Path, out: Path, runs_by_size: dict[int, list[Path
     `boxpush render RUN --out GIF --trace PNG --scale 0.5` and `boxpush render RUN --failures
     PNG --noise 0.3 --episodes 200` write, by the library calls of that command (no CLI here)."""
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    from render.animation import recording_frames, write_animation, write_image
-    from render.gallery import gallery_image
-    from render.trace import trace_image
-    from training.recordings import record_run
 
     lines = []
     media = out / "figures"

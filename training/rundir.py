@@ -1,6 +1,9 @@
-"""A run directory's `config.json`: read it, check it, and name what differs from the requested run.
+"""A run directory `n{N}_s{seed}/`: its files, its stored config, the world it was trained in, and
+the checks that it is complete and what it says it is.
 
-The trainer writes `config.json` when a run starts (`version`, `seed`,
+Every module that reads a run reads it through these functions, so each question (which runs a
+sweep directory holds, which scenario a run was trained in, whether its networks are its team
+size's) is answered once. The trainer writes `config.json` when a run starts (`version`, `seed`,
 `n_agents`, `config`: the settings its results depend on,
 `TrainConfig.learning_dict()`, and `checkpoint_every`). Resume and sweep
 read it back before any work; every way it can be wrong (unreadable, not
@@ -11,10 +14,79 @@ ValueError that names the file and the field.
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import replace
 from pathlib import Path
 
+from agents.policy import NETWORKS_FILE, load_networks
+from sim.scenario import Scenario
 from training.config import CONFIG_VERSION, TrainConfig
+
+CONFIG = "config.json"
+METRICS = "metrics.csv"
+RUN_NAME = re.compile(r"^n(\d+)_s(\d+)$")
+
+
+def run_dir(out_dir: Path | str, n_agents: int, seed: int) -> Path:
+    return Path(out_dir) / f"n{n_agents}_s{seed}"
+
+
+def discover_runs(sweep_dir: str | Path, needs: str = METRICS) -> dict[int, list[Path]]:
+    """{team size: run dirs sorted by seed} for every `n{N}_s{seed}` holding the file `needs`."""
+    found: dict[int, list[tuple[int, Path]]] = {}
+    for path in sorted(Path(sweep_dir).iterdir()):
+        match = RUN_NAME.match(path.name)
+        if match and (path / needs).is_file():
+            found.setdefault(int(match[1]), []).append((int(match[2]), path))
+    return {n: [p for _, p in sorted(runs)] for n, runs in sorted(found.items())}
+
+
+def trained_config(run: str | Path) -> TrainConfig:
+    """The TrainConfig a run was trained with, from its config.json; the defaults (the paper's
+    kinematic world) for a run without one, as the committed networks of the first sweeps are."""
+    path = Path(run) / CONFIG
+    return read_train_config(path) if path.exists() else TrainConfig()
+
+
+def runs_scenario(runs: list[Path]) -> Scenario:
+    """The scenario the runs were trained in; a ValueError naming the runs if they disagree."""
+    found = {run: trained_config(run).scenario for run in runs}
+    first = found[runs[0]]
+    for run, scenario in found.items():
+        if scenario != first:
+            raise ValueError(f"runs: {run} was trained in scenario {scenario.name!r}, but {runs[0]} in "
+                             f"{first.name!r} (another world); evaluate runs of one scenario together")
+    return first
+
+
+def check_finished_runs(out: Path, base: TrainConfig, team_sizes: list[int], seeds: list[int],
+                        what: str) -> None:
+    """A ValueError unless `out` holds a finished run of `base`'s settings for every team size and
+    seed (`what` names them in the message). A run may be longer than `base.episodes`: a run
+    trained on until epsilon annealed keeps its own length."""
+    missing = []
+    for n in team_sizes:
+        for seed in seeds:
+            d = run_dir(out, n, seed)
+            if not (d / NETWORKS_FILE).exists() or not (d / CONFIG).exists():
+                missing.append((n, seed))
+                continue
+            episodes = read_run_config(d / CONFIG)["config"]["episodes"]
+            check_run_config(d / CONFIG, replace(base, agents=n, episodes=episodes), seed)
+    if missing:
+        raise ValueError(f"--networks: {out} lacks finished runs (team size, seed) {missing} of {what}")
+
+
+def check_networks(runs: dict[int, list[Path]]) -> None:
+    """Every run's networks.pt can be read and holds as many networks as its name n{N}_s{seed} says,
+    and the config.json of the runs of one size can be read and agree on the scenario."""
+    for n, paths in runs.items():
+        for run in paths:
+            nets = load_networks(run)
+            if nets.n_agents != n:
+                raise ValueError(f"sweep_dir: {run / NETWORKS_FILE} holds {nets.n_agents} agents' "
+                                 f"networks, but its directory name {run.name} says {n}")
+        runs_scenario(paths)
 
 
 def config_differences(saved: object, wanted: dict, prefix: str = "") -> list[str]:

@@ -33,7 +33,6 @@ paired designs; where a paired difference is committed (differences.csv), a clai
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import re
@@ -58,7 +57,7 @@ TESTS = {
     "equals": (1, True), "between": (1, True), "ratio_between": (2, True), "same": (2, False),
     "finding": (1, False),
 }
-CORRECTIONS_FILE = "multiple_comparisons.csv"  # beside a study's differences.csv (training.ablate)
+CORRECTIONS_FILE = "multiple_comparisons.csv"  # beside a study's differences.csv (training.studies.ablate)
 STATISTICS = ("row", "count", "mean", "width", "top_mean")
 VALUE_COLUMNS = ("success", "difference", "value")
 CLAIM_REF = re.compile(r"<!-- claim: ([\w-]+)/([\w-]+) -->(.*?)<!-- end claim -->", flags=re.S)
@@ -411,49 +410,37 @@ def claim_texts(root: Path) -> list[Path]:
     return texts + ([readme] if readme.is_file() else [])
 
 
-def add_claims_parser(commands: argparse._SubParsersAction) -> None:
-    parser = commands.add_parser("claims", help="check each stated result against the committed data",
-                                 description=__doc__.splitlines()[0])
-    parser.add_argument("results", nargs="*", metavar="R",
-                        help="result names (docs/results/R) or directories holding a claims.toml")
-    parser.add_argument("--all", action="store_true", help="every docs/results/R with a claims.toml; "
-                        "exit 1 if a verdict is not what the texts state, or a text is stale")
-    parser.add_argument("--write", action="store_true",
-                        help="write the verdicts into the REPORT.md claims blocks and the claim "
-                             "references of notes.md, REPORT.md and README.md")
-    parser.add_argument("--root", default=str(RESULTS_DIR), help=argparse.SUPPRESS)
-    parser.set_defaults(run=claims_main)
-
-
-def claims_main(args: argparse.Namespace) -> int:
-    root = Path(args.root)
-    if args.all == bool(args.results):
+def run_claims(root: Path, results: list[str], check_all: bool, write: bool, echo=print) -> int:
+    """Check the claims of `results` (names or directories) or, with `check_all`, of every result
+    and text; with `write`, render the texts. Prints each verdict through `echo`; the exit status:
+    1 when a verdict is not what a text states or a text is stale, else 0."""
+    if check_all == bool(results):
         raise ValueError("results: name results (R ...) or pass --all, not both or neither")
-    dirs = (all_results(root) if args.all
-            else [Path(r) if Path(r).is_dir() else root / r for r in args.results])
+    dirs = (all_results(root) if check_all
+            else [Path(r) if Path(r).is_dir() else root / r for r in results])
     verdicts = {}
     for d in dirs:
         for v in check_result(d):
             verdicts[(v.result, v.claim_id)] = v
-            print(f"{v.result:<18} {v.claim_id:<34} {v.verdict:<10} (stated {v.stated}) {v.shown}")
+            echo(f"{v.result:<18} {v.claim_id:<34} {v.verdict:<10} (stated {v.stated}) {v.shown}")
     wrong = [v for v in verdicts.values() if not v.agrees]
-    texts = claim_texts(root) if args.all else [p for d in dirs for p in (d / "notes.md", d / "REPORT.md")
+    texts = claim_texts(root) if check_all else [p for d in dirs for p in (d / "notes.md", d / "REPORT.md")
                                                   if p.is_file()]
     stale = []
-    if args.all or args.write:
-        every = verdicts if args.all else every_verdict(root) | verdicts
+    if check_all or write:
+        every = verdicts if check_all else every_verdict(root) | verdicts
         fresh = rendered_texts(every, texts)
-        if args.write:
+        if write:
             for path, text in fresh.items():
                 if text != path.read_text():
                     write_text(path, text)
-                    print(f"claims: wrote {path}")
+                    echo(f"claims: wrote {path}")
         else:
             stale = [str(p) for p, text in fresh.items() if text != p.read_text()]
             if stale:
-                print(f"claims: stale text(s), rewrite with boxpush claims --all --write: {', '.join(stale)}")
+                echo(f"claims: stale text(s), rewrite with boxpush claims --all --write: {', '.join(stale)}")
     disagreements = ", ".join(f"{v.result}/{v.claim_id} computes {v.verdict}, stated {v.stated}"
                               for v in wrong)
-    print(f"claims: {len(verdicts) - len(wrong)} of {len(verdicts)} verdicts as the texts state"
+    echo(f"claims: {len(verdicts) - len(wrong)} of {len(verdicts)} verdicts as the texts state"
           + (f": {disagreements}" if wrong else ""))
     return 1 if wrong or stale else 0

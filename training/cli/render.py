@@ -1,6 +1,6 @@
 """`boxpush render`: roll out a team (trained or scripted), then write a GIF, a trace still, a gallery.
 
-Rendering only reads recordings: the rollout runs first (training.recordings,
+Rendering only reads recordings: the rollout runs first (training.studies.recordings,
 or recordings are loaded from files), then render/ draws the pictures from
 what was recorded. The command lives in training/, above render/ and agents/,
 so render/ imports nothing but sim.
@@ -13,6 +13,20 @@ import os
 from pathlib import Path
 
 import numpy as np
+
+from agents.policy import load_policy
+from agents.scripted import ScriptedTeam
+from render.animation import check_animation_path, recording_frames, write_animation, write_image
+from render.failures import classify_all
+from render.gallery import gallery_image
+from render.recording import Recording
+from render.trace import trace_image
+from sim.atomic import check_writable_dir, is_temp_file
+from sim.batched import MAX_TEAM_SIZE, BatchedBoxPushing
+from sim.scenario import load_scenario
+from training.config import MAX_SEED
+from training.rundir import RUN_NAME
+from training.studies.recordings import record_episodes, trained_world
 
 DEFAULT_AGENTS = 4
 # Screen pixels per world px [assumed]: an animation holds every frame in memory, about
@@ -63,7 +77,6 @@ def load_team_policy(args: argparse.Namespace, scenario):
         if args.run_dir is not None:
             raise ValueError(f"run_dir: give either a run directory ({args.run_dir!r}) "
                              "or --policy scripted, not both")
-        from agents.scripted import ScriptedTeam
 
         n_agents = DEFAULT_AGENTS if args.agents is None else args.agents
         return ScriptedTeam(scenario, n_agents).act, n_agents
@@ -71,8 +84,6 @@ def load_team_policy(args: argparse.Namespace, scenario):
         raise ValueError("expected a run directory, or --policy scripted")
     if not Path(args.run_dir).is_dir():
         raise ValueError(f"run_dir: {args.run_dir!r} is not a directory")
-    from agents.policy import load_policy
-    from training.figures import RUN_NAME
 
     policy = load_policy(args.run_dir)
     # A run's team acts as trained: its own size, on the observation it learnt from.
@@ -90,12 +101,8 @@ def load_team_policy(args: argparse.Namespace, scenario):
 def rollout_world(args: argparse.Namespace) -> tuple[str, object]:
     """(physics, scenario) of the rollout: those a run was trained with (its config.json; the
     paper's kinematic world for the scripted team), or the ones a flag gives."""
-    from sim.scenario import load_scenario
-
     physics, scenario = "kinematic", load_scenario("paper")
     if args.run_dir is not None and args.policy is None:
-        from training.recordings import trained_world
-
         physics, scenario = trained_world(args.run_dir)
     if args.physics is not None:
         physics = args.physics
@@ -106,10 +113,6 @@ def rollout_world(args: argparse.Namespace) -> tuple[str, object]:
 
 def check_render_args(args: argparse.Namespace) -> None:
     """Every flag and path of `render`, before any rollout; a ValueError naming the flag."""
-    from sim.atomic import check_writable_dir
-    from sim.batched import MAX_TEAM_SIZE
-    from training.config import MAX_SEED
-
     if not (args.out or args.trace or args.failures):
         raise ValueError("nothing to write: give --out, --trace and/or --failures")
     for name, lo, hi in (("episodes", 1, MAX_EPISODES), ("every", 1, 10**6), ("seed", 0, MAX_SEED)):
@@ -126,8 +129,6 @@ def check_render_args(args: argparse.Namespace) -> None:
     if not 0.1 <= args.fps <= 100.0:
         raise ValueError(f"--fps: expected frames per second in [0.1, 100], got {args.fps:g}")
     if args.out:
-        from render.animation import check_animation_path
-
         check_animation_path(args.out)
     for flag in ("out", "trace", "failures", "save_recording"):
         path = getattr(args, flag)
@@ -144,10 +145,6 @@ def check_render_args(args: argparse.Namespace) -> None:
 
 def render_main(args: argparse.Namespace) -> int:
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    from render.recording import Recording
-    from sim.atomic import is_temp_file
-    from sim.batched import BatchedBoxPushing
-    from training.recordings import record_episodes
 
     check_render_args(args)
     physics, scenario = rollout_world(args)
@@ -170,20 +167,11 @@ def render_main(args: argparse.Namespace) -> int:
         if args.save_recording:
             print(f"wrote {recording.save(args.save_recording)}")
         if args.out:
-            from render.animation import recording_frames, write_animation
-
             path = write_animation(args.out, recording_frames(recording, args.scale), args.fps)
             print(f"wrote {path} ({recording.steps + 1} frames at {args.fps:g} fps)")
         if args.trace:
-            from render.animation import write_image
-            from render.trace import trace_image
-
             print(f"wrote {write_image(args.trace, trace_image(recording, args.every, args.scale))}")
     if args.failures:
-        from render.animation import write_image
-        from render.failures import classify_all
-        from render.gallery import gallery_image
-
         if args.recordings:
             # Hidden temp files of writes a killed run left are no recordings (sim.atomic).
             files = sorted(f for f in Path(args.recordings).glob("*.npz") if not is_temp_file(f))

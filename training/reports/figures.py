@@ -6,11 +6,13 @@ each with a `metrics.csv` (training.trainer). Every figure is a PNG.
 
 from __future__ import annotations
 
-import re
 import warnings
 from pathlib import Path
 
 import matplotlib
+
+from agents.policy import NETWORKS_FILE
+from training.rundir import run_dir
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -18,18 +20,6 @@ import numpy as np  # noqa: E402
 
 from sim.atomic import atomic_path  # noqa: E402
 from training.stats import WINDOW, read_metrics, successful_return_curve, windowed  # noqa: E402
-
-RUN_NAME = re.compile(r"^n(\d+)_s(\d+)$")
-
-
-def discover_runs(sweep_dir: str | Path, needs: str = "metrics.csv") -> dict[int, list[Path]]:
-    """{team size: run dirs sorted by seed} for every `n{N}_s{seed}` holding the file `needs`."""
-    found: dict[int, list[tuple[int, Path]]] = {}
-    for path in sorted(Path(sweep_dir).iterdir()):
-        match = RUN_NAME.match(path.name)
-        if match and (path / needs).is_file():
-            found.setdefault(int(match[1]), []).append((int(match[2]), path))
-    return {n: [p for _, p in sorted(runs)] for n, runs in sorted(found.items())}
 
 
 def curve_window(episodes: int) -> int:
@@ -133,3 +123,11 @@ def save_figure(fig, out: str | Path) -> Path:
         fig.savefig(tmp, dpi=110)
     plt.close(fig)
     return Path(out)
+
+
+def plot_sweep_curves(out_dir: Path, team_sizes: list[int], seeds: list[int]) -> None:
+    """`OUT/learning_curve_n{N}.png` of every team size with a finished run, from all its finished seeds."""
+    for n in sorted(team_sizes):
+        dirs = [run_dir(out_dir, n, s) for s in seeds if (run_dir(out_dir, n, s) / NETWORKS_FILE).exists()]
+        if dirs:
+            plot_learning_curves({n: dirs}, out_dir / f"learning_curve_n{n}.png")

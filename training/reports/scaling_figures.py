@@ -1,4 +1,4 @@
-"""The scaling study's figures (training.scaling): a heat map of train x run success and success
+"""The scaling study's figures (training.studies.scaling): a heat map of train x run success and success
 against run size, per recipe and arena, at each noise level of the training layout."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from training.figures import save_figure  # noqa: E402
+from training.reports.figures import save_figure  # noqa: E402
 
 
 def _grid(rows: list[dict], noise: float) -> tuple[list[int], list[int], dict]:

@@ -5,7 +5,7 @@ learner settings and test protocol) and recipes (learner settings and the team s
 Every runnable recipe trains in every arena (a sweep: finished runs skipped, exact resume) and
 is tested at every run size of `run_sizes` and every noise level in its training scenario, and
 at `held_out_noise` in each held-out layout; every cell over all seeds, with its 95 % seed
-bootstrap (training.transfer.estimate_cells). DIR holds:
+bootstrap (training.studies.transfer.estimate_cells). DIR holds:
 - `runs/<arena>/<recipe>/n{N}_s{seed}/`: the runs;
 - `tables/<arena>/<recipe>/<layout>/`: transfer.csv and transfer.md of the cells (`layout`
   "train" or a held-out scenario) and cells.json (with each seed's success), reused when
@@ -26,7 +26,6 @@ recipe's runs (the same training settings) its own way, e.g. greedily instead of
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -36,19 +35,30 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.atomic import check_writable_dir, write_bytes, write_text
-from training.ablate import (
-    NAME,
+from sim.atomic import write_bytes, write_text
+from sim.batched import BatchedBoxPushing
+from sim.scenario import Scenario, load_scenario
+from training.config import config_from_settings, parse_seeds
+from training.ppo import load_policy, play_policies, ppo_settings, train_ppo_grid
+from training.stats import bootstrap_interval, percentile_interval
+from training.studies.ablate import eval_options
+from training.studies.studyfile import (
     Amendment,
-    Variant,
-    eval_options,
+    checked_keys,
+    named_table,
     parse_amendments,
     read_study_file,
-    train_config,
 )
-from training.ablate_report import amendment_lines
-from training.claims import claims_section
-from training.config import parse_seeds
+from training.studies.transfer import (
+    TransferCell,
+    csv_table,
+    estimate_cells,
+    evaluate_cell,
+    summary_parts,
+    write_transfer,
+)
+from training.sweep import sweep
+from training.timings import read_timings, record_timing
 
 STUDY_KEYS = (
     "name",
@@ -120,14 +130,10 @@ class Recipe:
 
     def ppo(self):
         """The PPOSettings of an sb3_ppo recipe (training.ppo)."""
-        from training.ppo import ppo_settings
-
         return ppo_settings(self.settings, f"recipe {self.name}: settings")
 
     def world(self, scenario: str):
         """The scenario `scenario` as this recipe's networks see it (its scenario_changes)."""
-        from sim.scenario import load_scenario
-
         base = load_scenario(scenario)
         if not self.scenario_changes:
             return base
@@ -152,31 +158,8 @@ class ScalingStudy:
     def config(self, recipe: Recipe, arena: Arena, agents: int, where: str = ""):
         """The TrainConfig of a recipe in an arena: the arena's settings, the recipe's over them,
         in the arena's training scenario (with the recipe's scenario_changes)."""
-        variant = Variant(
-            recipe.name,
-            "train",
-            recipe.hypothesis,
-            settings={**arena.settings, **recipe.settings, "scenario": recipe.world(arena.train)},
-        )
-        return train_config(variant, agents, 5000, where or f"recipe {recipe.name} in {arena.name}")
-
-
-def _named_table(item: object, allowed: tuple[str, ...], kind: str, index: int, where: str) -> str:
-    """The name of the index-th [[kind]] table, its keys checked; a ValueError naming it."""
-    _keys(item, allowed, f"{where}: {kind}[{index}]")
-    name = item.get("name", "")
-    if not isinstance(name, str) or not NAME.match(name):
-        raise ValueError(f"{where}: {kind}[{index}].name: expected a short lower-case name, got {name!r}")
-    return name
-
-
-def _keys(table: object, allowed: tuple[str, ...], where: str) -> dict:
-    if not isinstance(table, dict):
-        raise ValueError(f"{where}: expected a table, got {table!r}")
-    unknown = sorted(set(table) - set(allowed))
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {unknown}; expected some of {list(allowed)}")
-    return table
+        settings = {**arena.settings, **recipe.settings, "scenario": recipe.world(arena.train)}
+        return config_from_settings(settings, agents, 5000, where or f"recipe {recipe.name} in {arena.name}")
 
 
 def _sizes(value: object, where: str) -> tuple[int, ...]:
@@ -191,12 +174,10 @@ def _sizes(value: object, where: str) -> tuple[int, ...]:
 
 def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
     """A checked ScalingStudy; every error names the arena, the recipe and the key."""
-    from sim.scenario import load_scenario
-
-    _keys(data, STUDY_KEYS, where)
+    checked_keys(data, STUDY_KEYS, where)
     arenas = []
     for i, item in enumerate(data.get("arena", [])):
-        name = _named_table(item, ARENA_KEYS, "arena", i, where)
+        name = named_table(item, ARENA_KEYS, "arena", i, where)
         for scenario in [item.get("train", ""), *item.get("held_out", [])]:
             try:
                 load_scenario(scenario)
@@ -214,7 +195,7 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
         eval_options(arenas[-1].eval, f"{where}: arena {name}")
     recipes = []
     for i, item in enumerate(data.get("recipe", [])):
-        name = _named_table(item, RECIPE_KEYS, "recipe", i, where)
+        name = named_table(item, RECIPE_KEYS, "recipe", i, where)
         if not isinstance(item.get("hypothesis"), str) or not item["hypothesis"].strip():
             raise ValueError(
                 f"{where}: recipe {name}: hypothesis: expected a sentence, declared before results"
@@ -351,14 +332,9 @@ def train_recipe(
 ) -> None:
     """Sweep the recipe's train sizes x seeds in the arena (finished runs skipped, started resumed);
     a call that trained anything adds its wall time to runs/timings.json ("scale train")."""
-    from training.sweep import sweep
-    from training.timings import record_timing
-
     runs.mkdir(parents=True, exist_ok=True)
     started, load = time.perf_counter(), os.getloadavg()[0]
     if recipe.kind == "sb3_ppo":
-        from training.ppo import train_ppo_grid
-
         trained = train_ppo_grid(recipe.ppo(), recipe.world(arena.train), list(recipe.train_sizes),
                                  list(study.seeds), runs, workers,
                                  log=lambda m: log(f"scale: {arena.name}/{recipe.name}: {m}"))
@@ -393,9 +369,6 @@ def table_cells(
     """The cells of one layout ("train": every run size and noise; a held-out scenario: every run
     size at held_out_noise), read from out/cells.json (the cells with each seed's success) when it
     is there, else played and written with out/transfer.csv and transfer.md."""
-    from training.timings import record_timing
-    from training.transfer import TransferCell, evaluate_cell, write_transfer
-
     path = out / "cells.json"
     if path.is_file():
         return [TransferCell(**{**c, "per_run": tuple(c["per_run"])}) for c in json.loads(path.read_text())]
@@ -409,9 +382,6 @@ def table_cells(
         for m in study.run_sizes:
             for noise in noises:
                 if recipe.kind == "sb3_ppo":  # one shared policy: no assignment of members to play
-                    from training.ppo import evaluate_ppo_cell
-
-
                     cell = evaluate_ppo_cell(seeds, m, noise, study.eval_episodes, recipe.ppo().eval_policy,
                                              scenario, options.max_steps)
                 else:
@@ -445,9 +415,6 @@ def summary_rows(
     recipe: str, arena: str, train_estimates: list, held_estimates: list, noise: float
 ) -> list[dict]:
     """SUMMARY_COLUMNS rows of one recipe in one arena at `noise`."""
-    from training.stats import percentile_interval
-    from training.transfer import summary_parts
-
     parts = summary_parts(train_estimates)
     values: dict[str, tuple[float, np.ndarray | None, int]] = {
         part: parts["kinematic", noise, part] for part in ("diagonal", "down", "up")
@@ -499,6 +466,32 @@ def chosen(recipes: tuple[str, ...], arena: str, recipe: str) -> bool:
     return not recipes or recipe in recipes or f"{arena}/{recipe}" in recipes
 
 
+@dataclass(frozen=True)
+class ScalingResults:
+    """What `run_scaling` tabulated (also written as scaling.csv and summary.csv)."""
+    cells: list[dict]  # the rows of scaling.csv
+    summaries: list[dict]  # the rows of summary.csv, without the goal column
+    verdicts: dict  # {(recipe, arena): goal verdict}
+    wall_s: float
+
+
+def pick(study: ScalingStudy, recipes: str, arenas: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The comma-separated --recipes (RECIPE or ARENA/RECIPE) and --arenas checked against the study."""
+    names = {"recipes": [r.name for r in study.recipes] + [f"{a.name}/{r.name}" for a in study.arenas
+                                                             for r in study.recipes],
+             "arenas": [a.name for a in study.arenas]}
+    picked = {}
+    for key, text in (("recipes", recipes), ("arenas", arenas)):
+        given = tuple(v for v in text.split(",") if v)
+        unknown = sorted(set(given) - set(names[key]))
+        if unknown:
+            expected = [n for n in names[key] if "/" not in n]
+            raise ValueError(f"--{key}: unknown {unknown}; expected some of {expected}"
+                             + (" (or ARENA/RECIPE)" if key == "recipes" else ""))
+        picked[key] = given
+    return picked["recipes"], picked["arenas"]
+
+
 def run_scaling(
     study: ScalingStudy,
     out: Path,
@@ -507,10 +500,9 @@ def run_scaling(
     arenas: tuple[str, ...] = (),
     log=print,
 ) -> Path:
-    """Train, test and report the study's runnable recipes (those named, or all) in its arenas
-    (those named, or all). A name ARENA/RECIPE picks that recipe in that arena only."""
-    from training.transfer import estimate_cells
-
+    """Train and test the study's runnable recipes (those named, or all) in its arenas (those
+    named, or all); writes scaling.csv and summary.csv. A name ARENA/RECIPE picks that recipe in
+    that arena only."""
     started = time.perf_counter()
     cells_rows, summaries, verdicts = [], [], {}
     goal_noise = float(study.goal.get("noise", 0.1))
@@ -551,7 +543,6 @@ def run_scaling(
             )
             summaries += rows
             verdicts[recipe.name, arena.name] = goal_verdict(rows, study.goal)
-    from training.transfer import csv_table
 
     write_bytes(out / "scaling.csv", csv_table(SCALING_COLUMNS, cells_rows))
     write_bytes(
@@ -560,15 +551,12 @@ def run_scaling(
             SUMMARY_COLUMNS + ("goal",), [r | {"goal": verdicts[r["recipe"], r["arena"]]} for r in summaries]
         ),
     )
-    write_report(study, out, cells_rows, summaries, verdicts, time.perf_counter() - started)
-    return out / "REPORT.md"
+    return ScalingResults(cells_rows, summaries, verdicts, time.perf_counter() - started)
 
 
 def stage_walls(study: ScalingStudy, out: Path, pairs) -> dict[tuple[str, str], dict]:
     """{(recipe, arena): training s, tables s, the highest load average} from the timings.json
     files train_recipe and table_cells keep."""
-    from training.timings import read_timings
-
     walls = {}
     for recipe, arena in pairs:
         layouts = [TRAIN_LAYOUT, *next(a for a in study.arenas if a.name == arena).held_out]
@@ -584,108 +572,25 @@ def stage_walls(study: ScalingStudy, out: Path, pairs) -> dict[tuple[str, str], 
     return walls
 
 
-def write_report(
-    study: ScalingStudy, out: Path, cells_rows: list[dict], summaries: list[dict], verdicts: dict, wall: float
-) -> None:
-    """REPORT.md: the summary table, the declared recipes, and per recipe and arena a heat map of
-    train x run success and a figure of success against run size (figures/)."""
-    from training.scaling_figures import plot_by_run_size, plot_heatmap
-
-    lines = [
-        f"# {study.name}: one recipe for every team size",
-        "",
-        study.description,
-        "",
-        f"{len(study.seeds)} seeds per recipe and arena, {study.eval_episodes} test episodes per seed "
-        f"and cell, run sizes {study.run_sizes[0]}-{study.run_sizes[-1]}; wall time of this call "
-        f"{wall:.0f} s. Success (%) with its 95 % seed-bootstrap interval; the goal: "
-        f"{study.goal}.",
-        "",
-        f"The columns, at {100 * study.goal.get('noise', 0.1):.0f} % noise: **diagonal**, the mean over the "
-        "cells whose run size is a train size of the recipe; **down**, over the cells run with fewer "
-        "agents than trained; **up**, with more; **worst cell**, the lowest success over run sizes "
-        f"{study.run_sizes[0]}-{study.run_sizes[-1]} of the train size whose lowest is highest (the "
-        "one team a designer would pick; its interval resamples seeds and takes that minimum and "
-        "maximum again in each resample); **held out**, the mean over every held-out layout and run "
-        "size; **goal**: met where the worst cell's and the held-out interval's low ends clear the "
-        "goal, missed where either high end falls short of it, else unresolved.",
-        "",
-        "| recipe | arena | diagonal | down | up | worst cell | held out | goal |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for (recipe, arena), verdict in verdicts.items():
-        found = {r["part"]: r for r in summaries if r["recipe"] == recipe and r["arena"] == arena}
-        cells = [
-            f"{100 * float(found[p]['success']):.1f} [{100 * float(found[p]['ci_low']):.1f}, "
-            f"{100 * float(found[p]['ci_high']):.1f}]"
-            if p in found
-            else "-"
-            for p in PARTS
-        ]
-        lines.append(f"| {recipe} | {arena} | " + " | ".join(cells) + f" | {verdict} |")
-    lines += ["", "## Wall time", "",
-              "Seconds on this machine, summed over the calls that trained or played (a killed and "
-              "resumed stage counts each part); the highest 1-minute load average seen says whether "
-              "the stage shared the machine (2 cores here: above 2, it did).", "",
-              "| recipe | arena | training | tables | highest load |", "|---|---|---|---|---|"]
-    total = 0.0
-    for (recipe, arena), wall in stage_walls(study, out, verdicts).items():
-        total += wall["train"] + wall["tables"]
-        lines.append(f"| {recipe} | {arena} | {wall['train']:.0f} s | {wall['tables']:.0f} s | "
-                     f"{wall['load']:.1f} |")
-    lines += ["", f"All stages: {total:.0f} s ({total / 3600:.2f} h).",
-              "", "## Recipes and their hypotheses", ""]
-    for recipe in study.recipes:
-        note = "" if recipe.runnable else " (not implemented yet: no numbers)"
-        lines.append(f"- **{recipe.name}**{note}, trained at {list(recipe.train_sizes)}: {recipe.hypothesis}")
-    lines += amendment_lines(study)
-    lines += ["", "## Figures", ""]
-    for recipe, arena in verdicts:
-        rows = [r for r in cells_rows if r["recipe"] == recipe and r["arena"] == arena]
-        heat = plot_heatmap(rows, study, out / "figures" / f"heatmap_{arena}_{recipe}.png")
-        curve = plot_by_run_size(rows, study, out / "figures" / f"by_size_{arena}_{recipe}.png")
-        lines += [
-            f"![{recipe} in {arena}](figures/{heat.name}) ![{recipe} in {arena}](figures/{curve.name})",
-            "",
-        ]
-    write_text(out / "REPORT.md", claims_section(out, "\n".join(lines) + "\n"))
-
-
-def add_scale_parser(commands: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    parser = commands.add_parser(
-        "scale",
-        help="the scaling study: recipes tested at every team size",
-        description=__doc__.split("\n\n")[0],
-    )
-    parser.add_argument("study", help="a scaling study file (studies/scaling.toml)")
-    parser.add_argument("--out", required=True, help="study directory")
-    parser.add_argument(
-        "--recipes", default="", help="comma-separated recipes to run, a recipe in every arena or "
-                                      "ARENA/RECIPE in that arena only (default: all runnable)"
-    )
-    parser.add_argument("--arenas", default="", help="comma-separated arenas (default: all)")
-    parser.add_argument("--workers", type=int, default=1, help="training worker processes (default 1)")
-    parser.set_defaults(run=scale_main)
-    return parser
-
-
-def scale_main(args: argparse.Namespace) -> int:
-    study = load_scaling(args.study)
-    names = {"recipes": [r.name for r in study.recipes] + [f"{a.name}/{r.name}" for a in study.arenas
-                                                             for r in study.recipes],
-             "arenas": [a.name for a in study.arenas]}
-    picked = {}
-    for key in names:
-        given = tuple(v for v in getattr(args, key).split(",") if v)
-        unknown = sorted(set(given) - set(names[key]))
-        if unknown:
-            expected = [n for n in names[key] if "/" not in n]
-            raise ValueError(f"--{key}: unknown {unknown}; expected some of {expected}"
-                             + (" (or ARENA/RECIPE)" if key == "recipes" else ""))
-        picked[key] = given
-    if args.workers < 1:
-        raise ValueError(f"--workers: expected an integer >= 1, got {args.workers}")
-    check_writable_dir(args.out, "--out")
-    report = run_scaling(study, Path(args.out), args.workers, picked["recipes"], picked["arenas"])
-    print(f"scale: {report}")
-    return 0
+def evaluate_ppo_cell(runs: list[Path], run_agents: int, noise: float, episodes: int, policy: str,
+                      scenario: Scenario, max_steps: int | None = None, seed: int = 0):
+    """The TransferCell of teams of `run_agents` sharing each run's policy (one run per seed), as
+    training.studies.transfer.evaluate_cell makes a DQN recipe's: its random numbers seeded by (seed,
+    trained size, run size, noise), the layouts by `seed`."""
+    loaded = [load_policy(run) for run in runs]
+    n_trained = loaded[0]["n_agents"]
+    sizes = {str(run): p["n_agents"] for run, p in zip(runs, loaded)}
+    if len(set(sizes.values())) > 1:
+        raise ValueError(f"runs: expected sb3_ppo runs of one team size, got {sizes}")
+    observed = BatchedBoxPushing(1, run_agents, scenario=scenario).obs_size
+    for run, p in zip(runs, loaded):
+        if p["obs_size"] != observed:
+            raise ValueError(f"{run}: its policy reads {p['obs_size']} inputs, scenario {scenario.name!r} "
+                             f"observes {observed}; play it in the world it was trained in")
+    rng = np.random.default_rng([seed, n_trained, run_agents, round(noise * 1000)])
+    success = play_policies([p["actor"] for p in loaded], run_agents, noise, episodes, rng, scenario,
+                            policy, max_steps, layout_seed=seed)
+    per_run = success.reshape(len(runs), episodes).mean(axis=1)
+    mean, low, high = bootstrap_interval(per_run)
+    return TransferCell(n_trained, run_agents, noise, "kinematic", mean, low, high, episodes, len(runs),
+                        tuple(float(v) for v in per_run))

@@ -42,8 +42,8 @@ from sim.batched import BatchedBoxPushing
 from sim.kernel import with_agent_index
 from sim.regions import N_ACTIONS
 from sim.scenario import Scenario, load_scenario
-from training.config import TrainConfig
-from training.run_config import read_train_config
+from training.config import capped
+from training.rundir import runs_scenario, trained_config
 from training.stats import (
     BOOTSTRAP_RESAMPLES,
     bootstrap_interval,
@@ -103,14 +103,6 @@ class EvalOptions:
 
 EVAL_CHOICES = {"noise": ("uniform", "non_greedy"), "assignment": ("per_episode", "per_seed", "cyclic"),
                 "extra_members": ("copy", "fresh", "explore"), "members": ("own", "same")}
-
-
-def capped(scenario: Scenario, max_steps: int | None) -> Scenario:
-    """`scenario` with its episodes cut at `max_steps` steps (a timeout is no success: only the
-    goal is); None: `scenario` as it is. The scenario's own rule bounds the value."""
-    if max_steps is None:
-        return scenario
-    return scenario.overlay({"episode": {"max_steps": max_steps}}, name=scenario.name)
 
 
 def cyclic_networks(n_trained: int, run_agents: int) -> np.ndarray:
@@ -252,45 +244,52 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
 def run_init(runs: list[Path]) -> str:
     """The initial weights (DQNConfig.init) the runs were trained from; torch for a run without
     config.json; a ValueError naming the runs if they disagree."""
-    found = {run: read_train_config(run / "config.json").dqn.init if (run / "config.json").exists()
-             else "torch" for run in runs}
+    found = {run: trained_config(run).dqn.init for run in runs}
     if len(set(found.values())) > 1:
         raise ValueError(f"runs: trained from other initial weights ({found}); evaluate runs of one "
                          "learner together")
     return found[runs[0]]
 
 
-def run_scenario(runs: list[Path]) -> Scenario:
-    """The scenario the runs were trained in, from their config.json (the paper's for a run
-    without one); a ValueError naming the runs if they disagree."""
-    found = {}
-    for run in runs:
-        path = run / "config.json"
-        found[run] = read_train_config(path).scenario if path.exists() else TrainConfig().scenario
-    first = found[runs[0]]
-    for run, scenario in found.items():
-        if scenario != first:
-            raise ValueError(f"runs: {run} was trained in scenario {scenario.name!r}, but {runs[0]} in "
-                             f"{first.name!r} (another world); evaluate runs of one scenario together")
-    return first
-
-
 def evaluate_cell(runs: list[Path], run_agents: int, noise: float, physics: str, episodes: int,
                   seed: int = 0, options: EvalOptions = EvalOptions(),
                   scenario: Scenario | None = None) -> TransferCell:
     """Success of teams of `run_agents` drawn from each run's networks (one run per seed), in
-    `scenario`, by default the world the runs were trained in (`run_scenario`); another one
+    `scenario`, by default the world the runs were trained in (`training.rundir.runs_scenario`); another one
     plays them elsewhere (e.g. momentum networks in the paper's scenario)."""
     nets = [load_networks(run) for run in runs]
     n_trained = nets[0].n_agents
     rng = np.random.default_rng([seed, n_trained, run_agents, round(noise * 1000)])
-    world = run_scenario(runs) if scenario is None else scenario
+    world = runs_scenario(runs) if scenario is None else scenario
     _, success = play_transfer(nets, run_agents, noise, physics, episodes, rng, options, world,
                                run_init(runs), layout_seed=seed)
     per_run = success.reshape(len(runs), episodes).mean(axis=1)
     mean, low, high = bootstrap_interval(per_run)
     return TransferCell(n_trained, run_agents, noise, physics, mean, low, high, episodes, len(runs),
                         tuple(float(v) for v in per_run))
+
+
+def read_transfer(path: Path) -> list[dict]:
+    """Rows of a transfer.csv with numbers parsed; [] when the file is missing."""
+    if not path.exists():
+        return []
+    with path.open(newline="") as handle:
+        reader = csv.DictReader(handle)
+        missing = [key for key in TRANSFER_COLUMNS if key not in (reader.fieldnames or [])]
+        if missing:
+            raise ValueError(f"{path}: column(s) {missing} missing; expected a transfer.csv of "
+                             "boxpush evaluate")
+        rows = list(reader)
+    for line, row in enumerate(rows, start=2):
+        try:
+            for key in ("train_agents", "run_agents", "episodes", "networks"):
+                row[key] = int(row[key])
+            for key in ("noise", "success", "ci_low", "ci_high"):
+                row[key] = float(row[key])
+        except (TypeError, ValueError):
+            raise ValueError(f"{path}: line {line}: column {key!r} is {row[key]!r}, "
+                             "expected a number") from None
+    return rows
 
 
 def write_transfer(cells: list[TransferCell], out_dir: Path, paper: dict | None = None) -> None:

@@ -7,6 +7,7 @@ import time
 
 from sim.atomic import check_writable_dir
 from training.config import LOOPS, MAX_SEED, add_config_flags, config_from_args, parse_seeds
+from training.trainer import train_runs
 
 
 def add_train_parser(commands: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -33,8 +34,6 @@ def add_train_parser(commands: argparse._SubParsersAction) -> argparse.ArgumentP
 
 
 def train_main(args: argparse.Namespace) -> int:
-    from training.trainer import train_runs
-
     if args.seed is not None and args.seeds is not None:
         raise ValueError("seed: give --seed or --seeds, not both")
     seeds = parse_seeds(args.seeds) if args.seeds is not None else [0 if args.seed is None else args.seed]

@@ -8,7 +8,7 @@ one-line hypothesis and a kind:
   finished runs skipped, exact resume, Ray when asked), and its transfer
   tables are played in the env it was trained in, with its own `eval`
   options if it gives some (the authors' protocol for the authors' reading);
-- `eval`: `eval` overrides `training.transfer.EvalOptions` (how a team is
+- `eval`: `eval` overrides `training.studies.transfer.EvalOptions` (how a team is
   assembled and perturbed), laid over its train variant's; the variant
   reuses the networks of the train variant it names in `based_on`.
 A variant with `status = "not_implemented"` is declared with its
@@ -26,7 +26,7 @@ DIR holds:
   where the networks come without their metrics (assets/pretrained/);
 - `ablations.csv`: one row per variant (ABLATION_COLUMNS);
 - `intervals.csv`: per variant and noise level, the diagonal, down, up and down - up with
-  their 95 % seed-bootstrap intervals (INTERVAL_COLUMNS, `training.transfer.summarise`);
+  their 95 % seed-bootstrap intervals (INTERVAL_COLUMNS, `training.studies.transfer.summarise`);
 - `differences.csv`: each variant's diagonal, down, up and down - up minus its reference's (the
   baseline, or an eval variant's train variant), with a paired seed-bootstrap interval and a
   verdict, "finding" only where the interval excludes 0 (DIFFERENCE_COLUMNS);
@@ -47,7 +47,6 @@ import io
 import json
 import math
 import os
-import re
 import time
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import ExitStack
@@ -57,11 +56,32 @@ from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
-import tomllib
 
-from agents.dqn_config import DQNConfig
+from agents.policy import NETWORKS_FILE
 from sim.atomic import check_writable_dir, write_bytes, write_text
-from training.config import TrainConfig, parse_seeds
+from training.config import TrainConfig, config_from_settings, parse_seeds
+from training.rundir import check_finished_runs, discover_runs, read_run_config, run_dir
+from training.stats import (
+    benjamini_hochberg_adjusted,
+    bootstrap_p_value,
+    holm_adjusted,
+    percentile_interval,
+    read_metrics,
+)
+from training.studies.studyfile import NAME, Amendment, parse_amendments, read_study_file
+from training.studies.transfer import (
+    EvalOptions,
+    TransferCell,
+    estimate_cells,
+    evaluate_cell,
+    load_paper_results,
+    read_transfer,
+    summarise,
+    summary_parts,
+    write_transfer,
+)
+from training.sweep import plan_jobs, start_worker, sweep
+from training.trainer import train_grid
 
 ABLATION_COLUMNS = (
     "variant", "kind", "based_on", "hypothesis", "seeds", "episodes", "train_success", "success_return",
@@ -88,7 +108,7 @@ ALPHA = 0.05
 # settings their variant declared (whose spelling changes: `momentum = "viscous"` became `scenario =
 # "momentum_viscous"`). A stored table is reused wherever its networks lie and however the study
 # spells their settings, but only for the same networks: the SHA-256 of their files (the networks
-# themselves are checked against the variant's settings by `check_networks_dir`).
+# themselves are checked against the variant's settings by `training.rundir.check_finished_runs`).
 PROVENANCE_KEYS = ("runs", "settings", "networks_sha256")
 KINDS = ("train", "eval")
 STATUSES = ("declared", "not_implemented")
@@ -97,10 +117,7 @@ VARIANT_KEYS = ("name", "kind", "hypothesis", "based_on", "settings", "eval", "s
 STUDY_KEYS = ("name", "description", "team_sizes", "noises", "eval_episodes", "interaction_noise",
               "interaction_evals", "amendments",
               "variant")
-AMENDMENT_KEYS = ("commit", "date", "change", "why", "results_seen")
-COMMIT = re.compile(r"^[0-9a-f]{7,40}$")
-DATE = re.compile(r"^\d{4}-\d{2}-\d{2}$")
-NAME = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
+BASELINE = "baseline"  # the variant the differences are taken from, when the study has it
 DEFAULT_EVAL = "default"  # the tables directory of a train variant's own (default) evaluation
 LAST = 200  # training episodes summarised per run, as `boxpush report` does
 GREEDY_SUCCEEDS = 0.5  # a seed's greedy team "succeeds" above this success fraction [assumed]
@@ -129,46 +146,6 @@ class Variant:
 
 
 @dataclass(frozen=True)
-class Amendment:
-    """A change to a study file after it was declared: where it landed, what and why, and whether
-    results of the study had been seen when it was made (then its variants are not pre-declared)."""
-
-    commit: str
-    date: str
-    change: str
-    why: str
-    results_seen: bool
-
-
-def parse_amendments(raw: object, where: str) -> tuple[Amendment, ...]:
-    """The study file's `amendments` ([[amendments]] in TOML); every error names the entry and key."""
-    if raw is None:
-        return ()
-    if not isinstance(raw, list):
-        raise ValueError(f"{where}: amendments: expected a list of tables ([[amendments]]), got {raw!r}")
-    out = []
-    for i, item in enumerate(raw):
-        here = f"{where}: amendments {i + 1}"
-        if not isinstance(item, dict):
-            raise ValueError(f"{here}: expected a table, got {item!r}")
-        if sorted(item) != sorted(AMENDMENT_KEYS):
-            raise ValueError(f"{here}: expected exactly the keys {list(AMENDMENT_KEYS)}, got {sorted(item)}")
-        if not isinstance(item["commit"], str) or not COMMIT.match(item["commit"]):
-            raise ValueError(f"{here}: commit: expected a git commit (7-40 hex digits), "
-                             f"got {item['commit']!r}")
-        if not isinstance(item["date"], str) or not DATE.match(item["date"]):
-            raise ValueError(f"{here}: date: expected YYYY-MM-DD, got {item['date']!r}")
-        for key in ("change", "why"):
-            if not isinstance(item[key], str) or not item[key].strip():
-                raise ValueError(f"{here}: {key}: expected a sentence, got {item[key]!r}")
-        if not isinstance(item["results_seen"], bool):
-            raise ValueError(f"{here}: results_seen: expected true or false, got {item['results_seen']!r}")
-        out.append(Amendment(item["commit"], item["date"], item["change"].strip(), item["why"].strip(),
-                             item["results_seen"]))
-    return tuple(out)
-
-
-@dataclass(frozen=True)
 class Study:
     name: str
     description: str
@@ -183,22 +160,6 @@ class Study:
 
     def variant(self, name: str) -> Variant:
         return next(v for v in self.variants if v.name == name)
-
-
-def read_study_file(path: Path) -> dict:
-    """The raw mapping of a .toml study file (the one format); a ValueError naming the file."""
-    if not path.is_file():
-        raise ValueError(f"study: {path} is not a file")
-    if path.suffix.lower() != ".toml":
-        raise ValueError(f"study: {path}: expected a .toml file")
-    try:
-        data = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise ValueError(f"study: {path} cannot be parsed ({err})") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"study: {path}: expected a mapping with a list 'variant', got "
-                         f"{type(data).__name__}")
-    return data
 
 
 def parse_study(data: dict, where: str = "study") -> Study:
@@ -302,42 +263,11 @@ def parse_variant(item: object, where: str) -> Variant:
 
 
 def train_config(variant: Variant, agents: int, episodes: int, where: str = "") -> TrainConfig:
-    """TrainConfig of the study's defaults with the variant's settings; DQNConfig fields may be
-    given flat (`double_dqn = true`) or under `dqn`. `episodes` in settings overrides --episodes."""
-    train_fields = {f.name for f in fields(TrainConfig)} - {"dqn", "agents"}
-    dqn_fields = {f.name for f in fields(DQNConfig)}
-    top, dqn = {"agents": agents, "episodes": episodes}, {}
-    settings = dict(variant.settings)
-    if "learner" in settings:  # a learner overlay (training.learners) under the settings given
-        from training.learners import read_learner
-
-        try:
-            learner = read_learner(settings.pop("learner"))
-        except ValueError as err:
-            raise ValueError(f"{where or variant.name}: settings: {err}") from None
-        dqn.update(learner.pop("dqn"))
-        top.update(learner)
-    for key, value in settings.items():
-        if key == "dqn" and isinstance(value, dict):
-            dqn.update(value)
-        elif key in train_fields:
-            top[key] = value
-        elif key in dqn_fields:
-            dqn[key] = value
-        else:
-            raise ValueError(f"{where or variant.name}: settings: unknown field {key!r}; expected a field "
-                             f"of TrainConfig ({sorted(train_fields)}) or DQNConfig ({sorted(dqn_fields)})")
-    try:
-        return TrainConfig(**top, dqn=DQNConfig(**dqn))
-    except TypeError as err:
-        raise ValueError(f"{where or variant.name}: settings: {err}") from None
-    except ValueError as err:
-        raise ValueError(f"{where or variant.name}: settings: {err}") from None
+    """The variant's TrainConfig: the study's defaults with its settings (training.config)."""
+    return config_from_settings(variant.settings, agents, episodes, where or variant.name)
 
 
 def eval_options(options: dict, where: str):
-    from training.transfer import EvalOptions
-
     known = {f.name for f in fields(EvalOptions)}
     unknown = sorted(set(options) - known)
     if unknown:
@@ -380,16 +310,13 @@ class Plan:
 
 def train_variant(plan: Plan, variant: Variant, log=print) -> float:
     """Sweep the variant's grid (finished runs skipped, started ones resumed); its wall time [s]."""
-    from training.sweep import plan_jobs, plot_sweep_curves, sweep
-    from training.trainer import train_grid
-
     base = train_config(variant, plan.study.team_sizes[0], plan.episodes)
     if "update_kernel" not in variant.settings.get("dqn", {}) and "update_kernel" not in variant.settings:
         base = replace(base, dqn=replace(base.dqn, update_kernel=plan.update_kernel))
     out = plan.runs_dir(variant.name)
     started = time.perf_counter()
     if variant.name in plan.networks:  # committed networks: check they are this variant's, train nothing
-        check_networks_dir(base, variant.name, out, list(plan.study.team_sizes), list(plan.seeds))
+        check_finished_runs(out, base, list(plan.study.team_sizes), list(plan.seeds), f"variant {variant.name!r}")
         return 0.0
     out.mkdir(parents=True, exist_ok=True)
     if plan.workers == 1 and not plan.ray_address:  # in this process: no worker start-up
@@ -398,7 +325,6 @@ def train_variant(plan: Plan, variant: Variant, log=print) -> float:
             log(f"ablate: {variant.name}: {len(finished)} runs already finished, skipped")
         for job in jobs:
             train_grid(job.config, list(job.runs), out, progress=False, resume=job.resume)
-        plot_sweep_curves(out, list(plan.study.team_sizes), list(plan.seeds))
     else:
         outcomes = sweep(base, list(plan.study.team_sizes), list(plan.seeds), out, workers=plan.workers,
                          ray_address=plan.ray_address, log=lambda m: log(f"ablate: {variant.name}: {m}"))
@@ -407,29 +333,6 @@ def train_variant(plan: Plan, variant: Variant, log=print) -> float:
             raise RuntimeError(f"variant {variant.name!r}: {len(failed)} training job(s) failed:\n"
                                + "\n".join(o.error for o in failed))
     return time.perf_counter() - started
-
-
-def check_networks_dir(base: TrainConfig, name: str, out: Path, team_sizes: list[int],
-                       seeds: list[int]) -> None:
-    """A ValueError unless `out` holds a finished run of variant `name`'s settings for every team size
-    and seed. Its runs may be longer than --episodes: a variant run on until epsilon annealed (short
-    episodes) keeps its own length, which its row states."""
-    from agents.policy import NETWORKS_FILE
-    from training.run_config import check_run_config, read_run_config
-    from training.trainer import CONFIG, run_dir
-
-    missing = []
-    for n in team_sizes:
-        for seed in seeds:
-            d = run_dir(out, n, seed)
-            if not (d / NETWORKS_FILE).exists() or not (d / CONFIG).exists():
-                missing.append((n, seed))
-                continue
-            episodes = read_run_config(d / CONFIG)["config"]["episodes"]
-            check_run_config(d / CONFIG, replace(base, agents=n, episodes=episodes), seed)
-    if missing:
-        raise ValueError(f"--networks: {out} lacks finished runs (team size, seed) {missing} "
-                         f"of variant {name!r}")
 
 
 def table_meta(plan: Plan, train: Variant, options: dict, noises: tuple[float, ...]) -> dict:
@@ -446,9 +349,6 @@ def table_meta(plan: Plan, train: Variant, options: dict, noises: tuple[float, .
 def networks_digest(runs: Path, team_sizes, seeds) -> str:
     """SHA-256 over the networks.pt bytes of every (team size, seed) run in `runs`, in that order
     (a missing file counts as empty): which networks a table was played with, wherever they lie."""
-    from agents.policy import NETWORKS_FILE
-    from training.trainer import run_dir
-
     digest = hashlib.sha256()
     for n in team_sizes:
         for seed in seeds:
@@ -472,9 +372,6 @@ def evaluate_table(plan: Plan, train: Variant, eval_name: str, options: dict,
     same meta, else played and stored (transfer.csv, transfer.md, meta.json); (cells, wall [s]).
     With `pool` (an executor) the cells are played in its processes: a cell's random numbers
     depend only on the cell, so the table has the same bits."""
-    from training.figures import discover_runs
-    from training.transfer import load_paper_results, write_transfer
-
     directory = plan.out / "tables" / train.name / eval_name
     meta = table_meta(plan, train, options, noises)
     stored = read_table(directory, meta)
@@ -506,8 +403,6 @@ def evaluate_table(plan: Plan, train: Variant, eval_name: str, options: dict,
 
 def _evaluate_cell_job(job: tuple, options) -> object:
     """evaluate_cell(*job, options=options), here or in a pool's process (picklable: top level)."""
-    from training.transfer import evaluate_cell
-
     return evaluate_cell(*job, options=options)
 
 
@@ -529,9 +424,6 @@ def refuse_other_table(directory: Path, meta: dict, force: bool) -> None:
 
 def read_table(directory: Path, meta: dict) -> tuple[list, float] | None:
     """The stored cells of a table played with `meta`, or None if there is none (or another)."""
-    from training.report import read_transfer
-    from training.transfer import TransferCell
-
     path = directory / "meta.json"
     if not (path.exists() and (directory / "transfer.csv").exists()):
         return None
@@ -579,10 +471,6 @@ def training_summary(plan: Plan, train: Variant) -> dict:
     tables/<variant>/training.json. Committed networks (assets/pretrained/) carry no metrics.csv:
     then the stored summary is read back, so a study replayed from a clean clone keeps its rows;
     blank where neither exists."""
-    from training.run_config import read_run_config
-    from training.stats import read_metrics
-    from training.trainer import run_dir
-
     success, returns, eps, episodes = [], [], [], set()
     for n in plan.study.team_sizes:
         for seed in plan.seeds:
@@ -638,8 +526,22 @@ def csv_bytes(rows: list[dict], columns: tuple[str, ...]) -> bytes:
     return buf.getvalue().encode()
 
 
-def run_study(plan: Plan, log=print) -> dict:
-    """Train, evaluate and tabulate every selected variant; returns {name: (cells, row)}."""
+@dataclass(frozen=True)
+class AblationResults:
+    """What `run_study` tabulated, as the REPORT reads it (each also written as a csv)."""
+    variants: dict  # {variant name: (its cells or None where not run, its ablations.csv row)}
+    interactions: list[dict]
+    intervals: list[dict]
+    differences: list[dict]
+    comparisons: list[dict]
+
+    @property
+    def tabulated(self) -> int:
+        return sum(cells is not None for cells, _ in self.variants.values())
+
+
+def run_study(plan: Plan, log=print) -> AblationResults:
+    """Train, evaluate and tabulate every selected variant; writes the study's csv files."""
     study = plan.study
     results: dict[str, tuple[list | None, dict]] = {}
     train_walls: dict[str, float] = {}
@@ -655,8 +557,6 @@ def run_study(plan: Plan, log=print) -> dict:
     with ExitStack() as stack:
         # --workers > 1: the tables' cells are played in that many processes, too.
         if plan.workers > 1:
-            from training.sweep import start_worker
-
             pool = stack.enter_context(ProcessPoolExecutor(
                 plan.workers, mp_context=get_context("spawn"), initializer=start_worker,
                 initargs=(os.getpid(),)))
@@ -685,10 +585,8 @@ def run_study(plan: Plan, log=print) -> dict:
         write_bytes(plan.out / "interactions.csv", csv_bytes(interactions, INTERACTION_COLUMNS))
         write_bytes(plan.out / "interaction_intervals.csv",
                     csv_bytes(interaction_intervals, INTERACTION_INTERVAL_COLUMNS))
-    from training.ablate_report import write_ablation_report
 
-    write_ablation_report(plan, results, interactions, intervals, differences, comparisons)
-    return results
+    return AblationResults(results, interactions, intervals, differences, comparisons)
 
 
 def table_options(train: Variant, ev: Variant | None) -> dict:
@@ -699,8 +597,6 @@ def table_options(train: Variant, ev: Variant | None) -> dict:
 
 def interval_rows(results: dict) -> list[dict]:
     """Rows of intervals.csv: every tabulated variant's summaries over all its seeds."""
-    from training.transfer import estimate_cells, summarise
-
     rows = []
     for name, (cells, _) in results.items():
         if cells is None:
@@ -715,8 +611,6 @@ def interval_rows(results: dict) -> list[dict]:
 def reference_of(study: Study, variant: Variant) -> str:
     """The variant `variant`'s differences are taken from ("" for none): its own `reference`, else
     an eval variant's train variant, else the study's "baseline" (when declared)."""
-    from training.ablate_report import BASELINE
-
     if variant.reference:
         return variant.reference
     if variant.kind == "eval":
@@ -728,14 +622,11 @@ def reference_of(study: Study, variant: Variant) -> str:
 def difference_rows(study: Study, results: dict) -> list[dict]:
     """Rows of differences.csv: each tabulated variant's diagonal, down, up and down - up minus its
     reference's, per noise level, with a 95 % seed-bootstrap interval. Both tables resample their
-    seeds with the same draws (`training.transfer.summary_parts`), so where the two have as many
+    seeds with the same draws (`training.studies.transfer.summary_parts`), so where the two have as many
     seeds per trained size the interval is a paired bootstrap: an eval variant and its train
     variant share networks, seed by seed, and two train variants share the seed of each run (its
     initial weights and first exploration). verdict: "finding" when the interval excludes 0, else
     "unresolved"."""
-    from training.stats import bootstrap_p_value, percentile_interval
-    from training.transfer import estimate_cells, summary_parts
-
     parts = {name: summary_parts(estimate_cells(cells, None))
              for name, (cells, _) in results.items() if cells is not None}
     rows = []
@@ -762,8 +653,6 @@ def comparison_rows(study: Study, differences: list[dict]) -> list[dict]:
     """Rows of multiple_comparisons.csv: every difference of `difference_rows` with its bootstrap
     p-value, its family (declared or exploratory, see PRIMARY_NOISE), the p-value adjusted within
     the family (Holm, Benjamini-Hochberg) and whether it survives at ALPHA."""
-    from training.stats import benjamini_hochberg_adjusted, holm_adjusted
-
     declared = {v.name for v in study.variants if not v.added_after_results}
     families = {"declared": [], "exploratory": []}
     for row in differences:
@@ -794,8 +683,6 @@ def run_interactions(plan: Plan, log=print, pool=None) -> tuple[list[dict], list
     """Every selected eval variant on the networks of every selected train variant, at one noise
     (cells played in `pool`'s processes when given): the rows of interactions.csv, and of
     interaction_intervals.csv (each pair's parts with their seed-bootstrap intervals)."""
-    from training.transfer import estimate_cells, summarise
-
     study, noise = plan.study, plan.study.interaction_noise
     trains = [v for v in study.variants if v.kind == "train" and plan.selected(v)]
     evals = [v for v in study.variants if v.kind == "eval" and plan.selected(v)
@@ -822,44 +709,8 @@ def run_interactions(plan: Plan, log=print, pool=None) -> tuple[list[dict], list
 
 # --- command line ----------------------------------------------------------------------------
 
-def add_ablate_parser(commands: argparse._SubParsersAction) -> None:
-    parser = commands.add_parser(
-        "ablate", help="a declared study of readings of the paper: train and evaluate each variant",
-        description="Run every variant of STUDY (a TOML file; see docs/ablations.md): train "
-                    "variants as sweeps, then each variant's transfer tables; DIR/ablations.csv, "
-                    "DIR/interactions.csv and DIR/REPORT.md. A killed study resumes where it stopped.")
-    parser.add_argument("study", help="the study file (e.g. studies/paper_readings.toml)")
-    parser.add_argument("--out", required=True, help="study directory")
-    parser.add_argument("--seeds", default="0-4", help="seeds of every train variant (default 0-4)")
-    parser.add_argument("--update-kernel", default="auto", choices=["auto", "torch", "numba"],
-                        help="the learner update of the train variants (default auto; the committed "
-                             "study's runs were trained with torch: --update-kernel torch plays them)")
-    parser.add_argument("--episodes", type=int, default=5000,
-                        help="training episodes per run, unless a variant sets its own (default 5000)")
-    parser.add_argument("--eval-episodes", type=int, default=None,
-                        help="episodes per seed and transfer cell (default: the study's eval_episodes)")
-    parser.add_argument("--noises", default=None,
-                        help="noise levels of the tables, e.g. 0,0.1 (default: the study's noises)")
-    parser.add_argument("--variants", default="",
-                        help="comma-separated variants to run (default all declared ones; the eval "
-                             "variants' base variants are trained too)")
-    parser.add_argument("--networks", action="append", default=[], metavar="VARIANT=DIR",
-                        help="use the finished runs in DIR as train variant VARIANT's networks "
-                             "(their config.json must be the variant's); repeatable")
-    parser.add_argument("--no-interactions", action="store_true",
-                        help="skip the train variant x eval variant table")
-    parser.add_argument("--force", action="store_true",
-                        help="replay and replace stored tables that were played with other settings")
-    workers = parser.add_mutually_exclusive_group()
-    workers.add_argument("--workers", type=int, default=1,
-                         help="local training processes, each single-threaded, and as many processes "
-                              "playing the tables' cells (default 1: in this one)")
-    workers.add_argument("--ray-address", default=None,
-                         help="train as Ray tasks on this cluster ('local': in-process)")
-    parser.set_defaults(run=ablate_main)
 
-
-def build_plan(args: argparse.Namespace) -> Plan:
+def plan_from_flags(args: argparse.Namespace) -> Plan:
     """The checked plan of a command line: every flag, the study and --networks before any work."""
     study = load_study(args.study)
     if not 1 <= args.episodes <= 1_000_000:
@@ -899,13 +750,3 @@ def build_plan(args: argparse.Namespace) -> Plan:
     out = check_writable_dir(args.out, "--out")
     return Plan(study, Path(out), seeds, args.episodes, args.workers, args.ray_address, networks, only,
                 not args.no_interactions, args.force, args.update_kernel)
-
-
-def ablate_main(args: argparse.Namespace) -> int:
-    plan = build_plan(args)
-    started = time.perf_counter()
-    results = run_study(plan)
-    ran = sum(cells is not None for cells, _ in results.values())
-    print(f"ablate: {ran} of {len(results)} variants tabulated in {time.perf_counter() - started:.0f} s "
-          f"-> {plan.out / 'ablations.csv'}, {plan.out / 'REPORT.md'}", flush=True)
-    return 0

@@ -4,19 +4,35 @@ from __future__ import annotations
 
 import argparse
 import os
+import time
 from pathlib import Path
 
+from tqdm import tqdm
+
+from agents.policy import load_networks
 from sim.atomic import check_writable_dir
 from sim.batched import MAX_TEAM_SIZE
 from sim.scenario import load_scenario
 from training.config import MAX_SEED, add_config_flags, config_from_args, parse_seeds
+from training.reports.report import write_report
+from training.rundir import RUN_NAME, check_networks, discover_runs
+from training.studies.transfer import (
+    EVAL_CHOICES,
+    EvalOptions,
+    capped,
+    evaluate_cell,
+    load_paper_results,
+    top_file,
+    write_evaluation,
+)
+from training.sweep import sweep
 from training.timings import read_timings, record_timing
 
 # Most episodes per network set that `evaluate` plays at once [assumed]: all of a cell's
 # episodes step in one batch, so this bounds its memory (100x the paper's 1000).
 MAX_EVALUATE_EPISODES = 100_000
 TRANSFER_FILES = ("transfer.csv", "transfer.md", "transfer_summary.md", "transfer_per_seed.csv")
-TOP_FILES = "transfer_top*.csv"  # a top-k selection's table, one per k (training.transfer.top_file)
+TOP_FILES = "transfer_top*.csv"  # a top-k selection's table, one per k (training.studies.transfer.top_file)
 REPORT_FILE = "REPORT.md"
 
 
@@ -85,10 +101,6 @@ def add_sweep_parser(commands: argparse._SubParsersAction) -> None:
 
 
 def sweep_main(args: argparse.Namespace) -> int:
-    import time
-
-    from training.sweep import sweep
-
     sizes = parse_team_sizes(args.agents, "--agents")
     seeds = parse_seeds(args.seeds)
     if args.workers < 1:
@@ -157,21 +169,6 @@ def add_evaluate_parser(commands: argparse._SubParsersAction) -> None:
 
 
 def evaluate_main(args: argparse.Namespace) -> int:
-    import time
-
-    from tqdm import tqdm
-
-    from training.figures import RUN_NAME, discover_runs
-    from training.transfer import (
-        EVAL_CHOICES,
-        EvalOptions,
-        capped,
-        evaluate_cell,
-        load_paper_results,
-        top_file,
-        write_evaluation,
-    )
-
     # Every argument, path and run is checked before the first episode.
     sizes = parse_team_sizes(args.run_agents, "--run-agents")
     noises = parse_float_list(args.noise, "--noise")
@@ -247,28 +244,11 @@ def evaluate_main(args: argparse.Namespace) -> int:
 
 def check_observation(runs: dict[int, list[Path]], scenario) -> None:
     """A ValueError unless every run's networks take the observation `scenario` gives."""
-    from agents.policy import load_networks
-
     for paths in runs.values():
         for run in paths:
             problem = load_networks(run).observation_mismatch(scenario, f"{run}'s networks")
             if problem:
                 raise ValueError(f"--scenario: {problem}")
-
-
-def check_networks(runs: dict[int, list[Path]]) -> None:
-    """Every run's networks.pt can be read and holds as many networks as its name n{N}_s{seed} says,
-    and the config.json of the runs of one size can be read and agree on the scenario."""
-    from agents.policy import NETWORKS_FILE, load_networks
-    from training.transfer import run_scenario
-
-    for n, paths in runs.items():
-        for run in paths:
-            nets = load_networks(run)
-            if nets.n_agents != n:
-                raise ValueError(f"sweep_dir: {run / NETWORKS_FILE} holds {nets.n_agents} agents' "
-                                 f"networks, but its directory name {run.name} says {n}")
-        run_scenario(paths)
 
 
 def add_report_parser(commands: argparse._SubParsersAction) -> None:
@@ -285,8 +265,6 @@ def add_report_parser(commands: argparse._SubParsersAction) -> None:
 
 
 def report_main(args: argparse.Namespace) -> int:
-    from training.report import write_report
-
     directory = Path(args.dir)
     if not directory.exists():
         raise ValueError(f"dir: {directory} does not exist")

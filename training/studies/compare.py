@@ -20,20 +20,20 @@ after every step.
 
 from __future__ import annotations
 
-import argparse
 import json
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from agents.policy import load_policy
 from agents.rollout import TeamPolicy, noisy_actions, run_episodes
 from agents.scripted import ScriptedTeam
-from sim.atomic import atomic_path, check_writable_dir, write_text
+from sim.atomic import write_text
 from sim.batched import BatchedBoxPushing
 from sim.kernel import box_vertices, clearance
 from sim.scenario import Scenario, load_scenario
+from training.rundir import trained_config
 
 BACKENDS = ("kinematic", "pymunk")
 NOISE_LEVELS = (0.0, 0.1, 0.3, 0.5)
@@ -170,82 +170,30 @@ def success_rates(make_policy, n_agents: int, episodes: int, seed: int, scenario
     return rates
 
 
-def plot(path: Path, scenario: Scenario, panels: list[tuple[str, dict[str, Replay], int]],
-         divergences: list[tuple[str, dict]]) -> None:
-    """PNG: each panel overlays both backends' box paths of one episode; the last, divergence."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    colours = {"kinematic": "tab:blue", "pymunk": "tab:orange"}
-    styles = {"kinematic": {"lw": 3.0, "alpha": 0.6}, "pymunk": {"lw": 1.2, "ls": "--"}}
-    fig, axes = plt.subplots(1, len(panels) + 1, figsize=(5.2 * (len(panels) + 1), 4.4))
-    for ax, (title, runs, episode) in zip(axes, panels):
-        for spot in scenario.obstacles:
-            ax.add_patch(plt.Circle((spot.x, spot.y), spot.radius, color="tab:red"))
-        ax.axvline(scenario.goal.success_x, color="tab:green", lw=1, ls="--")
-        for physics, run in runs.items():
-            last = int(run.end_step[episode])
-            path_xy = run.poses[: last + 1, episode]
-            ax.plot(path_xy[:, 0], path_xy[:, 1], color=colours[physics], label=physics,
-                    **styles[physics])
-            every = max(1, last // 8)
-            for pose in path_xy[::every].tolist() + [path_xy[-1].tolist()]:
-                corners = box_vertices(scenario, np.array(pose))
-                ax.fill(corners[:, 0], corners[:, 1], fill=False, ec=colours[physics], lw=0.6,
-                        alpha=0.6)
-        w, h = scenario.arena.width, scenario.arena.height
-        for x0, y0, x1, y1 in scenario.arena.walls:
-            ax.plot([x0, x1], [y0, y1], color="k", lw=1.5)
-        ax.set_xlim(-80, w + 80)
-        ax.set_ylim(-80, h + 80)
-        ax.set_aspect("equal")
-        ax.set_title(title, fontsize=9)
-        ax.legend(fontsize=8, loc="lower right")
-    ax = axes[-1]
-    for name, div in divergences:
-        series = np.array([np.nan if v is None else v for v in div["per_step_position_px"]])
-        ax.semilogy(np.maximum(series, 1e-16), label=name)
-    ax.set_xlabel("step")
-    ax.set_ylabel("mean position divergence [px]")
-    ax.set_title("kinematic vs pymunk, same actions", fontsize=9)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-
-
 def recorded_scenario(run_dir: str | None) -> Scenario:
     """The scenario the run at `run_dir` was trained in (its config.json), else the paper's."""
-    if run_dir is None or not (Path(run_dir) / "config.json").exists():
-        return load_scenario("paper")
-    from training.run_config import read_train_config
-
-    return read_train_config(Path(run_dir) / "config.json").scenario
+    return trained_config(run_dir).scenario if run_dir is not None else load_scenario("paper")
 
 
 def write_json(path: Path, data: dict) -> None:
     write_text(path, json.dumps(data, indent=1))
 
 
-def compare_main(args: argparse.Namespace) -> int:
-    started = time.perf_counter()
-    if args.episodes < 1 or args.random_episodes < 1:
-        raise ValueError(f"episodes/random_episodes: expected >= 1, got "
-                         f"{args.episodes}/{args.random_episodes}")
-    out_dir = check_writable_dir(args.out, "--out")
-    scenario = load_scenario(args.scenario) if args.scenario else recorded_scenario(args.run_dir)
+def compare_backends(agents: int, episodes: int, random_episodes: int, seed: int, scenario_name: str | None,
+                     run: str | None, out_dir: Path) -> tuple[dict, Scenario, list, list]:
+    """Replay the scripted (and a trained run's) episode and random action sequences on both
+    backends, and both backends' success rates; writes out_dir/compare.json and returns (that
+    report, the scenario, the figure's panels, its divergence series)."""
+    if episodes < 1 or random_episodes < 1:
+        raise ValueError(f"episodes/random_episodes: expected >= 1, got {episodes}/{random_episodes}")
+    scenario = load_scenario(scenario_name) if scenario_name else recorded_scenario(run)
     out_dir.mkdir(parents=True, exist_ok=True)
-    policies = {"scripted": (args.agents, lambda world: ScriptedTeam(world, args.agents).act)}
-    if args.run_dir is not None:
-        from agents.policy import load_policy
-
-        trained = load_policy(args.run_dir)
+    policies = {"scripted": (agents, lambda world: ScriptedTeam(world, agents).act)}
+    if run is not None:
+        trained = load_policy(run)
         policies["trained"] = (trained.n_agents, lambda world: trained)
     momentum = scenario.momentum.model
-    report: dict = {"agents": args.agents, "seed": args.seed, "scenario": scenario.name,
+    report: dict = {"agents": agents, "seed": seed, "scenario": scenario.name,
                     "momentum": momentum, "sequences": {}, "success": {}}
     panels, series = [], []
     for name, (n_agents, make) in policies.items():
@@ -254,8 +202,8 @@ def compare_main(args: argparse.Namespace) -> int:
         report["sequences"][f"{name} episode"] = div
         panels.append((f"{name} episode ({n_agents} agents), same actions", runs, 0))
         series.append((f"{name} episode", div))
-    rng = np.random.default_rng(args.seed)
-    random_actions = rng.integers(0, 6, size=(scenario.episode.max_steps, args.random_episodes, args.agents))
+    rng = np.random.default_rng(seed)
+    random_actions = rng.integers(0, 6, size=(scenario.episode.max_steps, random_episodes, agents))
     if momentum != "none":
         free = free_space_sequences(random_actions, scenario)
         div, _ = compare_sequence(free, with_contact(scenario, "continue"))
@@ -270,53 +218,6 @@ def compare_main(args: argparse.Namespace) -> int:
             panels.append((f"random actions, continue: episode {episode} (largest divergence)",
                            runs, episode))
     for name, (n_agents, make) in policies.items():
-        report["success"][name] = success_rates(make, n_agents, args.episodes, args.seed, scenario)
+        report["success"][name] = success_rates(make, n_agents, episodes, seed, scenario)
     write_json(out_dir / "compare.json", report)
-    plot(out_dir / "compare.png", scenario, panels, series)
-    print_report(report, args.episodes)
-    print(f"wrote {out_dir / 'compare.json'} and {out_dir / 'compare.png'} "
-          f"[{time.perf_counter() - started:.1f} s]")
-    return 0
-
-
-def print_report(report: dict, episodes: int) -> None:
-    for key, div in report["sequences"].items():
-        print(f"{key} ({div['episodes']} episodes, {div['steps_compared']} steps on both):")
-        at = div["max_position_at"]
-        print(f"  pose divergence: max {div['max_position_px']:.3g} px (step {at['step']}, "
-              f"episode {at['episode']}), max {div['max_angle_deg']:.3g} deg, "
-              f"mean {div['mean_position_px']:.3g} px")
-        print(f"  agreement: contact {div['contact_agreement_per_step']:.1%} of steps, "
-              f"{div['contact_agreement_per_episode']:.1%} of episodes; success "
-              f"{div['success_agreement']:.1%}; outcome and length {div['outcome_agreement']:.1%}")
-        print("  outcomes: " + "; ".join(
-            f"{b} " + ", ".join(f"{o} {n}" for o, n in c.items() if n)
-            for b, c in div["outcomes"].items()))
-        for b, gap in div["running_goal_gap_px"].items():
-            if gap is not None:
-                print(f"  {b}: an episode still running when the sequence ends is "
-                      f"{gap:.3g} px short of the goal line")
-    for name, rates in report["success"].items():
-        print(f"{name} success rate over {episodes} episodes, by random-action rate:")
-        print("  " + " " * 10 + "".join(f"{noise:>8}" for noise in rates[BACKENDS[0]]))
-        for physics, row in rates.items():
-            print(f"  {physics:<10}" + "".join(f"{v:>8.1%}" for v in row.values()))
-
-
-def add_compare_parser(commands: argparse._SubParsersAction) -> None:
-    """Register `boxpush compare`."""
-    cmd = commands.add_parser("compare", help="kinematic vs pymunk on the same action sequences",
-                              description=__doc__)
-    cmd.add_argument("--agents", type=int, default=4, help="team size (default 4)")
-    cmd.add_argument("--episodes", type=int, default=1000,
-                     help="episodes per backend and noise level for the success rates (default 1000)")
-    cmd.add_argument("--random-episodes", type=int, default=200,
-                     help="random action sequences replayed on both backends (default 200)")
-    cmd.add_argument("--seed", type=int, default=0, help="seed of the random actions and noise")
-    cmd.add_argument("--scenario", default=None, metavar="NAME|PATH",
-                     help="the world on both backends (docs/scenarios.md; default: the --run's, "
-                          "else paper)")
-    cmd.add_argument("--run", dest="run_dir", default=None, metavar="DIR",
-                     help="a trained run directory (agents.policy.load_policy) to compare too")
-    cmd.add_argument("--out", default="runs/compare", help="folder for compare.json/png")
-    cmd.set_defaults(run=compare_main)
+    return report, scenario, panels, series

@@ -12,14 +12,14 @@ import numpy as np
 from agents.rollout import run_episodes
 from agents.scripted import ScriptedTeam
 from sim.batched import MAX_TEAM_SIZE, BatchedBoxPushing
-from training.ablate import add_ablate_parser
-from training.claims import add_claims_parser
-from training.compare import add_compare_parser
+from training.cli.ablate import add_ablate_parser
+from training.cli.claims import add_claims_parser
+from training.cli.compare import add_compare_parser
+from training.cli.experiments import add_evaluate_parser, add_report_parser, add_sweep_parser
+from training.cli.render import add_render_parser
+from training.cli.scale import add_scale_parser
+from training.cli.train import add_train_parser
 from training.config import MAX_SEED
-from training.experiment_commands import add_evaluate_parser, add_report_parser, add_sweep_parser
-from training.render_command import add_render_parser
-from training.scaling import add_scale_parser
-from training.train_command import add_train_parser
 
 MAX_SCRIPTED_EPISODES = 100_000  # all episodes step in one batched env [assumed]
 

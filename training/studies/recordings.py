@@ -3,21 +3,22 @@
 They live in training/, not render/: recording a rollout runs a policy
 (agents.rollout's noise) and reads a run directory, while render/ only
 draws what was recorded (render imports sim alone). `boxpush render`
-(training.render_command) and `boxpush report` (training.report) record
+(training.cli.render) and `boxpush report` (training.reports.report) record
 with these; the trainer records its own episodes with `render.recording.Recorder`.
 """
 
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import numpy as np
 
+from agents.policy import load_policy
 from agents.rollout import TeamPolicy, noisy_actions
 from render.recording import Recorder, Recording
 from sim.batched import BatchedBoxPushing
 from sim.scenario import Scenario
+from training.rundir import trained_config
 
 
 def record_episodes(env: BatchedBoxPushing, policy: TeamPolicy, noise: float = 0.0,
@@ -50,11 +51,7 @@ def record_episodes(env: BatchedBoxPushing, policy: TeamPolicy, noise: float = 0
 def trained_world(run_dir: str | os.PathLike) -> tuple[str, Scenario]:
     """(physics, scenario) a run was trained with, from its config.json; the paper's kinematic
     world for a run without one."""
-    from training.config import TrainConfig
-    from training.run_config import read_train_config
-
-    path = Path(run_dir) / "config.json"
-    config = read_train_config(path) if path.exists() else TrainConfig()
+    config = trained_config(run_dir)
     return config.physics, config.scenario
 
 
@@ -62,8 +59,6 @@ def record_run(run_dir: str | os.PathLike, episodes: int = 1, noise: float = 0.0
                seed: int = 0) -> list[Recording]:
     """`episodes` recorded episodes of a run's team (its final networks, greedy unless `noise`)
     in the world it was trained in, in one batched env; the noise draws from `seed`."""
-    from agents.policy import load_policy
-
     policy = load_policy(run_dir)
     physics, scenario = trained_world(run_dir)
     meta = {"policy": str(run_dir), "noise": noise, "seed": seed, "physics": physics,

@@ -1,0 +1,76 @@
+"""REPORT.md of `boxpush scale`: the recipes' summary beside the goal, wall times, hypotheses,
+amendments and figures, from what training.studies.scaling tabulated."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from sim.atomic import write_text
+from training.reports.ablate_report import amendment_lines
+from training.reports.claims import claims_section
+from training.reports.scaling_figures import plot_by_run_size, plot_heatmap
+from training.studies.scaling import PARTS, ScalingResults, ScalingStudy, stage_walls
+
+
+def write_scaling_report(study: ScalingStudy, out: Path, results: ScalingResults) -> Path:
+    """REPORT.md: the summary table, the declared recipes, and per recipe and arena a heat map of
+    train x run success and a figure of success against run size (figures/)."""
+    cells_rows, summaries, verdicts, wall = results.cells, results.summaries, results.verdicts, results.wall_s
+    lines = [
+        f"# {study.name}: one recipe for every team size",
+        "",
+        study.description,
+        "",
+        f"{len(study.seeds)} seeds per recipe and arena, {study.eval_episodes} test episodes per seed "
+        f"and cell, run sizes {study.run_sizes[0]}-{study.run_sizes[-1]}; wall time of this call "
+        f"{wall:.0f} s. Success (%) with its 95 % seed-bootstrap interval; the goal: "
+        f"{study.goal}.",
+        "",
+        f"The columns, at {100 * study.goal.get('noise', 0.1):.0f} % noise: **diagonal**, the mean over the "
+        "cells whose run size is a train size of the recipe; **down**, over the cells run with fewer "
+        "agents than trained; **up**, with more; **worst cell**, the lowest success over run sizes "
+        f"{study.run_sizes[0]}-{study.run_sizes[-1]} of the train size whose lowest is highest (the "
+        "one team a designer would pick; its interval resamples seeds and takes that minimum and "
+        "maximum again in each resample); **held out**, the mean over every held-out layout and run "
+        "size; **goal**: met where the worst cell's and the held-out interval's low ends clear the "
+        "goal, missed where either high end falls short of it, else unresolved.",
+        "",
+        "| recipe | arena | diagonal | down | up | worst cell | held out | goal |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for (recipe, arena), verdict in verdicts.items():
+        found = {r["part"]: r for r in summaries if r["recipe"] == recipe and r["arena"] == arena}
+        cells = [
+            f"{100 * float(found[p]['success']):.1f} [{100 * float(found[p]['ci_low']):.1f}, "
+            f"{100 * float(found[p]['ci_high']):.1f}]"
+            if p in found
+            else "-"
+            for p in PARTS
+        ]
+        lines.append(f"| {recipe} | {arena} | " + " | ".join(cells) + f" | {verdict} |")
+    lines += ["", "## Wall time", "",
+              "Seconds on this machine, summed over the calls that trained or played (a killed and "
+              "resumed stage counts each part); the highest 1-minute load average seen says whether "
+              "the stage shared the machine (2 cores here: above 2, it did).", "",
+              "| recipe | arena | training | tables | highest load |", "|---|---|---|---|---|"]
+    total = 0.0
+    for (recipe, arena), wall in stage_walls(study, out, verdicts).items():
+        total += wall["train"] + wall["tables"]
+        lines.append(f"| {recipe} | {arena} | {wall['train']:.0f} s | {wall['tables']:.0f} s | "
+                     f"{wall['load']:.1f} |")
+    lines += ["", f"All stages: {total:.0f} s ({total / 3600:.2f} h).",
+              "", "## Recipes and their hypotheses", ""]
+    for recipe in study.recipes:
+        note = "" if recipe.runnable else " (not implemented yet: no numbers)"
+        lines.append(f"- **{recipe.name}**{note}, trained at {list(recipe.train_sizes)}: {recipe.hypothesis}")
+    lines += amendment_lines(study)
+    lines += ["", "## Figures", ""]
+    for recipe, arena in verdicts:
+        rows = [r for r in cells_rows if r["recipe"] == recipe and r["arena"] == arena]
+        heat = plot_heatmap(rows, study, out / "figures" / f"heatmap_{arena}_{recipe}.png")
+        curve = plot_by_run_size(rows, study, out / "figures" / f"by_size_{arena}_{recipe}.png")
+        lines += [
+            f"![{recipe} in {arena}](figures/{heat.name}) ![{recipe} in {arena}](figures/{curve.name})",
+            "",
+        ]
+    return write_text(out / "REPORT.md", claims_section(out, "\n".join(lines) + "\n"))

@@ -1,0 +1,1 @@
+"""The declared studies and evaluations: study files, transfer tables, estimates, comparisons."""
