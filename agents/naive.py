@@ -9,6 +9,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from agents.net_shape import NetShape
+
 
 class DuelingQ(nn.Module):
     """9 -> 16 ReLU -> V (1) and A (6); Q = V + A - mean(A) [paper]."""
@@ -21,8 +23,6 @@ class DuelingQ(nn.Module):
     def load_flat(self, row: torch.Tensor) -> DuelingQ:
         """Take one learner's flat parameters [P] in the agents.dqn layout (W stored (in, out),
         the transpose of nn.Linear.weight); returns self."""
-        from agents.dqn import NetShape
-
         v = NetShape(self.body.in_features, self.body.out_features, self.head.out_features - 1).views(
             row.unsqueeze(0))
         with torch.no_grad():

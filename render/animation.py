@@ -6,6 +6,7 @@ import importlib.util
 import os
 from pathlib import Path
 
+import imageio.v3 as iio
 import numpy as np
 
 from render.recording import Recording
@@ -53,8 +54,6 @@ def write_animation(path: str | os.PathLike, frames: list[np.ndarray], fps: floa
     frame only if no two consecutive frames are identical, since Pillow's
     encoder merges those; this raises rather than write fewer frames.
     """
-    import imageio.v3 as iio
-
     path = check_animation_path(path)
     suffix = path.suffix.lower()
     if not fps > 0:
@@ -79,8 +78,6 @@ def write_animation(path: str | os.PathLike, frames: list[np.ndarray], fps: floa
 
 def write_image(path: str | os.PathLike, image: np.ndarray) -> Path:
     """Write one (H, W, 3) uint8 image as PNG, atomically."""
-    import imageio.v3 as iio
-
     path = Path(path)
     if path.suffix.lower() != ".png":
         raise ValueError(f"{path}: expected a .png file name")

@@ -29,7 +29,7 @@ $boxpush sweep --scenario authors_2019 --learner authors_2019 --agents 3-6 --see
 # reads the sweep directory's transfer.csv), redrawn from the runs each time.
 cp "$runs/eval_authors/transfer.csv" "$runs/eval_authors/transfer.md" "$runs/"
 $boxpush report "$runs" --out "$docs/sweep" --force
-.venv/bin/python scripts/authors_report.py "$runs" --authors-eval "$runs/eval_authors" \
+.venv/bin/python -m training.reports.authors_report "$runs" --authors-eval "$runs/eval_authors" \
   --ours-eval "$runs/eval_ours" --top "$top" --out "$docs" \
   --also "Tested the authors' way, extra members untrained=$runs/eval_authors_fresh"
 for ev in eval_authors eval_ours eval_authors_fresh; do

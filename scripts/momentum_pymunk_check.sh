@@ -28,7 +28,7 @@ $boxpush sweep --agents 4 --seeds 0-2 --episodes "$train_episodes" --physics pym
 mkdir -p "$docs/pymunk_check/cross_kinematic"
 cp "$check/transfer.csv" "$check/transfer.md" "$docs/pymunk_check/"
 cp "$check/cross_kinematic/transfer.csv" "$check/cross_kinematic/transfer.md" "$docs/pymunk_check/cross_kinematic/"
-.venv/bin/python scripts/final_epsilon.py "$check" > "$docs/pymunk_check/final_epsilon.md"
+.venv/bin/python -m training.reports.final_epsilon "$check" > "$docs/pymunk_check/final_epsilon.md"
 for run in "$check"/n*_s*; do
   mkdir -p "assets/pretrained/momentum-$model/pymunk/$(basename "$run")"
   cp "$run/networks.pt" "$run/config.json" "assets/pretrained/momentum-$model/pymunk/$(basename "$run")/"

@@ -46,7 +46,7 @@ for table in cross_none "none_networks_with_$model"; do
   mkdir -p "$docs/$table"
   cp "$runs/$table/transfer.csv" "$runs/$table/transfer.md" "$docs/$table/"
 done
-.venv/bin/python scripts/final_epsilon.py "$runs" > "$docs/final_epsilon.md"
+.venv/bin/python -m training.reports.final_epsilon "$runs" > "$docs/final_epsilon.md"
 for run in "$runs"/n*_s*; do
   mkdir -p "assets/pretrained/momentum-$model/$(basename "$run")"
   cp "$run/networks.pt" "$run/config.json" "assets/pretrained/momentum-$model/$(basename "$run")/"

@@ -21,5 +21,5 @@ shift || true
 "$repo/.venv/bin/mutmut" run --max-children "$children" "$@" || true
 "$repo/.venv/bin/mutmut" results --all true > "$work/results.txt" 2>&1 || true
 mkdir -p "$repo/docs/mutation"
-"$repo/.venv/bin/python" "$repo/scripts/mutation_score.py" "$work/results.txt" > "$repo/docs/mutation/scores.md"
+"$repo/.venv/bin/python" "$repo/tests/mutation/mutation_score.py" "$work/results.txt" > "$repo/docs/mutation/scores.md"
 cat "$repo/docs/mutation/scores.md"

@@ -19,7 +19,7 @@ bash scripts/study_runs.sh 5-9 "$variant"
 [ -f "$runs/transfer.csv" ] || .venv/bin/boxpush evaluate "$runs" --episodes "$episodes" --out "$runs"
 .venv/bin/boxpush report "$runs" --out "$docs" --force
 cp "$runs/transfer.csv" "$runs/transfer.md" "$docs/"
-.venv/bin/python scripts/final_epsilon.py "$runs" > "$docs/final_epsilon.md"
+.venv/bin/python -m training.reports.final_epsilon "$runs" > "$docs/final_epsilon.md"
 for run in "$runs"/n*_s[5-9]; do
   mkdir -p "assets/pretrained/ablations/$variant/$(basename "$run")"
   cp "$run/networks.pt" "$run/config.json" "assets/pretrained/ablations/$variant/$(basename "$run")/"

@@ -151,8 +151,8 @@ def test_a_rerun_retrains_and_replays_nothing(tiny, monkeypatch):
     kept = ("networks.pt", "checkpoint.pt", "metrics.csv", "config.json", "transfer.csv", "meta.json")
     before = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.name in kept}
     assert len(before) == 2 * 4 + 2 * 2  # two runs, two tables
-    monkeypatch.setattr("training.trainer.train_grid", lambda *a, **k: pytest.fail("retrained"))
-    monkeypatch.setattr("training.studies.transfer.evaluate_cell", lambda *a, **k: pytest.fail("replayed"))
+    monkeypatch.setattr("training.studies.ablate.train_grid", lambda *a, **k: pytest.fail("retrained"))
+    monkeypatch.setattr("training.studies.ablate.evaluate_cell", lambda *a, **k: pytest.fail("replayed"))
     assert main(["ablate", str(study), "--out", str(out), *ARGS]) == 0
     assert {p: p.stat().st_mtime_ns for p in before} == before
 
@@ -454,8 +454,8 @@ def test_a_moved_study_directory_resumes_and_no_interactions_writes_no_table(tin
     moved = tmp_path / "moved"
     shutil.copytree(out, moved)
     (moved / "interactions.csv").unlink()
-    monkeypatch.setattr("training.trainer.train_grid", lambda *a, **k: pytest.fail("retrained"))
-    monkeypatch.setattr("training.studies.transfer.evaluate_cell", lambda *a, **k: pytest.fail("replayed"))
+    monkeypatch.setattr("training.studies.ablate.train_grid", lambda *a, **k: pytest.fail("retrained"))
+    monkeypatch.setattr("training.studies.ablate.evaluate_cell", lambda *a, **k: pytest.fail("replayed"))
     assert main(["ablate", str(study), "--out", str(moved), *ARGS, "--no-interactions"]) == 0
     assert not (moved / "interactions.csv").exists()
     strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in read_rows(moved / "ablations.csv")]

@@ -76,7 +76,7 @@ def test_a_team_of_indexed_networks_acts_on_each_members_index_at_any_size(tmp_p
 
 
 def test_a_transfer_test_gives_member_j_the_index_j_whatever_network_it_holds(tmp_path, monkeypatch):
-    from training import transfer
+    from training.studies import transfer
 
     config = TrainConfig(agents=3, episodes=2, parameter_sharing=True, scenario=INDEXED,
                          dqn=DQNConfig(buffer_size=500, learning_starts=5))

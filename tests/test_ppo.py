@@ -22,7 +22,7 @@ from training.ppo import (
     ppo_settings,
 )
 from training.studies.scaling import evaluate_ppo_cell
-from training.studies.transfer import capped
+from training.config import capped
 
 TINY = PPOSettings(box_steps=1024, boxes=8, n_steps=32)
 
@@ -187,17 +187,17 @@ def test_a_run_is_exact_kept_when_finished_and_refused_under_other_settings(tmp_
 
 def test_a_tiny_study_trains_once_and_plays_the_runs_sampled_and_greedy(tmp_path, monkeypatch):
     pytest.importorskip("stable_baselines3")
-    import training.ppo
+    from training.studies import scaling
     from training.studies.scaling import parse_scaling, run_scaling
 
     played = []  # (policy, step cap) of every cell played
-    evaluate = training.ppo.evaluate_ppo_cell
+    evaluate = scaling.evaluate_ppo_cell
 
     def spy(runs, run_agents, noise, episodes, policy, scenario, max_steps=None, seed=0):
         played.append((policy, max_steps))
         return evaluate(runs, run_agents, noise, episodes, policy, scenario, max_steps, seed)
 
-    monkeypatch.setattr(training.ppo, "evaluate_ppo_cell", spy)
+    monkeypatch.setattr(scaling, "evaluate_ppo_cell", spy)
 
     settings = {"box_steps": 256, "boxes": 4, "n_steps": 16}
     study = parse_scaling({

@@ -66,7 +66,8 @@ def no_work(monkeypatch):
     def forbidden(*args, **kwargs):
         raise AssertionError("work started before the arguments were checked")
 
-    monkeypatch.setattr("training.studies.transfer.evaluate_cell", forbidden)
+    for consumer in ("evaluation", "ablate", "scaling"):  # every study that plays cells
+        monkeypatch.setattr(f"training.studies.{consumer}.evaluate_cell", forbidden)
     monkeypatch.setattr("training.trainer._Lockstep", forbidden)
     monkeypatch.setattr("training.sweep.run_local", forbidden)
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from training import scaling
+from training.studies import scaling
 from training.cli import main as cli_main
 from training.studies.scaling import (
     SCALING_COLUMNS,
@@ -131,7 +131,7 @@ def test_the_goal_verdict_follows_the_intervals():
 
 def test_a_tiny_study_trains_tests_every_size_and_layout_and_resumes(tmp_path, monkeypatch):
     study = parse_scaling(TINY)
-    report = scaling.run_scaling(study, tmp_path, log=lambda m: None)
+    report = write_scaling_report(study, tmp_path, scaling.run_scaling(study, tmp_path, log=lambda m: None))
     assert report.read_text().startswith("# tiny")
     assert (tmp_path / "runs/paper/baseline/n3_s1/networks.pt").is_file()
     every = read_rows(tmp_path / "scaling.csv")
@@ -162,7 +162,7 @@ def test_a_tiny_study_trains_tests_every_size_and_layout_and_resumes(tmp_path, m
     def no_play(*args, **kwargs):
         raise AssertionError("a stored table was played again")
 
-    monkeypatch.setattr("training.studies.transfer.evaluate_cell", no_play)
+    monkeypatch.setattr("training.studies.scaling.evaluate_cell", no_play)
     scaling.run_scaling(study, tmp_path, log=lambda m: None)
     assert (tmp_path / "scaling.csv").read_bytes() == before
     # Each stage's wall time was kept once (the second call did nothing), and the report sums them.

@@ -46,8 +46,7 @@ def test_run_dir_layout_and_metrics(tmp_path):
     d = run_dir(tmp_path, 3, 0)
     assert d == tmp_path / "n3_s0" and results[0].run_dir == d
     assert {p.name for p in d.iterdir()} == {"metrics.csv", "config.json", "networks.pt", "checkpoint.pt"}
-    png = (tmp_path / "learning_curve_n3.png").read_bytes()
-    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not (tmp_path / "learning_curve_n3.png").exists()  # the trainer draws nothing
     header = (d / "metrics.csv").read_text().splitlines()[0].split(",")
     assert header == metric_columns(3)
     m = read_metrics(d / "metrics.csv")

@@ -5,23 +5,18 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
-import time
 
-import numpy as np
-
-from agents.rollout import run_episodes
-from agents.scripted import ScriptedTeam
-from sim.batched import MAX_TEAM_SIZE, BatchedBoxPushing
+from sim.batched import MAX_TEAM_SIZE
 from training.cli.ablate import add_ablate_parser
 from training.cli.claims import add_claims_parser
 from training.cli.compare import add_compare_parser
 from training.cli.experiments import add_evaluate_parser, add_report_parser, add_sweep_parser
+from training.cli.regenerate import add_regenerate_parser
 from training.cli.render import add_render_parser
 from training.cli.scale import add_scale_parser
 from training.cli.train import add_train_parser
 from training.config import MAX_SEED
-
-MAX_SCRIPTED_EPISODES = 100_000  # all episodes step in one batched env [assumed]
+from training.studies.evaluation import MAX_SCRIPTED_EPISODES, scripted_summary
 
 
 def scripted_main(args: argparse.Namespace) -> int:
@@ -35,19 +30,7 @@ def scripted_main(args: argparse.Namespace) -> int:
         raise ValueError(f"--noise: expected a probability in [0, 1], got {args.noise:g}")
     if not 0 <= args.seed <= MAX_SEED:
         raise ValueError(f"--seed: expected an integer in 0..{MAX_SEED}, got {args.seed}")
-    env = BatchedBoxPushing(args.episodes, args.agents, physics=args.physics, scenario=args.scenario)
-    policy = ScriptedTeam(env.scenario, args.agents)
-    started = time.perf_counter()
-    stats = run_episodes(env, policy.act, noise=args.noise,
-                         rng=np.random.default_rng(args.seed))
-    wall = time.perf_counter() - started
-    won = stats.success
-    mean_won = f"{stats.returns[won].mean():.1f}" if won.any() else "n/a"
-    print(f"scripted policy, {args.agents} agents, {args.physics}, scenario {env.scenario.name}, "
-          f"noise {args.noise:.0%}, "
-          f"{args.episodes} episodes: success {won.mean():.1%}, contact {stats.contact.mean():.1%}, "
-          f"mean return {stats.returns.mean():.1f} (successful: {mean_won}), "
-          f"mean steps {stats.steps.mean():.1f} [{wall:.2f} s]")
+    print(scripted_summary(args.agents, args.episodes, args.physics, args.scenario, args.noise, args.seed))
     return 0
 
 
@@ -73,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_ablate_parser(commands)
     add_scale_parser(commands)
     add_claims_parser(commands)
+    add_regenerate_parser(commands)
     return parser
 
 

@@ -7,32 +7,25 @@ import os
 import time
 from pathlib import Path
 
-from tqdm import tqdm
-
-from agents.policy import load_networks
 from sim.atomic import check_writable_dir
 from sim.batched import MAX_TEAM_SIZE
-from sim.scenario import load_scenario
 from training.config import MAX_SEED, add_config_flags, config_from_args, parse_seeds
+from training.reports.figures import plot_sweep_curves
 from training.reports.report import write_report
-from training.rundir import RUN_NAME, check_networks, discover_runs
+from training.studies.evaluation import (
+    MAX_EVALUATE_EPISODES,
+    Evaluation,
+    check_max_steps,
+    evaluate_sweep,
+    refuse_results,
+)
 from training.studies.transfer import (
     EVAL_CHOICES,
     EvalOptions,
-    capped,
-    evaluate_cell,
-    load_paper_results,
-    top_file,
-    write_evaluation,
 )
 from training.sweep import sweep
 from training.timings import read_timings, record_timing
 
-# Most episodes per network set that `evaluate` plays at once [assumed]: all of a cell's
-# episodes step in one batch, so this bounds its memory (100x the paper's 1000).
-MAX_EVALUATE_EPISODES = 100_000
-TRANSFER_FILES = ("transfer.csv", "transfer.md", "transfer_summary.md", "transfer_per_seed.csv")
-TOP_FILES = "transfer_top*.csv"  # a top-k selection's table, one per k (training.studies.transfer.top_file)
 REPORT_FILE = "REPORT.md"
 
 
@@ -51,14 +44,6 @@ def parse_team_sizes(text: str, name: str) -> list[int]:
     if any(not 1 <= n <= MAX_TEAM_SIZE for n in sizes):
         raise ValueError(f"{name}: expected team sizes in 1..{MAX_TEAM_SIZE}, got {text!r}")
     return sizes
-
-
-def refuse_results(out: Path, names: tuple[str, ...], force: bool, flag: str = "--out") -> None:
-    """A ValueError if `out` holds one of the result files `names` and `force` is off."""
-    held = [name for name in names if (out / name).exists()]
-    if held and not force:
-        raise ValueError(f"{flag}: {out} already holds {', '.join(held)}; pass --force to replace "
-                         f"{'them' if len(held) > 1 else 'it'}, or choose another {flag}")
 
 
 def parse_selection(text: str) -> int | None:
@@ -112,6 +97,7 @@ def sweep_main(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     outcomes = sweep(base, sizes, seeds, Path(args.out), workers=args.workers,
                      ray_address=args.ray_address, progress=not args.no_progress)
+    plot_sweep_curves(Path(args.out), sizes, seeds)
     failed = sum(len(o.failed) for o in outcomes)
     trained = sum(len(o.runs) for o in outcomes) - failed
     wall = time.perf_counter() - started
@@ -179,76 +165,18 @@ def evaluate_main(args: argparse.Namespace) -> int:
                          f"got {args.episodes}")
     if not 0 <= args.seed <= MAX_SEED:
         raise ValueError(f"--seed: expected an integer in 0..{MAX_SEED}, got {args.seed}")
-    if args.max_steps is not None:
-        try:  # the bound is the scenario's own rule
-            capped(load_scenario(None), args.max_steps)
-        except ValueError as err:
-            raise ValueError(f"--max-steps: expected a step count a scenario takes ({err})") from None
-    if args.assignment not in EVAL_CHOICES["assignment"]:
-        raise ValueError(f"--assignment: expected one of {', '.join(EVAL_CHOICES['assignment'])}, "
-                         f"got {args.assignment!r}")
-    if args.extra_members not in EVAL_CHOICES["extra_members"]:
-        raise ValueError(f"--extra-members: expected one of {', '.join(EVAL_CHOICES['extra_members'])}, "
-                         f"got {args.extra_members!r}")
-    top = parse_selection(args.select)
+    check_max_steps(args.max_steps)
+    for flag in ("assignment", "extra_members"):
+        if getattr(args, flag) not in EVAL_CHOICES[flag]:
+            raise ValueError(f"--{flag.replace('_', '-')}: expected one of {', '.join(EVAL_CHOICES[flag])}, "
+                             f"got {getattr(args, flag)!r}")
     options = EvalOptions(assignment=args.assignment, max_steps=args.max_steps,
                           extra_members=args.extra_members)
+    plan = Evaluation(sizes, noises, args.physics, args.episodes, args.seed, options,
+                      parse_selection(args.select), args.select, args.scenario)
     out = check_writable_dir(args.out, "--out")
-    held_tops = tuple(sorted(p.name for p in out.glob(TOP_FILES))) if out.is_dir() else ()
-    refuse_results(out, TRANSFER_FILES + held_tops, args.force)
-    read_timings(out)  # a broken timings.json fails now, not after the evaluation
-    if not Path(args.sweep_dir).is_dir():
-        raise ValueError(f"sweep_dir: {args.sweep_dir!r} is not a directory")
-    runs = discover_runs(args.sweep_dir, needs="networks.pt")
-    if not runs:
-        raise ValueError(f"sweep_dir: no finished runs (n{{N}}_s{{seed}}/networks.pt) in {args.sweep_dir}")
-    check_networks(runs)
-    if top is not None:
-        short = {n: len(paths) for n, paths in runs.items() if len(paths) < top}
-        if short:
-            raise ValueError(f"--select: top:{top} keeps {top} seeds of each trained size, but "
-                             + ", ".join(f"size {n} has {k}" for n, k in short.items())
-                             + f" in {args.sweep_dir}")
-    scenario = None if args.scenario is None else load_scenario(args.scenario)  # None: the runs' own
-    if scenario is not None:
-        check_observation(runs, scenario)
-    cells = []
-    grid = [(n, m, p) for n in runs for m in sizes for p in noises]
-    started = time.perf_counter()
-    with tqdm(grid, unit="cell", desc="transfer") as bar:
-        for n, m, p in bar:
-            bar.set_postfix_str(f"train {n} -> run {m}, noise {p:.0%}")
-            cells.append(evaluate_cell(runs[n], m, p, args.physics, args.episodes, seed=args.seed,
-                                       options=options, scenario=scenario))
-    cap = "the scenario's episode.max_steps" if args.max_steps is None else str(args.max_steps)
-    protocol = (f"{args.episodes} episodes per seed and cell on {args.physics}, assignment "
-                f"{args.assignment}, extra members {args.extra_members}, episodes capped at {cap} "
-                f"steps, evaluation seed {args.seed}"
-                + ("" if scenario is None else f", scenario {scenario.name}") + ".")
-    seeds = {n: [int(RUN_NAME.match(path.name)[2]) for path in paths] for n, paths in runs.items()}
-    written = write_evaluation(cells, out, load_paper_results(), top, protocol, seeds)
-    for stale in sorted(set(held_tops) - {path.name for path in written}):
-        # Only under --force (refused otherwise): a table of another selection no longer matches.
-        (out / stale).unlink()
-    wall = time.perf_counter() - started
-    record_timing(args.out, "evaluate", wall, physics=args.physics, cells=len(cells),
-                  episodes=args.episodes, sweep_dir=str(args.sweep_dir), assignment=args.assignment,
-                  extra_members=args.extra_members,
-                  max_steps=args.max_steps, select=args.select,
-                  **({} if scenario is None else {"scenario": scenario.name}))
-    print(f"evaluate: {len(cells)} cells x {args.episodes} episodes x up to "
-          f"{max(len(v) for v in runs.values())} networks on {args.physics} in {wall:.0f} s "
-          f"-> {out / 'transfer.csv'}" + ("" if top is None else f", {out / top_file(top)}"), flush=True)
+    print(evaluate_sweep(args.sweep_dir, out, plan, args.force), flush=True)
     return 0
-
-
-def check_observation(runs: dict[int, list[Path]], scenario) -> None:
-    """A ValueError unless every run's networks take the observation `scenario` gives."""
-    for paths in runs.values():
-        for run in paths:
-            problem = load_networks(run).observation_mismatch(scenario, f"{run}'s networks")
-            if problem:
-                raise ValueError(f"--scenario: {problem}")
 
 
 def add_report_parser(commands: argparse._SubParsersAction) -> None:

@@ -12,23 +12,22 @@ import argparse
 import os
 from pathlib import Path
 
-import numpy as np
-
-from agents.policy import load_policy
-from agents.scripted import ScriptedTeam
 from render.animation import check_animation_path, recording_frames, write_animation, write_image
 from render.failures import classify_all
 from render.gallery import gallery_image
 from render.recording import Recording
 from render.trace import trace_image
-from sim.atomic import check_writable_dir, is_temp_file
-from sim.batched import MAX_TEAM_SIZE, BatchedBoxPushing
-from sim.scenario import load_scenario
+from sim.atomic import check_writable_dir
+from sim.batched import MAX_TEAM_SIZE
 from training.config import MAX_SEED
-from training.rundir import RUN_NAME
-from training.studies.recordings import record_episodes, trained_world
+from training.studies.recordings import (
+    DEFAULT_AGENTS,
+    load_recordings,
+    rollout_world,
+    rollouts,
+    team_policy,
+)
 
-DEFAULT_AGENTS = 4
 # Screen pixels per world px [assumed]: an animation holds every frame in memory, about
 # 0.9 MB per frame at scale 1 (a 500-step episode: 0.45 GB), so at most 2.
 SCALE_RANGE = (0.1, 2.0)
@@ -71,46 +70,6 @@ def add_render_parser(commands: argparse._SubParsersAction) -> None:
     p.set_defaults(run=render_main)
 
 
-def load_team_policy(args: argparse.Namespace, scenario):
-    """(policy, team size) from the run directory or the scripted team (which plays `scenario`)."""
-    if args.policy == "scripted":
-        if args.run_dir is not None:
-            raise ValueError(f"run_dir: give either a run directory ({args.run_dir!r}) "
-                             "or --policy scripted, not both")
-
-        n_agents = DEFAULT_AGENTS if args.agents is None else args.agents
-        return ScriptedTeam(scenario, n_agents).act, n_agents
-    if args.run_dir is None:
-        raise ValueError("expected a run directory, or --policy scripted")
-    if not Path(args.run_dir).is_dir():
-        raise ValueError(f"run_dir: {args.run_dir!r} is not a directory")
-
-    policy = load_policy(args.run_dir)
-    # A run's team acts as trained: its own size, on the observation it learnt from.
-    n_agents = policy.n_agents
-    named = RUN_NAME.match(Path(args.run_dir).resolve().name)
-    if named and int(named[1]) != n_agents:
-        raise ValueError(f"run_dir: {args.run_dir} holds {n_agents} agents' networks, but its name "
-                         f"says {named[1]}")
-    if args.agents is not None and args.agents != n_agents:
-        raise ValueError(f"--agents: the run {args.run_dir} has {n_agents} agents, got {args.agents}; "
-                         "a run renders its own team")
-    return policy, n_agents
-
-
-def rollout_world(args: argparse.Namespace) -> tuple[str, object]:
-    """(physics, scenario) of the rollout: those a run was trained with (its config.json; the
-    paper's kinematic world for the scripted team), or the ones a flag gives."""
-    physics, scenario = "kinematic", load_scenario("paper")
-    if args.run_dir is not None and args.policy is None:
-        physics, scenario = trained_world(args.run_dir)
-    if args.physics is not None:
-        physics = args.physics
-    if args.scenario is not None:
-        scenario = load_scenario(args.scenario)
-    return physics, scenario
-
-
 def check_render_args(args: argparse.Namespace) -> None:
     """Every flag and path of `render`, before any rollout; a ValueError naming the flag."""
     if not (args.out or args.trace or args.failures):
@@ -145,23 +104,16 @@ def check_render_args(args: argparse.Namespace) -> None:
 
 def render_main(args: argparse.Namespace) -> int:
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-
     check_render_args(args)
-    physics, scenario = rollout_world(args)
+    physics, scenario = rollout_world(args.run_dir, args.policy, args.physics, args.scenario)
     meta = {"policy": args.policy or str(args.run_dir), "noise": args.noise, "seed": args.seed,
             "physics": physics, "scenario": scenario.name}
     needs_rollout = (args.out or args.trace) and not args.recording
-    needs_rollout = needs_rollout or (args.failures and not args.recordings)
-    if needs_rollout:
-        policy, n_agents = load_team_policy(args, scenario)
-
+    if needs_rollout or (args.failures and not args.recordings):
+        policy, n_agents = team_policy(args.policy, args.run_dir, args.agents, scenario)
     if args.out or args.trace:
-        if args.recording:
-            recording = Recording.load(args.recording)
-        else:
-            env = BatchedBoxPushing(1, n_agents, physics=physics, scenario=scenario)
-            recording = record_episodes(env, policy, args.noise, np.random.default_rng(args.seed),
-                                        meta=meta)[0]
+        recording = (Recording.load(args.recording) if args.recording else
+                     rollouts(policy, n_agents, 1, physics, scenario, args.noise, args.seed, meta)[0])
         print(f"episode: {recording.n_agents} agents, {recording.steps} steps, {recording.outcome}, "
               f"return {recording.episode_return:.1f}")
         if args.save_recording:
@@ -172,20 +124,10 @@ def render_main(args: argparse.Namespace) -> int:
         if args.trace:
             print(f"wrote {write_image(args.trace, trace_image(recording, args.every, args.scale))}")
     if args.failures:
-        if args.recordings:
-            # Hidden temp files of writes a killed run left are no recordings (sim.atomic).
-            files = sorted(f for f in Path(args.recordings).glob("*.npz") if not is_temp_file(f))
-            if not files:
-                raise ValueError(f"--recordings: no .npz recordings in {args.recordings!r}")
-            recordings = [Recording.load(f) for f in files]
-        else:
-            env = BatchedBoxPushing(args.episodes, n_agents, physics=physics, scenario=scenario)
-            recordings = record_episodes(env, policy, args.noise, np.random.default_rng(args.seed),
-                                         meta=meta)
-        groups = classify_all(recordings)
-        counts = ", ".join(f"{name} {len(group)}" for name, group in groups.items())
+        recordings = (load_recordings(args.recordings) if args.recordings else
+                      rollouts(policy, n_agents, args.episodes, physics, scenario, args.noise, args.seed, meta))
+        counts = ", ".join(f"{name} {len(group)}" for name, group in classify_all(recordings).items())
         print(f"failures of {len(recordings)} episodes: {counts}")
-        path = write_image(args.failures, gallery_image(recordings, scale=0.5 * args.scale,
-                                                        every=args.every))
-        print(f"wrote {path}")
+        gallery = gallery_image(recordings, scale=0.5 * args.scale, every=args.every)
+        print(f"wrote {write_image(args.failures, gallery)}")
     return 0

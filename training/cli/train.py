@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 from sim.atomic import check_writable_dir
 from training.config import LOOPS, MAX_SEED, add_config_flags, config_from_args, parse_seeds
+from training.reports.figures import plot_learning_curves
 from training.trainer import train_runs
 
 
@@ -44,5 +46,8 @@ def train_main(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     args.out = args.out or time.strftime("runs/%Y%m%d-%H%M%S")  # kept for the Ctrl-C hint (cli.main)
     check_writable_dir(args.out, "--out")
-    train_runs(config, seeds, args.out, progress=not args.no_progress, resume=args.resume, loop=args.loop)
+    results = train_runs(config, seeds, args.out, progress=not args.no_progress, resume=args.resume,
+                         loop=args.loop)
+    plot_learning_curves({config.agents: [r.run_dir for r in results]},
+                         Path(args.out) / f"learning_curve_n{config.agents}.png")
     return 0

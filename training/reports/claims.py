@@ -45,7 +45,7 @@ import tomllib
 from sim.atomic import write_text
 from training.stats import top_seeds
 
-RESULTS_DIR = Path(__file__).resolve().parents[1] / "docs" / "results"
+RESULTS_DIR = Path(__file__).resolve().parents[2] / "docs" / "results"
 CLAIMS_FILE = "claims.toml"
 VERDICTS = ("holds", "unresolved", "false")
 # test: the measures it takes (None: any number, at least two) and whether it takes `value`.

@@ -10,15 +10,20 @@ with these; the trainer records its own episodes with `render.recording.Recorder
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 
 from agents.policy import load_policy
 from agents.rollout import TeamPolicy, noisy_actions
+from agents.scripted import ScriptedTeam
 from render.recording import Recorder, Recording
+from sim.atomic import is_temp_file
 from sim.batched import BatchedBoxPushing
-from sim.scenario import Scenario
-from training.rundir import trained_config
+from sim.scenario import Scenario, load_scenario
+from training.rundir import RUN_NAME, trained_config
+
+DEFAULT_AGENTS = 4
 
 
 def record_episodes(env: BatchedBoxPushing, policy: TeamPolicy, noise: float = 0.0,
@@ -64,4 +69,59 @@ def record_run(run_dir: str | os.PathLike, episodes: int = 1, noise: float = 0.0
     meta = {"policy": str(run_dir), "noise": noise, "seed": seed, "physics": physics,
             "scenario": scenario.name}
     env = BatchedBoxPushing(episodes, policy.n_agents, physics=physics, scenario=scenario)
+    return record_episodes(env, policy, noise, np.random.default_rng(seed), meta=meta)
+
+
+def team_policy(policy_name: str | None, run_dir: str | None, agents: int | None, scenario):
+    """(policy, team size) from the run directory or the scripted team (which plays `scenario`)."""
+    if policy_name == "scripted":
+        if run_dir is not None:
+            raise ValueError(f"run_dir: give either a run directory ({run_dir!r}) "
+                             "or --policy scripted, not both")
+        n_agents = DEFAULT_AGENTS if agents is None else agents
+        return ScriptedTeam(scenario, n_agents).act, n_agents
+    if run_dir is None:
+        raise ValueError("expected a run directory, or --policy scripted")
+    if not Path(run_dir).is_dir():
+        raise ValueError(f"run_dir: {run_dir!r} is not a directory")
+    policy = load_policy(run_dir)
+    # A run's team acts as trained: its own size, on the observation it learnt from.
+    n_agents = policy.n_agents
+    named = RUN_NAME.match(Path(run_dir).resolve().name)
+    if named and int(named[1]) != n_agents:
+        raise ValueError(f"run_dir: {run_dir} holds {n_agents} agents' networks, but its name "
+                         f"says {named[1]}")
+    if agents is not None and agents != n_agents:
+        raise ValueError(f"--agents: the run {run_dir} has {n_agents} agents, got {agents}; "
+                         "a run renders its own team")
+    return policy, n_agents
+
+
+def rollout_world(run_dir: str | None, policy_name: str | None, physics_name: str | None,
+                  scenario_name: str | None) -> tuple[str, Scenario]:
+    """(physics, scenario) of the rollout: those a run was trained with (its config.json; the
+    paper's kinematic world for the scripted team), or the ones a flag gives."""
+    physics, scenario = "kinematic", load_scenario("paper")
+    if run_dir is not None and policy_name is None:
+        physics, scenario = trained_world(run_dir)
+    if physics_name is not None:
+        physics = physics_name
+    if scenario_name is not None:
+        scenario = load_scenario(scenario_name)
+    return physics, scenario
+
+
+def load_recordings(directory: str | Path) -> list[Recording]:
+    """Every recording (.npz) in `directory`; a ValueError naming --recordings when there is none."""
+    # Hidden temp files of writes a killed run left are no recordings (sim.atomic).
+    files = sorted(f for f in Path(directory).glob("*.npz") if not is_temp_file(f))
+    if not files:
+        raise ValueError(f"--recordings: no .npz recordings in {str(directory)!r}")
+    return [Recording.load(f) for f in files]
+
+
+def rollouts(policy, n_agents: int, episodes: int, physics: str, scenario: Scenario, noise: float,
+             seed: int, meta: dict) -> list[Recording]:
+    """`episodes` recorded episodes of the team, stepped together in one batched env."""
+    env = BatchedBoxPushing(episodes, n_agents, physics=physics, scenario=scenario)
     return record_episodes(env, policy, noise, np.random.default_rng(seed), meta=meta)

@@ -394,7 +394,7 @@ def paper_table(paper: dict, noise: float) -> dict[tuple[int, int], float] | Non
 
 def load_paper_results() -> dict:
     """The paper's Tables 2-4 and Fig. 10 numbers, shipped in assets/."""
-    path = Path(__file__).resolve().parent.parent / "assets" / "paper_results.json"
+    path = Path(__file__).resolve().parents[2] / "assets" / "paper_results.json"
     return json.loads(path.read_text())
 
 

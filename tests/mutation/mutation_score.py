@@ -1,7 +1,7 @@
 """Killed / total per module from `mutmut results --all true` output (one `name: status` per
 line), as Markdown: a table of the scores, then the surviving mutants by name.
 
-    .venv/bin/python scripts/mutation_score.py RESULTS.txt > docs/mutation/scores.md
+    .venv/bin/python tests/mutation/mutation_score.py RESULTS.txt > docs/mutation/scores.md
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """How far the study's 100-episode tables are from 1000-episode ones (docs/results/ablations/eval_1000).
 
-    .venv/bin/python scripts/study_precision.py
+    .venv/bin/python studies/notebooks/study_precision.py
 
 For each variant with a 1000-episode table in eval_1000/<variant>/default, the diagonal,
 scaling down and scaling up at 10 % noise [%] of that table and of the study's own
@@ -14,7 +14,7 @@ from pathlib import Path
 
 from training.studies.ablate import read_table, triangles
 
-STUDY = Path(__file__).resolve().parents[1] / "docs" / "results" / "ablations"
+STUDY = Path(__file__).resolve().parents[2] / "docs" / "results" / "ablations"
 
 
 def cells_of(directory: Path) -> list:

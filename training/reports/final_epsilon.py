@@ -1,6 +1,6 @@
 """Per team size of a sweep directory: whether its runs annealed, from their metrics.csv.
 
-    .venv/bin/python scripts/final_epsilon.py runs/momentum-coulomb > final_epsilon.md
+    .venv/bin/python -m training.reports.final_epsilon runs/momentum-coulomb > final_epsilon.md
 
 A markdown table: episodes, env steps per run (min-max over seeds), the epsilon of the last
 episode (min-max; annealed when it is eps_end, 0.005 [paper]), the episode at which it reached
@@ -11,6 +11,7 @@ beside the success over the 200 episodes before them (has learning levelled off?
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -21,12 +22,13 @@ from training.stats import read_metrics
 LAST = 200  # episodes of the training success [paper: the tables' networks are the final ones]
 
 
-def main(sweep_dir: str) -> int:
+def final_epsilon_table(sweep_dir: str | Path) -> str:
+    """The markdown table of the module docstring, one row per team size of `sweep_dir`."""
     eps_end = DQNConfig().eps_end
-    print(f"Final epsilon per team size, `{sweep_dir}` (annealed: epsilon {eps_end:g}).\n")
-    print("| agents | runs | episodes | env steps per run | final epsilon | eps_end reached at episode "
-          f"| success, last {LAST} (lowest seed) | success, the {LAST} before |")
-    print("|---|---|---|---|---|---|---|---|")
+    lines = [f"Final epsilon per team size, `{sweep_dir}` (annealed: epsilon {eps_end:g}).", "",
+             "| agents | runs | episodes | env steps per run | final epsilon | eps_end reached at episode "
+             f"| success, last {LAST} (lowest seed) | success, the {LAST} before |",
+             "|---|---|---|---|---|---|---|---|"]
     for n, runs in discover_runs(sweep_dir).items():
         metrics = [read_metrics(run / "metrics.csv") for run in runs]
         steps = [int(m["steps"].sum()) for m in metrics]
@@ -36,11 +38,13 @@ def main(sweep_dir: str) -> int:
         last = [100 * m["success"][-LAST:].mean() for m in metrics]
         before = [100 * m["success"][-2 * LAST:-LAST].mean() for m in metrics]
         at = "never" if None in reached else f"{min(reached)}-{max(reached)}"
-        print(f"| {n} | {len(runs)} | {len(metrics[0]['episode'])} | {min(steps)}-{max(steps)} | "
-              f"{min(final):.3f}-{max(final):.3f} | {at} | {np.mean(last):.1f} ({min(last):.1f}) | "
-              f"{np.mean(before):.1f} |")
-    return 0
+        lines.append(f"| {n} | {len(runs)} | {len(metrics[0]['episode'])} | {min(steps)}-{max(steps)} | "
+                     f"{min(final):.3f}-{max(final):.3f} | {at} | {np.mean(last):.1f} ({min(last):.1f}) | "
+                     f"{np.mean(before):.1f} |")
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1]))
+    if len(sys.argv) != 2:
+        sys.exit("usage: python -m training.reports.final_epsilon SWEEP_DIR")
+    print(final_epsilon_table(sys.argv[1]), end="")

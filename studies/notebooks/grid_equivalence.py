@@ -1,6 +1,6 @@
 """Are two sweeps of the same grid statistically the same? (issue 12: a kernel that changes bits)
 
-    .venv/bin/python scripts/grid_equivalence.py runs/kinematic-grid runs/kinematic-grid-numba
+    .venv/bin/python studies/notebooks/grid_equivalence.py runs/kinematic-grid runs/kinematic-grid-numba
 
 Per team size: the training success over the last 200 episodes and the mean return of the
 successful ones among them, mean and standard deviation over the seeds of each sweep, and

@@ -1,9 +1,9 @@
 """Hand-made mutants of the Numba code that mutmut cannot reach (its trampolines do not compile):
 the step (sim/kernel.py) and the fused learner update (agents/numba_update.py).
 
-    .venv/bin/python scripts/kernel_mutants.py            # every mutant, a table of the outcomes
-    .venv/bin/python scripts/kernel_mutants.py --list     # the mutants only
-    .venv/bin/python scripts/kernel_mutants.py --only truncation   # those whose name holds a word
+    .venv/bin/python tests/mutation/kernel_mutants.py            # every mutant, a table of the outcomes
+    .venv/bin/python tests/mutation/kernel_mutants.py --list     # the mutants only
+    .venv/bin/python tests/mutation/kernel_mutants.py --only truncation   # those whose name holds a word
 
 Each mutant is one textual edit of the committed tree (`git archive HEAD`, copied to a temporary
 directory, so the checkout is never touched), then the tests that cover that code run with `-x`
@@ -24,7 +24,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 KERNEL_TESTS = ["tests/test_kernel.py", "tests/test_batched.py", "tests/test_env.py", "tests/test_rewards.py",
                 "tests/test_sensors.py", "tests/test_contact.py", "tests/test_authors_scenario.py",
                 "tests/test_momentum.py"]

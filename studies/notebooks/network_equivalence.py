@@ -1,6 +1,6 @@
 """Do two grids' networks play the same? Transfer success of both, cell by cell, with intervals.
 
-    .venv/bin/python scripts/network_equivalence.py OLD_DIR NEW_DIR [--noise 0.1] [--episodes 200]
+    .venv/bin/python studies/notebooks/network_equivalence.py OLD_DIR NEW_DIR [--noise 0.1] [--episodes 200]
 
 OLD_DIR and NEW_DIR hold n{N}_s{seed}/networks.pt runs (e.g. the committed
 assets/pretrained/kinematic of an earlier commit and a regenerated sweep). Every cell (trained
