@@ -344,8 +344,9 @@ PACKAGES = ("sim", "agents", "render", "training")
 def modules_block() -> str:
     """Every module of the four packages, and the top-level scripts, with the first line of its
     docstring (a module without one is listed as such, for its author to fix)."""
-    paths = [p for package in PACKAGES for p in sorted((ROOT / package).glob("*.py"))]
-    paths += [ROOT / "train.py", *sorted((ROOT / "bench").glob("*.py")), *sorted((ROOT / "scripts").glob("*.py"))]
+    paths = [p for package in PACKAGES for p in sorted((ROOT / package).rglob("*.py"))]
+    paths += [ROOT / "train.py"] + [p for folder in ("bench", "scripts", "studies/notebooks", "tests/mutation")
+                                    for p in sorted((ROOT / folder).glob("*.py"))]
     lines = ["| module | what it is (its docstring's first line) |", "|---|---|"]
     for path in paths:
         doc = ast.get_docstring(ast.parse(path.read_text())) or "(no docstring)"

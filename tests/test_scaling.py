@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from training.studies import scaling
 from training.cli import main as cli_main
+from training.reports.scaling_report import write_scaling_report
+from training.studies import scaling
 from training.studies.scaling import (
     SCALING_COLUMNS,
     SUMMARY_COLUMNS,

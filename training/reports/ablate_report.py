@@ -14,22 +14,18 @@ from sim.atomic import write_text
 from training.reports.claims import claims_section
 from training.reports.figures import plot_sweep_curves, plot_transfer_heatmaps
 from training.studies.ablate import ALPHA, PRIMARY_NOISE, PRIMARY_PART, AblationResults, Plan
-from training.studies.transfer import load_paper_results, paper_table
+from training.studies.transfer import load_paper_results, paper_table, triangle_means
 from training.timings import machine
 
 
 def paper_triangles(noise: float, sizes: list[int]) -> tuple[float, float, float] | None:
     """(diagonal, down, up) of the paper's table at `noise` over the cells of `sizes`, as
     fractions, or None (no table at that noise)."""
-    table = paper_table(load_paper_results(), noise)
+    table = _paper_matrix(noise, sizes)
     if table is None:
         return None
-    parts = {"diag": [], "down": [], "up": []}
-    for (n, m), value in table.items():
-        if n not in sizes or m not in sizes:
-            continue
-        parts["diag" if n == m else "down" if n > m else "up"].append(value / 100)
-    return tuple(float(np.mean(parts[k])) for k in ("diag", "down", "up"))
+    down, diagonal, up = triangle_means(table / 100)
+    return diagonal, down, up
 
 
 def _pct(text: str) -> str:

@@ -39,7 +39,7 @@ from training.stats import (
     successful_return_curve,
 )
 from training.studies.recordings import record_run
-from training.studies.transfer import load_paper_results, paper_table, read_transfer
+from training.studies.transfer import load_paper_results, paper_table, read_transfer, triangle_means
 from training.timings import machine, read_timings
 
 LAST = 200  # episodes at the end of training summarised per run
@@ -54,16 +54,6 @@ def matrix(rows: list[dict], noise: float, sizes: list[int], physics: str | None
                 table[sizes.index(row["train_agents"]), sizes.index(row["run_agents"])] = (
                     100 * row["success"])
     return table
-
-
-def triangle_means(table: np.ndarray) -> tuple[float, float, float]:
-    """Mean success of the cells trained > running (scaling down), the diagonal, trained < running."""
-    below = table[np.tril_indices_from(table, -1)]
-    above = table[np.triu_indices_from(table, 1)]
-    with np.errstate(invalid="ignore"):
-        return (float(np.nanmean(below)) if np.isfinite(below).any() else np.nan,
-                float(np.nanmean(np.diag(table))) if np.isfinite(np.diag(table)).any() else np.nan,
-                float(np.nanmean(above)) if np.isfinite(above).any() else np.nan)
 
 
 def training_summary(runs_by_size: dict[int, list[Path]], paper: dict) -> list[str]:

@@ -78,6 +78,7 @@ from training.studies.transfer import (
     read_transfer,
     summarise,
     summary_parts,
+    triangle_means,
     write_transfer,
 )
 from training.sweep import plan_jobs, start_worker, sweep
@@ -444,15 +445,15 @@ def read_table(directory: Path, meta: dict) -> tuple[list, float] | None:
 
 
 def triangles(cells: list, noise: float) -> tuple[float, float, float]:
-    """(diagonal, down, up) mean success at `noise`: cells trained == running, trained > running
-    (scaling down), trained < running (scaling up); NaN where a part has no cell."""
-    chosen = [c for c in cells if math.isclose(c.noise, noise)]
-
-    def mean(test) -> float:
-        values = [c.success for c in chosen if test(c.train_agents, c.run_agents)]
-        return float(np.mean(values)) if values else math.nan
-
-    return (mean(lambda n, m: n == m), mean(lambda n, m: n > m), mean(lambda n, m: n < m))
+    """(diagonal, down, up) mean success at `noise` of a table's cells, as fractions: cells trained
+    == running, trained > running (scaling down), trained < running; NaN where a part has no cell."""
+    sizes = sorted({c.train_agents for c in cells} | {c.run_agents for c in cells})
+    table = np.full((len(sizes), len(sizes)), np.nan)
+    for c in cells:
+        if math.isclose(c.noise, noise):
+            table[sizes.index(c.train_agents), sizes.index(c.run_agents)] = c.success
+    down, diagonal, up = triangle_means(table)
+    return diagonal, down, up
 
 
 def greedy_seeds(cells: list) -> tuple[int, int]:

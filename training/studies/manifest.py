@@ -1,8 +1,8 @@
 """A committed result's manifest, `docs/results/R/result.toml`: the commands that produced it, its
 networks' directory, its study file, and each table that can be rebuilt from the committed networks.
 
-`boxpush regenerate NAME` (and `scripts/regenerate.sh NAME`) plays again a result's tables (NAME = R)
-or one table (NAME = the table's name) into a scratch directory and compares every committed
+`boxpush regenerate NAME` (and `scripts/regenerate.sh NAME`) plays again one table (NAME = the
+table's name) or every table of a result (NAME = R) into a scratch directory and compares every committed
 `transfer*.csv` / `transfer*.md` with its rebuilt twin byte for byte. Adding a result means adding
 its directory with this one file; nothing else lists the results.
 """
@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+
+import tomllib
 
 from training.studies.studyfile import checked_keys
 
@@ -99,18 +100,19 @@ def every_manifest(root: Path = RESULTS_DIR) -> list[Manifest]:
 
 
 def tables_named(name: str, root: Path = RESULTS_DIR) -> list[Table]:
-    """The tables of result `name`, or the one table called `name`; a ValueError listing the names."""
+    """The table called `name`, else every table of the result `name` (a table's name comes first:
+    `kinematic` is the 1000-episode table alone, as before manifests); a ValueError listing both."""
     manifests = every_manifest(root)
+    found = [t for m in manifests for t in m.tables if t.name == name]
+    if found:
+        return found
     for manifest in manifests:
         if manifest.result == name:
             if not manifest.tables:
                 raise ValueError(f"NAME: result {name!r} has no table to rebuild from committed networks")
             return list(manifest.tables)
-    found = [t for m in manifests for t in m.tables if t.name == name]
-    if not found:
-        names = [m.result for m in manifests if m.tables] + [t.name for m in manifests for t in m.tables]
-        raise ValueError(f"NAME: expected a result or a table, one of {names}, got {name!r}")
-    return found
+    names = [t.name for m in manifests for t in m.tables] + [m.result for m in manifests if m.tables]
+    raise ValueError(f"NAME: expected a table or a result, one of {sorted(set(names))}, got {name!r}")
 
 
 def compare_tables(committed: Path, rebuilt: Path) -> list[tuple[Path, bool]]:

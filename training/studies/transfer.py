@@ -269,6 +269,19 @@ def evaluate_cell(runs: list[Path], run_agents: int, noise: float, physics: str,
                         tuple(float(v) for v in per_run))
 
 
+def triangle_means(table: np.ndarray) -> tuple[float, float, float]:
+    """Mean success of the cells trained > running (scaling down), the diagonal, trained < running,
+    of a (trained, running) table in any unit (NaN: not played; a part with no cell is NaN); the
+    one place the paper's triangles (Table 2, p. 9) are computed. Each mean is over the played
+    cells in row order (trained size, then running size)."""
+    def mean(part: np.ndarray) -> float:
+        played = part[np.isfinite(part)]
+        return float(np.mean(played)) if played.size else math.nan
+
+    return (mean(table[np.tril_indices_from(table, -1)]), mean(np.diag(table)),
+            mean(table[np.triu_indices_from(table, 1)]))
+
+
 def read_transfer(path: Path) -> list[dict]:
     """Rows of a transfer.csv with numbers parsed; [] when the file is missing."""
     if not path.exists():
