@@ -10,8 +10,9 @@ from agents.policy import GreedyTeam, load_networks
 from sim import BoxPushingEnv, load_scenario
 from sim.kernel import agent_observation_size, observation_size
 from training.config import TrainConfig
-from training.trainer import run_dir, train_runs
-from training.transfer import evaluate_cell
+from training.rundir import run_dir
+from training.studies.transfer import evaluate_cell
+from training.trainer import train_runs
 
 INDEXED = load_scenario("paper").overlay({"sensor": {"observe_agent_index": True}}, name="indexed")
 
@@ -75,7 +76,7 @@ def test_a_team_of_indexed_networks_acts_on_each_members_index_at_any_size(tmp_p
 
 
 def test_a_transfer_test_gives_member_j_the_index_j_whatever_network_it_holds(tmp_path, monkeypatch):
-    from training import transfer
+    from training.studies import transfer
 
     config = TrainConfig(agents=3, episodes=2, parameter_sharing=True, scenario=INDEXED,
                          dqn=DQNConfig(buffer_size=500, learning_starts=5))

@@ -18,8 +18,9 @@ from agents.rollout import run_episodes
 from sim.batched import BatchedBoxPushing
 from training.cli import main as cli_main
 from training.config import TrainConfig, parse_seeds
+from training.rundir import run_dir
 from training.stats import read_metrics
-from training.trainer import metric_columns, run_dir, train_grid, train_runs
+from training.trainer import metric_columns, train_grid, train_runs
 
 ROOT = Path(__file__).resolve().parents[1]
 # Small enough to be quick, long enough that learning starts, targets sync,
@@ -45,8 +46,7 @@ def test_run_dir_layout_and_metrics(tmp_path):
     d = run_dir(tmp_path, 3, 0)
     assert d == tmp_path / "n3_s0" and results[0].run_dir == d
     assert {p.name for p in d.iterdir()} == {"metrics.csv", "config.json", "networks.pt", "checkpoint.pt"}
-    png = (tmp_path / "learning_curve_n3.png").read_bytes()
-    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not (tmp_path / "learning_curve_n3.png").exists()  # the trainer draws nothing
     header = (d / "metrics.csv").read_text().splitlines()[0].split(",")
     assert header == metric_columns(3)
     m = read_metrics(d / "metrics.csv")
