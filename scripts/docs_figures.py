@@ -1,7 +1,7 @@
-"""The docs' generated blocks, from the committed data and code: every number the README's blocks
-state is read from a file under docs/results/ (CSV, JSON, or the training table `boxpush report`
-wrote), with the machine and date of its measurement where the file records them; docs/package.md's
-module list is read from the modules' own docstrings.
+"""The docs' generated blocks, from the committed data and code: every number the blocks of the
+results digest (docs/results/README.md) state is read from a file under docs/results/ (CSV, JSON,
+or the training table `boxpush report` wrote), with the machine and date of its measurement where
+the file records them; docs/package.md's module list is read from the modules' own docstrings.
 
     .venv/bin/python scripts/docs_figures.py           # rewrite the blocks in place
     .venv/bin/python scripts/docs_figures.py --check   # exit 1, naming the block, if one is stale
@@ -29,7 +29,7 @@ from training.ablate_report import paper_triangles  # noqa: E402
 from training.scaling import load_scaling  # noqa: E402
 
 RESULTS = ROOT / "docs" / "results"
-README = ROOT / "README.md"
+README = RESULTS / "README.md"  # the results digest, linked from the front page
 SIZES = [3, 4, 5, 6]
 NOISE = 0.1  # the noise level the headline tables report (the paper's Table 2)
 PARTS = ("diagonal", "down", "up", "down - up")
@@ -84,7 +84,7 @@ def transfer_block() -> str:
              "every cell recomputed). The paper's lower triangle is down - up far above 0.", "",
              "| reading, networks | evaluation | diagonal | down | up | down - up | down - up says |",
              "|---|---|---|---|---|---|---|",
-             f"| paper (Table 3) | 1000 episodes per network | {100 * paper[0]:.1f} | {100 * paper[1]:.1f} | "
+             f"| paper (p. 9, Table 2) | 1000 episodes per network | {100 * paper[0]:.1f} | {100 * paper[1]:.1f} | "
              f"{100 * paper[2]:.1f} | {100 * (paper[1] - paper[2]):+.1f} | |"]
     authors = RESULTS / "authors_2019" / "eval_authors" / "transfer_summary.csv"
     named = selections(authors) if authors.exists() else ["all seeds", "top k"]
@@ -379,7 +379,7 @@ def block_pattern(name: str) -> re.Pattern:
                       flags=re.S)
 
 
-def render(text: str, blocks: dict = BLOCKS, where: str = "README.md") -> str:
+def render(text: str, blocks: dict = BLOCKS, where: str = "docs/results/README.md") -> str:
     """`text` with every generated block of `blocks` rewritten from the data; a ValueError for a
     block that the text lacks."""
     for name, make in blocks.items():
@@ -401,7 +401,7 @@ def stale_blocks(text: str, blocks: dict = BLOCKS) -> list[str]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--check", action="store_true", help="exit 1 if a block of README.md is stale")
+    parser.add_argument("--check", action="store_true", help="exit 1 if a generated block is stale")
     args = parser.parse_args()
     stale = []
     for path, blocks in FILES.items():

@@ -1,5 +1,6 @@
-"""Issue 21: the README's figures are generated from the committed data (scripts/docs_figures.py);
-a block typed or edited by hand, or data changed without regenerating, fails here."""
+"""Issue 21: the results digest's figures (docs/results/README.md) are generated from the committed
+data (scripts/docs_figures.py); a block typed or edited by hand, or data changed without
+regenerating, fails here."""
 
 from __future__ import annotations
 
@@ -20,8 +21,9 @@ def docs_figures():
 
 
 def test_the_readmes_generated_blocks_are_what_the_script_writes_from_the_data(docs_figures):
-    assert docs_figures.stale_blocks((ROOT / "README.md").read_text()) == [], (
-        "README.md: a generated block differs from the data: run .venv/bin/python scripts/docs_figures.py")
+    assert docs_figures.README == ROOT / "docs" / "results" / "README.md"
+    assert docs_figures.stale_blocks(docs_figures.README.read_text()) == [], (
+        "docs/results/README.md: a generated block differs from the data: run .venv/bin/python scripts/docs_figures.py")
 
 
 def test_the_momentum_pages_table_is_what_the_script_writes_from_the_data(docs_figures):
@@ -39,7 +41,7 @@ def test_the_package_page_lists_every_module_with_its_docstring(docs_figures):
 
 
 def test_a_number_edited_by_hand_in_a_block_is_caught(docs_figures):
-    text = (ROOT / "README.md").read_text()
+    text = docs_figures.README.read_text()
     block = docs_figures.block_pattern("transfer").search(text)
     edited = text[:block.start(2)] + block.group(2).replace("94.4", "95.4", 1) + text[block.end(2):]
     assert edited != text

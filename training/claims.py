@@ -405,10 +405,11 @@ def claims_section(result_dir: Path, text: str) -> str:
 
 
 def claim_texts(root: Path) -> list[Path]:
-    """The texts that state results: every result's notes.md and REPORT.md, and the README."""
+    """The texts that state results: every result's notes.md and REPORT.md, the results digest
+    (docs/results/README.md) and the front-page README."""
     texts = [p for r in all_results(root) for p in (r / "notes.md", r / "REPORT.md") if p.is_file()]
-    readme = root.parents[1] / "README.md"
-    return texts + ([readme] if readme.is_file() else [])
+    readmes = [root / "README.md", root.parents[1] / "README.md"]
+    return texts + [p for p in readmes if p.is_file()]
 
 
 def add_claims_parser(commands: argparse._SubParsersAction) -> None:
