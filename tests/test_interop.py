@@ -3,8 +3,8 @@
 The PettingZoo and Gymnasium contract parts need only the core dependencies;
 the client runs (SB3, SuperSuit, TorchRL, RecordVideo) need the `interop`
 extra and are skipped without it (CI installs it). The client runs execute
-the files under examples/ that the README shows, so the README's snippets
-are the tested ones.
+the files under examples/ that the README and docs/interop.md show, so their
+snippets are the tested ones.
 """
 
 import copy
@@ -299,6 +299,6 @@ def test_record_video_writes_every_frame(tmp_path, monkeypatch):
 
 
 def test_readme_shows_each_example_verbatim():
-    readme = (ROOT / "README.md").read_text()
+    readme = (ROOT / "README.md").read_text() + (ROOT / "docs" / "interop.md").read_text()
     for path in sorted(EXAMPLES.glob("*.py")):
-        assert path.read_text().strip() in readme, f"README.md does not show {path.name} as it is"
+        assert path.read_text().strip() in readme, f"README.md or docs/interop.md does not show {path.name} as it is"
