@@ -84,8 +84,8 @@ def transfer_block() -> str:
              "every cell recomputed). The paper's lower triangle is down - up far above 0.", "",
              "| reading, networks | evaluation | diagonal | down | up | down - up | down - up says |",
              "|---|---|---|---|---|---|---|",
-             f"| paper (p. 9, Table 2) | 1000 episodes per network | {100 * paper[0]:.1f} | {100 * paper[1]:.1f} | "
-             f"{100 * paper[2]:.1f} | {100 * (paper[1] - paper[2]):+.1f} | |"]
+             f"| paper (p. 9, Table 2) | 1000 episodes per network | {100 * paper[0]:.1f} | "
+             f"{100 * paper[1]:.1f} | {100 * paper[2]:.1f} | {100 * (paper[1] - paper[2]):+.1f} | |"]
     authors = RESULTS / "authors_2019" / "eval_authors" / "transfer_summary.csv"
     named = selections(authors) if authors.exists() else ["all seeds", "top k"]
     authors_seeds, authors_top = named[0], "the best " + named[-1].removeprefix("top ")

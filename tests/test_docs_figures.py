@@ -23,7 +23,8 @@ def docs_figures():
 def test_the_readmes_generated_blocks_are_what_the_script_writes_from_the_data(docs_figures):
     assert docs_figures.README == ROOT / "docs" / "results" / "README.md"
     assert docs_figures.stale_blocks(docs_figures.README.read_text()) == [], (
-        "docs/results/README.md: a generated block differs from the data: run .venv/bin/python scripts/docs_figures.py")
+        "docs/results/README.md: a generated block differs from the data: "
+        "run .venv/bin/python scripts/docs_figures.py")
 
 
 def test_the_momentum_pages_table_is_what_the_script_writes_from_the_data(docs_figures):

@@ -301,4 +301,5 @@ def test_record_video_writes_every_frame(tmp_path, monkeypatch):
 def test_readme_shows_each_example_verbatim():
     readme = (ROOT / "README.md").read_text() + (ROOT / "docs" / "interop.md").read_text()
     for path in sorted(EXAMPLES.glob("*.py")):
-        assert path.read_text().strip() in readme, f"README.md or docs/interop.md does not show {path.name} as it is"
+        assert path.read_text().strip() in readme, (
+            f"README.md or docs/interop.md does not show {path.name} as it is")
