@@ -1,4 +1,4 @@
-"""The whole learner update as one Numba kernel: `DQNConfig.update_kernel = "numba"` (issue 12).
+"""The whole learner update as one Numba kernel: `DQNConfig.update_kernel = "numba"`.
 
 `fused_update` does for every learner, in one call and one pass over it:
 the target net's forward pass on s' and the TD target y (eq. 3), the online

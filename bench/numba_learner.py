@@ -1,4 +1,4 @@
-"""The learner update as one Numba kernel (agents.numba_update) against the torch one, issue 12.
+"""The learner update as one Numba kernel (agents.numba_update) against the torch one.
 
     .venv/bin/python bench/numba_learner.py            # G = 6, 60, 90, 180; 200 updates a batch, best of 5
     .venv/bin/python bench/numba_learner.py --quick    # 100 updates a batch, best of 3

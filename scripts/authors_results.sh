@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The authors' reading end to end (issue 22), as committed under docs/results/authors_2019/:
+# The authors' reading end to end, as committed under docs/results/authors_2019/:
 #   bash scripts/authors_results.sh [SEEDS] [TOP]
 # trains team sizes 3-6 x SEEDS (default 0-99) x 8000 episodes of scenario authors_2019 with
 # the learner overlay authors_2019 into runs/authors_2019, tests them the authors' way (cyclic

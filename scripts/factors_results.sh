@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The factor study of the authors' code (issue 22), as committed in docs/results/authors_factors:
+# The factor study of the authors' code, as committed in docs/results/authors_factors:
 #   bash scripts/factors_results.sh [VARIANTS]
 # plays (or reads back, where docs/results/authors_factors/tables holds them for the same networks)
 # the transfer tables of every variant run so far (VARIANTS, default the list below) and writes

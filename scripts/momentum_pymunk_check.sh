@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The pymunk check of issue 11: 3 seeds of 4 agents trained on the rigid-body backend with ground
+# The momentum pymunk check: 3 seeds of 4 agents trained on the rigid-body backend with ground
 # friction MODEL, their same-size success at 10 % noise on pymunk and on the kinematic backend,
 # into docs/results/momentum-MODEL/pymunk_check and assets/pretrained/momentum-MODEL/pymunk.
 #   bash scripts/momentum_pymunk_check.sh viscous|coulomb [EVAL_EPISODES] [TRAIN_EPISODES]

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The momentum experiments of issue 11 (docs/momentum.md) end to end, as committed:
+# The momentum experiments (docs/momentum.md) end to end, as committed:
 #   bash scripts/momentum_results.sh viscous|coulomb [EPISODES] [NOISES] [CROSS_EPISODES]
 # trains the kinematic grid with ground friction MODEL into runs/momentum-MODEL (3-6 agents x 10
 # seeds; coulomb sizes train until epsilon has annealed, which 5000 episodes of its short episodes

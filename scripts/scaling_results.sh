@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The scaling study of issue 23 (studies/scaling.toml), as committed under docs/results/scaling/:
+# The scaling study (studies/scaling.toml), as committed under docs/results/scaling/:
 #   bash scripts/scaling_results.sh [RECIPES] [ARENAS]
 # trains every runnable recipe (or the comma-separated RECIPES, each a recipe or ARENA/RECIPE for
 # one arena only) in every arena (or ARENAS) into

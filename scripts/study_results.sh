@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The declared study's tables and report (issue 13), as committed in docs/results/ablations:
+# The declared study's tables and report, as committed in docs/results/ablations:
 #   bash scripts/study_results.sh [EVAL_EPISODES] [VARIANTS]
 # plays every variant's transfer tables (noises 0/10/30/50 %) and the interaction table on the
 # networks that scripts/study_runs.sh trained (runs/ablations/runs/<variant>), the committed

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The training runs of the declared study (studies/paper_readings.toml, issue 13), as committed:
+# The training runs of the declared study (studies/paper_readings.toml), as committed:
 #   [WORKERS=N] bash scripts/study_runs.sh [SEEDS] [VARIANT ...]
 # trains each train variant's grid (team sizes 3-6 x SEEDS, default 0-4, 5000 episodes) with its
 # settings as `boxpush sweep` flags into runs/ablations/runs/<variant>, the directory that

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The full 10-seed grid of one study variant (issue 13: the variants that come closest to the
+# The full 10-seed grid of one study variant (the variants that come closest to the
 # paper get it), as committed in docs/results/<VARIANT>/:
 #   bash scripts/variant_grid.sh VARIANT [EVAL_EPISODES]
 # trains seeds 5-9 beside the study's seeds 0-4 (scripts/study_runs.sh, same flags, same

@@ -1,4 +1,4 @@
-"""`boxpush ablate` and the variant settings it adds (issue 13).
+"""`boxpush ablate` and the variant settings it adds.
 
 The tiny study (a train variant, an eval-only variant, a declared but not
 implemented one; team sizes 3 and 4; one seed; 30 episodes) runs end to
@@ -185,10 +185,10 @@ def test_killed_midway_it_resumes_without_retraining_finished_runs(tiny, tmp_pat
 
 # --- the study file -----------------------------------------------------------------------
 
-def test_the_committed_study_declares_every_reading_of_the_issue():
+def test_the_committed_study_declares_its_18_readings_and_one_late_combination():
     study = load_study(ROOT / "studies" / "paper_readings.toml")
     kinds = {v.name: (v.kind, v.status) for v in study.variants}
-    assert len(kinds) == 19  # the issue's 18, and one combination added after results
+    assert len(kinds) == 19  # the 18 declared before results, and one combination added after
     assert [v.name for v in study.variants if v.added_after_results] == ["viscous_off_40"]
     assert study.variant("viscous_off_40").settings == {"scenario": "viscous_off_40"}
     assert [n for n, (_, s) in kinds.items() if s == "not_implemented"] == []

@@ -1,4 +1,4 @@
-"""Issue 34: every stated result is a row of a claims.toml whose verdict is computed from the
+"""Every stated result is a row of a claims.toml whose verdict is computed from the
 committed data; `boxpush claims --all` fails when a verdict is not what the text states, when a
 text is stale, and names the claim and the field of a bad claims file."""
 

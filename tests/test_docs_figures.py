@@ -1,4 +1,4 @@
-"""Issue 21: the results digest's figures (docs/results/README.md) are generated from the committed
+"""The results digest's figures (docs/results/README.md) are generated from the committed
 data (scripts/docs_figures.py); a block typed or edited by hand, or data changed without
 regenerating, fails here."""
 

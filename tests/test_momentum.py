@@ -1,4 +1,4 @@
-"""Momentum (issue 11): viscous and Coulomb ground friction glide as their equations say, on both
+"""Momentum: viscous and Coulomb ground friction glide as their equations say, on both
 backends, without tunnelling, deterministically; "none" leaves the box at rest after every step.
 
 Oracles: the paper's calibration (10 px / 20 deg per two pushes from rest), an explicit

@@ -1,4 +1,4 @@
-"""Issue 34: a study difference is a finding only after a multiple-comparison correction (Holm for
+"""A study difference is a finding only after a multiple-comparison correction (Holm for
 the declared family, Benjamini-Hochberg for the exploratory rest), and a study file's amendments
 are parsed, checked and shown."""
 

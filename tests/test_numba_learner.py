@@ -1,11 +1,11 @@
-"""update_kernel "numba" (agents.numba_update's fused kernel) against the torch update, issue 12.
+"""update_kernel "numba" (agents.numba_update's fused kernel) against the torch update.
 
 The two sum in different orders, so they agree to rounding, not to the bit;
 ATOL (in agents.numba_update) says how close, and why that still catches a
 wrong term. A run trained with the kernel is bit-reproducible on its own, and
 config.json records the kernel, so a resume with the other is refused. The
 kernel is the default (update_kernel "auto") wherever it computes the learner
-(issue 20); a config.json without update_kernel is a torch run.
+(since 0.1.2); a config.json without update_kernel is a torch run.
 """
 
 from __future__ import annotations
@@ -246,7 +246,7 @@ def test_the_kernel_reads_the_agents_index_as_torch_does(bench):
         read.update_from_replay(setup.replay, runs, agents, idx)
 
 
-# --- the default kernel (issue 20) ------------------------------------------------------------
+# --- the default kernel (since 0.1.2) --------------------------------------------------------
 
 def test_a_fresh_config_trains_with_the_fused_kernel_and_records_it():
     config = TrainConfig()

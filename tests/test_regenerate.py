@@ -1,4 +1,4 @@
-"""Issue 21: committed results regenerate from the committed networks. One cell of each kind of
+"""Committed results regenerate from the committed networks. One cell of each kind of
 table is played again from assets/pretrained/ and must equal its committed CSV row byte for byte
 (`bash scripts/regenerate.sh RESULT` does whole tables); slow: CI runs them with the slow checks."""
 

@@ -1,7 +1,7 @@
-"""Issue 10: results are never lost, overwritten or silently skipped; bad input is refused before
+"""Results are never lost, overwritten or silently skipped; bad input is refused before
 any work, in one line (rc 2; rc 1 where the system refuses, rc 130 on Ctrl-C).
 
-One test per case of the issue. Each asserts the exit code, that stderr is one line naming the flag
+One test per case of docs/reliability.md. Each asserts the exit code, that stderr is one line naming the flag
 or file, and that every result file keeps its bytes. "Before any work" is shown by making the work
 itself fail the test (`no_work`): a check that ran after it would never be reached.
 """

@@ -196,3 +196,34 @@ def test_the_cli_names_unknown_recipes(tmp_path, capsys):
     assert cli_main(["scale", str(ROOT / "studies/scaling.toml"), "--out", str(tmp_path),
                      "--recipes", "baseline,magic"]) == 2
     assert "--recipes: unknown ['magic']" in capsys.readouterr().err
+
+
+def networks_bytes(runs: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(runs)): p.read_bytes() for p in sorted(runs.rglob("networks.pt"))}
+
+
+def test_a_recipe_trained_as_ray_tasks_gives_the_networks_of_local_workers(tmp_path):
+    """`boxpush scale --ray-address local` trains through the sweep's runner: the same bits."""
+    pytest.importorskip("ray")
+    study = parse_scaling({**TINY, "recipe": TINY["recipe"][:1]})  # baseline: train size 3, seeds 0-1
+    scaling.train_recipe(study, study.recipes[0], study.arenas[0], tmp_path / "workers", 2,
+                         log=lambda m: None)
+    said = []
+    scaling.train_recipe(study, study.recipes[0], study.arenas[0], tmp_path / "ray", 2,
+                         log=said.append, ray_address="local")
+    assert any("on Ray at local" in line for line in said), said  # Ray ran the jobs
+    local, on_ray = networks_bytes(tmp_path / "workers"), networks_bytes(tmp_path / "ray")
+    assert sorted(local) == ["n3_s0/networks.pt", "n3_s1/networks.pt"]
+    assert on_ray == local
+    # Resumable as the sweep is: a second call finds the runs finished and trains nothing.
+    scaling.train_recipe(study, study.recipes[0], study.arenas[0], tmp_path / "ray", 2,
+                         log=lambda m: pytest.fail(f"trained again: {m}") if "done" in m else None,
+                         ray_address="local")
+    assert networks_bytes(tmp_path / "ray") == local
+
+
+def test_ray_refuses_the_ppo_recipes_before_any_work(tmp_path):
+    study = parse_scaling({**TINY, "recipe": [{**PPO, "settings": {"boxes": 1}}]})
+    with pytest.raises(ValueError, match=r"--ray-address: the sb3_ppo recipe\(s\) \['x'\] train on local"):
+        scaling.run_scaling(study, tmp_path, ray_address="local", log=lambda m: None)
+    assert not any(tmp_path.iterdir())

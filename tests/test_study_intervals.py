@@ -1,4 +1,4 @@
-"""Issue 21's intervals: every study difference carries a paired seed-bootstrap interval and a
+"""Intervals on study differences: every study difference carries a paired seed-bootstrap interval and a
 verdict, evaluate writes its summary as data, and a stored table is reused from wherever its
 networks lie but never for other networks."""
 

@@ -1,6 +1,6 @@
 """The `sb3_ppo` recipe of the scaling study: Stable-Baselines3 PPO, one policy shared by the agents.
 
-The baseline people reach for (issue 23): every agent of every box is one SB3 env, and one PPO
+The baseline people reach for: every agent of every box is one SB3 env, and one PPO
 policy acts for all of them, as SuperSuit's PettingZoo-to-vector path sets it up
 (`pettingzoo_env_to_vec_env_v1`, then `concat_vec_envs_v1`; examples/supersuit_sb3.py). Here
 the boxes of a run step together in one BatchedBoxPushing behind SB3's VecEnv interface

@@ -1,4 +1,4 @@
-"""Are two sweeps of the same grid statistically the same? (issue 12: a kernel that changes bits)
+"""Are two sweeps of the same grid statistically the same? (for a kernel that changes bits)
 
     .venv/bin/python studies/notebooks/grid_equivalence.py runs/kinematic-grid runs/kinematic-grid-numba
 

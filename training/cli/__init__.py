@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+from importlib.metadata import version
 
 from sim.batched import MAX_TEAM_SIZE
 from training.cli.ablate import add_ablate_parser
@@ -36,6 +37,8 @@ def scripted_main(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="boxpush", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"boxpush {version('boxpush')}",
+                        help="print the installed release (pyproject.toml's version) and exit")
     commands = parser.add_subparsers(dest="command", required=True)
     scripted = commands.add_parser("scripted", help="run the scripted baseline team policy")
     scripted.add_argument("--agents", type=int, default=4, help="team size (default 4)")

@@ -23,7 +23,12 @@ def add_scale_parser(commands: argparse._SubParsersAction) -> argparse.ArgumentP
                                       "ARENA/RECIPE in that arena only (default: all runnable)"
     )
     parser.add_argument("--arenas", default="", help="comma-separated arenas (default: all)")
-    parser.add_argument("--workers", type=int, default=1, help="training worker processes (default 1)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="training worker processes (default 1), or the CPUs of --ray-address local")
+    parser.add_argument("--ray-address", default=None,
+                        help="train the DQN recipes' runs as Ray tasks on this cluster ('local': an "
+                             "in-process cluster of --workers CPUs), with the same bits as local "
+                             "workers; needs the extra boxpush[ray]")
     parser.set_defaults(run=scale_main)
     return parser
 
@@ -34,6 +39,6 @@ def scale_main(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise ValueError(f"--workers: expected an integer >= 1, got {args.workers}")
     out = check_writable_dir(args.out, "--out")
-    results = run_scaling(study, out, args.workers, recipes, arenas)
+    results = run_scaling(study, out, args.workers, recipes, arenas, ray_address=args.ray_address)
     print(f"scale: {write_scaling_report(study, out, results)}")
     return 0

@@ -1,5 +1,5 @@
 """docs/results/authors_2019/: the authors' reading trained and tested their way, beside the paper
-and our SPEC reading (issue 22). Every number is read from the files this script is given.
+and our SPEC reading. Every number is read from the files this script is given.
 
 Run (after `boxpush evaluate` has written the evaluations, as scripts/authors_results.sh does):
   .venv/bin/python -m training.reports.authors_report RUNS --authors-eval DIR --ours-eval DIR --top K --out DOCS

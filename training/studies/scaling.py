@@ -1,4 +1,4 @@
-"""`boxpush scale STUDY --out DIR`: the scaling study of issue 23 (studies/scaling.toml).
+"""`boxpush scale STUDY --out DIR`: the scaling study, one recipe for every team size (studies/scaling.toml).
 
 A scaling study declares arenas (a varied training scenario, its held-out layouts, the arena's
 learner settings and test protocol) and recipes (learner settings and the team sizes trained).
@@ -328,10 +328,12 @@ def load_scaling(path: str | Path) -> ScalingStudy:
 
 
 def train_recipe(
-    study: ScalingStudy, recipe: Recipe, arena: Arena, runs: Path, workers: int, log=print
+    study: ScalingStudy, recipe: Recipe, arena: Arena, runs: Path, workers: int, log=print,
+    ray_address: str | None = None,
 ) -> None:
-    """Sweep the recipe's train sizes x seeds in the arena (finished runs skipped, started resumed);
-    a call that trained anything adds its wall time to runs/timings.json ("scale train")."""
+    """Sweep the recipe's train sizes x seeds in the arena (finished runs skipped, started resumed)
+    with the sweep's runner: `workers` local processes, or Ray tasks at `ray_address` (the same
+    bits); a call that trained anything adds its wall time to runs/timings.json ("scale train")."""
     runs.mkdir(parents=True, exist_ok=True)
     started, load = time.perf_counter(), os.getloadavg()[0]
     if recipe.kind == "sb3_ppo":
@@ -349,6 +351,7 @@ def train_recipe(
         list(study.seeds),
         runs,
         workers=workers,
+        ray_address=ray_address,
         log=lambda m: log(f"scale: {arena.name}/{recipe.name}: {m}"),
     )
     failed = [o for o in outcomes if o.error is not None]
@@ -499,10 +502,18 @@ def run_scaling(
     recipes: tuple[str, ...] = (),
     arenas: tuple[str, ...] = (),
     log=print,
-) -> Path:
+    ray_address: str | None = None,
+) -> ScalingResults:
     """Train and test the study's runnable recipes (those named, or all) in its arenas (those
     named, or all); writes scaling.csv and summary.csv. A name ARENA/RECIPE picks that recipe in
-    that arena only."""
+    that arena only. With `ray_address` ("local" or a cluster's address) the DQN recipes train as
+    Ray tasks, through the sweep's runner, to the same networks as local workers."""
+    if ray_address:  # refused before any work: PPO trains in its own local pool
+        ppo = sorted({r.name for a in study.arenas if not arenas or a.name in arenas for r in study.recipes
+                      if r.runnable and r.kind == "sb3_ppo" and chosen(recipes, a.name, r.name)})
+        if ppo:
+            raise ValueError(f"--ray-address: the sb3_ppo recipe(s) {ppo} train on local workers only "
+                             "(--workers); pick DQN recipes with --recipes")
     started = time.perf_counter()
     cells_rows, summaries, verdicts = [], [], {}
     goal_noise = float(study.goal.get("noise", 0.1))
@@ -513,7 +524,7 @@ def run_scaling(
             if not recipe.runnable or not chosen(recipes, arena.name, recipe.name):
                 continue
             runs = out / "runs" / arena.name / recipe.runs_name
-            train_recipe(study, recipe, arena, runs, workers, log)
+            train_recipe(study, recipe, arena, runs, workers, log, ray_address)
             tables = out / "tables" / arena.name / recipe.name
             layouts = {
                 layout: table_cells(study, recipe, arena, runs, layout, tables / layout, log)
