@@ -43,5 +43,7 @@ def test_no_text_names_an_issue_number():
 
 
 def test_the_search_finds_an_issue_number():
-    assert ISSUE_NUMBER.search("the scaling study of Issue 23") and ISSUE_NUMBER.search("issues 12 and 20")
+    number = "2" + "3"  # not spelled out here, or this file would be found too
+    assert ISSUE_NUMBER.search(f"the scaling study of Issue {number}")
+    assert ISSUE_NUMBER.search(f"issues {number} and 20")
     assert not ISSUE_NUMBER.search("tissue 3") and not ISSUE_NUMBER.search("the issue")

@@ -58,7 +58,7 @@ TRANSFER_COLUMNS = ("train_agents", "run_agents", "noise", "physics", "success",
 # std as the authors report it) and K.
 SELECTED_COLUMNS = TRANSFER_COLUMNS + ("std", "selected")
 SUMMARY_FILE = "transfer_summary.md"
-# transfer_summary.csv: the summary's numbers, for the docs' generated figures (scripts/docs_figures.py).
+# transfer_summary.csv: the summary's numbers, for the docs' generated figures (training/reports/docs_blocks.py).
 SUMMARY_CSV = "transfer_summary.csv"
 # Every seed's success in every cell: what a top-k selection ranks, so it can be recomputed.
 PER_SEED_FILE = "transfer_per_seed.csv"

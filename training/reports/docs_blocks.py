@@ -3,11 +3,11 @@ results digest (docs/results/README.md) state is read from a file under docs/res
 or the training table `boxpush report` wrote), with the machine and date of its measurement where
 the file records them; docs/package.md's module list is read from the modules' own docstrings.
 
-    .venv/bin/python scripts/docs_figures.py           # rewrite the blocks in place
-    .venv/bin/python scripts/docs_figures.py --check   # exit 1, naming the block, if one is stale
+    .venv/bin/python -m training.reports.docs_blocks           # rewrite the blocks in place
+    .venv/bin/python -m training.reports.docs_blocks --check   # exit 1, naming the block, if one is stale
 
 A block is the text between `<!-- generated: NAME -->` and `<!-- end generated: NAME -->`;
-tests/test_docs_figures.py fails when a block differs from what this script writes, so a figure
+tests/test_docs_blocks.py fails when a block differs from what this script writes, so a figure
 cannot be typed by hand nor a module go unlisted. Edit this script (or the data), never a block.
 """
 
@@ -21,12 +21,11 @@ import re
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+ROOT = Path(__file__).resolve().parents[2]
 
-from sim.atomic import write_text  # noqa: E402
-from training.reports.ablate_report import paper_triangles  # noqa: E402
-from training.studies.scaling import load_scaling  # noqa: E402
+from sim.atomic import write_text
+from training.reports.ablate_report import paper_triangles
+from training.studies.scaling import load_scaling
 
 RESULTS = ROOT / "docs" / "results"
 README = RESULTS / "README.md"  # the results digest, linked from the front page
@@ -412,7 +411,7 @@ def main() -> int:
         else:
             write_text(path, render(text, blocks, str(path.relative_to(ROOT))))
     if stale:
-        print(f"stale generated block(s) {stale}: run .venv/bin/python scripts/docs_figures.py", file=sys.stderr)
+        print(f"stale generated block(s) {stale}: run .venv/bin/python -m training.reports.docs_blocks", file=sys.stderr)
         return 1
     return 0
 
