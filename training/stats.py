@@ -4,6 +4,7 @@ authors' top-k seed selection."""
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 
 import numpy as np
@@ -145,3 +146,14 @@ def benjamini_hochberg_adjusted(p_values: list[float]) -> list[float]:
         running = min(running, m * p_values[i] / (rank + 1))
         adjusted[i] = running
     return adjusted
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a success fraction (Wilson 1927): unlike the normal
+    approximation it stays inside [0, 1] and is not empty at 0 or `trials` successes."""
+    if trials < 1:
+        raise ValueError(f"trials: expected at least 1, got {trials}")
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
+    return max(0.0, centre - half), min(1.0, centre + half)

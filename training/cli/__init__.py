@@ -7,8 +7,10 @@ import shlex
 import sys
 from importlib.metadata import version
 
+from agents.planners import PLANNERS
 from sim.batched import MAX_TEAM_SIZE
 from training.cli.ablate import add_ablate_parser
+from training.cli.anchors import add_anchors_parser
 from training.cli.claims import add_claims_parser
 from training.cli.compare import add_compare_parser
 from training.cli.experiments import add_evaluate_parser, add_report_parser, add_sweep_parser
@@ -31,7 +33,8 @@ def scripted_main(args: argparse.Namespace) -> int:
         raise ValueError(f"--noise: expected a probability in [0, 1], got {args.noise:g}")
     if not 0 <= args.seed <= MAX_SEED:
         raise ValueError(f"--seed: expected an integer in 0..{MAX_SEED}, got {args.seed}")
-    print(scripted_summary(args.agents, args.episodes, args.physics, args.scenario, args.noise, args.seed))
+    print(scripted_summary(args.agents, args.episodes, args.physics, args.scenario, args.noise, args.seed,
+                           args.planner))
     return 0
 
 
@@ -49,6 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
     scripted.add_argument("--physics", default="kinematic", choices=["kinematic", "pymunk"])
     scripted.add_argument("--scenario", default="paper", metavar="NAME|PATH",
                           help="the world (docs/scenarios.md; default paper)")
+    scripted.add_argument("--planner", default="field", choices=PLANNERS,
+                          help="field: the greedy field team; search: a lookahead over team "
+                               "compositions under the noise, the env's step as its model (agents.planners)")
     scripted.set_defaults(run=scripted_main)
     add_compare_parser(commands)
     add_train_parser(commands)
@@ -58,6 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_report_parser(commands)
     add_ablate_parser(commands)
     add_scale_parser(commands)
+    add_anchors_parser(commands)
     add_claims_parser(commands)
     add_regenerate_parser(commands)
     return parser

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from agents.planners import make_planner
 from agents.policy import load_networks
 from agents.rollout import run_episodes
-from agents.scripted import ScriptedTeam
 from sim.batched import BatchedBoxPushing
 from sim.scenario import load_scenario
 from training.config import capped
@@ -130,16 +130,17 @@ def evaluate_sweep(sweep_dir: str | Path, out: Path, plan: Evaluation, force: bo
 
 
 def scripted_summary(agents: int, episodes: int, physics: str, scenario: str | None, noise: float,
-                     seed: int) -> str:
-    """`boxpush scripted`: the scripted team's episodes, all stepped in one batched env, summarised."""
+                     seed: int, planner: str = "field") -> str:
+    """`boxpush scripted`: a planner's episodes (agents.planners), all stepped in one batched env,
+    summarised."""
     env = BatchedBoxPushing(episodes, agents, physics=physics, scenario=scenario)
-    policy = ScriptedTeam(env.scenario, agents)
+    policy = make_planner(planner, env, noise, seed)
     started = time.perf_counter()
-    stats = run_episodes(env, policy.act, noise=noise, rng=np.random.default_rng(seed))
+    stats = run_episodes(env, policy, noise=noise, rng=np.random.default_rng(seed))
     wall = time.perf_counter() - started
     won = stats.success
     mean_won = f"{stats.returns[won].mean():.1f}" if won.any() else "n/a"
-    return (f"scripted policy, {agents} agents, {physics}, scenario {env.scenario.name}, "
+    return (f"{'scripted' if planner == 'field' else planner + ' planner'} policy, {agents} agents, {physics}, scenario {env.scenario.name}, "
             f"noise {noise:.0%}, "
             f"{episodes} episodes: success {won.mean():.1%}, contact {stats.contact.mean():.1%}, "
             f"mean return {stats.returns.mean():.1f} (successful: {mean_won}), "
