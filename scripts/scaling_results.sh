@@ -23,6 +23,8 @@ for table in "$docs"/tables/*/*; do
   where="$runs/tables/${table#"$docs"/tables/}"
   [ -d "$where" ] || { mkdir -p "$(dirname "$where")"; cp -r "$table" "$where"; }
 done
+# The planners' anchors (boxpush anchors: field 300, search 100 episodes per cell), shown in the REPORT.
+[ -d "$docs/anchors" ] && [ ! -d "$runs/anchors" ] && cp -r "$docs/anchors" "$runs/"
 .venv/bin/boxpush scale studies/scaling.toml --out "$runs" --workers "${WORKERS:-2}" \
   --recipes "${1:-}" --arenas "${2:-}"
 mkdir -p "$docs"

@@ -3,6 +3,7 @@ amendments and figures, from what training.studies.scaling tabulated."""
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 
 from sim.atomic import write_text
@@ -64,6 +65,7 @@ def write_scaling_report(study: ScalingStudy, out: Path, results: ScalingResults
         note = "" if recipe.runnable else " (not implemented yet: no numbers)"
         lines.append(f"- **{recipe.name}**{note}, trained at {list(recipe.train_sizes)}: {recipe.hypothesis}")
     lines += amendment_lines(study)
+    lines += anchor_lines(out)
     lines += ["", "## Figures", ""]
     for recipe, arena in verdicts:
         rows = [r for r in cells_rows if r["recipe"] == recipe and r["arena"] == arena]
@@ -74,3 +76,38 @@ def write_scaling_report(study: ScalingStudy, out: Path, results: ScalingResults
             "",
         ]
     return write_text(out / "REPORT.md", claims_section(out, "\n".join(lines) + "\n"))
+
+
+def anchor_lines(out: Path) -> list[str]:
+    """The planners' section, from out/anchors/*/anchors.csv (`boxpush anchors`) where present:
+    per arena, each layout's success of each planner at every run size, and its worst cell."""
+    files = sorted((out / "anchors").glob("*/anchors.csv"))
+    if not files:
+        return []
+    rows = [r for path in files for r in csv.DictReader(path.open(newline=""))]
+    sizes = sorted({int(r["run_agents"]) for r in rows})
+    lines = ["", "## Anchors: the planners", "",
+             "The centralized planners of `boxpush anchors` (agents.planners): **field**, the scripted "
+             "greedy field team (it reads the nominal obstacle, not a varied layout's); **search**, a "
+             "lookahead over every candidate team composition under the action noise, the env's own "
+             "step as its model. Success (%) at every run size, at the goal's noise, each cell's "
+             "episodes independent (a 95 % Wilson interval; no seeds); **worst**: the lowest cell "
+             "with its interval.", ""]
+    for arena in dict.fromkeys(r["arena"] for r in rows):
+        lines += [f"**{arena}**", "",
+                  "| layout | planner | episodes | " + " | ".join(map(str, sizes)) + " | worst |",
+                  "|---" * (len(sizes) + 4) + "|"]
+        for layout in dict.fromkeys(r["layout"] for r in rows if r["arena"] == arena):
+            for planner in dict.fromkeys(r["planner"] for r in rows):
+                got = {int(r["run_agents"]): r for r in rows
+                       if (r["arena"], r["layout"], r["planner"]) == (arena, layout, planner)}
+                if not got:
+                    continue
+                worst = min(got.values(), key=lambda r: float(r["success"]))
+                lines.append(f"| {layout} | {planner} | {next(iter(got.values()))['episodes']} | "
+                             + " | ".join(f"{100 * float(got[m]['success']):.0f}" if m in got else "-"
+                                          for m in sizes)
+                             + f" | {100 * float(worst['success']):.1f} [{100 * float(worst['ci_low']):.1f}, "
+                             f"{100 * float(worst['ci_high']):.1f}] |")
+        lines.append("")
+    return lines
