@@ -41,8 +41,9 @@ def add_render_parser(commands: argparse._SubParsersAction) -> None:
         description=__doc__)
     p.add_argument("run_dir", nargs="?", default=None,
                    help="a training run whose final networks act (greedy unless --noise)")
-    p.add_argument("--policy", choices=["scripted"], default=None,
-                   help="render the scripted team policy instead of a run")
+    p.add_argument("--policy", choices=["scripted", "search"], default=None,
+                   help="render a planner's team instead of a run: scripted (the field team) or "
+                        "search (agents.planners)")
     p.add_argument("--out", default=None, help="animation file, .gif (or .mp4 with imageio-ffmpeg)")
     p.add_argument("--trace", default=None, help="motion-trace still (Fig. 9), .png")
     p.add_argument("--failures", default=None,

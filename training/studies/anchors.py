@@ -12,10 +12,10 @@ one row per planner, arena, layout and run size (ANCHOR_COLUMNS); `timings.json`
 from __future__ import annotations
 
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
+import tomllib
 from tqdm import tqdm
 
 from agents.planners import PLANNERS, make_planner

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.planners import make_planner
 from agents.policy import load_policy
 from agents.rollout import TeamPolicy, noisy_actions
-from agents.scripted import ScriptedTeam
 from render.recording import Recorder, Recording
 from sim.atomic import is_temp_file
 from sim.batched import BatchedBoxPushing
@@ -73,13 +73,16 @@ def record_run(run_dir: str | os.PathLike, episodes: int = 1, noise: float = 0.0
 
 
 def team_policy(policy_name: str | None, run_dir: str | None, agents: int | None, scenario):
-    """(policy, team size) from the run directory or the scripted team (which plays `scenario`)."""
-    if policy_name == "scripted":
+    """(make, team size) of the run directory's team or a planner (`scripted`, the field team,
+    which plays `scenario`; `search`, agents.planners), where make(env, noise, seed) gives the
+    team policy for the envs it plays (the search plans in them, under their noise)."""
+    if policy_name in ("scripted", "search"):
         if run_dir is not None:
             raise ValueError(f"run_dir: give either a run directory ({run_dir!r}) "
-                             "or --policy scripted, not both")
+                             f"or --policy {policy_name}, not both")
         n_agents = DEFAULT_AGENTS if agents is None else agents
-        return ScriptedTeam(scenario, n_agents).act, n_agents
+        planner = "field" if policy_name == "scripted" else policy_name
+        return (lambda env, noise, seed: make_planner(planner, env, noise, seed)), n_agents
     if run_dir is None:
         raise ValueError("expected a run directory, or --policy scripted")
     if not Path(run_dir).is_dir():
@@ -94,7 +97,7 @@ def team_policy(policy_name: str | None, run_dir: str | None, agents: int | None
     if agents is not None and agents != n_agents:
         raise ValueError(f"--agents: the run {run_dir} has {n_agents} agents, got {agents}; "
                          "a run renders its own team")
-    return policy, n_agents
+    return (lambda env, noise, seed: policy), n_agents
 
 
 def rollout_world(run_dir: str | None, policy_name: str | None, physics_name: str | None,
@@ -120,8 +123,9 @@ def load_recordings(directory: str | Path) -> list[Recording]:
     return [Recording.load(f) for f in files]
 
 
-def rollouts(policy, n_agents: int, episodes: int, physics: str, scenario: Scenario, noise: float,
+def rollouts(make, n_agents: int, episodes: int, physics: str, scenario: Scenario, noise: float,
              seed: int, meta: dict) -> list[Recording]:
-    """`episodes` recorded episodes of the team, stepped together in one batched env."""
+    """`episodes` recorded episodes of the team `make` gives (`team_policy`), stepped together in
+    one batched env."""
     env = BatchedBoxPushing(episodes, n_agents, physics=physics, scenario=scenario)
-    return record_episodes(env, policy, noise, np.random.default_rng(seed), meta=meta)
+    return record_episodes(env, make(env, noise, seed), noise, np.random.default_rng(seed), meta=meta)
