@@ -38,7 +38,7 @@ from sim.kernel import (
 from sim.regions import N_ACTIONS
 
 PLANNERS = ("field", "search")
-GRID = 5.0  # [px] cell of the distance field
+GRID = 5.0  # [px] cell of the distance field [assumed]: the step moves the box 5 px per push
 # The field's price of passing close to an obstacle [assumed]: a cell whose clearance (the box
 # centre's distance to the nearest obstacle, wall or dot, less the box's half width) is c costs
 # 1 + CLOSE_COST * exp(-c / CLOSE_SCALE) times its length, so that under action noise the box
@@ -48,7 +48,8 @@ CLOSE_SCALE = 30.0  # [px]
 # Draws of the action noise per candidate move [assumed]: on 60 episodes of the authors' funnel
 # at 10 % noise, 16 gave 93 % success at 4 and 12 agents, 48 gave 98 % (3x the time).
 SAMPLES = 32
-FULL_COMPOSITIONS = 4  # teams up to this size search every composition; larger ones, the splits below
+# [assumed] teams up to this size try every composition (126 at 4); larger ones, the splits below
+FULL_COMPOSITIONS = 4
 DEAD = -np.inf
 DEAD_COST = 1000.0  # [px] what a dead end costs a noisy sample's value, below staying put [assumed]
 

@@ -96,7 +96,9 @@ def test_an_unknown_planner_is_one_line(capsys):
 def test_render_plays_the_search_team_like_a_trained_one(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     trace = tmp_path / "search.png"
-    assert main(["render", "--policy", "search", "--agents", "3", "--noise", "0.1", "--trace", str(trace)]) == 0
+    argv = ["render", "--policy", "search", "--agents", "3", "--noise", "0.1", "--trace", str(trace)]
+    assert main(argv) == 0
     assert trace.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "episode: 3 agents" in capsys.readouterr().out
-    assert main(["render", "--policy", "search", "assets/pretrained/kinematic/n4_s0", "--trace", str(trace)]) == 2
+    run = "assets/pretrained/kinematic/n4_s0"  # a run and a planner at once: refused
+    assert main(["render", "--policy", "search", run, "--trace", str(trace)]) == 2

@@ -1,4 +1,4 @@
-"""`boxpush anchors STUDY --out DIR`: the planners at every run size of a scaling study (training.studies.anchors)."""
+"""`boxpush anchors STUDY --out DIR`: the planners at every run size of a study (training.studies.anchors)."""
 
 from __future__ import annotations
 
