@@ -1,6 +1,6 @@
 """`boxpush evaluate`'s work: a sweep directory's networks played into the transfer tables of
 Tables 2-4 (training.studies.transfer), checked before the first episode, timed and written; and
-`boxpush scripted`'s, the scripted team's success summarised."""
+`boxpush scripted`'s, a planner's success summarised (agents.planners)."""
 
 from __future__ import annotations
 
@@ -32,7 +32,6 @@ from training.timings import read_timings, record_timing
 MAX_EVALUATE_EPISODES = 100_000
 TRANSFER_FILES = ("transfer.csv", "transfer.md", "transfer_summary.md", "transfer_per_seed.csv")
 TOP_FILES = "transfer_top*.csv"  # a top-k selection's table, one per k (training.studies.transfer.top_file)
-
 MAX_SCRIPTED_EPISODES = 100_000  # all episodes step in one batched env [assumed]
 
 
