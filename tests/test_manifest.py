@@ -51,7 +51,8 @@ def test_the_comparison_names_each_file_that_differs(tmp_path):
 @pytest.mark.parametrize("text, message", [
     ("question = 1\nproduced_by = ['x']\n", "question: expected a string"),
     ("question = 'q'\n", "produced_by: expected a list of command lines"),
-    ("question = 'q'\nproduced_by = ['x']\nnetworks = 'assets/nowhere'\n", "networks: assets/nowhere does not exist"),
+    ("question = 'q'\nproduced_by = ['x']\nnetworks = 'assets/nowhere'\n",
+     "networks: assets/nowhere does not exist"),
     ("question = 'q'\nproduced_by = ['x']\ncolour = 'red'\n", "unknown key"),
     ("question = 'q'\nproduced_by = ['x']\n[[tables]]\nname = 't'\nargv = 'evaluate'\n",
      r"tables\[0\]: argv: expected a list"),
@@ -67,3 +68,15 @@ def test_regenerate_refuses_an_unknown_name_in_one_line(capsys):
     assert main(["regenerate", "nope"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "NAME: expected a table or a result" in err[0]
+
+
+def test_a_table_whose_command_fails_is_one_line(tmp_path):
+    from training.studies import manifest
+
+    result = tmp_path / "r"
+    result.mkdir()
+    (result / "result.toml").write_text(
+        "question = 'q'\nproduced_by = ['x']\n[[tables]]\nname = 't'\n"
+        "argv = ['evaluate', 'nowhere', '--out', '{out}']\n")
+    with pytest.raises(ValueError, match="NAME: table 't': `boxpush evaluate` failed; nothing compared"):
+        manifest.regenerate("t", tmp_path / "out", echo=lambda line: None, root=tmp_path)

@@ -84,7 +84,7 @@ def anchor_lines(out: Path) -> list[str]:
     files = sorted((out / "anchors").glob("*/anchors.csv"))
     if not files:
         return []
-    rows = [r for path in files for r in csv.DictReader(path.open(newline=""))]
+    rows = [r for path in files for r in csv.DictReader(path.read_text().splitlines())]
     sizes = sorted({int(r["run_agents"]) for r in rows})
     lines = ["", "## Anchors: the planners", "",
              "The centralized planners of `boxpush anchors` (agents.planners): **field**, the scripted "

@@ -122,18 +122,19 @@ def compare_tables(committed: Path, rebuilt: Path) -> list[tuple[Path, bool]]:
             for f in files]
 
 
-def regenerate(name: str, out: Path, echo=print) -> bool:
+def regenerate(name: str, out: Path, echo=print, root: Path = RESULTS_DIR) -> bool:
     """Rebuild the tables `name` names into `out` (one subdirectory per table) and compare them
     with the committed files; True when every one is identical. Each table runs as its own
     `boxpush` process, as a user's command would."""
     boxpush = str(Path(sys.executable).parent / "boxpush")
     same = True
-    for table in tables_named(name):
+    for table in tables_named(name, root):
         scratch = out / table.name
         scratch.mkdir(parents=True, exist_ok=True)
         command = table.command(scratch)
         echo(f"regenerate: {table.name}: boxpush {' '.join(command)}")
-        subprocess.run([boxpush, *command], check=True, cwd=ROOT)
+        if subprocess.run([boxpush, *command], cwd=ROOT).returncode != 0:  # its own error printed above
+            raise ValueError(f"NAME: table {table.name!r}: `boxpush {command[0]}` failed; nothing compared")
         compared = compare_tables(table.committed, scratch / table.rebuilt)
         if not compared:
             echo(f"new: {table.committed} holds nothing to compare with")
