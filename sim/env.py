@@ -13,7 +13,10 @@ each step; the box moves by the summed pushes.
 150 px box sensor and s9 = theta / 180 - 1 (eq. 5). A scenario whose
 `sensor.angle_encoding` is "sincos" replaces s9 by (sin theta, cos theta):
 `Box(10,)`; with `sensor.observe_velocity` three numbers in (-1, 1) follow:
-the box's velocity (box frame) and spin, tanh-scaled (sim.kernel).
+the box's velocity (box frame) and spin, tanh-scaled (sim.kernel); then
+with `sensor.observe_motion`, `observe_team_size` and `observe_pose` the
+last step's motion (3), the team size (1), the box's pose and its nearest
+obstacle (7), and with `observe_agent_index` the agent's own index (1).
 
 ## Scenario
 `scenario="paper"` (default, sim/scenarios/paper.toml: SPEC.md's reading), the
@@ -62,7 +65,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from sim.batched import REWARD_TERMS, BatchedBoxPushing, validate_team_size
-from sim.kernel import N_OUT, agent_observation_size, with_agent_index
+from sim.kernel import N_OUT, POSE_SIZE, agent_observation_size, observation_size, with_agent_index
 from sim.regions import N_ACTIONS
 from sim.scenario import Scenario
 
@@ -74,14 +77,23 @@ NO_REGION = -1
 
 def observation_space_of(scenario: Scenario) -> spaces.Box:
     """Sector bits in {0, 1}, the angle, velocity and motion terms in [-1, 1]; a team size or
-    agent index (over 12) in [0, inf): a team above 12 reads above 1."""
-    size = agent_observation_size(scenario)
-    counts = int(scenario.sensor.observe_team_size) + int(scenario.sensor.observe_agent_index)
-    low = np.zeros(size, dtype=np.float32)
-    low[8:size - counts] = -1.0
-    high = np.ones(size, dtype=np.float32)
-    high[size - counts:] = np.inf
-    return spaces.Box(low=low, high=high, dtype=np.float32)
+    agent index (over 12) in [0, inf): a team above 12 reads above 1; the pose's centre in
+    [0, 1] of the arena inside it, the heading and the obstacle's offset in [-1, 1] (unbounded:
+    a box through a wall leaves the arena), its radius over the height in [0, inf)."""
+    sensor = scenario.sensor
+    low = [0.0] * 8 + [-1.0] * (agent_observation_size(scenario) - 8)
+    high = [1.0] * len(low)
+    team_at = observation_size(scenario) - (POSE_SIZE if sensor.observe_pose else 0) - 1
+    if sensor.observe_team_size:
+        low[team_at], high[team_at] = 0.0, np.inf
+    if sensor.observe_pose:
+        start = team_at + 1
+        low[start:start + POSE_SIZE] = [-np.inf] * 2 + [-1.0] * 2 + [-np.inf] * 2 + [0.0]
+        high[start:start + POSE_SIZE] = [np.inf] * 2 + [1.0] * 2 + [np.inf] * 3
+    if sensor.observe_agent_index:
+        low[-1], high[-1] = 0.0, np.inf
+    return spaces.Box(low=np.array(low, dtype=np.float32), high=np.array(high, dtype=np.float32),
+                      dtype=np.float32)
 
 
 def parse_action(agent: str, action: object) -> int:

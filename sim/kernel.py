@@ -51,6 +51,7 @@ N_SECTORS = 8
 SECTOR_DEG = 360.0 / N_SECTORS
 FULL_MASK = (1 << N_SECTORS) - 1
 VELOCITY_SIZE = 3  # vx, vy in the box frame and the spin, appended by sensor.observe_velocity
+POSE_SIZE = 7  # the box's pose and its nearest obstacle, by sensor.observe_pose
 MOTION_SIZE = 3  # the last step's displacement in the box frame and its turn, by sensor.observe_motion
 TEAM_SIZE_UNIT = 12.0  # the team size that sensor.observe_team_size reads as 1: the scaling study's largest
 MOMENTUM_CODES = {"none": 0, "viscous": 1, "coulomb": 2}
@@ -65,8 +66,9 @@ MOMENTUM_CODES = {"none": 0, "viscous": 1, "coulomb": 2}
  MOMENTUM, DT, SUBSTEPS, GAIN, KEEP, SPEED_LOSS, SPIN_LOSS, VISCOUS_TRAVEL, AGENT_SIZE,
  SCALE_X, SCALE_Y, SCALE_SPIN, N_WALLS, N_SENSED, N_CIRCLES, START_X, START_Y, START_THETA,
  N_DOTS, DOTS_SENSED, N_POINTS, CHECKPOINTS, SENSOR_POINTS, STRICT_GOAL, CONTACT_VOIDS, ROTATION_TURN,
- DOT_RADIUS, POINTS_REACH, OBSERVE_MOTION, MOTION_UNIT, TURN_UNIT, OBSERVE_TEAM_SIZE, BOX_REACH) = range(52)
-N_GEO = 52
+ DOT_RADIUS, POINTS_REACH, OBSERVE_MOTION, MOTION_UNIT, TURN_UNIT, OBSERVE_TEAM_SIZE, BOX_REACH,
+ OBSERVE_POSE, ARENA_W, ARENA_H) = range(55)
+N_GEO = 55
 # Columns of a batch's state (B, N_STATE): the pose, the velocity it carries, the goal distance
 # and angle of the pose (eqs. 6-7 compare them across a step), the steps taken in the episode
 # and whether it touched anything yet.
@@ -136,11 +138,12 @@ def friction_constants(scenario: Scenario) -> tuple[float, float, float, float, 
 
 def observation_size(scenario: Scenario) -> int:
     """9 numbers with the paper's angle, 10 with sin/cos, 3 more with the observed velocity, 3
-    more with the observed motion and 1 more with the observed team size."""
+    more with the observed motion, 1 more with the observed team size and 7 with the pose."""
     angle = 1 if scenario.sensor.angle_encoding == "paper" else 2
     return (N_SECTORS + angle + (VELOCITY_SIZE if scenario.sensor.observe_velocity else 0)
             + (MOTION_SIZE if scenario.sensor.observe_motion else 0)
-            + (1 if scenario.sensor.observe_team_size else 0))
+            + (1 if scenario.sensor.observe_team_size else 0)
+            + (POSE_SIZE if scenario.sensor.observe_pose else 0))
 
 
 def agent_observation_size(scenario: Scenario) -> int:
@@ -203,6 +206,7 @@ class World:
             MOTION_UNIT: 4.0 * scenario.pushes.distance, TURN_UNIT: 4.0 * spin_unit,
             OBSERVE_TEAM_SIZE: s.observe_team_size,
             BOX_REACH: np.hypot(scenario.box.half_width, scenario.box.half_length),  # libm hypot, as the step
+            OBSERVE_POSE: s.observe_pose, ARENA_W: scenario.arena.width, ARENA_H: scenario.arena.height,
         }
         for index, value in values.items():
             geo[index] = float(value)
@@ -755,7 +759,9 @@ def observe_into(geo, sensed_walls, circles, dots, x, y, c, s, alpha, row, out):
     (eq. 5: alpha / 180 - 1) or (sin, cos) of alpha, with OBSERVE_VELOCITY the tanh of
     the box-frame velocity over its unit, in (-1, 1), with OBSERVE_MOTION the tanh of the
     last step's box-frame displacement and turn (the state `row`'s MOVE_*) over four pushes',
-    and with OBSERVE_TEAM_SIZE the row's TEAM over TEAM_SIZE_UNIT."""
+    and with OBSERVE_TEAM_SIZE the row's TEAM over TEAM_SIZE_UNIT, with OBSERVE_POSE the centre
+    over the arena's size, (c, s) and the nearest obstacle disc (by its surface): its centre from
+    the box centre over the arena's size and its radius over the height (zeros without one)."""
     mask = sector_mask(geo, sensed_walls, circles, dots, x, y, c, s)
     for k in range(N_SECTORS):
         out[k] = (mask >> k) & 1
@@ -781,6 +787,19 @@ def observe_into(geo, sensed_walls, circles, dots, x, y, c, s, alpha, row, out):
         i += MOTION_SIZE
     if geo[OBSERVE_TEAM_SIZE] != 0.0:
         out[i] = row[TEAM] / TEAM_SIZE_UNIT
+        i += 1
+    if geo[OBSERVE_POSE] != 0.0:
+        w, h = geo[ARENA_W], geo[ARENA_H]
+        out[i], out[i + 1], out[i + 2], out[i + 3] = x / w, y / h, c, s
+        out[i + 4], out[i + 5], out[i + 6] = 0.0, 0.0, 0.0
+        nearest = math.inf
+        for k in range(circles.shape[0]):
+            gap = math.hypot(circles[k, 0] - x, circles[k, 1] - y) - circles[k, 2]
+            if gap < nearest:
+                nearest = gap
+                out[i + 4] = (circles[k, 0] - x) / w
+                out[i + 5] = (circles[k, 1] - y) / h
+                out[i + 6] = circles[k, 2] / h
 
 
 @njit(cache=True, error_model="numpy")

@@ -219,6 +219,12 @@ class Sensor:
     # input after the team's observation: roles for agents that share one network. The team's
     # observation stays one (the batched env's); the learner and the single env append the index.
     observe_agent_index: bool = False
+    # Append the box's pose and its nearest obstacle, 7 numbers: the centre over the arena's
+    # width and height, the heading's cosine and sine, and the nearest obstacle disc's centre
+    # from the box centre (over the width and height) and its radius (over the height); zeros
+    # without obstacles. A GPS and compass on the box and a range finder's nearest return:
+    # what the planners read, as a sensor [assumed].
+    observe_pose: bool = False
     # "arcs": a sector is set by the bearing interval an obstacle disc or a wall covers within
     # range (Fig. 3); "points": by an obstacle's centre or a wall dot within range (the
     # authors' code; wall segments still count by their interval).
@@ -233,6 +239,7 @@ class Sensor:
         _flag("sensor", "observe_motion", self.observe_motion)
         _flag("sensor", "observe_team_size", self.observe_team_size)
         _flag("sensor", "observe_agent_index", self.observe_agent_index)
+        _flag("sensor", "observe_pose", self.observe_pose)
 
 
 @dataclass(frozen=True)

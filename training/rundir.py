@@ -27,6 +27,14 @@ METRICS = "metrics.csv"
 RUN_NAME = re.compile(r"^n(\d+)_s(\d+)$")
 
 
+def run_config_bytes(config: TrainConfig, seed: int, n_agents: int) -> bytes:
+    """config.json's bytes for a run of `config` with seed `seed` and `n_agents` networks."""
+    info = {"version": CONFIG_VERSION, "seed": seed, "n_agents": n_agents,
+            "scenario_name": config.scenario.name,
+            "config": config.learning_dict(), "checkpoint_every": config.checkpoint_every}
+    return (json.dumps(info, indent=2) + "\n").encode()
+
+
 def run_dir(out_dir: Path | str, n_agents: int, seed: int) -> Path:
     return Path(out_dir) / f"n{n_agents}_s{seed}"
 

@@ -54,7 +54,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import time
 from contextlib import ExitStack
@@ -79,7 +78,7 @@ from training.compiled_lockstep import CompiledLockstep
 from training.compiled_lockstep import refusal as compiled_refusal
 from training.config import CONFIG_VERSION, LOOPS, TrainConfig
 from training.run_lock import run_dir_lock
-from training.rundir import CONFIG, METRICS, check_run_config, run_dir
+from training.rundir import CONFIG, METRICS, check_run_config, run_config_bytes, run_dir
 from training.stats import read_metrics
 
 CHECKPOINT = "checkpoint.pt"
@@ -323,10 +322,7 @@ class _Lockstep:
         for k, (run, state) in enumerate(zip(runs, states)):
             run.dir.mkdir(parents=True, exist_ok=True)
             if state is None:
-                info = {"version": CONFIG_VERSION, "seed": run.seed, "n_agents": run.n,
-                        "scenario_name": run.config.scenario.name,
-                        "config": run.config.learning_dict(), "checkpoint_every": run.config.checkpoint_every}
-                write_bytes(run.dir / CONFIG, (json.dumps(info, indent=2) + "\n").encode())
+                write_bytes(run.dir / CONFIG, run_config_bytes(run.config, run.seed, run.n))
             else:
                 self._resume(k, run, state)
 

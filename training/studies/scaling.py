@@ -39,6 +39,7 @@ from sim.atomic import write_bytes, write_text
 from sim.batched import BatchedBoxPushing
 from sim.scenario import Scenario, load_scenario
 from training.config import config_from_settings, parse_seeds
+from training.distill import check_world, distill_grid, distill_settings
 from training.ppo import load_policy, play_policies, ppo_settings, train_ppo_grid
 from training.stats import bootstrap_interval, percentile_interval
 from training.studies.ablate import eval_options
@@ -75,8 +76,8 @@ STUDY_KEYS = (
 )
 ARENA_KEYS = ("name", "train", "held_out", "settings", "eval")
 RECIPE_KEYS = ("name", "hypothesis", "train_sizes", "settings", "scenario_changes", "kind", "status",
-               "runs_of")
-RECIPE_KINDS = ("dqn", "sb3_ppo")
+               "runs_of", "seeds")
+RECIPE_KINDS = ("dqn", "sb3_ppo", "distill")
 SCALING_COLUMNS = (
     "recipe",
     "arena",
@@ -118,6 +119,8 @@ class Recipe:
     # Another recipe whose runs this one plays (the same training, its own evaluation: e.g. one
     # PPO policy sampled and greedy); "": its own runs.
     runs_of: str = ""
+    # The seeds this recipe trains, where fewer than the study's (its runs cost more); (): the study's.
+    seeds: tuple[int, ...] = ()
 
     @property
     def runnable(self) -> bool:
@@ -131,6 +134,10 @@ class Recipe:
     def ppo(self):
         """The PPOSettings of an sb3_ppo recipe (training.ppo)."""
         return ppo_settings(self.settings, f"recipe {self.name}: settings")
+
+    def distill(self):
+        """The DistillSettings of a distill recipe (training.distill)."""
+        return distill_settings(self.settings, f"recipe {self.name}: settings")
 
     def world(self, scenario: str):
         """The scenario `scenario` as this recipe's networks see it (its scenario_changes)."""
@@ -154,6 +161,10 @@ class ScalingStudy:
     held_out_noise: float
     goal: dict
     amendments: tuple[Amendment, ...] = ()
+
+    def recipe_seeds(self, recipe: Recipe) -> tuple[int, ...]:
+        """The seeds `recipe` trains and is tested over: its own, else the study's."""
+        return recipe.seeds or self.seeds
 
     def config(self, recipe: Recipe, arena: Arena, agents: int, where: str = ""):
         """The TrainConfig of a recipe in an arena: the arena's settings, the recipe's over them,
@@ -219,6 +230,7 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
                 status,
                 dict(item.get("scenario_changes", {})),
                 str(item.get("runs_of", "")),
+                tuple(parse_seeds(str(item["seeds"]))) if "seeds" in item else (),
             )
         )
         _check_runs_of(recipes, where)
@@ -263,6 +275,8 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
     for recipe in study.recipes:  # every runnable recipe's settings are valid in every arena
         if recipe.runnable and recipe.kind == "sb3_ppo":
             _check_ppo(recipe, list(study.arenas), where)
+        elif recipe.runnable and recipe.kind == "distill":
+            _check_distill(recipe, list(study.arenas), where)
         elif recipe.runnable:
             for arena in study.arenas:
                 study.config(
@@ -319,6 +333,21 @@ def _check_ppo(recipe: Recipe, arenas: list[Arena], where: str) -> None:
                              "policy reads the team's one observation, without an index")
 
 
+def _check_distill(recipe: Recipe, arenas: list[Arena], where: str) -> None:
+    """A distill recipe's settings, its one train size (the pool's largest team: every network
+    plays every size of the pool) and the world it learns in (its index, the team size, the pose)."""
+    here = f"{where}: recipe {recipe.name}"
+    try:
+        settings = recipe.distill()
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
+    if recipe.train_sizes != (settings.pool_agents,):
+        raise ValueError(f"{here}: train_sizes: expected [{settings.pool_agents}] (settings.pool_agents: "
+                         f"the networks of one pool), got {list(recipe.train_sizes)}")
+    for arena in arenas:
+        check_world(recipe.world(arena.train), settings, f"{here} in arena {arena.name}")
+
+
 def load_scaling(path: str | Path) -> ScalingStudy:
     path = Path(path)
     return parse_scaling(read_study_file(path), f"study {path}")
@@ -338,8 +367,16 @@ def train_recipe(
     started, load = time.perf_counter(), os.getloadavg()[0]
     if recipe.kind == "sb3_ppo":
         trained = train_ppo_grid(recipe.ppo(), recipe.world(arena.train), list(recipe.train_sizes),
-                                 list(study.seeds), runs, workers,
+                                 list(study.recipe_seeds(recipe)), runs, workers,
                                  log=lambda m: log(f"scale: {arena.name}/{recipe.name}: {m}"))
+        if trained:
+            record_timing(runs, TRAIN_TIMING, time.perf_counter() - started, runs=trained,
+                          load_1min_start=round(load, 2), load_1min_end=round(os.getloadavg()[0], 2))
+        return
+    if recipe.kind == "distill":
+        trained = distill_grid(recipe.distill(), recipe.world(arena.train), list(study.recipe_seeds(recipe)),
+                               runs, workers,
+                               log=lambda m: log(f"scale: {arena.name}/{recipe.name}: {m}"))
         if trained:
             record_timing(runs, TRAIN_TIMING, time.perf_counter() - started, runs=trained,
                           load_1min_start=round(load, 2), load_1min_end=round(os.getloadavg()[0], 2))
@@ -348,7 +385,7 @@ def train_recipe(
     outcomes = sweep(
         base,
         list(recipe.train_sizes),
-        list(study.seeds),
+        list(study.recipe_seeds(recipe)),
         runs,
         workers=workers,
         ray_address=ray_address,
@@ -381,7 +418,7 @@ def table_cells(
     noises = study.noises if layout == TRAIN_LAYOUT else (study.held_out_noise,)
     cells: list[TransferCell] = []
     for n in recipe.train_sizes:
-        seeds = [runs / f"n{n}_s{s}" for s in study.seeds]
+        seeds = [runs / f"n{n}_s{s}" for s in study.recipe_seeds(recipe)]
         for m in study.run_sizes:
             for noise in noises:
                 if recipe.kind == "sb3_ppo":  # one shared policy: no assignment of members to play
@@ -508,12 +545,12 @@ def run_scaling(
     named, or all); writes scaling.csv and summary.csv. A name ARENA/RECIPE picks that recipe in
     that arena only. With `ray_address` ("local" or a cluster's address) the DQN recipes train as
     Ray tasks, through the sweep's runner, to the same networks as local workers."""
-    if ray_address:  # refused before any work: PPO trains in its own local pool
-        ppo = sorted({r.name for a in study.arenas if not arenas or a.name in arenas for r in study.recipes
-                      if r.runnable and r.kind == "sb3_ppo" and chosen(recipes, a.name, r.name)})
-        if ppo:
-            raise ValueError(f"--ray-address: the sb3_ppo recipe(s) {ppo} train on local workers only "
-                             "(--workers); pick DQN recipes with --recipes")
+    if ray_address:  # refused before any work: PPO and distillation train in their own local pools
+        local = sorted({r.name for a in study.arenas if not arenas or a.name in arenas for r in study.recipes
+                        if r.runnable and r.kind != "dqn" and chosen(recipes, a.name, r.name)})
+        if local:
+            raise ValueError(f"--ray-address: the sb3_ppo and distill recipe(s) {local} train on local "
+                             "workers only (--workers); pick DQN recipes with --recipes")
     started = time.perf_counter()
     cells_rows, summaries, verdicts = [], [], {}
     goal_noise = float(study.goal.get("noise", 0.1))

@@ -1,0 +1,265 @@
+"""Planner distillation: behaviour cloning of the search planner into per-agent networks, then
+DAgger rounds on the learner's own states (Ross, Gordon & Bagnell 2011), over a pool of team sizes.
+
+Each run trains `pool_agents` networks (12 for the pool 2-12), each its own parameters, all of
+one shape (agents.dqn's dueling network: its argmax is the action, so a distilled run is played,
+rendered and evaluated like a trained DQN run). At execution each agent runs its network on its
+own input, the team's observation with its index (sensor.observe_agent_index); which composition
+the planner would choose is a function of what that input holds (the pose, the nearest obstacle,
+the team size: sensor.observe_pose and observe_team_size), and the agent's part of it a function
+of its index: the planner puts agent 0 on the lowest region (agents.scripted.counts_to_actions).
+
+Round 0 plays the planner's own moves; every later round plays the learner's (each team of m
+drawn from the networks, as the transfer evaluation draws them). In every round, at every step,
+the planner labels the state the env is in with its joint choice, each agent's input with its
+own part of it, and the round's labels join the aggregate; after each round every network
+trains on the whole aggregate (cross-entropy of its Q values as logits, its own minibatches).
+Both play under the action noise the evaluation uses (each agent a random region with
+probability `noise`), which is also the noise the planner plans under.
+
+Training layouts: episode 10**6 onwards of the run's seed (sim.layouts), so that no training
+layout is one of the evaluation's (episodes 0..eval_episodes-1 of seed 0).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, fields, replace
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from agents.dqn import NetShape, forward, greedy_actions, init_params
+from agents.planners import SearchTeam
+from agents.policy import NETWORKS_FILE, NETWORKS_KIND
+from agents.rollout import noisy_actions
+from sim.atomic import write_bytes, write_text
+from sim.batched import BatchedBoxPushing
+from sim.kernel import agent_observation_size, with_agent_index
+from sim.scenario import Scenario, scenario_from_dict
+from training.config import CONFIG_VERSION, TrainConfig
+from training.rundir import CONFIG, run_config_bytes
+from training.sweep import start_worker
+from training.trainer import torch_bytes
+
+FIRST_EPISODE = 10**6  # the training layouts' first episode index: none of the evaluation's
+DISTILL_FILE = "distill.json"  # the settings, the aggregate's size and each round's agreement
+
+
+@dataclass(frozen=True)
+class DistillSettings:
+    """A distillation run's settings (a scaling recipe's `settings` table)."""
+
+    pool_min: int = 2  # the smallest team of the pool; the largest is pool_agents
+    pool_agents: int = 12  # networks trained, the largest team
+    rounds: int = 3  # DAgger rounds after the planner's own round 0 (Ross et al.: a few)
+    envs: int = 8  # boxes per team size and round
+    steps: int = 100  # steps each round plays per team size (episodes restart)
+    hidden: int = 64  # hidden units of each network (the DQN's 16 cannot hold the planner's choice)
+    train_steps: int = 1000  # gradient steps of every network after each round
+    batch: int = 512
+    lr: float = 3e-3
+    noise: float = 0.1  # the action noise the rounds play and the planner plans under
+    # Noise draws per candidate move of the labelling planner: fewer than the anchor's 32
+    # (agents.planners.SAMPLES), for time; the anchors in docs/results/scaling/anchors use 32.
+    planner_samples: int = 16
+
+    def __post_init__(self) -> None:
+        for name in ("pool_min", "pool_agents", "envs", "steps", "hidden", "train_steps", "batch",
+                     "planner_samples"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"distill settings: {name}: expected an integer >= 1, got {value!r}")
+        if isinstance(self.rounds, bool) or not isinstance(self.rounds, int) or self.rounds < 0:
+            raise ValueError(f"distill settings: rounds: expected an integer >= 0, got {self.rounds!r}")
+        if not 2 <= self.pool_min <= self.pool_agents <= 12:
+            raise ValueError(f"distill settings: pool_min, pool_agents: expected 2 <= pool_min <= "
+                             f"pool_agents <= 12 (the planner's sizes), got {self.pool_min}, "
+                             f"{self.pool_agents}")
+        if not (isinstance(self.lr, (int, float)) and self.lr > 0):
+            raise ValueError(f"distill settings: lr: expected a number > 0, got {self.lr!r}")
+        if not (isinstance(self.noise, (int, float)) and 0.0 <= self.noise <= 1.0):
+            raise ValueError(f"distill settings: noise: expected a probability in [0, 1], got {self.noise!r}")
+
+    @property
+    def pool(self) -> range:
+        return range(self.pool_min, self.pool_agents + 1)
+
+
+def distill_settings(settings: dict, where: str) -> DistillSettings:
+    """DistillSettings from a settings table; a ValueError naming `where` and the key."""
+    known = {f.name for f in fields(DistillSettings)}
+    unknown = sorted(set(settings) - known)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; expected some of {sorted(known)}")
+    try:
+        return DistillSettings(**settings)
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
+
+
+def check_world(scenario: Scenario, settings: DistillSettings, where: str) -> None:
+    """A distilled team reads its index, the team size and the pose: a ValueError naming the
+    sensor field otherwise (the planner's choice is not a function of the 9-number state)."""
+    sensor = scenario.sensor
+    for name in ("observe_agent_index", "observe_team_size", "observe_pose"):
+        if not getattr(sensor, name):
+            raise ValueError(f"{where}: sensor.{name}: expected true (a distilled agent acts on its "
+                             "own index, the team size and the pose the planner reads)")
+    if scenario.momentum.model != "none":
+        raise ValueError(f"{where}: momentum.model: expected 'none' (the planner's forward model), got "
+                         f"{scenario.momentum.model!r}")
+
+
+def team_inputs(obs: np.ndarray, n_agents: int) -> np.ndarray:
+    """(M, B, D + 1) each of the M agents' own input: the team's observation (B, D) and its index."""
+    stacked = np.broadcast_to(obs, (n_agents,) + obs.shape)
+    return with_agent_index(stacked, np.arange(n_agents)[:, None])
+
+
+def learner_actions(shape: NetShape, params: torch.Tensor, members: np.ndarray,
+                    inputs: np.ndarray) -> np.ndarray:
+    """(B, M) each agent's greedy action: agent j on network members[j] and its own input
+    inputs[j] (M, B, D) alone."""
+    with torch.no_grad():
+        acts = greedy_actions(shape, params[torch.from_numpy(members)], torch.from_numpy(inputs))
+    return acts.T.numpy().astype(np.int64)
+
+
+def distill_run(scenario: Scenario, seed: int, settings: DistillSettings, out: Path,
+                progress=None) -> dict:
+    """Train one distilled run into `out` (networks.pt, config.json, distill.json); returns
+    distill.json's record. `progress(text)` hears each round's agreement with the planner."""
+    check_world(scenario, settings, f"distill run {out}")
+    torch.set_num_threads(1)
+    rng = np.random.default_rng([seed, 7])
+    gen = torch.Generator().manual_seed(seed)
+    shape = NetShape(obs_size=agent_observation_size(scenario), hidden=settings.hidden)
+    k = settings.pool_agents
+    params = init_params(shape, gen, k).requires_grad_(True)
+    optimizer = torch.optim.Adam([params], lr=settings.lr)
+    inputs: list[np.ndarray] = []
+    labels: list[np.ndarray] = []
+    record = {"settings": asdict(settings), "seed": seed, "rounds": []}
+    episode = FIRST_EPISODE
+    started = time.perf_counter()
+    for round_ in range(settings.rounds + 1):
+        agree, seen, successes, episodes = 0, 0, 0, 0
+        for m in settings.pool:
+            env = BatchedBoxPushing(settings.envs, m, scenario=scenario)
+            obs = env.reset(layout_seeds=seed, episodes=episode + np.arange(settings.envs))
+            episode += 10 * settings.envs * settings.steps  # room for every restart of this batch
+            planner = SearchTeam(env, noise=settings.noise, samples=settings.planner_samples,
+                                 seed=int(rng.integers(2**62)))
+            members = rng.permutation(k)[:m]
+            for _ in range(settings.steps):
+                x = team_inputs(obs, m)
+                target = planner.act(obs, env.poses)  # (B, M) the planner's part for each agent
+                if round_ == 0:
+                    control = target
+                else:
+                    control = learner_actions(shape, params.detach(), members, x)
+                    agree += int((control == target).sum())
+                    seen += control.size
+                inputs.append(x.reshape(-1, x.shape[-1]).copy())
+                labels.append(target.T.reshape(-1).copy())
+                out_step = env.step(noisy_actions(control, settings.noise, rng))
+                successes += int(out_step.success.sum())
+                episodes += int((out_step.terminated | out_step.truncated).sum())
+                obs = out_step.obs
+        x_all = torch.from_numpy(np.concatenate(inputs))
+        y_all = torch.from_numpy(np.concatenate(labels))
+        loss = fit(shape, params, optimizer, x_all, y_all, settings, gen)
+        entry = {"round": round_, "labels": int(len(y_all)), "loss": round(loss, 4),
+                 "agreement": round(agree / seen, 4) if seen else None,
+                 "success_per_episode": round(successes / max(episodes, 1), 4),
+                 "wall_s": round(time.perf_counter() - started, 1)}
+        record["rounds"].append(entry)
+        if progress is not None:
+            progress(f"seed {seed} round {round_}: {entry['labels']} labels, loss {entry['loss']}, "
+                     f"agreement {entry['agreement']}, success {entry['success_per_episode']:.0%}")
+    write_networks(out, scenario, seed, shape, params.detach(), settings)
+    write_text(out / DISTILL_FILE, json.dumps(record, indent=1) + "\n")
+    return record
+
+
+def fit(shape: NetShape, params: torch.Tensor, optimizer, x: torch.Tensor, y: torch.Tensor,
+        settings: DistillSettings, gen: torch.Generator) -> float:
+    """`train_steps` Adam steps of every network on its own minibatches of (x, y), the
+    cross-entropy of its Q values as logits; the last step's mean loss."""
+    k, n = params.shape[0], len(y)
+    loss = torch.tensor(0.0)
+    for _ in range(settings.train_steps):
+        rows = torch.randint(0, n, (k, min(settings.batch, n)), generator=gen)
+        q = forward(shape, params, x[rows]).q  # [K, batch, A]
+        loss = torch.nn.functional.cross_entropy(q.reshape(-1, q.shape[-1]), y[rows].reshape(-1))
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    return float(loss.detach())
+
+
+def write_networks(out: Path, scenario: Scenario, seed: int, shape: NetShape, params: torch.Tensor,
+                   settings: DistillSettings) -> None:
+    """networks.pt in the trainer's format (agents.policy reads it) and a config.json naming the
+    world, so `boxpush evaluate` and `render` play the run like a trained one."""
+    out.mkdir(parents=True, exist_ok=True)
+    base = TrainConfig()
+    config = replace(base, agents=settings.pool_agents, scenario=scenario,
+                     dqn=replace(base.dqn, hidden=settings.hidden))
+    write_bytes(out / CONFIG, run_config_bytes(config, seed, settings.pool_agents))
+    data = {"kind": NETWORKS_KIND, "version": CONFIG_VERSION, "n_agents": settings.pool_agents, "seed": seed,
+            "obs_size": shape.obs_size, "hidden": shape.hidden, "n_actions": shape.n_actions,
+            "angle_encoding": scenario.sensor.angle_encoding, "params": params.clone(), "agent_index": True}
+    write_bytes(out / NETWORKS_FILE, torch_bytes(data))
+
+
+def _distill_job(args: tuple) -> tuple[int, float]:
+    settings, scenario_data, scenario_name, seed, out = args
+    started = time.perf_counter()
+    distill_run(scenario_from_dict(scenario_data, scenario_name), seed, settings, Path(out))
+    return seed, time.perf_counter() - started
+
+
+def distill_grid(settings: DistillSettings, scenario: Scenario, seeds: list[int], runs: Path, workers: int,
+                 log=print) -> int:
+    """Distil every seed whose run runs/n{pool_agents}_s{seed} has no networks.pt yet, on
+    `workers` processes; the number of runs trained. A run killed before its networks.pt is
+    trained again from its start (a run takes minutes; its rounds keep no checkpoint)."""
+    n = settings.pool_agents
+    todo = [s for s in seeds if not (runs / f"n{n}_s{s}" / NETWORKS_FILE).is_file()]
+    for s in [s for s in seeds if s not in todo]:
+        check_distilled(runs / f"n{n}_s{s}", settings)
+    jobs = [(settings, scenario.to_dict(), scenario.name, s, str(runs / f"n{n}_s{s}")) for s in todo]
+    if not jobs:
+        return 0
+    log(f"distill: {len(jobs)} run(s) of {settings.rounds} DAgger round(s) on {workers} worker(s)")
+    if workers == 1:
+        for i, job in enumerate(jobs, 1):
+            seed, wall = _distill_job(job)
+            log(f"distill: n{n}_s{seed} trained in {wall:.0f} s ({i}/{len(jobs)})")
+        return len(jobs)
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=start_worker,
+                             initargs=(os.getpid(),)) as pool:
+        for i, (seed, wall) in enumerate(pool.map(_distill_job, jobs), 1):
+            log(f"distill: n{n}_s{seed} trained in {wall:.0f} s ({i}/{len(jobs)})")
+    return len(jobs)
+
+
+def check_distilled(run: Path, settings: DistillSettings) -> None:
+    """A ValueError unless the finished run at `run` was distilled with `settings`."""
+    path = run / DISTILL_FILE
+    try:
+        saved = json.loads(path.read_text())["settings"]
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ValueError(f"{path}: not a distilled run's record ({type(err).__name__}); remove {run} "
+                         "to train it again") from None
+    if saved != asdict(settings):
+        wanted = asdict(settings)
+        changed = sorted(k for k in saved.keys() | wanted.keys() if saved.get(k) != wanted.get(k))
+        raise ValueError(f"{run}: distilled with other settings ({', '.join(changed)}); use another --out")
