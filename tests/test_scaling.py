@@ -52,7 +52,9 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
                                                              "sharing_and_pool", "pool_motion",
                                                              "sharing_motion", "sharing_pool_motion",
                                                              "team_size_input", "agent_index", "sb3_ppo",
-                                                             "sb3_ppo_greedy", "sb3_ppo_4x"]
+                                                             "sb3_ppo_greedy", "sb3_ppo_4x", "distill_dagger"]
+    distill = next(r for r in study.recipes if r.name == "distill_dagger")
+    assert study.recipe_seeds(distill) == tuple(range(5)) and distill.distill().rounds == 4
     greedy = next(r for r in study.recipes if r.name == "sb3_ppo_greedy")
     assert greedy.runs_name == "sb3_ppo" and greedy.ppo().eval_policy == "greedy"
     assert study.run_sizes == tuple(range(2, 13)) and study.seeds == tuple(range(10))
@@ -68,7 +70,7 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
     ({"recipe": [{"name": "x", "train_sizes": [], "hypothesis": "h"}]}, r"recipe x: train_sizes"),
     ({"arena": [{"name": "p", "train": "nowhere"}]}, r"arena p: scenario: 'nowhere' is neither"),
     ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h", "kind": "a2c"}]},
-     r"recipe x: kind: expected one of \('dqn', 'sb3_ppo'\), got 'a2c'"),
+     r"recipe x: kind: expected one of \('dqn', 'sb3_ppo', 'distill'\), got 'a2c'"),
     ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h", "kind": "sb3_ppo",
                   "settings": {"boxes": 0}}]},
      r"recipe x: settings: sb3_ppo.boxes: expected an integer >= 1"),
@@ -224,6 +226,6 @@ def test_a_recipe_trained_as_ray_tasks_gives_the_networks_of_local_workers(tmp_p
 
 def test_ray_refuses_the_ppo_recipes_before_any_work(tmp_path):
     study = parse_scaling({**TINY, "recipe": [{**PPO, "settings": {"boxes": 1}}]})
-    with pytest.raises(ValueError, match=r"--ray-address: the sb3_ppo recipe\(s\) \['x'\] train on local"):
+    with pytest.raises(ValueError, match=r"--ray-address: the sb3_ppo and distill recipe\(s\) \['x'\] train on local"):
         scaling.run_scaling(study, tmp_path, ray_address="local", log=lambda m: None)
     assert not any(tmp_path.iterdir())
