@@ -226,6 +226,7 @@ def test_a_recipe_trained_as_ray_tasks_gives_the_networks_of_local_workers(tmp_p
 
 def test_ray_refuses_the_ppo_recipes_before_any_work(tmp_path):
     study = parse_scaling({**TINY, "recipe": [{**PPO, "settings": {"boxes": 1}}]})
-    with pytest.raises(ValueError, match=r"--ray-address: the sb3_ppo and distill recipe\(s\) \['x'\] train on local"):
+    with pytest.raises(ValueError,
+                       match=r"--ray-address: the sb3_ppo, distill and torchrl recipe\(s\) \['x'\] train on "):
         scaling.run_scaling(study, tmp_path, ray_address="local", log=lambda m: None)
     assert not any(tmp_path.iterdir())

@@ -24,11 +24,8 @@ layout is one of the evaluation's (episodes 0..eval_episodes-1 of seed 0).
 from __future__ import annotations
 
 import json
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, fields, replace
-from multiprocessing import get_context
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -36,16 +33,13 @@ import torch
 
 from agents.dqn import NetShape, forward, greedy_actions, init_params
 from agents.planners import SearchTeam
-from agents.policy import NETWORKS_FILE, NETWORKS_KIND
 from agents.rollout import noisy_actions
-from sim.atomic import write_bytes, write_text
+from sim.atomic import write_text
 from sim.batched import BatchedBoxPushing
 from sim.kernel import agent_observation_size, with_agent_index
-from sim.scenario import Scenario, scenario_from_dict
-from training.config import CONFIG_VERSION, TrainConfig
-from training.rundir import CONFIG, run_config_bytes
-from training.sweep import start_worker
-from training.trainer import torch_bytes
+from sim.scenario import Scenario
+from training.rundir import write_networks
+from training.sweep import train_seed_runs
 
 FIRST_EPISODE = 10**6  # the training layouts' first episode index: none of the evaluation's
 DISTILL_FILE = "distill.json"  # the settings, the aggregate's size and each round's agreement
@@ -103,13 +97,14 @@ def distill_settings(settings: dict, where: str) -> DistillSettings:
         raise ValueError(f"{where}: {err}") from None
 
 
-def check_world(scenario: Scenario, settings: DistillSettings, where: str) -> None:
-    """A distilled team reads its index, the team size and the pose: a ValueError naming the
-    sensor field otherwise (the planner's choice is not a function of the 9-number state)."""
+def check_world(scenario: Scenario, where: str) -> None:
+    """A team of the pool 2-12 (distilled or TorchRL) reads its index, the team size and the pose:
+    a ValueError naming the sensor field otherwise (the planner's choice, and a role in a team of
+    any size, is not a function of the 9-number state)."""
     sensor = scenario.sensor
     for name in ("observe_agent_index", "observe_team_size", "observe_pose"):
         if not getattr(sensor, name):
-            raise ValueError(f"{where}: sensor.{name}: expected true (a distilled agent acts on its "
+            raise ValueError(f"{where}: sensor.{name}: expected true (an agent of the pool acts on its "
                              "own index, the team size and the pose the planner reads)")
     if scenario.momentum.model != "none":
         raise ValueError(f"{where}: momentum.model: expected 'none' (the planner's forward model), got "
@@ -131,11 +126,11 @@ def learner_actions(shape: NetShape, params: torch.Tensor, members: np.ndarray,
     return acts.T.numpy().astype(np.int64)
 
 
-def distill_run(scenario: Scenario, seed: int, settings: DistillSettings, out: Path,
+def distill_run(settings: DistillSettings, scenario: Scenario, seed: int, out: Path,
                 progress=None) -> dict:
     """Train one distilled run into `out` (networks.pt, config.json, distill.json); returns
     distill.json's record. `progress(text)` hears each round's agreement with the planner."""
-    check_world(scenario, settings, f"distill run {out}")
+    check_world(scenario, f"distill run {out}")
     torch.set_num_threads(1)
     rng = np.random.default_rng([seed, 7])
     gen = torch.Generator().manual_seed(seed)
@@ -183,7 +178,7 @@ def distill_run(scenario: Scenario, seed: int, settings: DistillSettings, out: P
         if progress is not None:
             progress(f"seed {seed} round {round_}: {entry['labels']} labels, loss {entry['loss']}, "
                      f"agreement {entry['agreement']}, success {entry['success_per_episode']:.0%}")
-    write_networks(out, scenario, seed, shape, params.detach(), settings)
+    write_networks(out, scenario, seed, shape, params.detach())
     write_text(out / DISTILL_FILE, json.dumps(record, indent=1) + "\n")
     return record
 
@@ -204,62 +199,8 @@ def fit(shape: NetShape, params: torch.Tensor, optimizer, x: torch.Tensor, y: to
     return float(loss.detach())
 
 
-def write_networks(out: Path, scenario: Scenario, seed: int, shape: NetShape, params: torch.Tensor,
-                   settings: DistillSettings) -> None:
-    """networks.pt in the trainer's format (agents.policy reads it) and a config.json naming the
-    world, so `boxpush evaluate` and `render` play the run like a trained one."""
-    out.mkdir(parents=True, exist_ok=True)
-    base = TrainConfig()
-    config = replace(base, agents=settings.pool_agents, scenario=scenario,
-                     dqn=replace(base.dqn, hidden=settings.hidden))
-    write_bytes(out / CONFIG, run_config_bytes(config, seed, settings.pool_agents))
-    data = {"kind": NETWORKS_KIND, "version": CONFIG_VERSION, "n_agents": settings.pool_agents, "seed": seed,
-            "obs_size": shape.obs_size, "hidden": shape.hidden, "n_actions": shape.n_actions,
-            "angle_encoding": scenario.sensor.angle_encoding, "params": params.clone(), "agent_index": True}
-    write_bytes(out / NETWORKS_FILE, torch_bytes(data))
-
-
-def _distill_job(args: tuple) -> tuple[int, float]:
-    settings, scenario_data, scenario_name, seed, out = args
-    started = time.perf_counter()
-    distill_run(scenario_from_dict(scenario_data, scenario_name), seed, settings, Path(out))
-    return seed, time.perf_counter() - started
-
-
 def distill_grid(settings: DistillSettings, scenario: Scenario, seeds: list[int], runs: Path, workers: int,
                  log=print) -> int:
-    """Distil every seed whose run runs/n{pool_agents}_s{seed} has no networks.pt yet, on
-    `workers` processes; the number of runs trained. A run killed before its networks.pt is
-    trained again from its start (a run takes minutes; its rounds keep no checkpoint)."""
-    n = settings.pool_agents
-    todo = [s for s in seeds if not (runs / f"n{n}_s{s}" / NETWORKS_FILE).is_file()]
-    for s in [s for s in seeds if s not in todo]:
-        check_distilled(runs / f"n{n}_s{s}", settings)
-    jobs = [(settings, scenario.to_dict(), scenario.name, s, str(runs / f"n{n}_s{s}")) for s in todo]
-    if not jobs:
-        return 0
-    log(f"distill: {len(jobs)} run(s) of {settings.rounds} DAgger round(s) on {workers} worker(s)")
-    if workers == 1:
-        for i, job in enumerate(jobs, 1):
-            seed, wall = _distill_job(job)
-            log(f"distill: n{n}_s{seed} trained in {wall:.0f} s ({i}/{len(jobs)})")
-        return len(jobs)
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=start_worker,
-                             initargs=(os.getpid(),)) as pool:
-        for i, (seed, wall) in enumerate(pool.map(_distill_job, jobs), 1):
-            log(f"distill: n{n}_s{seed} trained in {wall:.0f} s ({i}/{len(jobs)})")
-    return len(jobs)
-
-
-def check_distilled(run: Path, settings: DistillSettings) -> None:
-    """A ValueError unless the finished run at `run` was distilled with `settings`."""
-    path = run / DISTILL_FILE
-    try:
-        saved = json.loads(path.read_text())["settings"]
-    except (OSError, ValueError, KeyError, TypeError) as err:
-        raise ValueError(f"{path}: not a distilled run's record ({type(err).__name__}); remove {run} "
-                         "to train it again") from None
-    if saved != asdict(settings):
-        wanted = asdict(settings)
-        changed = sorted(k for k in saved.keys() | wanted.keys() if saved.get(k) != wanted.get(k))
-        raise ValueError(f"{run}: distilled with other settings ({', '.join(changed)}); use another --out")
+    """Distil every seed not yet finished in runs/n{pool_agents}_s{seed} (training.sweep.train_seed_runs)."""
+    return train_seed_runs(distill_run, DISTILL_FILE, settings, scenario, seeds, runs, settings.pool_agents,
+                           workers, log, f"distill ({settings.rounds} DAgger rounds)")

@@ -13,12 +13,17 @@ ValueError that names the file and the field.
 
 from __future__ import annotations
 
+import io
 import json
 import re
 from dataclasses import replace
 from pathlib import Path
 
-from agents.policy import NETWORKS_FILE, load_networks
+import torch
+
+from agents.net_shape import NetShape
+from agents.policy import NETWORKS_FILE, NETWORKS_KIND, load_networks
+from sim.atomic import write_bytes
 from sim.scenario import Scenario
 from training.config import CONFIG_VERSION, TrainConfig
 
@@ -33,6 +38,28 @@ def run_config_bytes(config: TrainConfig, seed: int, n_agents: int) -> bytes:
             "scenario_name": config.scenario.name,
             "config": config.learning_dict(), "checkpoint_every": config.checkpoint_every}
     return (json.dumps(info, indent=2) + "\n").encode()
+
+
+def torch_bytes(obj: object) -> bytes:
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    return buf.getvalue()
+
+
+def write_networks(out: Path, scenario: Scenario, seed: int, shape: NetShape, params: torch.Tensor) -> None:
+    """networks.pt in the trainer's format (agents.policy reads it), each network reading its
+    agent's index, and a config.json naming the world, so `boxpush evaluate` and `render` play a
+    run trained another way (distilled, TorchRL) like a trained DQN run."""
+    out.mkdir(parents=True, exist_ok=True)
+    base = TrainConfig()
+    config = replace(base, agents=params.shape[0], scenario=scenario,
+                     dqn=replace(base.dqn, hidden=shape.hidden))
+    write_bytes(out / CONFIG, run_config_bytes(config, seed, params.shape[0]))
+    data = {"kind": NETWORKS_KIND, "version": CONFIG_VERSION, "n_agents": params.shape[0], "seed": seed,
+            "obs_size": shape.obs_size, "hidden": shape.hidden, "n_actions": shape.n_actions,
+            "angle_encoding": scenario.sensor.angle_encoding, "params": params.clone(),
+            "agent_index": scenario.sensor.observe_agent_index}
+    write_bytes(out / NETWORKS_FILE, torch_bytes(data))
 
 
 def run_dir(out_dir: Path | str, n_agents: int, seed: int) -> Path:

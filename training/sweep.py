@@ -20,12 +20,13 @@ end, `OUT/learning_curve_n{N}.png` is drawn per team size from all its seeds.
 
 from __future__ import annotations
 
+import json
 import os
 import threading
 import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -33,6 +34,7 @@ import numba
 from tqdm import tqdm
 
 from agents.policy import NETWORKS_FILE
+from sim.scenario import Scenario, scenario_from_dict
 from training.config import TrainConfig
 from training.rundir import CONFIG, check_run_config, run_dir
 from training.trainer import train_grid
@@ -112,6 +114,55 @@ def run_job(job: SweepJob) -> JobOutcome:
         text = traceback.format_exc(limit=4)
         failed = {run: refused.get(run, text) for run in job.runs}
     return JobOutcome(job.runs, failed, time.perf_counter() - started)
+
+
+def _seed_job(args: tuple) -> tuple[int, float]:
+    train, settings, scenario_data, scenario_name, seed, out = args
+    started = time.perf_counter()
+    train(settings, scenario_from_dict(scenario_data, scenario_name), seed, Path(out))
+    return seed, time.perf_counter() - started
+
+
+def train_seed_runs(train, record: str, settings, scenario: Scenario, seeds: list[int], runs: Path,
+                    n_networks: int, workers: int, log=print, what: str = "") -> int:
+    """Train every seed whose run runs/n{n_networks}_s{seed} has no networks.pt yet with
+    train(settings, scenario, seed, out) (a module-level function: the workers import it), on
+    `workers` processes; the number of runs trained. A finished run must hold `record` (a JSON
+    file) of the same settings. A run killed before its networks.pt trains again from its start
+    (such runs take minutes and keep no checkpoint)."""
+    out = [runs / f"n{n_networks}_s{s}" for s in seeds]
+    todo = [(s, d) for s, d in zip(seeds, out) if not (d / NETWORKS_FILE).is_file()]
+    for d in [d for d in out if (d / NETWORKS_FILE).is_file()]:
+        check_recorded_settings(d / record, asdict(settings))
+    jobs = [(train, settings, scenario.to_dict(), scenario.name, s, str(d)) for s, d in todo]
+    if jobs:
+        log(f"{what}: {len(jobs)} run(s) on {workers} worker(s)")
+    for i, (seed, wall) in enumerate(map_jobs(_seed_job, jobs, workers), 1):
+        log(f"{what}: n{n_networks}_s{seed} trained in {wall:.0f} s ({i}/{len(jobs)})")
+    return len(jobs)
+
+
+def check_recorded_settings(path: Path, wanted: dict) -> None:
+    """A ValueError unless the JSON record at `path` holds `wanted` as its "settings"."""
+    try:
+        saved = json.loads(path.read_text())["settings"]
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ValueError(f"{path}: not a finished run's record ({type(err).__name__}); remove "
+                         f"{path.parent} to train it again") from None
+    if saved != wanted:
+        changed = sorted(k for k in saved.keys() | wanted.keys() if saved.get(k) != wanted.get(k))
+        raise ValueError(f"{path.parent}: trained with other settings ({', '.join(changed)}); "
+                         "use another --out")
+
+
+def map_jobs(function, jobs: list, workers: int):
+    """function(job) of each job, in order, on `workers` spawned processes (1: in this one)."""
+    if workers == 1:
+        yield from map(function, jobs)
+        return
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=start_worker,
+                             initargs=(os.getpid(),)) as pool:
+        yield from pool.map(function, jobs)
 
 
 def start_worker(parent_pid: int) -> None:

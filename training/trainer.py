@@ -78,7 +78,7 @@ from training.compiled_lockstep import CompiledLockstep
 from training.compiled_lockstep import refusal as compiled_refusal
 from training.config import CONFIG_VERSION, LOOPS, TrainConfig
 from training.run_lock import run_dir_lock
-from training.rundir import CONFIG, METRICS, check_run_config, run_config_bytes, run_dir
+from training.rundir import CONFIG, METRICS, check_run_config, run_config_bytes, run_dir, torch_bytes
 from training.stats import read_metrics
 
 CHECKPOINT = "checkpoint.pt"
@@ -90,12 +90,6 @@ def metric_columns(n_agents: int, pool: bool = False) -> list[str]:
     """metrics.csv's header; a team pool's runs add `members`, the bit mask of the agents who played."""
     return (["episode", "return", "success", "contact", "steps", "epsilon", "loss"]
             + [f"distance_{i}" for i in range(n_agents)] + (["members"] if pool else []))
-
-
-def torch_bytes(obj: object) -> bytes:
-    buf = io.BytesIO()
-    torch.save(obj, buf)
-    return buf.getvalue()
 
 
 # metrics.csv's float columns (return, epsilon, loss); the others are integers.

@@ -40,6 +40,7 @@ from sim.batched import BatchedBoxPushing
 from sim.scenario import Scenario, load_scenario
 from training.config import config_from_settings, parse_seeds
 from training.distill import check_world, distill_grid, distill_settings
+from training.marl import SLOTS, marl_grid, marl_settings
 from training.ppo import load_policy, play_policies, ppo_settings, train_ppo_grid
 from training.stats import bootstrap_interval, percentile_interval
 from training.studies.ablate import eval_options
@@ -77,7 +78,7 @@ STUDY_KEYS = (
 ARENA_KEYS = ("name", "train", "held_out", "settings", "eval")
 RECIPE_KEYS = ("name", "hypothesis", "train_sizes", "settings", "scenario_changes", "kind", "status",
                "runs_of", "seeds")
-RECIPE_KINDS = ("dqn", "sb3_ppo", "distill")
+RECIPE_KINDS = ("dqn", "sb3_ppo", "distill", "torchrl")
 SCALING_COLUMNS = (
     "recipe",
     "arena",
@@ -138,6 +139,10 @@ class Recipe:
     def distill(self):
         """The DistillSettings of a distill recipe (training.distill)."""
         return distill_settings(self.settings, f"recipe {self.name}: settings")
+
+    def marl(self):
+        """The MarlSettings of a torchrl recipe (training.marl)."""
+        return marl_settings(self.settings, f"recipe {self.name}: settings")
 
     def world(self, scenario: str):
         """The scenario `scenario` as this recipe's networks see it (its scenario_changes)."""
@@ -275,8 +280,8 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
     for recipe in study.recipes:  # every runnable recipe's settings are valid in every arena
         if recipe.runnable and recipe.kind == "sb3_ppo":
             _check_ppo(recipe, list(study.arenas), where)
-        elif recipe.runnable and recipe.kind == "distill":
-            _check_distill(recipe, list(study.arenas), where)
+        elif recipe.runnable and recipe.kind in ("distill", "torchrl"):
+            _check_pool_recipe(recipe, list(study.arenas), where)
         elif recipe.runnable:
             for arena in study.arenas:
                 study.config(
@@ -333,19 +338,21 @@ def _check_ppo(recipe: Recipe, arenas: list[Arena], where: str) -> None:
                              "policy reads the team's one observation, without an index")
 
 
-def _check_distill(recipe: Recipe, arenas: list[Arena], where: str) -> None:
-    """A distill recipe's settings, its one train size (the pool's largest team: every network
-    plays every size of the pool) and the world it learns in (its index, the team size, the pose)."""
+def _check_pool_recipe(recipe: Recipe, arenas: list[Arena], where: str) -> None:
+    """A distill or torchrl recipe's settings, its one train size (the pool's largest team: every
+    network plays every size of the pool) and the world it learns in (its index, the team size,
+    the pose)."""
     here = f"{where}: recipe {recipe.name}"
     try:
-        settings = recipe.distill()
+        settings = recipe.distill() if recipe.kind == "distill" else recipe.marl()
     except ValueError as err:
         raise ValueError(f"{where}: {err}") from None
-    if recipe.train_sizes != (settings.pool_agents,):
-        raise ValueError(f"{here}: train_sizes: expected [{settings.pool_agents}] (settings.pool_agents: "
-                         f"the networks of one pool), got {list(recipe.train_sizes)}")
+    networks = settings.pool_agents if recipe.kind == "distill" else SLOTS
+    if recipe.train_sizes != (networks,):
+        raise ValueError(f"{here}: train_sizes: expected [{networks}] (the networks of one pool of team "
+                         f"sizes), got {list(recipe.train_sizes)}")
     for arena in arenas:
-        check_world(recipe.world(arena.train), settings, f"{here} in arena {arena.name}")
+        check_world(recipe.world(arena.train), f"{here} in arena {arena.name}")
 
 
 def load_scaling(path: str | Path) -> ScalingStudy:
@@ -373,10 +380,11 @@ def train_recipe(
             record_timing(runs, TRAIN_TIMING, time.perf_counter() - started, runs=trained,
                           load_1min_start=round(load, 2), load_1min_end=round(os.getloadavg()[0], 2))
         return
-    if recipe.kind == "distill":
-        trained = distill_grid(recipe.distill(), recipe.world(arena.train), list(study.recipe_seeds(recipe)),
-                               runs, workers,
-                               log=lambda m: log(f"scale: {arena.name}/{recipe.name}: {m}"))
+    if recipe.kind in ("distill", "torchrl"):
+        grid, settings = ((distill_grid, recipe.distill()) if recipe.kind == "distill"
+                          else (marl_grid, recipe.marl()))
+        trained = grid(settings, recipe.world(arena.train), list(study.recipe_seeds(recipe)),
+                       runs, workers, log=lambda m: log(f"scale: {arena.name}/{recipe.name}: {m}"))
         if trained:
             record_timing(runs, TRAIN_TIMING, time.perf_counter() - started, runs=trained,
                           load_1min_start=round(load, 2), load_1min_end=round(os.getloadavg()[0], 2))
@@ -545,12 +553,12 @@ def run_scaling(
     named, or all); writes scaling.csv and summary.csv. A name ARENA/RECIPE picks that recipe in
     that arena only. With `ray_address` ("local" or a cluster's address) the DQN recipes train as
     Ray tasks, through the sweep's runner, to the same networks as local workers."""
-    if ray_address:  # refused before any work: PPO and distillation train in their own local pools
+    if ray_address:  # refused before any work: the other kinds train in their own local pools
         local = sorted({r.name for a in study.arenas if not arenas or a.name in arenas for r in study.recipes
                         if r.runnable and r.kind != "dqn" and chosen(recipes, a.name, r.name)})
         if local:
-            raise ValueError(f"--ray-address: the sb3_ppo and distill recipe(s) {local} train on local "
-                             "workers only (--workers); pick DQN recipes with --recipes")
+            raise ValueError(f"--ray-address: the sb3_ppo, distill and torchrl recipe(s) {local} train on "
+                             "local workers only (--workers); pick DQN recipes with --recipes")
     started = time.perf_counter()
     cells_rows, summaries, verdicts = [], [], {}
     goal_noise = float(study.goal.get("noise", 0.1))

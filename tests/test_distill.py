@@ -1,0 +1,146 @@
+"""Planner distillation (training.distill), the pose sensor it reads, and decentralized execution:
+an agent's action is a function of its own input alone."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from agents.dqn import NetShape, init_params
+from agents.policy import load_networks
+from sim.batched import BatchedBoxPushing
+from sim.env import observation_space_of
+from sim.kernel import POSE_SIZE, agent_observation_size, observation_size
+from sim.scenario import load_scenario
+from training.distill import (
+    DistillSettings,
+    check_world,
+    distill_grid,
+    distill_run,
+    distill_settings,
+    learner_actions,
+    team_inputs,
+)
+from training.studies.transfer import evaluate_cell
+
+POOL_SENSOR = {"sensor": {"observe_pose": True, "observe_team_size": True, "observe_agent_index": True}}
+
+
+def pool_world(name: str = "paper_varied"):
+    base = load_scenario(name)
+    return base.overlay(POOL_SENSOR, name=f"{base.name}+pool")
+
+
+def test_the_pose_sensor_reads_the_box_and_its_nearest_obstacle():
+    world = pool_world()
+    env = BatchedBoxPushing(3, 4, scenario=world)
+    obs = env.reset(layout_seeds=0, episodes=np.arange(3))
+    assert observation_size(world) == 9 + 1 + POSE_SIZE and obs.shape == (3, 17)
+    _, state, discs = env.kernel_arrays()
+    w, h = world.arena.width, world.arena.height
+    pose = obs[:, 10:]
+    np.testing.assert_allclose(pose[:, 0], state[:, 0] / w, rtol=1e-6)
+    np.testing.assert_allclose(pose[:, 1], state[:, 1] / h, rtol=1e-6)
+    np.testing.assert_allclose(pose[:, 2], np.cos(np.radians(state[:, 2])), atol=1e-6)
+    np.testing.assert_allclose(pose[:, 3], np.sin(np.radians(state[:, 2])), atol=1e-6)
+    np.testing.assert_allclose(pose[:, 4], (discs[:, 0, 0] - state[:, 0]) / w, rtol=1e-5)
+    np.testing.assert_allclose(pose[:, 5], (discs[:, 0, 1] - state[:, 1]) / h, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(pose[:, 6], discs[:, 0, 2] / h, rtol=1e-6)
+    assert observation_space_of(world).contains(np.append(obs[0], np.float32(0.25)))
+
+
+def test_the_pose_sensor_picks_the_nearest_of_two_obstacles():
+    world = load_scenario("heldout_paper_two_obstacles").overlay(POOL_SENSOR)
+    env = BatchedBoxPushing(1, 2, scenario=world)
+    obs = env.reset(layout_seeds=0, episodes=[0])
+    _, state, discs = env.kernel_arrays()
+    gaps = np.hypot(discs[0, :, 0] - state[0, 0], discs[0, :, 1] - state[0, 1]) - discs[0, :, 2]
+    near = int(np.argmin(gaps))
+    assert discs.shape[1] == 2
+    assert obs[0, -3] == pytest.approx((discs[0, near, 0] - state[0, 0]) / world.arena.width, rel=1e-5)
+
+
+def test_an_agents_action_is_a_function_of_its_own_input_alone():
+    """Decentralized execution: perturbing every other agent's input leaves an agent's action as
+    it was, while its own input moves it."""
+    world = pool_world()
+    shape = NetShape(obs_size=agent_observation_size(world), hidden=64)
+    params = init_params(shape, torch.Generator().manual_seed(3), 12)
+    env = BatchedBoxPushing(64, 5, scenario=world)
+    x = team_inputs(env.reset(layout_seeds=0, episodes=np.arange(64)), 5)
+    members = np.array([7, 0, 3, 11, 5])
+    base = learner_actions(shape, params, members, x)
+    rng = np.random.default_rng(0)
+    moved_own = 0
+    for agent in range(5):
+        others = x.copy()
+        for j in range(5):
+            if j != agent:
+                others[j] = rng.normal(size=others[j].shape).astype(np.float32) * 3.0
+        np.testing.assert_array_equal(learner_actions(shape, params, members, others)[:, agent], base[:, agent])
+        own = x.copy()
+        own[agent] = rng.normal(size=own[agent].shape).astype(np.float32) * 3.0
+        moved_own += int((learner_actions(shape, params, members, own)[:, agent] != base[:, agent]).sum())
+    assert moved_own > 0
+
+
+def test_an_agent_reads_its_own_index():
+    x = team_inputs(np.zeros((2, 17), dtype=np.float32), 4)
+    assert x.shape == (4, 2, 18)
+    np.testing.assert_allclose(x[:, 0, -1], np.arange(4) / 12.0)
+
+
+def test_a_distilled_run_learns_the_planner_and_plays_like_a_trained_run(tmp_path):
+    """Two rounds on a few boxes: the learner agrees with the planner on most labels by the
+    second round, the run is a networks file that evaluate_cell plays, and the same seed gives
+    the same bits."""
+    settings = DistillSettings(pool_min=2, pool_agents=4, rounds=1, envs=4, steps=40, hidden=32,
+                               train_steps=300, batch=256, planner_samples=4)
+    world = pool_world()
+    record = distill_run(settings, world, 0, tmp_path / "a")
+    rounds = record["rounds"]
+    assert [r["round"] for r in rounds] == [0, 1]
+    labels_round0 = sum(m * settings.envs * settings.steps for m in settings.pool)
+    assert rounds[0]["labels"] == labels_round0 and rounds[1]["labels"] == 2 * labels_round0
+    assert rounds[1]["agreement"] > 0.4  # chance: about 1/6
+    nets = load_networks(tmp_path / "a")
+    assert nets.n_agents == 4 and nets.agent_index and nets.shape.hidden == 32
+    cell = evaluate_cell([tmp_path / "a"], 3, 0.1, "kinematic", 20)
+    assert cell.success > 0.3  # random pushes succeed in none of 20 (test_planners' baseline)
+    distill_run(settings, world, 0, tmp_path / "b")
+    assert (tmp_path / "a" / "networks.pt").read_bytes() == (tmp_path / "b" / "networks.pt").read_bytes()
+    saved = json.loads((tmp_path / "a" / "distill.json").read_text())
+    assert saved["settings"]["rounds"] == 1 and math.isfinite(saved["rounds"][-1]["loss"])
+
+
+def test_a_finished_run_of_other_settings_is_refused(tmp_path):
+    settings = DistillSettings(pool_agents=3, rounds=0, envs=2, steps=5, hidden=8, train_steps=2,
+                               planner_samples=1)
+    world = pool_world()
+    assert distill_grid(settings, world, [0], tmp_path, 1, log=lambda m: None) == 1
+    assert distill_grid(settings, world, [0], tmp_path, 1, log=lambda m: None) == 0  # finished: skipped
+    other = DistillSettings(pool_agents=3, rounds=0, envs=2, steps=5, hidden=8, train_steps=3, planner_samples=1)
+    with pytest.raises(ValueError, match=r"n3_s0: trained with other settings \(train_steps\)"):
+        distill_grid(other, world, [0], tmp_path, 1)
+
+
+@pytest.mark.parametrize("settings, message", [
+    ({"rounds": -1}, r"rounds: expected an integer >= 0, got -1"),
+    ({"pool_agents": 13}, r"pool_min, pool_agents: expected 2 <= pool_min <= pool_agents <= 12"),
+    ({"noise": 2.0}, r"noise: expected a probability in \[0, 1\], got 2.0"),
+    ({"epochs": 3}, r"recipe x: unknown key\(s\) \['epochs'\]"),
+    ({"hidden": 0}, r"hidden: expected an integer >= 1, got 0"),
+])
+def test_bad_settings_are_refused_by_name(settings, message):
+    with pytest.raises(ValueError, match=message):
+        distill_settings(settings, "recipe x")
+
+
+def test_a_world_without_the_pools_inputs_is_refused_by_field():
+    with pytest.raises(ValueError, match=r"sensor.observe_pose: expected true"):
+        check_world(load_scenario("paper_varied").overlay(
+            {"sensor": {"observe_team_size": True, "observe_agent_index": True}}), "recipe x")
