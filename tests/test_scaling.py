@@ -52,7 +52,7 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
                                                              "sharing_and_pool", "pool_motion",
                                                              "sharing_motion", "sharing_pool_motion",
                                                              "team_size_input", "agent_index", "sb3_ppo",
-                                                             "sb3_ppo_greedy", "sb3_ppo_4x", "distill_dagger"]
+                                                             "sb3_ppo_greedy", "sb3_ppo_4x", "distill_dagger", "vdn", "qmix", "mappo"]
     distill = next(r for r in study.recipes if r.name == "distill_dagger")
     assert study.recipe_seeds(distill) == tuple(range(5)) and distill.distill().rounds == 4
     greedy = next(r for r in study.recipes if r.name == "sb3_ppo_greedy")
@@ -70,7 +70,7 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
     ({"recipe": [{"name": "x", "train_sizes": [], "hypothesis": "h"}]}, r"recipe x: train_sizes"),
     ({"arena": [{"name": "p", "train": "nowhere"}]}, r"arena p: scenario: 'nowhere' is neither"),
     ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h", "kind": "a2c"}]},
-     r"recipe x: kind: expected one of \('dqn', 'sb3_ppo', 'distill'\), got 'a2c'"),
+     r"recipe x: kind: expected one of \('dqn', 'sb3_ppo', 'distill', 'torchrl'\), got 'a2c'"),
     ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h", "kind": "sb3_ppo",
                   "settings": {"boxes": 0}}]},
      r"recipe x: settings: sb3_ppo.boxes: expected an integer >= 1"),
