@@ -44,6 +44,16 @@ class Networks:
     # sensor.observe_agent_index: each network reads the team's observation and its agent's index
     # in the team (sim.kernel.with_agent_index), so shape.obs_size is the team's plus one.
     agent_index: bool = False
+    # (smallest, largest) team these networks were trained to play together (a pool of team
+    # sizes: training.distill, training.marl); None: any size (the transfer study assembles them).
+    team_sizes: tuple[int, int] | None = None
+
+    def check_team_size(self, n_agents: int, where: str = "run_agents") -> None:
+        """A ValueError naming `where` unless a team of n_agents is one these networks trained for."""
+        if self.team_sizes is not None and not self.team_sizes[0] <= n_agents <= self.team_sizes[1]:
+            low, high = self.team_sizes
+            raise ValueError(f"{where}: expected a team size in {low}..{high}, the pool these networks "
+                             f"were trained on, got {n_agents}")
 
     @property
     def team_obs_size(self) -> int:
@@ -83,7 +93,9 @@ def load_networks(run_dir: Path | str) -> Networks:
     if params.shape != (data["n_agents"], shape.n_params):
         raise ValueError(f"networks {path}: params {tuple(params.shape)}, expected "
                          f"({data['n_agents']}, {shape.n_params})")
-    return Networks(params, shape, data["angle_encoding"], data["seed"], bool(data.get("agent_index", False)))
+    sizes = data.get("team_sizes")
+    return Networks(params, shape, data["angle_encoding"], data["seed"], bool(data.get("agent_index", False)),
+                    None if sizes is None else (int(sizes[0]), int(sizes[1])))
 
 
 class GreedyTeam:
@@ -94,6 +106,7 @@ class GreedyTeam:
         members = list(range(networks.n_agents)) if members is None else [int(m) for m in members]
         if not members or any(not 0 <= m < networks.n_agents for m in members):
             raise ValueError(f"members: expected indices in 0..{networks.n_agents - 1}, got {members}")
+        networks.check_team_size(len(members), "members")
         self.networks = networks
         self.members = members
         self._params = networks.params[torch.tensor(members)].contiguous()

@@ -81,7 +81,8 @@ def test_an_agents_action_is_a_function_of_its_own_input_alone():
         for j in range(5):
             if j != agent:
                 others[j] = rng.normal(size=others[j].shape).astype(np.float32) * 3.0
-        np.testing.assert_array_equal(learner_actions(shape, params, members, others)[:, agent], base[:, agent])
+        after = learner_actions(shape, params, members, others)
+        np.testing.assert_array_equal(after[:, agent], base[:, agent])
         own = x.copy()
         own[agent] = rng.normal(size=own[agent].shape).astype(np.float32) * 3.0
         moved_own += int((learner_actions(shape, params, members, own)[:, agent] != base[:, agent]).sum())
@@ -123,7 +124,8 @@ def test_a_finished_run_of_other_settings_is_refused(tmp_path):
     world = pool_world()
     assert distill_grid(settings, world, [0], tmp_path, 1, log=lambda m: None) == 1
     assert distill_grid(settings, world, [0], tmp_path, 1, log=lambda m: None) == 0  # finished: skipped
-    other = DistillSettings(pool_agents=3, rounds=0, envs=2, steps=5, hidden=8, train_steps=3, planner_samples=1)
+    other = DistillSettings(pool_agents=3, rounds=0, envs=2, steps=5, hidden=8, train_steps=3,
+                            planner_samples=1)
     with pytest.raises(ValueError, match=r"n3_s0: trained with other settings \(train_steps\)"):
         distill_grid(other, world, [0], tmp_path, 1)
 
@@ -144,3 +146,37 @@ def test_a_world_without_the_pools_inputs_is_refused_by_field():
     with pytest.raises(ValueError, match=r"sensor.observe_pose: expected true"):
         check_world(load_scenario("paper_varied").overlay(
             {"sensor": {"observe_team_size": True, "observe_agent_index": True}}), "recipe x")
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A distilled run of the pool 2-3, in a sweep directory (n3_s0)."""
+    out = tmp_path_factory.mktemp("tiny")
+    settings = DistillSettings(pool_agents=3, rounds=0, envs=2, steps=5, hidden=8, train_steps=2,
+                               planner_samples=1)
+    distill_grid(settings, pool_world(), [0], out, 1, log=lambda m: None)
+    return out
+
+
+def test_a_team_outside_the_pool_or_another_arena_is_refused_by_field(tiny_run):
+    run = tiny_run / "n3_s0"
+    assert load_networks(run).team_sizes == (2, 3)
+    with pytest.raises(ValueError, match=r"run_agents: expected a team size in 2..3, the pool these"):
+        evaluate_cell([run], 4, 0.1, "kinematic", 2)
+    with pytest.raises(ValueError, match=r"scenario goal: the networks read the pose in the arena of"):
+        evaluate_cell([run], 2, 0.1, "kinematic", 2, scenario=pool_world("authors_2019_varied"))
+    held_out = load_scenario("heldout_paper_two_obstacles").overlay(POOL_SENSOR)
+    assert 0.0 <= evaluate_cell([run], 2, 0.1, "kinematic", 2, scenario=held_out).success <= 1.0
+
+
+def test_the_command_line_refuses_a_size_outside_the_pool_in_one_line(tiny_run, tmp_path):
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "training.cli", "evaluate", str(tiny_run), "--run-agents",
+                           "2-5", "--episodes", "2", "--noise", "0.1", "--out", str(tmp_path / "t")],
+                          capture_output=True, text=True)
+    assert done.returncode == 2, done.stderr
+    last = done.stderr.strip().splitlines()
+    assert last == ["boxpush evaluate: --run-agents: expected a team size in 2..3, the pool these networks "
+                    "were trained on, got 4"], done.stderr

@@ -17,7 +17,7 @@ from training.cli import build_parser
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("sim", "agents", "render", "training")
-EXTRAS = ("ray", "stable_baselines3", "torchrl", "supersuit")  # optional extras: imported where used
+EXTRAS = ("ray", "stable_baselines3", "torchrl", "tensordict", "supersuit")  # optional extras: imported where used
 # The deliberate on-demand imports outside training/ (file: modules), each loaded only when a run
 # needs it: pygame for drawing and for a window (a headless training run never loads it), pymunk for
 # the pymunk backend, and the fused learner's Numba module for update_kernel "numba".

@@ -58,7 +58,8 @@ def test_the_exported_q_networks_act_as_torchrls():
     d, s = agent_observation_size(world), observation_size(world)
     qnet, net, _, _ = _q_learner(MarlSettings(algorithm="qmix", hidden=16), d, s)
     x = torch.randn(50, SLOTS, d)
-    theirs = qnet(TensorDict({"agents": TensorDict({"observation": x}, [50, SLOTS])}, [50]))["agents", "action"]
+    td = TensorDict({"agents": TensorDict({"observation": x}, [50, SLOTS])}, [50])
+    theirs = qnet(td)["agents", "action"]
     shape = NetShape(obs_size=d, hidden=16)
     ours = greedy_actions(shape, q_network_params(net, shape), x.transpose(0, 1).contiguous()).T
     assert torch.equal(ours, theirs)
@@ -109,5 +110,5 @@ def test_bad_settings_and_refused_reruns_name_the_field(tmp_path):
     assert marl_grid(settings, pool_world(), [0], tmp_path, 1, log=lambda m: None) == 1
     assert marl_grid(settings, pool_world(), [0], tmp_path, 1, log=lambda m: None) == 0
     with pytest.raises(ValueError, match=r"n12_s0: trained with other settings \(hidden\)"):
-        marl_grid(MarlSettings(algorithm="vdn", box_steps=44, boxes=22, hidden=9, batch=16), pool_world(), [0],
-                  tmp_path, 1)
+        other = MarlSettings(algorithm="vdn", box_steps=44, boxes=22, hidden=9, batch=16)
+        marl_grid(other, pool_world(), [0], tmp_path, 1)

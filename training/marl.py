@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
+from torch.distributions import Categorical
 
 from agents.dqn import NetShape
 from sim.atomic import write_text
@@ -263,7 +264,6 @@ def _ppo_learner(settings: MarlSettings, obs_size: int, state_size: int):
     """(the shared actor, its ProbabilisticActor, ClipPPOLoss with MultiAgentGAE masked to the
     playing agents)."""
     from tensordict.nn import TensorDictModule
-    from torch.distributions import Categorical
     from torchrl.modules import MLP, ProbabilisticActor
     from torchrl.objectives import ClipPPOLoss
     from torchrl.objectives.value.advantages import MultiAgentGAE
@@ -396,7 +396,7 @@ def train_marl(settings: MarlSettings, scenario: Scenario, seed: int, out: Path,
         net, record = train_value_factorization(settings, scenario, seed, log)
         params = q_network_params(net, shape)
     record["wall_s"] = round(time.perf_counter() - started, 1)
-    write_networks(Path(out), scenario, seed, shape, params)
+    write_networks(Path(out), scenario, seed, shape, params, (POOL[0], POOL[-1]))
     write_text(Path(out) / MARL_FILE, json.dumps(record, indent=1) + "\n")
     return record
 

@@ -46,7 +46,8 @@ def torch_bytes(obj: object) -> bytes:
     return buf.getvalue()
 
 
-def write_networks(out: Path, scenario: Scenario, seed: int, shape: NetShape, params: torch.Tensor) -> None:
+def write_networks(out: Path, scenario: Scenario, seed: int, shape: NetShape, params: torch.Tensor,
+                   team_sizes: tuple[int, int]) -> None:
     """networks.pt in the trainer's format (agents.policy reads it), each network reading its
     agent's index, and a config.json naming the world, so `boxpush evaluate` and `render` play a
     run trained another way (distilled, TorchRL) like a trained DQN run."""
@@ -58,8 +59,23 @@ def write_networks(out: Path, scenario: Scenario, seed: int, shape: NetShape, pa
     data = {"kind": NETWORKS_KIND, "version": CONFIG_VERSION, "n_agents": params.shape[0], "seed": seed,
             "obs_size": shape.obs_size, "hidden": shape.hidden, "n_actions": shape.n_actions,
             "angle_encoding": scenario.sensor.angle_encoding, "params": params.clone(),
-            "agent_index": scenario.sensor.observe_agent_index}
+            "agent_index": scenario.sensor.observe_agent_index, "team_sizes": list(team_sizes)}
     write_bytes(out / NETWORKS_FILE, torch_bytes(data))
+
+
+def arena_mismatch(trained: Scenario, scenario: Scenario) -> str | None:
+    """Why networks that read the box's pose (sensor.observe_pose), trained in `trained`, cannot
+    play in `scenario`: another arena's size or goal, which the pose is read against; None where
+    they can (held-out layouts of their own arena, or networks without the pose)."""
+    if not trained.sensor.observe_pose:
+        return None
+    for name, ours, theirs in (("arena.width", trained.arena.width, scenario.arena.width),
+                               ("arena.height", trained.arena.height, scenario.arena.height),
+                               ("goal", trained.goal, scenario.goal)):
+        if ours != theirs:
+            return (f"{name}: the networks read the pose in the arena of {trained.name!r} ({ours}), "
+                    f"not {scenario.name!r}'s ({theirs}); play them in their own arena")
+    return None
 
 
 def run_dir(out_dir: Path | str, n_agents: int, seed: int) -> Path:

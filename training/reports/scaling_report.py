@@ -22,7 +22,8 @@ def write_scaling_report(study: ScalingStudy, out: Path, results: ScalingResults
         "",
         study.description,
         "",
-        f"{len(study.seeds)} seeds per recipe and arena, {study.eval_episodes} test episodes per seed "
+        f"{len(study.seeds)} seeds per recipe and arena (fewer where a recipe declares its own: "
+        f"{seed_note(study)}), {study.eval_episodes} test episodes per seed "
         f"and cell, run sizes {study.run_sizes[0]}-{study.run_sizes[-1]}; wall time of this call "
         f"{wall:.0f} s. Success (%) with its 95 % seed-bootstrap interval; the goal: "
         f"{study.goal}.",
@@ -66,6 +67,7 @@ def write_scaling_report(study: ScalingStudy, out: Path, results: ScalingResults
         lines.append(f"- **{recipe.name}**{note}, trained at {list(recipe.train_sizes)}: {recipe.hypothesis}")
     lines += amendment_lines(study)
     lines += anchor_lines(out)
+    lines += planner_gap_lines(study, out, cells_rows)
     lines += ["", "## Figures", ""]
     for recipe, arena in verdicts:
         rows = [r for r in cells_rows if r["recipe"] == recipe and r["arena"] == arena]
@@ -76,6 +78,50 @@ def write_scaling_report(study: ScalingStudy, out: Path, results: ScalingResults
             "",
         ]
     return write_text(out / "REPORT.md", claims_section(out, "\n".join(lines) + "\n"))
+
+
+def seed_note(study: ScalingStudy) -> str:
+    """Which recipes train fewer seeds than the study, and how many ("none")."""
+    own = [f"{r.name} {len(r.seeds)}" for r in study.recipes if r.seeds and r.runnable]
+    return ", ".join(own) or "none"
+
+
+def planner_gap_lines(study: ScalingStudy, out: Path, cells_rows: list[dict]) -> list[str]:
+    """Per arena, the search planner's success at each run size in the training layouts beside
+    every recipe's (its train size whose worst cell is best), in points from the planner's."""
+    path = out / "anchors"
+    rows = [r for f in sorted(path.glob("*/anchors.csv"))
+            for r in csv.DictReader(f.read_text().splitlines()) if r["planner"] == "search"]
+    noise = float(study.goal.get("noise", 0.1))
+    lines = []
+    for arena in study.arenas:
+        planner = {int(r["run_agents"]): float(r["success"]) for r in rows
+                   if r["arena"] == arena.name and r["layout"] == arena.train and float(r["noise"]) == noise}
+        if not planner:
+            continue
+        sizes = [m for m in study.run_sizes if m in planner]
+        if not lines:
+            lines += ["", "## The learned teams against the search planner", "",
+                      f"Success (%) at {100 * noise:.0f} % noise in each arena's training layouts at every "
+                      "run size: the search planner's (300 episodes), then each recipe's (its train size "
+                      "whose worst cell is best, the mean over its seeds) as points from the planner's.",
+                      ""]
+        lines += [f"**{arena.name}**", "", "| team | " + " | ".join(map(str, sizes)) + " |",
+                  "|---" * (len(sizes) + 1) + "|",
+                  "| search planner | " + " | ".join(f"{100 * planner[m]:.0f}" for m in sizes) + " |"]
+        for recipe in study.recipes:
+            got = [r for r in cells_rows if float(r["noise"]) == noise
+                   and (r["recipe"], r["arena"], r["layout"]) == (recipe.name, arena.name, "train")]
+            if not got:
+                continue
+            by_train: dict[int, dict[int, float]] = {}
+            for r in got:
+                by_train.setdefault(int(r["train_agents"]), {})[int(r["run_agents"])] = float(r["success"])
+            best = max(by_train.values(), key=lambda cells: min(cells.values()))
+            lines.append(f"| {recipe.name} | " + " | ".join(
+                f"{100 * (best[m] - planner[m]):+.0f}" if m in best else "-" for m in sizes) + " |")
+        lines.append("")
+    return lines
 
 
 def anchor_lines(out: Path) -> list[str]:

@@ -17,7 +17,7 @@ from agents.rollout import run_episodes
 from sim.batched import BatchedBoxPushing
 from sim.scenario import load_scenario
 from training.config import capped
-from training.rundir import RUN_NAME, check_networks, discover_runs
+from training.rundir import RUN_NAME, arena_mismatch, check_networks, discover_runs, trained_config
 from training.studies.transfer import (
     EvalOptions,
     evaluate_cell,
@@ -98,6 +98,14 @@ def evaluate_sweep(sweep_dir: str | Path, out: Path, plan: Evaluation, force: bo
     scenario = None if plan.scenario is None else load_scenario(plan.scenario)  # None: the runs' own
     if scenario is not None:
         check_observation(runs, scenario)
+    for paths in runs.values():  # refused before any cell is played
+        nets = load_networks(paths[0])
+        for m in plan.run_sizes:
+            nets.check_team_size(m, "--run-agents")
+        problems = [arena_mismatch(trained_config(run).scenario, scenario) for run in paths
+                    if scenario is not None]
+        if any(problems):
+            raise ValueError(f"--scenario {next(p for p in problems if p)}")
     cells = []
     grid = [(n, m, p) for n in runs for m in plan.run_sizes for p in plan.noises]
     started = time.perf_counter()

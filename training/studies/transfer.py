@@ -43,7 +43,7 @@ from sim.kernel import with_agent_index
 from sim.regions import N_ACTIONS
 from sim.scenario import Scenario, load_scenario
 from training.config import capped
-from training.rundir import runs_scenario, trained_config
+from training.rundir import arena_mismatch, runs_scenario, trained_config
 from training.stats import (
     BOOTSTRAP_RESAMPLES,
     bootstrap_interval,
@@ -191,6 +191,7 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
     problem = nets[0].observation_mismatch(scenario)
     if problem:
         raise ValueError(f"scenario: {problem}")
+    nets[0].check_team_size(run_agents)
     n_runs = len(nets)
     members = np.concatenate([team_members(n_trained, run_agents, episodes, options, rng)
                               for _ in range(n_runs)])
@@ -261,6 +262,10 @@ def evaluate_cell(runs: list[Path], run_agents: int, noise: float, physics: str,
     n_trained = nets[0].n_agents
     rng = np.random.default_rng([seed, n_trained, run_agents, round(noise * 1000)])
     world = runs_scenario(runs) if scenario is None else scenario
+    for run in runs if scenario is not None else ():
+        problem = arena_mismatch(trained_config(run).scenario, world)
+        if problem:
+            raise ValueError(f"scenario {problem}")
     _, success = play_transfer(nets, run_agents, noise, physics, episodes, rng, options, world,
                                run_init(runs), layout_seed=seed)
     per_run = success.reshape(len(runs), episodes).mean(axis=1)
