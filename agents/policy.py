@@ -75,6 +75,21 @@ class Networks:
     def n_agents(self) -> int:
         return self.params.shape[0]
 
+    def act(self, member: int, obs: np.ndarray) -> int:
+        """The greedy action of network `member` on one agent's own observation (what the single
+        env gives that agent: with sensor.observe_agent_index, its index included): a
+        decentralized agent, reading nothing of the others."""
+        x = np.asarray(obs, dtype=np.float32)
+        if x.shape != (self.shape.obs_size,):
+            raise ValueError(f"obs: expected one agent's observation of {self.shape.obs_size} numbers, "
+                             f"got shape {x.shape}")
+        if not 0 <= member < self.n_agents:
+            raise ValueError(f"member: expected a network index in 0..{self.n_agents - 1}, got {member}")
+        with torch.no_grad():
+            action = greedy_actions(self.shape, self.params[member:member + 1],
+                                    torch.from_numpy(x)[None, None])
+        return int(action[0, 0])
+
 
 def load_networks(run_dir: Path | str) -> Networks:
     """The final networks of `run_dir` (a directory holding networks.pt, or the file itself)."""

@@ -180,3 +180,21 @@ def test_the_command_line_refuses_a_size_outside_the_pool_in_one_line(tiny_run, 
     last = done.stderr.strip().splitlines()
     assert last == ["boxpush evaluate: --run-agents: expected a team size in 2..3, the pool these networks "
                     "were trained on, got 4"], done.stderr
+
+
+def test_one_agent_acts_on_its_own_observation_as_the_team_does(tiny_run):
+    """Networks.act (the PettingZoo view's agent) gives the action GreedyTeam gives that member."""
+    from agents.policy import GreedyTeam
+    from sim.env import BoxPushingEnv
+
+    nets = load_networks(tiny_run / "n3_s0")
+    env = BoxPushingEnv(n_agents=3, scenario=pool_world())
+    obs, _ = env.reset(seed=1)
+    team = GreedyTeam(nets, [2, 0, 1])
+    together = team(obs["agent_0"][None, :-1], None)[0]
+    alone = [nets.act(member, obs[agent]) for member, agent in zip([2, 0, 1], env.agents)]
+    assert alone == together.tolist()
+    with pytest.raises(ValueError, match=r"obs: expected one agent's observation of 18 numbers"):
+        nets.act(0, obs["agent_0"][:-1])
+    with pytest.raises(ValueError, match=r"members: expected a team size in 2..3"):
+        GreedyTeam(nets, [0])
