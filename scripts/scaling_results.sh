@@ -39,9 +39,12 @@ for recipe in "$runs"/runs/*/*; do  # each recipe's training wall times
 done
 for run in "$runs"/runs/*/*/n*_s*; do
   where="assets/pretrained/scaling/${run#"$runs"/runs/}"
-  if [ -f "$run/networks.pt" ]; then  # a DQN recipe's networks
+  if [ -f "$run/networks.pt" ]; then  # a DQN, distill or torchrl recipe's networks (and record)
     mkdir -p "$where"
     cp "$run/networks.pt" "$run/config.json" "$where/"
+    for record in distill.json marl.json; do
+      [ -f "$run/$record" ] && cp "$run/$record" "$where/"
+    done
   elif [ -f "$run/policy.pt" ]; then  # an sb3_ppo recipe's actor, with its learning curve
     mkdir -p "$where"
     cp "$run/policy.pt" "$run/ppo_config.json" "$run/metrics.csv" "$where/"
