@@ -178,6 +178,7 @@ def distill_run(settings: DistillSettings, scenario: Scenario, seed: int, out: P
         if progress is not None:
             progress(f"seed {seed} round {round_}: {entry['labels']} labels, loss {entry['loss']}, "
                      f"agreement {entry['agreement']}, success {entry['success_per_episode']:.0%}")
+    record["success"] = record["rounds"][-1]["success_per_episode"]  # the last round's, under noise
     write_networks(out, scenario, seed, shape, params.detach(),
                    (settings.pool_min, settings.pool_agents))
     write_text(out / DISTILL_FILE, json.dumps(record, indent=1) + "\n")

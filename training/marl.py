@@ -396,6 +396,7 @@ def train_marl(settings: MarlSettings, scenario: Scenario, seed: int, out: Path,
         net, record = train_value_factorization(settings, scenario, seed, log)
         params = q_network_params(net, shape)
     record["wall_s"] = round(time.perf_counter() - started, 1)
+    record["success"] = record["log"][-1]["success"]  # the last logged stretch's, exploring
     write_networks(Path(out), scenario, seed, shape, params, (POOL[0], POOL[-1]))
     write_text(Path(out) / MARL_FILE, json.dumps(record, indent=1) + "\n")
     return record

@@ -135,10 +135,19 @@ def train_seed_runs(train, record: str, settings, scenario: Scenario, seeds: lis
     for d in [d for d in out if (d / NETWORKS_FILE).is_file()]:
         check_recorded_settings(d / record, asdict(settings))
     jobs = [(train, settings, scenario.to_dict(), scenario.name, s, str(d)) for s, d in todo]
-    if jobs:
-        log(f"{what}: {len(jobs)} run(s) on {workers} worker(s)")
-    for i, (seed, wall) in enumerate(map_jobs(_seed_job, jobs, workers), 1):
-        log(f"{what}: n{n_networks}_s{seed} trained in {wall:.0f} s ({i}/{len(jobs)})")
+    if not jobs:
+        return 0
+    log(f"{what}: {len(jobs)} run(s) on {workers} worker(s)")
+    successes = []
+    with tqdm(total=len(jobs), unit="run", desc=what, dynamic_ncols=True) as bar:
+        for seed, wall in map_jobs(_seed_job, jobs, workers):
+            finished = json.loads((runs / f"n{n_networks}_s{seed}" / record).read_text())
+            successes.append(finished.get("success", float("nan")))
+            bar.set_postfix_str(f"s{seed} {wall:.0f} s, success at the end of training {successes[-1]:.0%}, "
+                                f"mean so far {sum(successes) / len(successes):.0%}")
+            bar.update()
+            log(f"{what}: n{n_networks}_s{seed} trained in {wall:.0f} s, its last stretch's success "
+                f"{successes[-1]:.0%}")
     return len(jobs)
 
 
