@@ -5,6 +5,8 @@ the field or the search breaks)."""
 
 from __future__ import annotations
 
+import csv
+
 import numpy as np
 import pytest
 
@@ -102,3 +104,19 @@ def test_render_plays_the_search_team_like_a_trained_one(tmp_path, monkeypatch, 
     assert "episode: 3 agents" in capsys.readouterr().out
     run = "assets/pretrained/kinematic/n4_s0"  # a run and a planner at once: refused
     assert main(["render", "--policy", "search", run, "--trace", str(trace)]) == 2
+
+
+def test_evaluate_plays_a_planner_like_a_sweep(tmp_path, capsys):
+    """`boxpush evaluate --planner`: every run size and noise level, Wilson intervals, the same
+    success as the anchors' cell of the same seed."""
+    argv = ["evaluate", "--planner", "field", "--run-agents", "2,3", "--noise", "0,0.1", "--episodes", "12",
+            "--scenario", "paper", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    rows = list(csv.DictReader((tmp_path / "anchors.csv").read_text().splitlines()))
+    cells = [(r["run_agents"], r["noise"]) for r in rows]
+    assert cells == [("2", "0.0"), ("2", "0.1"), ("3", "0.0"), ("3", "0.1")]
+    cell = planner_cell("field", load_scenario("paper"), 3, 0.1, 12, 0)
+    assert rows[3]["success"] == cell["success"] and rows[3]["ci_low"] == cell["ci_low"]
+    assert "planner field in paper" in capsys.readouterr().out
+    assert main(["evaluate", "--run-agents", "2", "--out", str(tmp_path)]) == 2  # neither runs nor planner
+    assert "sweep_dir: expected a sweep directory or --planner NAME" in capsys.readouterr().err

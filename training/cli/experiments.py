@@ -7,11 +7,13 @@ import os
 import time
 from pathlib import Path
 
+from agents.planners import PLANNERS
 from sim.atomic import check_writable_dir
 from sim.batched import MAX_TEAM_SIZE
 from training.config import MAX_SEED, add_config_flags, config_from_args, parse_seeds
 from training.reports.figures import plot_sweep_curves
 from training.reports.report import write_report
+from training.studies.anchors import evaluate_planner
 from training.studies.evaluation import (
     MAX_EVALUATE_EPISODES,
     Evaluation,
@@ -115,7 +117,12 @@ def add_evaluate_parser(commands: argparse._SubParsersAction) -> None:
         "evaluate", help="transfer matrix: networks trained with N agents run teams of M, with noise",
         description="Tables 2-4: every trained team size of a sweep directory runs teams of each "
                     "--run-agents size at each --noise level.")
-    parser.add_argument("sweep_dir", help="a sweep directory (n{N}_s{seed} runs with networks.pt)")
+    parser.add_argument("sweep_dir", nargs="?", default=None,
+                        help="a sweep directory (n{N}_s{seed} runs with networks.pt); none with --planner")
+    parser.add_argument("--planner", choices=PLANNERS, default=None,
+                        help="play a planner's team instead of trained networks: field (the scripted "
+                             "team) or search (agents.planners), in --scenario (default paper); writes "
+                             "OUT/anchors.csv with Wilson intervals")
     parser.add_argument("--run-agents", default="3,4,5,6", help="running team sizes (default 3,4,5,6)")
     parser.add_argument("--noise", default="0,0.1,0.3,0.5",
                         help="probabilities of a random action per agent (default 0,0.1,0.3,0.5)")
@@ -170,6 +177,12 @@ def evaluate_main(args: argparse.Namespace) -> int:
         if getattr(args, flag) not in EVAL_CHOICES[flag]:
             raise ValueError(f"--{flag.replace('_', '-')}: expected one of {', '.join(EVAL_CHOICES[flag])}, "
                              f"got {getattr(args, flag)!r}")
+    if (args.planner is None) == (args.sweep_dir is None):
+        raise ValueError("sweep_dir: expected a sweep directory or --planner NAME, one of the two")
+    if args.planner is not None:
+        print(evaluate_planner(args.planner, args.scenario or "paper", sizes, noises, args.episodes,
+                               check_writable_dir(args.out, "--out"), args.seed, args.max_steps), flush=True)
+        return 0
     options = EvalOptions(assignment=args.assignment, max_steps=args.max_steps,
                           extra_members=args.extra_members)
     plan = Evaluation(sizes, noises, args.physics, args.episodes, args.seed, options,

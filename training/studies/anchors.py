@@ -92,3 +92,31 @@ def run_anchors(study: ScalingStudy, planners: tuple[str, ...], episodes: int, o
     record_timing(out, "anchors", time.perf_counter() - started, planners=list(planners), episodes=episodes,
                   cells=len(rows), seed=seed)
     return out / ANCHORS_FILE
+
+
+def evaluate_planner(planner: str, scenario: str, run_sizes: list[int], noises: list[float], episodes: int,
+                     out: Path, seed: int = 0, max_steps: int | None = None) -> str:
+    """`boxpush evaluate --planner NAME`: the planner's team at every run size and noise level in
+    `scenario`, as `evaluate` plays a sweep's networks; writes out/anchors.csv (ANCHOR_COLUMNS, the
+    arena named by the scenario) and returns its table as text."""
+    check_planners(planner)
+    if not 1 <= episodes <= MAX_EPISODES:
+        raise ValueError(f"--episodes: expected an integer in 1..{MAX_EPISODES}, got {episodes}")
+    world = capped(load_scenario(scenario), max_steps)
+    rows, started = [], time.perf_counter()
+    with tqdm(total=len(run_sizes) * len(noises), unit="cell", desc=f"planner {planner}") as bar:
+        for m in run_sizes:
+            for noise in noises:
+                bar.set_postfix_str(f"{m} agents, noise {noise:.0%}")
+                cell = planner_cell(planner, world, m, noise, episodes, seed)
+                rows.append({"planner": planner, "arena": world.name, "layout": world.name, **cell})
+                bar.update()
+    out.mkdir(parents=True, exist_ok=True)
+    write_bytes(out / ANCHORS_FILE, csv_table(ANCHOR_COLUMNS, rows))
+    record_timing(out, "evaluate --planner", time.perf_counter() - started, planner=planner, cells=len(rows),
+                  episodes=episodes, seed=seed)
+    lines = [f"planner {planner} in {world.name}, {episodes} episodes per cell (success %, 95 % Wilson):"]
+    percent = {key: [100 * float(r[key]) for r in rows] for key in ("success", "ci_low", "ci_high")}
+    lines += [f"  {r['run_agents']:>2} agents, noise {float(r['noise']):.0%}: {percent['success'][i]:.1f} "
+              f"[{percent['ci_low'][i]:.1f}, {percent['ci_high'][i]:.1f}]" for i, r in enumerate(rows)]
+    return "\n".join(lines + [f"wrote {out / ANCHORS_FILE}"])
