@@ -198,3 +198,14 @@ def test_one_agent_acts_on_its_own_observation_as_the_team_does(tiny_run):
         nets.act(0, obs["agent_0"][:-1])
     with pytest.raises(ValueError, match=r"members: expected a team size in 2..3"):
         GreedyTeam(nets, [0])
+
+
+def test_render_plays_any_size_of_the_pool_and_refuses_others(tiny_run, tmp_path, monkeypatch, capsys):
+    from training.cli import main
+
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    trace = tmp_path / "two.png"
+    assert main(["render", str(tiny_run / "n3_s0"), "--agents", "2", "--trace", str(trace)]) == 0
+    assert trace.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and "2 agents" in capsys.readouterr().out
+    assert main(["render", str(tiny_run / "n3_s0"), "--agents", "4", "--trace", str(trace)]) == 2
+    assert "--agents: expected a team size in 2..3" in capsys.readouterr().err

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.planners import make_planner
-from agents.policy import load_policy
+from agents.policy import GreedyTeam, load_networks, load_policy
 from agents.rollout import TeamPolicy, noisy_actions
 from render.recording import Recorder, Recording
 from sim.atomic import is_temp_file
@@ -87,16 +87,21 @@ def team_policy(policy_name: str | None, run_dir: str | None, agents: int | None
         raise ValueError("expected a run directory, or --policy scripted")
     if not Path(run_dir).is_dir():
         raise ValueError(f"run_dir: {run_dir!r} is not a directory")
-    policy = load_policy(run_dir)
-    # A run's team acts as trained: its own size, on the observation it learnt from.
-    n_agents = policy.n_agents
+    networks = load_networks(run_dir)
+    # A run's team acts as trained: its own size, on the observation it learnt from; networks
+    # trained as a pool of team sizes play any size of it (members 0..m-1).
+    n_agents = networks.n_agents
     named = RUN_NAME.match(Path(run_dir).resolve().name)
     if named and int(named[1]) != n_agents:
         raise ValueError(f"run_dir: {run_dir} holds {n_agents} agents' networks, but its name "
                          f"says {named[1]}")
     if agents is not None and agents != n_agents:
-        raise ValueError(f"--agents: the run {run_dir} has {n_agents} agents, got {agents}; "
-                         "a run renders its own team")
+        if networks.team_sizes is None:
+            raise ValueError(f"--agents: the run {run_dir} has {n_agents} agents, got {agents}; "
+                             "a run renders its own team")
+        networks.check_team_size(agents, "--agents")
+        n_agents = agents
+    policy = GreedyTeam(networks, range(n_agents))
     return (lambda env, noise, seed: policy), n_agents
 
 
