@@ -112,3 +112,29 @@ def test_bad_settings_and_refused_reruns_name_the_field(tmp_path):
     with pytest.raises(ValueError, match=r"n12_s0: trained with other settings \(hidden\)"):
         other = MarlSettings(algorithm="vdn", box_steps=44, boxes=22, hidden=9, batch=16)
         marl_grid(other, pool_world(), [0], tmp_path, 1)
+
+
+def test_a_transition_keeps_the_state_its_episode_ended_in():
+    """s' of a box whose episode ended is the observation it ended on, read with the slots it
+    played (not the next episode's first observation, nor its newly dealt slots); r and the
+    terminal flag are the step's."""
+    from training.marl import team_transitions
+
+    world = load_scenario("paper_varied").overlay({**POOL_SENSOR, "episode": {"max_steps": 3}})
+    boxes = PoolBoxes(world, 22, 0)
+    for _ in range(3):
+        x = boxes.inputs(boxes.obs, boxes.slot_of)
+        state = torch.from_numpy(boxes.obs.copy())
+        before = boxes.slot_of.copy()
+        pushes = np.zeros((22, SLOTS), dtype=np.int64)
+        out, step = team_transitions(boxes, x, pushes, boxes.mask(before), state)
+    ended = out.truncated | out.terminated
+    assert ended.sum() >= 15  # most boxes reached the 3-step cap on this step
+    np.testing.assert_array_equal(step["next_state"].numpy(), out.final_obs)
+    assert (out.final_obs[ended] != out.obs[ended]).any(axis=1).all()
+    assert (boxes.slot_of[ended] != before[ended]).any(axis=1).all()  # new slots dealt
+    np.testing.assert_allclose(step["next_obs"].numpy()[:, :, -1], before / 12.0)
+    reached = np.broadcast_to(out.final_obs[:, None], (22, SLOTS, out.final_obs.shape[1]))
+    np.testing.assert_array_equal(step["next_obs"].numpy()[:, :, :-1], reached)
+    np.testing.assert_array_equal(step["reward"].numpy()[:, 0], out.reward.astype(np.float32))
+    np.testing.assert_array_equal(step["terminated"].numpy()[:, 0], out.terminated)

@@ -199,6 +199,20 @@ def _transitions(rows: dict, index: torch.Tensor):
     }, [b])
 
 
+def team_transitions(boxes: PoolBoxes, x: torch.Tensor, actions: np.ndarray, mask: torch.Tensor,
+                     state: torch.Tensor):
+    """Step the boxes with each network's action; (the step, its team transitions (s, a, r, s')
+    in the replay's keys). s' is the observation the step reached (`final_obs`, not the next
+    episode's first where one ended), read with the slots the step was taken in."""
+    out, slots = boxes.step(actions)
+    return out, {
+        "obs": x, "action": torch.from_numpy(actions), "mask": mask, "state": state,
+        "next_obs": boxes.inputs(out.final_obs, slots), "next_mask": mask,
+        "next_state": torch.from_numpy(out.final_obs.copy()),
+        "reward": torch.from_numpy(out.reward.astype(np.float32))[:, None],
+        "terminated": torch.from_numpy(out.terminated)[:, None]}
+
+
 def train_value_factorization(settings: MarlSettings, scenario: Scenario, seed: int, log=None):
     """VDN or QMIX for `settings.box_steps` box steps; (the Q-networks' MultiAgentMLP, the record)."""
     from tensordict import TensorDict
@@ -229,18 +243,12 @@ def train_value_factorization(settings: MarlSettings, scenario: Scenario, seed: 
                                      [len(x)]))["agents", "action"].numpy()
         explore = rng.random(greedy.shape) < epsilon
         actions = np.where(explore, rng.integers(0, N_ACTIONS, size=greedy.shape), greedy)
-        out, slots = boxes.step(actions)
+        out, step = team_transitions(boxes, x, actions, mask, state)
         successes += int(out.success.sum())
         ended += int((out.terminated | out.truncated).sum())
-        at = (written + np.arange(len(x))) % cap
-        index = torch.from_numpy(at)
-        rows["obs"][index], rows["action"][index], rows["mask"][index], rows["state"][index] = (
-            x, torch.from_numpy(actions), mask, state)
-        rows["next_obs"][index] = boxes.inputs(out.final_obs, slots)  # the slots it ended with
-        rows["next_mask"][index] = mask
-        rows["next_state"][index] = torch.from_numpy(out.final_obs.copy())
-        rows["reward"][index] = torch.from_numpy(out.reward.astype(np.float32))[:, None]
-        rows["terminated"][index] = torch.from_numpy(out.terminated)[:, None]
+        index = torch.from_numpy((written + np.arange(len(x))) % cap)
+        for key, value in step.items():
+            rows[key][index] = value
         written += len(x)
         if written >= settings.batch:
             sample = torch.randint(0, min(written, cap), (settings.batch,), generator=gen)
