@@ -284,6 +284,19 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
+def settings_table(cls: type, table: dict, where: str, noun: str = "key(s)"):
+    """A settings dataclass `cls` from a recipe's table: a ValueError naming `where` and the
+    unknown keys, or the field the dataclass refuses."""
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(table) - known)
+    if unknown:
+        raise ValueError(f"{where}: unknown {noun} {unknown}; expected some of {sorted(known)}")
+    try:
+        return cls(**table)
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
+
+
 def config_from_settings(settings: dict, agents: int, episodes: int, where: str) -> TrainConfig:
     """The one TrainConfig of a study variant or a scaling recipe: the defaults with `settings` (any
     flag of `boxpush train`; DQNConfig fields flat, `double_dqn = true`, or under `dqn`; a

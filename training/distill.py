@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +38,7 @@ from sim.atomic import write_text
 from sim.batched import BatchedBoxPushing
 from sim.kernel import agent_observation_size, with_agent_index
 from sim.scenario import Scenario
+from training.config import settings_table
 from training.rundir import write_networks
 from training.sweep import train_seed_runs
 
@@ -87,14 +88,7 @@ class DistillSettings:
 
 def distill_settings(settings: dict, where: str) -> DistillSettings:
     """DistillSettings from a settings table; a ValueError naming `where` and the key."""
-    known = {f.name for f in fields(DistillSettings)}
-    unknown = sorted(set(settings) - known)
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {unknown}; expected some of {sorted(known)}")
-    try:
-        return DistillSettings(**settings)
-    except ValueError as err:
-        raise ValueError(f"{where}: {err}") from None
+    return settings_table(DistillSettings, settings, where)
 
 
 def check_world(scenario: Scenario, where: str) -> None:

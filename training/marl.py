@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +42,7 @@ from sim.batched import BatchedBoxPushing
 from sim.kernel import agent_observation_size, observation_size, with_agent_index
 from sim.regions import N_ACTIONS
 from sim.scenario import Scenario
+from training.config import settings_table
 from training.rundir import write_networks
 from training.sweep import train_seed_runs
 
@@ -97,14 +98,7 @@ class MarlSettings:
 
 def marl_settings(settings: dict, where: str) -> MarlSettings:
     """MarlSettings from a settings table; a ValueError naming `where` and the key."""
-    known = {f.name for f in fields(MarlSettings)}
-    unknown = sorted(set(settings) - known)
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {unknown}; expected some of {sorted(known)}")
-    try:
-        return MarlSettings(**settings)
-    except ValueError as err:
-        raise ValueError(f"{where}: {err}") from None
+    return settings_table(MarlSettings, settings, where)
 
 
 class PoolBoxes:
@@ -199,6 +193,14 @@ def _transitions(rows: dict, index: torch.Tensor):
     }, [b])
 
 
+def _start(settings: MarlSettings, scenario: Scenario, seed: int) -> tuple[PoolBoxes, int, int]:
+    """A run's boxes, seeded torch (the networks draw their first weights from it), and the sizes
+    of an agent's input and of the state."""
+    torch.manual_seed(seed)
+    boxes = PoolBoxes(scenario, settings.boxes, seed)
+    return boxes, agent_observation_size(scenario), observation_size(scenario)
+
+
 def team_transitions(boxes: PoolBoxes, x: torch.Tensor, actions: np.ndarray, mask: torch.Tensor,
                      state: torch.Tensor):
     """Step the boxes with each network's action; (the step, its team transitions (s, a, r, s')
@@ -217,9 +219,7 @@ def train_value_factorization(settings: MarlSettings, scenario: Scenario, seed: 
     """VDN or QMIX for `settings.box_steps` box steps; (the Q-networks' MultiAgentMLP, the record)."""
     from tensordict import TensorDict
 
-    torch.manual_seed(seed)
-    boxes = PoolBoxes(scenario, settings.boxes, seed)
-    d, s = agent_observation_size(scenario), observation_size(scenario)
+    boxes, d, s = _start(settings, scenario, seed)
     qnet, net, loss, updater = _q_learner(settings, d, s)
     optimizer = torch.optim.Adam(loss.parameters(), lr=settings.lr)
     cap = settings.buffer
@@ -312,9 +312,7 @@ def train_mappo(settings: MarlSettings, scenario: Scenario, seed: int, log=None)
     """MAPPO for `settings.box_steps` box steps; (the shared actor's MLP, the record)."""
     from tensordict import TensorDict
 
-    torch.manual_seed(seed)
-    boxes = PoolBoxes(scenario, settings.boxes, seed)
-    d, s = agent_observation_size(scenario), observation_size(scenario)
+    boxes, d, s = _start(settings, scenario, seed)
     actor_net, actor, loss, gae = _ppo_learner(settings, d, s)
     optimizer = torch.optim.Adam(loss.parameters(), lr=settings.lr)
     gen = torch.Generator().manual_seed(seed)

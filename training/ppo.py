@@ -31,7 +31,7 @@ import math
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -45,7 +45,7 @@ from sim.batched import BatchedBoxPushing
 from sim.env import observation_space_of
 from sim.regions import N_ACTIONS
 from sim.scenario import Scenario, scenario_from_dict
-from training.config import capped
+from training.config import capped, settings_table
 from training.sweep import start_worker
 
 POLICY_FILE = "policy.pt"
@@ -104,14 +104,7 @@ class PPOSettings:
 
 def ppo_settings(settings: dict, where: str) -> PPOSettings:
     """PPOSettings from a recipe's settings table; a ValueError naming `where` and the key."""
-    known = {f.name for f in fields(PPOSettings)}
-    unknown = sorted(set(settings) - known)
-    if unknown:
-        raise ValueError(f"{where}: unknown sb3_ppo setting(s) {unknown}; expected some of {sorted(known)}")
-    try:
-        return PPOSettings(**settings)
-    except ValueError as err:
-        raise ValueError(f"{where}: {err}") from None
+    return settings_table(PPOSettings, settings, where, "sb3_ppo setting(s)")
 
 
 @functools.cache  # one class: every TeamVecEnv is an instance of the same type
