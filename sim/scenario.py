@@ -413,6 +413,8 @@ class Scenario:
         data["contact"]["points"] = [list(p) for p in self.contact.points]
         if self.variation.fixed:
             del data["variation"]  # absent is fixed (the class docstring of Variation)
+        if not self.sensor.observe_pose:  # absent is off: the records of runs before it keep their bytes
+            del data["sensor"]["observe_pose"]
         return data
 
     def overlay(self, changes: dict, name: str | None = None) -> Scenario:

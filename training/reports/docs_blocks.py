@@ -302,7 +302,9 @@ def scaling_block() -> str:
              ">= 80 % held out) | training + tables |", "|---|---|---|---|---|---|---|---|---|"]
     for recipe, arena in pairs:
         parts = ("diagonal", "down", "up", "worst", "held_out")
-        cells = [interval(found[recipe, arena, part]) for part in parts]
+        # A recipe trained at the largest run size has no "up" cells: no row, a dash.
+        cells = [interval(found[recipe, arena, part]) if (recipe, arena, part) in found else "-"
+                 for part in parts]
         walls = [e for path in sorted((directory / "tables" / arena / recipe).glob("*/timings.json"))
                  for e in json.loads(path.read_text())]
         # A recipe that plays another's runs (runs_of) has tables and no training of its own.

@@ -464,8 +464,9 @@ def summary_rows(
 ) -> list[dict]:
     """SUMMARY_COLUMNS rows of one recipe in one arena at `noise`."""
     parts = summary_parts(train_estimates)
-    values: dict[str, tuple[float, np.ndarray | None, int]] = {
+    values: dict[str, tuple[float, np.ndarray | None, int]] = {  # a part without cells: no row
         part: parts["kinematic", noise, part] for part in ("diagonal", "down", "up")
+        if parts["kinematic", noise, part][2]
     }
     worst, worst_r = worst_cell(train_estimates, noise)
     values["worst"] = (worst, worst_r, len({e.cell.run_agents for e in train_estimates}))
