@@ -184,6 +184,9 @@ def test_committed_runs_read_as_their_schedule_and_record_nothing_new():
         authors = "authors_2019" in path.parts or (
             factor.startswith("authors_") and factor != "authors_our_learner") or (
             factor == "spec_authors_learner") or ("scaling" in path.parts and "authors" in path.parts)
+        # Distilled and TorchRL runs train no DQN: their config.json names the world and the shape.
+        trained_otherwise = any((path.parent / f).exists() for f in ("distill.json", "marl.json"))
+        authors = authors and not trained_otherwise
         expected = (2000, "updates") if authors else (0, "steps")
         assert (config.dqn.eps_decay_starts, config.dqn.target_update_unit) == expected, path
         assert ("eps_decay_starts" in recorded["dqn"]) == authors, path
