@@ -120,10 +120,9 @@ def learner_actions(shape: NetShape, params: torch.Tensor, members: np.ndarray,
     return acts.T.numpy().astype(np.int64)
 
 
-def distill_run(settings: DistillSettings, scenario: Scenario, seed: int, out: Path,
-                progress=None) -> dict:
+def distill_run(settings: DistillSettings, scenario: Scenario, seed: int, out: Path) -> dict:
     """Train one distilled run into `out` (networks.pt, config.json, distill.json); returns
-    distill.json's record. `progress(text)` hears each round's agreement with the planner."""
+    distill.json's record, each round's labels, loss, agreement with the planner and success."""
     check_world(scenario, f"distill run {out}")
     torch.set_num_threads(1)
     rng = np.random.default_rng([seed, 7])
@@ -169,9 +168,6 @@ def distill_run(settings: DistillSettings, scenario: Scenario, seed: int, out: P
                  "success_per_episode": round(successes / max(episodes, 1), 4),
                  "wall_s": round(time.perf_counter() - started, 1)}
         record["rounds"].append(entry)
-        if progress is not None:
-            progress(f"seed {seed} round {round_}: {entry['labels']} labels, loss {entry['loss']}, "
-                     f"agreement {entry['agreement']}, success {entry['success_per_episode']:.0%}")
     record["success"] = record["rounds"][-1]["success_per_episode"]  # the last round's, under noise
     write_networks(out, scenario, seed, shape, params.detach(),
                    (settings.pool_min, settings.pool_agents))

@@ -215,7 +215,7 @@ def team_transitions(boxes: PoolBoxes, x: torch.Tensor, actions: np.ndarray, mas
         "terminated": torch.from_numpy(out.terminated)[:, None]}
 
 
-def train_value_factorization(settings: MarlSettings, scenario: Scenario, seed: int, log=None):
+def train_value_factorization(settings: MarlSettings, scenario: Scenario, seed: int):
     """VDN or QMIX for `settings.box_steps` box steps; (the Q-networks' MultiAgentMLP, the record)."""
     from tensordict import TensorDict
 
@@ -262,8 +262,6 @@ def train_value_factorization(settings: MarlSettings, scenario: Scenario, seed: 
             entry = {"box_steps": (t + 1) * settings.boxes, "episodes": ended,
                      "success": round(successes / max(ended, 1), 4), "epsilon": round(epsilon, 3)}
             record["log"].append(entry)
-            if log is not None:
-                log(f"{settings.algorithm} seed {seed}: {entry}")
             successes = ended = 0
     return net, record
 
@@ -308,7 +306,7 @@ class CentralCritic(nn.Module):
         return self.net(state).unsqueeze(-2).expand(*state.shape[:-1], SLOTS, 1)
 
 
-def train_mappo(settings: MarlSettings, scenario: Scenario, seed: int, log=None):
+def train_mappo(settings: MarlSettings, scenario: Scenario, seed: int):
     """MAPPO for `settings.box_steps` box steps; (the shared actor's MLP, the record)."""
     from tensordict import TensorDict
 
@@ -362,8 +360,6 @@ def train_mappo(settings: MarlSettings, scenario: Scenario, seed: int, log=None)
             entry = {"box_steps": (it + 1) * n * t_len, "episodes": ended,
                      "success": round(successes / max(ended, 1), 4)}
             record["log"].append(entry)
-            if log is not None:
-                log(f"mappo seed {seed}: {entry}")
     return actor_net, record
 
 
@@ -388,18 +384,18 @@ def dueling_rows(shape: NetShape, w1, b1, w2, b2) -> torch.Tensor:
     return flat
 
 
-def train_marl(settings: MarlSettings, scenario: Scenario, seed: int, out: Path, log=None) -> dict:
+def train_marl(settings: MarlSettings, scenario: Scenario, seed: int, out: Path) -> dict:
     """Train one run into `out` (networks.pt, config.json, marl.json); returns marl.json's record."""
     torch.set_num_threads(1)
     started = time.perf_counter()
     shape = NetShape(obs_size=agent_observation_size(scenario), hidden=settings.hidden)
     if settings.algorithm == "mappo":
-        actor, record = train_mappo(settings, scenario, seed, log)
+        actor, record = train_mappo(settings, scenario, seed)
         layers = [m for m in actor.modules() if isinstance(m, nn.Linear)]
         params = dueling_rows(shape, *(t.detach()[None].expand(SLOTS, *t.shape) for m in layers
                                        for t in (m.weight, m.bias)))
     else:
-        net, record = train_value_factorization(settings, scenario, seed, log)
+        net, record = train_value_factorization(settings, scenario, seed)
         params = q_network_params(net, shape)
     record["wall_s"] = round(time.perf_counter() - started, 1)
     record["success"] = record["log"][-1]["success"]  # the last logged stretch's, exploring
