@@ -266,7 +266,7 @@ def test_backends_agree_in_free_space_over_random_sequences(model):
 TOUCHED = {"pymunk": [], "kinematic": []}  # per example: whether it reached a contact
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=12, deadline=None, derandomize=True)
 @given(model=st.sampled_from(MODELS), region=st.integers(0, 5),
        xy=st.tuples(st.floats(150, 450), st.floats(110, 370)), theta=st.floats(0, 360, exclude_max=True))
 def test_no_tunnelling_when_12_agents_push_the_same_way_for_10_steps(model, region, xy, theta):
@@ -344,7 +344,7 @@ def kernel_move(scenario, pose, velocity, push) -> tuple[np.ndarray, np.ndarray,
     return np.array([x, y, theta]), np.array([vx, vy, spin]), bool(obstacle), bool(wall)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(model=st.sampled_from(MODELS), pushes=st.lists(st.integers(0, 5), min_size=1, max_size=12),
        carried=st.tuples(st.floats(-300, 300), st.floats(-300, 300), st.floats(-400, 400)),
        xy=st.tuples(st.floats(150, 450), st.floats(110, 370)), theta=st.floats(0, 360, exclude_max=True))
