@@ -137,7 +137,8 @@ class PoolBoxes:
 
 
 def _q_learner(settings: MarlSettings, obs_size: int, state_size: int):
-    """(the agents' Q-networks with their greedy QValueModule, QMixerLoss, its SoftUpdate)."""
+    """(the agents' Q-networks with their greedy QValueModule, the MultiAgentMLP inside it, QMixerLoss,
+    its SoftUpdate)."""
     from tensordict.nn import TensorDictModule
     from torchrl.modules import MultiAgentMLP, QMixer, QValueModule, SafeSequential, VDNMixer
     from torchrl.objectives import SoftUpdate, ValueEstimators
