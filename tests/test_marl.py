@@ -138,3 +138,9 @@ def test_a_transition_keeps_the_state_its_episode_ended_in():
     np.testing.assert_array_equal(step["next_obs"].numpy()[:, :, :-1], reached)
     np.testing.assert_array_equal(step["reward"].numpy()[:, 0], out.reward.astype(np.float32))
     np.testing.assert_array_equal(step["terminated"].numpy()[:, 0], out.terminated)
+
+
+def test_a_world_without_the_pools_inputs_is_refused_before_training(tmp_path):
+    with pytest.raises(ValueError, match=r"vdn run .*: sensor.observe_agent_index: expected true"):
+        train_marl(MarlSettings(algorithm="vdn", box_steps=22), load_scenario("paper_varied"), 0, tmp_path)
+    assert not (tmp_path / "networks.pt").exists()

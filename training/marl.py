@@ -43,6 +43,7 @@ from sim.kernel import agent_observation_size, observation_size, with_agent_inde
 from sim.regions import N_ACTIONS
 from sim.scenario import Scenario
 from training.config import settings_table
+from training.distill import check_world
 from training.rundir import write_networks
 from training.sweep import train_seed_runs
 
@@ -387,6 +388,7 @@ def dueling_rows(shape: NetShape, w1, b1, w2, b2) -> torch.Tensor:
 
 def train_marl(settings: MarlSettings, scenario: Scenario, seed: int, out: Path) -> dict:
     """Train one run into `out` (networks.pt, config.json, marl.json); returns marl.json's record."""
+    check_world(scenario, f"{settings.algorithm} run {out}")
     torch.set_num_threads(1)
     started = time.perf_counter()
     shape = NetShape(obs_size=agent_observation_size(scenario), hidden=settings.hidden)

@@ -142,7 +142,7 @@ def train_seed_runs(train, record: str, settings, scenario: Scenario, seeds: lis
     with tqdm(total=len(jobs), unit="run", desc=what, dynamic_ncols=True) as bar:
         for seed, wall in map_jobs(_seed_job, jobs, workers):
             finished = json.loads((runs / f"n{n_networks}_s{seed}" / record).read_text())
-            successes.append(finished.get("success", float("nan")))
+            successes.append(finished["success"])
             bar.set_postfix_str(f"s{seed} {wall:.0f} s, success at the end of training {successes[-1]:.0%}, "
                                 f"mean so far {sum(successes) / len(successes):.0%}")
             bar.update()

@@ -50,7 +50,7 @@ import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import ExitStack
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from functools import partial
 from multiprocessing import get_context
 from pathlib import Path
@@ -59,7 +59,7 @@ import numpy as np
 
 from agents.policy import NETWORKS_FILE
 from sim.atomic import check_writable_dir, write_bytes, write_text
-from training.config import TrainConfig, config_from_settings, parse_seeds
+from training.config import TrainConfig, config_from_settings, parse_seeds, settings_table
 from training.rundir import check_finished_runs, discover_runs, read_run_config, run_dir
 from training.stats import (
     benjamini_hochberg_adjusted,
@@ -269,14 +269,8 @@ def train_config(variant: Variant, agents: int, episodes: int, where: str = "") 
 
 
 def eval_options(options: dict, where: str):
-    known = {f.name for f in fields(EvalOptions)}
-    unknown = sorted(set(options) - known)
-    if unknown:
-        raise ValueError(f"{where}: eval: unknown option(s) {unknown}; expected some of {sorted(known)}")
-    try:
-        return EvalOptions(**options)
-    except ValueError as err:
-        raise ValueError(f"{where}: {err}") from None
+    """EvalOptions from a study's eval table; a ValueError naming `where` and the option."""
+    return settings_table(EvalOptions, options, f"{where}: eval", "option(s)")
 
 
 def load_study(path: str | Path) -> Study:
