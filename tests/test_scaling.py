@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from training.cli import main as cli_main
 from training.reports.scaling_report import write_scaling_report
@@ -88,6 +89,17 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
     ({"recipe": [PPO, {**PPO, "name": "y", "runs_of": "x",
                        "scenario_changes": {"sensor": {"observe_motion": True}}}]},
      r"recipe y: runs_of 'x': expected the same train_sizes, scenario_changes"),
+    ({"recipe": [{"name": "y", "train_sizes": [3], "hypothesis": "h", "init_from": "x"},
+                 {"name": "x", "train_sizes": [3], "hypothesis": "h"}]},
+     r"recipe y: init_from: expected an earlier recipe with networks, one of \[\], got 'x'"),
+    ({"recipe": [PPO, {"name": "y", "train_sizes": [3], "hypothesis": "h", "init_from": "x"}]},
+     r"recipe y: init_from: expected an earlier recipe with networks, one of \[\], got 'x'"),
+    ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h"},
+                 {**PPO, "name": "y", "init_from": "x"}]},
+     r"recipe y: init_from: expected a DQN recipe \(kind 'dqn'\)"),
+    ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h"},
+                 {"name": "y", "train_sizes": [4], "hypothesis": "h", "init_from": "x"}]},
+     r"recipe y: init_from 'x': expected its train_sizes \[3\] and seeds"),
     ({"recipe": [{**PPO, "scenario_changes": {"sensor": {"observe_agent_index": True}}}]},
      r"recipe x: sensor.observe_agent_index in arena paper: one shared PPO policy"),
     ({"recipe": [PPO], "arena": [{**TINY["arena"][0], "eval": {"noise": "non_greedy"}}]},
@@ -230,3 +242,18 @@ def test_ray_refuses_the_ppo_recipes_before_any_work(tmp_path):
                        match=r"--ray-address: the sb3_ppo, distill and torchrl recipe\(s\) \['x'\] train on "):
         scaling.run_scaling(study, tmp_path, ray_address="local", log=lambda m: None)
     assert not any(tmp_path.iterdir())
+
+
+def test_a_recipe_with_init_from_starts_from_that_recipes_runs_in_the_same_arena(tmp_path):
+    frozen = {"learning_starts": 10**6, "eps_start": 0.0, "eps_end": 0.0}  # no update, greedy
+    study = parse_scaling({**TINY, "recipe": [
+        {"name": "base", "train_sizes": [3], "hypothesis": "h"},
+        {"name": "tuned", "train_sizes": [3], "hypothesis": "h", "init_from": "base", "settings": frozen}]})
+    runs = tmp_path / "runs" / "paper"
+    for recipe in study.recipes:
+        scaling.train_recipe(study, recipe, study.arenas[0], runs / recipe.name, workers=1, log=lambda m: None)
+    for seed in study.seeds:
+        base, tuned = (torch.load(runs / name / f"n3_s{seed}" / "networks.pt")["params"] for name in ("base", "tuned"))
+        assert torch.equal(base, tuned)
+    recorded = json.loads((runs / "tuned" / "n3_s0" / "config.json").read_text())["config"]
+    assert recorded["init_from"] == str(runs / "base")

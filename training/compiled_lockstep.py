@@ -77,6 +77,7 @@ def refusal(lockstep) -> str | None:
         (env.backend is not None, f"physics {base.physics!r} (kinematic only)"),
         (base.record_every != 0, "record_every > 0"),
         (not env.autoreset, "an env without autoreset"),
+        (base.pool_slot_index, "pool_slot_index (its members read their slot, which the memory keeps)"),
     ]
     found = [why for refused, why in reasons if refused]
     return f"the compiled lockstep does not cover {', '.join(found)}" if found else None

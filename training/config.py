@@ -60,6 +60,15 @@ class TrainConfig:
            "them, drawn at random, plays, and the others sit out (no push, no memory, no update; with "
            "parameter_sharing the one network takes the mean gradient of the members who played); "
            "0: all N play every episode [paper]")
+    pool_slot_index: bool = documented(
+        False, "beyond the paper: with team_pool_min and sensor.observe_agent_index, each member of a "
+               "drawn team reads its slot in that team (0..m-1, in the order drawn), as a distilled or "
+               "TorchRL pool network does (training.distill); off: member i reads i, its network's "
+               "number")
+    init_from: str = documented(
+        "", "beyond the paper: a directory of runs n{N}_s{seed} whose networks.pt starts each run's "
+            "networks (RL fine-tuning, e.g. of a distilled pool); the networks' shape must be this "
+            "run's; empty: fresh weights (dqn.init)")
     checkpoint_every: int = documented(100, "episodes of a run between its checkpoints (and one at the end)")
     record_every: int = documented(0, "save every K-th episode of each run as a recording "
                                  "(recordings/episode_NNNNN.npz, for boxpush render --recording); 0: none")
@@ -70,7 +79,7 @@ class TrainConfig:
             raise ValueError(f"physics: expected one of {PHYSICS}, got {self.physics!r}")
         if not isinstance(self.scenario, Scenario):
             object.__setattr__(self, "scenario", load_scenario(self.scenario))
-        for name in ("parameter_sharing", "truncation_terminal"):
+        for name in ("parameter_sharing", "truncation_terminal", "pool_slot_index"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: expected true or false, got {getattr(self, name)!r}")
         if self.physics == "pymunk" and self.scenario.agents.size > 0:
@@ -84,6 +93,14 @@ class TrainConfig:
                 or not 0 <= self.team_pool_min <= self.agents):
             raise ValueError(f"team_pool_min: expected an integer in 0..agents ({self.agents}), "
                              f"got {self.team_pool_min!r}")
+        if self.pool_slot_index and self.team_pool_min == 0:
+            raise ValueError("pool_slot_index: expected a team pool (team_pool_min > 0), whose members "
+                             "read their slot in the drawn team")
+        if not isinstance(self.init_from, str):
+            raise ValueError(f"init_from: expected a directory path (a string), got {self.init_from!r}")
+        if self.init_from and self.parameter_sharing:
+            raise ValueError("init_from: expected independent networks (parameter_sharing false): a "
+                             "shared network starts from one set of weights")
         if self.agents > MAX_TEAM_SIZE:
             raise ValueError(f"agents: expected a team size in 1..{MAX_TEAM_SIZE}, got {self.agents}")
         if self.episodes > MAX_EPISODES:
@@ -165,7 +182,8 @@ class TrainConfig:
                 data["dqn"].pop(name)
         return data
 
-SETTINGS_SINCE_V1 = ("parameter_sharing", "truncation_terminal", "team_pool_min")
+SETTINGS_SINCE_V1 = ("parameter_sharing", "truncation_terminal", "team_pool_min", "pool_slot_index",
+                     "init_from")
 # The env settings of config.json files from before scenarios (they are scenario fields now),
 # with the paper's values: `legacy_scenario` reads them into the scenario they describe.
 LEGACY_ENV_SETTINGS = {"on_contact": "terminate", "angle_encoding": "paper", "momentum": "none",

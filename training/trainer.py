@@ -68,7 +68,7 @@ from tqdm import tqdm
 from agents.dqn import NetShape, RunReplay, StackedDQN, epsilon, init_params
 from agents.dqn_config import learning_calls, learns_at
 from agents.policy import NETWORKS_FILE as NETWORKS
-from agents.policy import NETWORKS_KIND
+from agents.policy import NETWORKS_KIND, load_networks
 from render.recording import Recorder
 from sim.atomic import remove_stale_temps, write_bytes
 from sim.batched import BatchedBoxPushing, batch_step
@@ -145,6 +145,25 @@ def load_checkpoint(path: Path, config: TrainConfig, seed: int) -> dict:
         raise ValueError(f"checkpoint {path}: the config differs from the run's ({detail}); "
                          "resume with the same settings or use another --out")
     return state
+
+
+def initial_networks(directory: str, n_agents: int, seed: int, shape: NetShape) -> torch.Tensor:
+    """[n_agents, P] the networks a run of n_agents and `seed` starts from (init_from): those of
+    the run n{n_agents}_s{seed} in `directory`; a ValueError naming init_from where they are
+    missing, unreadable, or of another team size or shape."""
+    path = run_dir(Path(directory), n_agents, seed) / NETWORKS
+    if not path.exists():
+        raise ValueError(f"init_from: {path} does not exist (expected the finished run of {n_agents} "
+                         f"agents and seed {seed} there)")
+    try:
+        nets = load_networks(path)
+    except ValueError as err:
+        raise ValueError(f"init_from: {err}") from None
+    if nets.n_agents != n_agents or nets.shape != shape:
+        raise ValueError(f"init_from: {path} holds {nets.n_agents} networks of {nets.shape.obs_size} "
+                         f"inputs and {nets.shape.hidden} hidden units, but this run trains {n_agents} "
+                         f"of {shape.obs_size} and {shape.hidden} (the sensor's inputs, dqn.hidden)")
+    return nets.params.float()
 
 
 @dataclass
@@ -303,14 +322,20 @@ class _Lockstep:
         # Initial weights draw from each run's own torch generator, run after run.
         # With parameter_sharing the N agents of a run are one network: one draw, N tied copies
         # (train_grid gives such a stack one team size).
+        # With init_from each run starts from the networks of its team size and seed there.
         sharing = base.parameter_sharing
-        params = torch.cat([init_params(self.shape, run.torch_gen, 1 if sharing else run.n, cfg.init)
+        params = torch.cat([initial_networks(base.init_from, run.n, run.seed, self.shape) if base.init_from
+                            else init_params(self.shape, run.torch_gen, 1 if sharing else run.n, cfg.init)
                             .expand(run.n, -1) for run in runs])
         self.net = StackedDQN(cfg, self.shape, params, tied=self.n_max if sharing else 1)
         # A team pool's member keeps its own memory of the episodes it plays: one replay row per
         # learner. Otherwise the agents of a run share one row of (s, r, s'), each its own action.
+        # With pool_slot_index a member's index is its slot in the episode's team, so its memory
+        # keeps each transition's inputs with that index.
         self.pool = base.team_pool_min > 0
-        self.replay = (RunReplay(int(sizes.sum()), 1, cfg.buffer_size, self.env.obs_size) if self.pool
+        self.slot_index = base.pool_slot_index
+        self.replay = (RunReplay(int(sizes.sum()), 1, cfg.buffer_size, self.env.obs_size + self.slot_index)
+                       if self.pool
                        else RunReplay(len(runs), self.n_max, cfg.buffer_size, self.env.obs_size, sizes))
         self._set_layout(sizes)
         for k, (run, state) in enumerate(zip(runs, states)):
@@ -331,6 +356,7 @@ class _Lockstep:
         self._set_layout(sizes[active])
         # Who plays each live run's episode: its whole team, or with a team pool a drawn team.
         self.playing = np.arange(self.n_max)[None, :] < self.sizes[:, None]  # [K, n_max]
+        self.slot = np.broadcast_to(np.arange(self.n_max), self.playing.shape).copy()  # [K, n_max]
         if self.pool:
             self.env.set_active(self.env.team_mask(sizes))
             for k in range(len(self.live)):
@@ -411,13 +437,21 @@ class _Lockstep:
         random from the run's own generator (so a resumed run draws the same teams)."""
         run = self.live[k]
         m = int(run.rng.integers(self.base.team_pool_min, run.n + 1))
+        drawn = run.rng.permutation(run.n)[:m]
         self.playing[k] = False
-        self.playing[k, run.rng.permutation(run.n)[:m]] = True
+        self.playing[k, drawn] = True
+        self.slot[k, drawn] = np.arange(m)  # each member's place in this team (pool_slot_index)
         mask = self.env.active.copy()
         mask[self.env_rows[k]] = self.playing[k]
         self.env.set_active(mask)
         if self.env.scenario.sensor.observe_team_size:  # the episode's first state, as this team sees it
             self.obs[k] = self.env.observe(self.env_rows[k:k + 1])[0]
+
+    def _index_read(self, learners: np.ndarray) -> np.ndarray:
+        """The agent index learners `learners` [L] read: their slot in their team's episode
+        (pool_slot_index), else their agent's number in the run."""
+        agent = self.learner_agent[learners]
+        return self.slot[self.learner_run[learners], agent] if self.slot_index else agent
 
     def _replay_state(self, k: int, learners: torch.Tensor) -> object:
         """Live run k's memory for its checkpoint: one state, or one per member of a pool."""
@@ -445,7 +479,7 @@ class _Lockstep:
         """1. Epsilon-greedy actions [K, n_max]: each agent greedy on its own Q-network, or at random."""
         x = self.obs[self.learner_run]  # [G, D]: each learner its run's
         if self.agent_index:
-            x = with_agent_index(x, self.learner_agent)
+            x = with_agent_index(x, self._index_read(np.arange(self.learner_run.size)))
         x = torch.from_numpy(x).unsqueeze(1)  # [G, 1, D]
         greedy = np.zeros((len(self.live), self.n_max), dtype=np.int64)
         greedy[self.learner_run, self.learner_agent] = self.net.greedy(x).view(-1).numpy()
@@ -480,8 +514,12 @@ class _Lockstep:
         if self.pool:  # each member who played stores the step in its own memory
             learners = np.flatnonzero(self.playing[self.learner_run, self.learner_agent])
             k = self.learner_run[learners]
-            self.replay.add(learners, self.obs[k], actions[k, self.learner_agent[learners]][:, None],
-                            step.reward[k], out.final_obs[rows][k], step.terminated[k])
+            obs, next_obs = self.obs[k], out.final_obs[rows][k]
+            if self.slot_index:  # s and s' of one episode, both with this episode's slot
+                index = self._index_read(learners)
+                obs, next_obs = with_agent_index(obs, index), with_agent_index(next_obs, index)
+            self.replay.add(learners, obs, actions[k, self.learner_agent[learners]][:, None],
+                            step.reward[k], next_obs, step.terminated[k])
         else:
             self.replay.add(np.arange(len(self.live)), self.obs, actions, step.reward, out.final_obs[rows],
                             step.terminated)
@@ -548,7 +586,8 @@ class _Lockstep:
         rows = np.array(learners, dtype=np.int64)
         loss = self.net.update_from_replay(self.replay, rows, np.zeros_like(rows), np.stack(indices),
                                            torch.from_numpy(rows),
-                                           self.learner_agent[rows] if self.agent_index else None
+                                           self.learner_agent[rows] if self.agent_index and not self.slot_index
+                                           else None  # a slot index is in the memory
                                            ).numpy().astype(np.float64)
         runs = self.learner_run[rows]
         k_live = len(self.live)
@@ -606,7 +645,7 @@ class _Lockstep:
             keep = np.array([k for k in range(len(self.live)) if k not in finished], dtype=np.int64)
             self.net.keep(self._learners(keep))
             self.replay.keep(self._learners(keep).numpy() if self.pool else keep)
-            self.playing = self.playing[keep]
+            self.playing, self.slot = self.playing[keep], self.slot[keep]
             self.ep.keep(keep)
             self.env_rows, self.obs, self.t = self.env_rows[keep], self.obs[keep], self.t[keep]
             self.live = [self.live[k] for k in keep]
@@ -643,6 +682,9 @@ def train_grid(base: TrainConfig, runs: list[tuple[int, int]], out_dir: Path | s
     with its one-line reason in refused[(team size, seed)] while the others train (a sweep job).
     """
     torch.set_num_threads(1)  # tiny matmuls: a second thread only adds overhead
+    if base.pool_slot_index and not base.scenario.sensor.observe_agent_index:
+        raise ValueError("pool_slot_index: expected a world whose agents read their index "
+                         "(sensor.observe_agent_index = true), the slot they are told")
     if loop not in LOOPS:
         raise ValueError(f"loop: expected one of {', '.join(LOOPS)}, got {loop!r}")
     if not runs:
@@ -774,6 +816,8 @@ def _write_networks(run: _Run, params: torch.Tensor, shape: NetShape) -> None:
             "angle_encoding": config.scenario.sensor.angle_encoding, "params": params.clone()}
     if config.scenario.sensor.observe_agent_index:  # only then, so other networks files keep their bytes
         data["agent_index"] = True
+    if config.pool_slot_index:  # member j of any team of the pool reads j, as it trained
+        data["team_sizes"] = [config.team_pool_min, config.agents]
     write_bytes(run.dir / NETWORKS, torch_bytes(data))
 
 

@@ -30,7 +30,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -77,7 +77,7 @@ STUDY_KEYS = (
 )
 ARENA_KEYS = ("name", "train", "held_out", "settings", "eval")
 RECIPE_KEYS = ("name", "hypothesis", "train_sizes", "settings", "scenario_changes", "kind", "status",
-               "runs_of", "seeds")
+               "runs_of", "seeds", "init_from")
 RECIPE_KINDS = ("dqn", "sb3_ppo", "distill", "torchrl")
 SCALING_COLUMNS = (
     "recipe",
@@ -122,6 +122,9 @@ class Recipe:
     runs_of: str = ""
     # The seeds this recipe trains, where fewer than the study's (its runs cost more); (): the study's.
     seeds: tuple[int, ...] = ()
+    # An earlier recipe whose runs (same arena, train size and seed) start this DQN recipe's
+    # networks (TrainConfig.init_from: RL fine-tuning); "": fresh weights.
+    init_from: str = ""
 
     @property
     def runnable(self) -> bool:
@@ -236,9 +239,11 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
                 dict(item.get("scenario_changes", {})),
                 str(item.get("runs_of", "")),
                 tuple(parse_seeds(str(item["seeds"]))) if "seeds" in item else (),
+                str(item.get("init_from", "")),
             )
         )
         _check_runs_of(recipes, where)
+        _check_init_from(recipes, where)
         for scenario in [a["train"] for a in data.get("arena", []) if recipes[-1].runnable]:
             try:
                 recipes[-1].world(scenario)
@@ -317,6 +322,26 @@ def _check_runs_of(recipes: list[Recipe], where: str) -> None:
                          "training settings as that recipe")
 
 
+def _check_init_from(recipes: list[Recipe], where: str) -> None:
+    """The last recipe's init_from names an earlier recipe with networks of the same train sizes
+    and seeds, and the last recipe is a DQN recipe (the networks it fine-tunes)."""
+    recipe = recipes[-1]
+    if not recipe.init_from:
+        return
+    here = f"{where}: recipe {recipe.name}: init_from"
+    earlier = {r.name: r for r in recipes[:-1] if r.kind != "sb3_ppo" and not r.runs_of}
+    source = earlier.get(recipe.init_from)
+    if source is None:
+        raise ValueError(f"{here}: expected an earlier recipe with networks, one of {sorted(earlier)}, "
+                         f"got {recipe.init_from!r}")
+    if recipe.kind != "dqn":
+        raise ValueError(f"{here}: expected a DQN recipe (kind 'dqn') to fine-tune the networks, got "
+                         f"kind {recipe.kind!r}")
+    if (recipe.train_sizes, recipe.seeds) != (source.train_sizes, source.seeds):
+        raise ValueError(f"{here} {source.name!r}: expected its train_sizes {list(source.train_sizes)} and "
+                         f"seeds (each run starts from the same size and seed there)")
+
+
 def _check_ppo(recipe: Recipe, arenas: list[Arena], where: str) -> None:
     """An sb3_ppo recipe's settings, and the test protocols and worlds of the arenas it plays in:
     one shared policy takes uniform noise and plays every member itself (the assignment of
@@ -390,6 +415,8 @@ def train_recipe(
                           load_1min_start=round(load, 2), load_1min_end=round(os.getloadavg()[0], 2))
         return
     base = study.config(recipe, arena, recipe.train_sizes[0])
+    if recipe.init_from:  # that recipe's runs in this arena, trained before (the file's order)
+        base = replace(base, init_from=str(runs.parent / recipe.init_from))
     outcomes = sweep(
         base,
         list(recipe.train_sizes),
