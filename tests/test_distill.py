@@ -130,7 +130,34 @@ def test_a_finished_run_of_other_settings_is_refused(tmp_path):
         distill_grid(other, world, [0], tmp_path, 1)
 
 
+def test_a_record_from_before_a_setting_existed_reads_it_at_its_default(tmp_path):
+    settings = DistillSettings(pool_agents=3, rounds=0, envs=2, steps=5, hidden=8, train_steps=2,
+                               planner_samples=1)
+    distill_grid(settings, pool_world(), [0], tmp_path, 1, log=lambda m: None)
+    record = tmp_path / "n3_s0" / "distill.json"
+    data = json.loads(record.read_text())
+    del data["settings"]["train_obstacle_x"], data["settings"]["train_obstacle_y"]
+    record.write_text(json.dumps(data))
+    assert distill_grid(settings, pool_world(), [0], tmp_path, 1, log=lambda m: None) == 0
+    wider = DistillSettings(pool_agents=3, rounds=0, envs=2, steps=5, hidden=8, train_steps=2,
+                            planner_samples=1, train_obstacle_x=90.0)
+    with pytest.raises(ValueError, match=r"trained with other settings \(train_obstacle_x\)"):
+        distill_grid(wider, pool_world(), [0], tmp_path, 1)
+
+
+def test_the_training_layouts_draw_the_obstacle_from_the_range_set_and_the_run_records_it(tmp_path):
+    settings = DistillSettings(pool_agents=3, rounds=0, envs=2, steps=5, hidden=8, train_steps=2,
+                               planner_samples=1, train_obstacle_x=100.0)
+    world = settings.training_world(pool_world())
+    assert (world.variation.obstacle_x, world.variation.obstacle_y) == (100.0, 40.0)  # y: the arena's
+    assert DistillSettings().training_world(pool_world()) == pool_world()
+    distill_grid(settings, pool_world(), [0], tmp_path, 1, log=lambda m: None)
+    recorded = json.loads((tmp_path / "n3_s0" / "config.json").read_text())["config"]["scenario"]
+    assert recorded["variation"]["obstacle_x"] == 100.0
+
+
 @pytest.mark.parametrize("settings, message", [
+    ({"train_obstacle_y": -5.0}, r"train_obstacle_y: expected a number of px >= 0, got -5.0"),
     ({"rounds": -1}, r"rounds: expected an integer >= 0, got -1"),
     ({"pool_agents": 13}, r"pool_min, pool_agents: expected 2 <= pool_min <= pool_agents <= 12"),
     ({"noise": 2.0}, r"noise: expected a probability in \[0, 1\], got 2.0"),

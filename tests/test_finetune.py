@@ -79,7 +79,7 @@ def test_init_from_starts_each_run_from_the_networks_of_its_size_and_seed(tmp_pa
     train_runs(POOL, [0, 1], tmp_path / "source", progress=False)
     # No update (learning never starts), no exploration: the networks stay what they started as.
     frozen = TrainConfig(agents=5, episodes=3, team_pool_min=2, pool_slot_index=True, scenario=SLOTTED,
-                         init_from=str(tmp_path / "source"),
+                         init_from="../source",  # read from --out
                          dqn=DQNConfig(learning_starts=10**6, eps_start=0.0, eps_end=0.0))
     train_runs(frozen, [1, 0], tmp_path / "tuned", progress=False)
     for seed in (0, 1):

@@ -256,4 +256,4 @@ def test_a_recipe_with_init_from_starts_from_that_recipes_runs_in_the_same_arena
         base, tuned = (torch.load(runs / name / f"n3_s{seed}" / "networks.pt")["params"] for name in ("base", "tuned"))
         assert torch.equal(base, tuned)
     recorded = json.loads((runs / "tuned" / "n3_s0" / "config.json").read_text())["config"]
-    assert recorded["init_from"] == str(runs / "base")
+    assert recorded["init_from"] == "../base"  # beside it: the study's runs move as one

@@ -67,8 +67,9 @@ class TrainConfig:
                "number")
     init_from: str = documented(
         "", "beyond the paper: a directory of runs n{N}_s{seed} whose networks.pt starts each run's "
-            "networks (RL fine-tuning, e.g. of a distilled pool); the networks' shape must be this "
-            "run's; empty: fresh weights (dqn.init)")
+            "networks (RL fine-tuning, e.g. of a distilled pool), a relative path read from --out "
+            "(../distilled beside it), so runs and their source move together; the networks' shape "
+            "must be this run's; empty: fresh weights (dqn.init)")
     checkpoint_every: int = documented(100, "episodes of a run between its checkpoints (and one at the end)")
     record_every: int = documented(0, "save every K-th episode of each run as a recording "
                                  "(recordings/episode_NNNNN.npz, for boxpush render --recording); 0: none")

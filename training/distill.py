@@ -63,6 +63,11 @@ class DistillSettings:
     # Noise draws per candidate move of the labelling planner: fewer than the anchor's 32
     # (agents.planners.SAMPLES), for time; the anchors in docs/results/scaling/anchors use 32.
     planner_samples: int = 16
+    # The half-widths [px] of the obstacle's place in the training layouts, instead of the
+    # arena's training scenario's (variation.obstacle_x, obstacle_y); 0: the arena's. A wider
+    # range shows the one obstacle in more places relative to the box, never two obstacles.
+    train_obstacle_x: float = 0.0
+    train_obstacle_y: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("pool_min", "pool_agents", "envs", "steps", "hidden", "train_steps", "batch",
@@ -78,12 +83,24 @@ class DistillSettings:
                              f"{self.pool_agents}")
         if not (isinstance(self.lr, (int, float)) and self.lr > 0):
             raise ValueError(f"distill settings: lr: expected a number > 0, got {self.lr!r}")
+        for name in ("train_obstacle_x", "train_obstacle_y"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
+                raise ValueError(f"distill settings: {name}: expected a number of px >= 0, got {value!r}")
         if not (isinstance(self.noise, (int, float)) and 0.0 <= self.noise <= 1.0):
             raise ValueError(f"distill settings: noise: expected a probability in [0, 1], got {self.noise!r}")
 
     @property
     def pool(self) -> range:
         return range(self.pool_min, self.pool_agents + 1)
+
+    def training_world(self, scenario: Scenario) -> Scenario:
+        """`scenario` with the obstacle's training range of these settings (where one is set)."""
+        wider = {name: float(value) for name, value in (("obstacle_x", self.train_obstacle_x),
+                                                          ("obstacle_y", self.train_obstacle_y)) if value}
+        if not wider:
+            return scenario
+        return scenario.overlay({"variation": wider}, name=f"{scenario.name}+obstacle_range")
 
 
 def distill_settings(settings: dict, where: str) -> DistillSettings:
@@ -124,6 +141,7 @@ def distill_run(settings: DistillSettings, scenario: Scenario, seed: int, out: P
     """Train one distilled run into `out` (networks.pt, config.json, distill.json); returns
     distill.json's record, each round's labels, loss, agreement with the planner and success."""
     check_world(scenario, f"distill run {out}")
+    scenario = settings.training_world(scenario)  # what the rounds play, and config.json records
     torch.set_num_threads(1)
     rng = np.random.default_rng([seed, 7])
     gen = torch.Generator().manual_seed(seed)

@@ -133,7 +133,7 @@ def train_seed_runs(train, record: str, settings, scenario: Scenario, seeds: lis
     out = [runs / f"n{n_networks}_s{s}" for s in seeds]
     todo = [(s, d) for s, d in zip(seeds, out) if not (d / NETWORKS_FILE).is_file()]
     for d in [d for d in out if (d / NETWORKS_FILE).is_file()]:
-        check_recorded_settings(d / record, asdict(settings))
+        check_recorded_settings(d / record, asdict(settings), asdict(type(settings)()))
     jobs = [(train, settings, scenario.to_dict(), scenario.name, s, str(d)) for s, d in todo]
     if not jobs:
         return 0
@@ -151,10 +151,11 @@ def train_seed_runs(train, record: str, settings, scenario: Scenario, seeds: lis
     return len(jobs)
 
 
-def check_recorded_settings(path: Path, wanted: dict) -> None:
-    """A ValueError unless the JSON record at `path` holds `wanted` as its "settings"."""
+def check_recorded_settings(path: Path, wanted: dict, defaults: dict | None = None) -> None:
+    """A ValueError unless the JSON record at `path` holds `wanted` as its "settings"; a setting
+    it lacks reads as its value in `defaults` (a setting added after the record was written)."""
     try:
-        saved = json.loads(path.read_text())["settings"]
+        saved = {**(defaults or {}), **json.loads(path.read_text())["settings"]}
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise ValueError(f"{path}: not a finished run's record ({type(err).__name__}); remove "
                          f"{path.parent} to train it again") from None

@@ -147,11 +147,11 @@ def load_checkpoint(path: Path, config: TrainConfig, seed: int) -> dict:
     return state
 
 
-def initial_networks(directory: str, n_agents: int, seed: int, shape: NetShape) -> torch.Tensor:
+def initial_networks(directory: Path, n_agents: int, seed: int, shape: NetShape) -> torch.Tensor:
     """[n_agents, P] the networks a run of n_agents and `seed` starts from (init_from): those of
     the run n{n_agents}_s{seed} in `directory`; a ValueError naming init_from where they are
     missing, unreadable, or of another team size or shape."""
-    path = run_dir(Path(directory), n_agents, seed) / NETWORKS
+    path = run_dir(directory, n_agents, seed) / NETWORKS
     if not path.exists():
         raise ValueError(f"init_from: {path} does not exist (expected the finished run of {n_agents} "
                          f"agents and seed {seed} there)")
@@ -322,9 +322,11 @@ class _Lockstep:
         # Initial weights draw from each run's own torch generator, run after run.
         # With parameter_sharing the N agents of a run are one network: one draw, N tied copies
         # (train_grid gives such a stack one team size).
-        # With init_from each run starts from the networks of its team size and seed there.
+        # With init_from each run starts from the networks of its team size and seed there (a
+        # relative path read from the runs' --out directory, run.dir.parent).
         sharing = base.parameter_sharing
-        params = torch.cat([initial_networks(base.init_from, run.n, run.seed, self.shape) if base.init_from
+        params = torch.cat([initial_networks(run.dir.parent / base.init_from, run.n, run.seed, self.shape)
+                            if base.init_from
                             else init_params(self.shape, run.torch_gen, 1 if sharing else run.n, cfg.init)
                             .expand(run.n, -1) for run in runs])
         self.net = StackedDQN(cfg, self.shape, params, tied=self.n_max if sharing else 1)

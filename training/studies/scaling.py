@@ -378,6 +378,11 @@ def _check_pool_recipe(recipe: Recipe, arenas: list[Arena], where: str) -> None:
                          f"sizes), got {list(recipe.train_sizes)}")
     for arena in arenas:
         check_world(recipe.world(arena.train), f"{here} in arena {arena.name}")
+        if recipe.kind == "distill":
+            try:
+                settings.training_world(recipe.world(arena.train))
+            except ValueError as err:
+                raise ValueError(f"{here} in arena {arena.name}: {err}") from None
 
 
 def load_scaling(path: str | Path) -> ScalingStudy:
@@ -415,8 +420,8 @@ def train_recipe(
                           load_1min_start=round(load, 2), load_1min_end=round(os.getloadavg()[0], 2))
         return
     base = study.config(recipe, arena, recipe.train_sizes[0])
-    if recipe.init_from:  # that recipe's runs in this arena, trained before (the file's order)
-        base = replace(base, init_from=str(runs.parent / recipe.init_from))
+    if recipe.init_from:  # that recipe's runs in this arena (trained before: the file's order),
+        base = replace(base, init_from=f"../{recipe.init_from}")  # beside these, wherever --out is
     outcomes = sweep(
         base,
         list(recipe.train_sizes),
