@@ -170,6 +170,13 @@ def test_a_tiny_study_trains_tests_every_size_and_layout_and_resumes(tmp_path, m
     worst = min(float(c["success"]) for c in train if c["noise"] == "0.1")
     assert float(summary[3]["success"]) == pytest.approx(worst, abs=5e-5)
     assert "later" in report.read_text() and "not implemented yet" in report.read_text()
+    # How far from the goal: the worst cell's size and its points short of 90, the weakest layout.
+    at = min((c for c in train if c["noise"] == "0.1"), key=lambda c: float(c["success"]))["run_agents"]
+    held_mean = 100 * sum(float(c["success"]) for c in held) / len(held)
+    gap = (f"| baseline | paper | {100 * worst:.1f} | {at} | {90 - 100 * worst:+.1f} | "
+           f"{100 * float(summary[4]['success']):.1f} | {80 - 100 * float(summary[4]['success']):+.1f} | "
+           f"heldout_paper_two_obstacles ({held_mean:.1f}) |")
+    assert gap in report.read_text()
     assert (tmp_path / "figures/heatmap_paper_baseline.png").read_bytes()[:4] == b"\x89PNG"
     # A second call trains nothing and plays nothing: the runs are finished, the tables stored.
     before = (tmp_path / "scaling.csv").read_bytes()

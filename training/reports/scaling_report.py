@@ -66,6 +66,7 @@ def write_scaling_report(study: ScalingStudy, out: Path, results: ScalingResults
         note = "" if recipe.runnable else " (not implemented yet: no numbers)"
         lines.append(f"- **{recipe.name}**{note}, trained at {list(recipe.train_sizes)}: {recipe.hypothesis}")
     lines += amendment_lines(study)
+    lines += goal_gap_lines(study, summaries, cells_rows, verdicts)
     lines += anchor_lines(out)
     lines += planner_gap_lines(study, out, cells_rows)
     lines += ["", "## Figures", ""]
@@ -114,13 +115,50 @@ def planner_gap_lines(study: ScalingStudy, out: Path, cells_rows: list[dict]) ->
                    and (r["recipe"], r["arena"], r["layout"]) == (recipe.name, arena.name, "train")]
             if not got:
                 continue
-            by_train: dict[int, dict[int, float]] = {}
-            for r in got:
-                by_train.setdefault(int(r["train_agents"]), {})[int(r["run_agents"])] = float(r["success"])
-            best = max(by_train.values(), key=lambda cells: min(cells.values()))
+            best = best_train_cells(got)
             lines.append(f"| {recipe.name} | " + " | ".join(
                 f"{100 * (best[m] - planner[m]):+.0f}" if m in best else "-" for m in sizes) + " |")
         lines.append("")
+    return lines
+
+
+def best_train_cells(rows: list[dict]) -> dict[int, float]:
+    """{run size: success} of the train size whose lowest cell is highest, among scaling.csv
+    `rows` of one recipe, arena, layout and noise (the worst cell's train size)."""
+    by_train: dict[int, dict[int, float]] = {}
+    for r in rows:
+        by_train.setdefault(int(r["train_agents"]), {})[int(r["run_agents"])] = float(r["success"])
+    return max(by_train.values(), key=lambda cells: min(cells.values()))
+
+
+def goal_gap_lines(study: ScalingStudy, summaries: list[dict], cells_rows: list[dict],
+                   verdicts: dict) -> list[str]:
+    """Per recipe and arena, how far each part of the goal is, in points, and where it is lost:
+    the run size of the worst cell and the held-out layout of lowest mean success."""
+    noise = float(study.goal.get("noise", 0.1))
+    every, held = 100 * float(study.goal["every_run_size"]), 100 * float(study.goal["held_out"])
+    lines = ["", "## How far each recipe is from the goal", "",
+             f"Points short of the goal (the mean's distance to {every:.0f} % and {held:.0f} %; "
+             "negative: above it), the run size where the worst cell lies, and the held-out layout "
+             "of lowest mean success (over its run sizes and train sizes).", "",
+             f"| recipe | arena | worst cell | at | short of {every:.0f} | held out | short of "
+             f"{held:.0f} | weakest held-out layout |", "|---|---|---|---|---|---|---|---|"]
+    for recipe, arena in verdicts:
+        found = {r["part"]: r for r in summaries if (r["recipe"], r["arena"]) == (recipe, arena)}
+        if "worst" not in found or "held_out" not in found:
+            continue
+        worst, held_out = (100 * float(found[p]["success"]) for p in ("worst", "held_out"))
+        train = best_train_cells([r for r in cells_rows if float(r["noise"]) == noise and
+                                  (r["recipe"], r["arena"], r["layout"]) == (recipe, arena, "train")])
+        layouts: dict[str, list[float]] = {}
+        for r in cells_rows:
+            if (r["recipe"], r["arena"]) == (recipe, arena) and r["layout"] != "train":
+                layouts.setdefault(r["layout"], []).append(float(r["success"]))
+        weakest = min(layouts, key=lambda name: sum(layouts[name]) / len(layouts[name]))
+        weakest_mean = 100 * sum(layouts[weakest]) / len(layouts[weakest])
+        lines.append(f"| {recipe} | {arena} | {worst:.1f} | {min(train, key=train.get)} | "
+                     f"{every - worst:+.1f} | {held_out:.1f} | {held - held_out:+.1f} | "
+                     f"{weakest} ({weakest_mean:.1f}) |")
     return lines
 
 
