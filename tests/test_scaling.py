@@ -99,7 +99,9 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
      r"recipe y: init_from: expected a DQN recipe \(kind 'dqn'\)"),
     ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h"},
                  {"name": "y", "train_sizes": [4], "hypothesis": "h", "init_from": "x"}]},
-     r"recipe y: init_from 'x': expected its train_sizes \[3\] and seeds"),
+     r"recipe y: init_from 'x': expected its train_sizes \[3\], seeds and arenas"),
+    ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h", "arenas": ["funnel"]}]},
+     r"recipe x: arenas: expected a list of the arenas \['paper'\], got \['funnel'\]"),
     ({"recipe": [{**PPO, "scenario_changes": {"sensor": {"observe_agent_index": True}}}]},
      r"recipe x: sensor.observe_agent_index in arena paper: one shared PPO policy"),
     ({"recipe": [PPO], "arena": [{**TINY["arena"][0], "eval": {"noise": "non_greedy"}}]},
@@ -264,3 +266,20 @@ def test_a_recipe_with_init_from_starts_from_that_recipes_runs_in_the_same_arena
         assert torch.equal(base, tuned)
     recorded = json.loads((runs / "tuned" / "n3_s0" / "config.json").read_text())["config"]
     assert recorded["init_from"] == "../base"  # beside it: the study's runs move as one
+
+
+def test_a_recipe_declared_for_some_arenas_runs_in_those_only(tmp_path, monkeypatch):
+    two = {**TINY, "arena": [TINY["arena"][0], {**TINY["arena"][0], "name": "other"}],
+           "recipe": [{"name": "here", "train_sizes": [3], "hypothesis": "h", "arenas": ["other"]}]}
+    study = parse_scaling(two)
+    assert [a.name for a in study.arenas if study.recipes[0].runs_in(a.name)] == ["other"]
+    trained = []
+
+    def fake_train(study, recipe, arena, runs, workers, log, ray_address):
+        trained.append(arena.name)
+        raise StopIteration  # far enough: which arena it would train in
+
+    monkeypatch.setattr(scaling, "train_recipe", fake_train)
+    with pytest.raises(StopIteration):
+        scaling.run_scaling(study, tmp_path, log=lambda m: None)
+    assert trained == ["other"]

@@ -77,7 +77,7 @@ STUDY_KEYS = (
 )
 ARENA_KEYS = ("name", "train", "held_out", "settings", "eval")
 RECIPE_KEYS = ("name", "hypothesis", "train_sizes", "settings", "scenario_changes", "kind", "status",
-               "runs_of", "seeds", "init_from")
+               "runs_of", "seeds", "init_from", "arenas")
 RECIPE_KINDS = ("dqn", "sb3_ppo", "distill", "torchrl")
 SCALING_COLUMNS = (
     "recipe",
@@ -125,10 +125,16 @@ class Recipe:
     # An earlier recipe whose runs (same arena, train size and seed) start this DQN recipe's
     # networks (TrainConfig.init_from: RL fine-tuning); "": fresh weights.
     init_from: str = ""
+    # The arenas this recipe trains and is tested in, where not all of the study's; (): all.
+    arenas: tuple[str, ...] = ()
 
     @property
     def runnable(self) -> bool:
         return self.status == "declared"
+
+    def runs_in(self, arena: str) -> bool:
+        """Whether this recipe runs in `arena` (declared, and one of its arenas)."""
+        return self.runnable and (not self.arenas or arena in self.arenas)
 
     @property
     def runs_name(self) -> str:
@@ -240,6 +246,7 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
                 str(item.get("runs_of", "")),
                 tuple(parse_seeds(str(item["seeds"]))) if "seeds" in item else (),
                 str(item.get("init_from", "")),
+                _recipe_arenas(item.get("arenas"), [a.name for a in arenas], f"{where}: recipe {name}: arenas"),
             )
         )
         _check_runs_of(recipes, where)
@@ -322,6 +329,15 @@ def _check_runs_of(recipes: list[Recipe], where: str) -> None:
                          "training settings as that recipe")
 
 
+def _recipe_arenas(value: object, names: list[str], where: str) -> tuple[str, ...]:
+    """A recipe's `arenas`: absent (every arena), or a list of the study's arena names."""
+    if value is None:
+        return ()
+    if not isinstance(value, list) or not value or any(v not in names for v in value):
+        raise ValueError(f"{where}: expected a list of the arenas {names}, got {value!r}")
+    return tuple(value)
+
+
 def _check_init_from(recipes: list[Recipe], where: str) -> None:
     """The last recipe's init_from names an earlier recipe with networks of the same train sizes
     and seeds, and the last recipe is a DQN recipe (the networks it fine-tunes)."""
@@ -337,9 +353,9 @@ def _check_init_from(recipes: list[Recipe], where: str) -> None:
     if recipe.kind != "dqn":
         raise ValueError(f"{here}: expected a DQN recipe (kind 'dqn') to fine-tune the networks, got "
                          f"kind {recipe.kind!r}")
-    if (recipe.train_sizes, recipe.seeds) != (source.train_sizes, source.seeds):
-        raise ValueError(f"{here} {source.name!r}: expected its train_sizes {list(source.train_sizes)} and "
-                         f"seeds (each run starts from the same size and seed there)")
+    if (recipe.train_sizes, recipe.seeds, recipe.arenas) != (source.train_sizes, source.seeds, source.arenas):
+        raise ValueError(f"{here} {source.name!r}: expected its train_sizes {list(source.train_sizes)}, "
+                         f"seeds and arenas (each run starts from the same size, seed and arena there)")
 
 
 def _check_ppo(recipe: Recipe, arenas: list[Arena], where: str) -> None:
@@ -588,7 +604,7 @@ def run_scaling(
     Ray tasks, through the sweep's runner, to the same networks as local workers."""
     if ray_address:  # refused before any work: the other kinds train in their own local pools
         local = sorted({r.name for a in study.arenas if not arenas or a.name in arenas for r in study.recipes
-                        if r.runnable and r.kind != "dqn" and chosen(recipes, a.name, r.name)})
+                        if r.runs_in(a.name) and r.kind != "dqn" and chosen(recipes, a.name, r.name)})
         if local:
             raise ValueError(f"--ray-address: the sb3_ppo, distill and torchrl recipe(s) {local} train on "
                              "local workers only (--workers); pick DQN recipes with --recipes")
@@ -599,7 +615,7 @@ def run_scaling(
         if arenas and arena.name not in arenas:
             continue
         for recipe in study.recipes:
-            if not recipe.runnable or not chosen(recipes, arena.name, recipe.name):
+            if not recipe.runs_in(arena.name) or not chosen(recipes, arena.name, recipe.name):
                 continue
             runs = out / "runs" / arena.name / recipe.runs_name
             train_recipe(study, recipe, arena, runs, workers, log, ray_address)
