@@ -63,7 +63,8 @@ def write_scaling_report(study: ScalingStudy, out: Path, results: ScalingResults
     lines += ["", f"All stages: {total:.0f} s ({total / 3600:.2f} h).",
               "", "## Recipes and their hypotheses", ""]
     for recipe in study.recipes:
-        note = "" if recipe.runnable else " (not implemented yet: no numbers)"
+        note = (" (not implemented yet: no numbers)" if not recipe.runnable
+                else f" (in {', '.join(recipe.arenas)} only)" if recipe.arenas else "")
         lines.append(f"- **{recipe.name}**{note}, trained at {list(recipe.train_sizes)}: {recipe.hypothesis}")
     lines += amendment_lines(study)
     lines += goal_gap_lines(study, summaries, cells_rows, verdicts)
