@@ -151,11 +151,11 @@ def train_seed_runs(train, record: str, settings, scenario: Scenario, seeds: lis
     return len(jobs)
 
 
-def check_recorded_settings(path: Path, wanted: dict, defaults: dict | None = None) -> None:
+def check_recorded_settings(path: Path, wanted: dict, defaults: dict) -> None:
     """A ValueError unless the JSON record at `path` holds `wanted` as its "settings"; a setting
     it lacks reads as its value in `defaults` (a setting added after the record was written)."""
     try:
-        saved = {**(defaults or {}), **json.loads(path.read_text())["settings"]}
+        saved = {**defaults, **json.loads(path.read_text())["settings"]}
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise ValueError(f"{path}: not a finished run's record ({type(err).__name__}); remove "
                          f"{path.parent} to train it again") from None

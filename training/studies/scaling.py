@@ -339,8 +339,8 @@ def _recipe_arenas(value: object, names: list[str], where: str) -> tuple[str, ..
 
 
 def _check_init_from(recipes: list[Recipe], where: str) -> None:
-    """The last recipe's init_from names an earlier recipe with networks of the same train sizes
-    and seeds, and the last recipe is a DQN recipe (the networks it fine-tunes)."""
+    """The last recipe's init_from names an earlier recipe with networks of the same train sizes,
+    seeds and arenas, and the last recipe is a DQN recipe (the networks it fine-tunes)."""
     recipe = recipes[-1]
     if not recipe.init_from:
         return
