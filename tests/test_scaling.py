@@ -191,6 +191,11 @@ def test_a_tiny_study_trains_tests_every_size_and_layout_and_resumes(tmp_path, m
     monkeypatch.setattr("training.studies.scaling.evaluate_cell", no_play)
     scaling.run_scaling(study, tmp_path, log=lambda m: None)
     assert (tmp_path / "scaling.csv").read_bytes() == before
+    # A stored table of other seeds than the recipe's (its seeds changed) is played again.
+    fewer = parse_scaling({**TINY, "seeds": "0"})
+    with pytest.raises(AssertionError, match="a stored table was played again"):
+        scaling.table_cells(fewer, fewer.recipes[0], fewer.arenas[0], tmp_path / "runs/paper/baseline",
+                            "train", tmp_path / "tables/paper/baseline/train", lambda m: None)
     # Each stage's wall time was kept once (the second call did nothing), and the report sums them.
     train_times = read_timings(tmp_path / "runs/paper/baseline")
     assert [(e["command"], e["runs"]) for e in train_times] == [("scale train", 2)]

@@ -467,7 +467,11 @@ def table_cells(
     is there, else played and written with out/transfer.csv and transfer.md."""
     path = out / "cells.json"
     if path.is_file():
-        return [TransferCell(**{**c, "per_run": tuple(c["per_run"])}) for c in json.loads(path.read_text())]
+        stored = [TransferCell(**{**c, "per_run": tuple(c["per_run"])}) for c in json.loads(path.read_text())]
+        if {c.networks for c in stored} == {len(study.recipe_seeds(recipe))}:
+            return stored
+        progress(f"{arena.name}/{recipe.name} {layout}: {path} holds other seeds than the recipe's "
+                 f"{len(study.recipe_seeds(recipe))}; playing its cells again")
     started, load = time.perf_counter(), os.getloadavg()[0]
     options = eval_options(arena.eval, f"arena {arena.name}")
     scenario = recipe.world(arena.train if layout == TRAIN_LAYOUT else layout)
