@@ -88,10 +88,11 @@ def test_init_from_starts_each_run_from_the_networks_of_its_size_and_seed(tmp_pa
     assert not torch.equal(load_networks(run_dir(tmp_path / "source", 5, 0)).params,
                            load_networks(run_dir(tmp_path / "source", 5, 1)).params)
     # Each member acted greedily on the input it remembers, its slot included.
-    nets = load_networks(run_dir(tmp_path / "tuned", 5, 0))
+    tuned = run_dir(tmp_path / "tuned", 5, 0)
+    nets = load_networks(tuned)
+    replay = torch.load(tuned / "checkpoint.pt", weights_only=True)["replay"]
     for member in range(5):
-        replay = torch.load(run_dir(tmp_path / "tuned", 5, 0) / "checkpoint.pt", weights_only=True)["replay"]
-        s, _ = stored_inputs(run_dir(tmp_path / "tuned", 5, 0), member)
+        s, _ = stored_inputs(tuned, member)
         acted = replay[member]["actions"][:len(s), 0].numpy()
         assert [nets.act(member, x) for x in s] == acted.tolist()
 
