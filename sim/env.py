@@ -16,7 +16,8 @@ each step; the box moves by the summed pushes.
 the box's velocity (box frame) and spin, tanh-scaled (sim.kernel); then
 with `sensor.observe_motion`, `observe_team_size` and `observe_pose` the
 last step's motion (3), the team size (1), the box's pose and its nearest
-obstacle (7), and with `observe_agent_index` the agent's own index (1).
+obstacle (7; 10 with `sensor.pose_obstacles = 2`, the second nearest too), and
+with `observe_agent_index` the agent's own index (1).
 
 ## Scenario
 `scenario="paper"` (default, sim/scenarios/paper.toml: SPEC.md's reading), the
@@ -65,7 +66,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from sim.batched import REWARD_TERMS, BatchedBoxPushing, validate_team_size
-from sim.kernel import N_OUT, POSE_SIZE, agent_observation_size, observation_size, with_agent_index
+from sim.kernel import N_OUT, agent_observation_size, observation_size, pose_size, with_agent_index
 from sim.regions import N_ACTIONS
 from sim.scenario import Scenario
 
@@ -83,13 +84,14 @@ def observation_space_of(scenario: Scenario) -> spaces.Box:
     sensor = scenario.sensor
     low = [0.0] * 8 + [-1.0] * (agent_observation_size(scenario) - 8)
     high = [1.0] * len(low)
-    team_at = observation_size(scenario) - (POSE_SIZE if sensor.observe_pose else 0) - 1
+    team_at = observation_size(scenario) - pose_size(sensor) - 1
     if sensor.observe_team_size:
         low[team_at], high[team_at] = 0.0, np.inf
     if sensor.observe_pose:
         start = team_at + 1
-        low[start:start + POSE_SIZE] = [-np.inf] * 2 + [-1.0] * 2 + [-np.inf] * 2 + [0.0]
-        high[start:start + POSE_SIZE] = [np.inf] * 2 + [1.0] * 2 + [np.inf] * 3
+        obstacles = sensor.pose_obstacles
+        low[start:start + pose_size(sensor)] = [-np.inf] * 2 + [-1.0] * 2 + [-np.inf, -np.inf, 0.0] * obstacles
+        high[start:start + pose_size(sensor)] = [np.inf] * 2 + [1.0] * 2 + [np.inf] * 3 * obstacles
     if sensor.observe_agent_index:
         low[-1], high[-1] = 0.0, np.inf
     return spaces.Box(low=np.array(low, dtype=np.float32), high=np.array(high, dtype=np.float32),

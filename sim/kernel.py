@@ -51,7 +51,8 @@ N_SECTORS = 8
 SECTOR_DEG = 360.0 / N_SECTORS
 FULL_MASK = (1 << N_SECTORS) - 1
 VELOCITY_SIZE = 3  # vx, vy in the box frame and the spin, appended by sensor.observe_velocity
-POSE_SIZE = 7  # the box's pose and its nearest obstacle, by sensor.observe_pose
+# sensor.observe_pose: the box's centre and heading (4 numbers), then 3 per reported obstacle
+POSE_HEAD, POSE_OBSTACLE = 4, 3
 MOTION_SIZE = 3  # the last step's displacement in the box frame and its turn, by sensor.observe_motion
 TEAM_SIZE_UNIT = 12.0  # the team size that sensor.observe_team_size reads as 1: the scaling study's largest
 MOMENTUM_CODES = {"none": 0, "viscous": 1, "coulomb": 2}
@@ -67,8 +68,8 @@ MOMENTUM_CODES = {"none": 0, "viscous": 1, "coulomb": 2}
  SCALE_X, SCALE_Y, SCALE_SPIN, N_WALLS, N_SENSED, N_CIRCLES, START_X, START_Y, START_THETA,
  N_DOTS, DOTS_SENSED, N_POINTS, CHECKPOINTS, SENSOR_POINTS, STRICT_GOAL, CONTACT_VOIDS, ROTATION_TURN,
  DOT_RADIUS, POINTS_REACH, OBSERVE_MOTION, MOTION_UNIT, TURN_UNIT, OBSERVE_TEAM_SIZE, BOX_REACH,
- OBSERVE_POSE, ARENA_W, ARENA_H) = range(55)
-N_GEO = 55
+ OBSERVE_POSE, ARENA_W, ARENA_H, POSE_OBSTACLES) = range(56)
+N_GEO = 56
 # Columns of a batch's state (B, N_STATE): the pose, the velocity it carries, the goal distance
 # and angle of the pose (eqs. 6-7 compare them across a step), the steps taken in the episode
 # and whether it touched anything yet.
@@ -138,12 +139,17 @@ def friction_constants(scenario: Scenario) -> tuple[float, float, float, float, 
 
 def observation_size(scenario: Scenario) -> int:
     """9 numbers with the paper's angle, 10 with sin/cos, 3 more with the observed velocity, 3
-    more with the observed motion, 1 more with the observed team size and 7 with the pose."""
+    more with the observed motion, 1 more with the observed team size and `pose_size` with the pose."""
     angle = 1 if scenario.sensor.angle_encoding == "paper" else 2
     return (N_SECTORS + angle + (VELOCITY_SIZE if scenario.sensor.observe_velocity else 0)
             + (MOTION_SIZE if scenario.sensor.observe_motion else 0)
             + (1 if scenario.sensor.observe_team_size else 0)
-            + (POSE_SIZE if scenario.sensor.observe_pose else 0))
+            + pose_size(scenario.sensor))
+
+
+def pose_size(sensor) -> int:
+    """The numbers of the pose (sensor.observe_pose): 4, and 3 per obstacle it reports; 0 without it."""
+    return POSE_HEAD + POSE_OBSTACLE * sensor.pose_obstacles if sensor.observe_pose else 0
 
 
 def agent_observation_size(scenario: Scenario) -> int:
@@ -207,6 +213,7 @@ class World:
             OBSERVE_TEAM_SIZE: s.observe_team_size,
             BOX_REACH: np.hypot(scenario.box.half_width, scenario.box.half_length),  # libm hypot, as the step
             OBSERVE_POSE: s.observe_pose, ARENA_W: scenario.arena.width, ARENA_H: scenario.arena.height,
+            POSE_OBSTACLES: s.pose_obstacles,
         }
         for index, value in values.items():
             geo[index] = float(value)
@@ -760,8 +767,9 @@ def observe_into(geo, sensed_walls, circles, dots, x, y, c, s, alpha, row, out):
     the box-frame velocity over its unit, in (-1, 1), with OBSERVE_MOTION the tanh of the
     last step's box-frame displacement and turn (the state `row`'s MOVE_*) over four pushes',
     and with OBSERVE_TEAM_SIZE the row's TEAM over TEAM_SIZE_UNIT, with OBSERVE_POSE the centre
-    over the arena's size, (c, s) and the nearest obstacle disc (by its surface): its centre from
-    the box centre over the arena's size and its radius over the height (zeros without one)."""
+    over the arena's size, (c, s) and the POSE_OBSTACLES nearest obstacle discs (by their
+    surface, nearest first): each one's centre from the box centre over the arena's size and its
+    radius over the height (zeros where the layout has fewer)."""
     mask = sector_mask(geo, sensed_walls, circles, dots, x, y, c, s)
     for k in range(N_SECTORS):
         out[k] = (mask >> k) & 1
@@ -791,15 +799,21 @@ def observe_into(geo, sensed_walls, circles, dots, x, y, c, s, alpha, row, out):
     if geo[OBSERVE_POSE] != 0.0:
         w, h = geo[ARENA_W], geo[ARENA_H]
         out[i], out[i + 1], out[i + 2], out[i + 3] = x / w, y / h, c, s
-        out[i + 4], out[i + 5], out[i + 6] = 0.0, 0.0, 0.0
-        nearest = math.inf
-        for k in range(circles.shape[0]):
-            gap = math.hypot(circles[k, 0] - x, circles[k, 1] - y) - circles[k, 2]
-            if gap < nearest:
-                nearest = gap
-                out[i + 4] = (circles[k, 0] - x) / w
-                out[i + 5] = (circles[k, 1] - y) / h
-                out[i + 6] = circles[k, 2] / h
+        i += POSE_HEAD
+        taken = -1  # the disc already reported (two at most: MAX_POSE_OBSTACLES)
+        for _ in range(int(geo[POSE_OBSTACLES])):
+            out[i], out[i + 1], out[i + 2] = 0.0, 0.0, 0.0
+            nearest, best = math.inf, -1
+            for k in range(circles.shape[0]):
+                gap = math.hypot(circles[k, 0] - x, circles[k, 1] - y) - circles[k, 2]
+                if k != taken and gap < nearest:
+                    nearest, best = gap, k
+            if best >= 0:
+                out[i] = (circles[best, 0] - x) / w
+                out[i + 1] = (circles[best, 1] - y) / h
+                out[i + 2] = circles[best, 2] / h
+            taken = best
+            i += POSE_OBSTACLE
 
 
 @njit(cache=True, error_model="numpy")

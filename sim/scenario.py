@@ -30,6 +30,7 @@ MOMENTUM_MODELS = ("none", "viscous", "coulomb")
 CONTACT_MODELS = ("swept", "checkpoints")
 SENSOR_MODELS = ("arcs", "points")
 ROTATION_TERMS = ("goal_angle", "turn")
+MAX_POSE_OBSTACLES = 2  # sensor.pose_obstacles: the nearest two at most
 
 
 def _number(section: str, name: str, value: object, lo: float = -math.inf, hi: float = math.inf,
@@ -225,6 +226,11 @@ class Sensor:
     # without obstacles. A GPS and compass on the box and a range finder's nearest return:
     # what the planners read, as a sensor [assumed].
     observe_pose: bool = False
+    # The obstacles the pose reports, nearest first (by their surface), 3 numbers each: 1, the
+    # nearest alone; 2 adds the second nearest (zeros in a layout of one), so that a team meets
+    # a second obstacle that it can tell from the first [assumed: the range finder's two
+    # nearest returns].
+    pose_obstacles: int = 1
     # "arcs": a sector is set by the bearing interval an obstacle disc or a wall covers within
     # range (Fig. 3); "points": by an obstacle's centre or a wall dot within range (the
     # authors' code; wall segments still count by their interval).
@@ -240,6 +246,10 @@ class Sensor:
         _flag("sensor", "observe_team_size", self.observe_team_size)
         _flag("sensor", "observe_agent_index", self.observe_agent_index)
         _flag("sensor", "observe_pose", self.observe_pose)
+        _number("sensor", "pose_obstacles", self.pose_obstacles, 1, MAX_POSE_OBSTACLES, integer=True)
+        if self.pose_obstacles > 1 and not self.observe_pose:
+            raise ValueError("scenario sensor.pose_obstacles: expected 1 without sensor.observe_pose "
+                             f"(the obstacles are part of the pose), got {self.pose_obstacles}")
 
 
 @dataclass(frozen=True)
@@ -415,6 +425,8 @@ class Scenario:
             del data["variation"]  # absent is fixed (the class docstring of Variation)
         if not self.sensor.observe_pose:  # absent is off: the records of runs before it keep their bytes
             del data["sensor"]["observe_pose"]
+        if self.sensor.pose_obstacles == 1:  # absent is the nearest alone, as before the field
+            del data["sensor"]["pose_obstacles"]
         return data
 
     def overlay(self, changes: dict, name: str | None = None) -> Scenario:

@@ -14,7 +14,7 @@ from agents.dqn import NetShape, init_params
 from agents.policy import load_networks
 from sim.batched import BatchedBoxPushing
 from sim.env import observation_space_of
-from sim.kernel import POSE_SIZE, agent_observation_size, observation_size
+from sim.kernel import agent_observation_size, observation_size, pose_size
 from sim.scenario import load_scenario
 from training.distill import (
     DistillSettings,
@@ -39,7 +39,7 @@ def test_the_pose_sensor_reads_the_box_and_its_nearest_obstacle():
     world = pool_world()
     env = BatchedBoxPushing(3, 4, scenario=world)
     obs = env.reset(layout_seeds=0, episodes=np.arange(3))
-    assert observation_size(world) == 9 + 1 + POSE_SIZE and obs.shape == (3, 17)
+    assert observation_size(world) == 9 + 1 + pose_size(world.sensor) == 17 and obs.shape == (3, 17)
     _, state, discs = env.kernel_arrays()
     w, h = world.arena.width, world.arena.height
     pose = obs[:, 10:]
@@ -62,6 +62,44 @@ def test_the_pose_sensor_picks_the_nearest_of_two_obstacles():
     near = int(np.argmin(gaps))
     assert discs.shape[1] == 2
     assert obs[0, -3] == pytest.approx((discs[0, near, 0] - state[0, 0]) / world.arena.width, rel=1e-5)
+
+
+def test_the_pose_reports_the_two_nearest_obstacles_nearest_first():
+    """sensor.pose_obstacles = 2: the nearest disc's 3 numbers, then the other's, at poses on
+    either side of the two discs (the nearest is the first at two of them, the second at two);
+    in a layout of one the second slot reads zeros and the rest is the pose of pose_obstacles =
+    1, bit for bit."""
+    two = {"sensor": dict(POOL_SENSOR["sensor"], pose_obstacles=2)}
+    world = load_scenario("heldout_paper_two_obstacles").overlay(two)
+    assert observation_size(world) == 9 + 1 + 4 + 6 and pose_size(world.sensor) == 10
+    env = BatchedBoxPushing(4, 6, scenario=world)
+    poses = np.array([[150.0, 100.0, 0.0], [260.0, 100.0, 0.0], [450.0, 150.0, 0.0], [300.0, 360.0, 0.0]])
+    obs = env.reset(poses=poses)
+    _, state, discs = env.kernel_arrays()
+    gaps = np.hypot(discs[:, :, 0] - poses[:, None, 0], discs[:, :, 1] - poses[:, None, 1]) - discs[:, :, 2]
+    order = np.argsort(gaps, axis=1)
+    assert order[:, 0].tolist() == [0, 0, 1, 1]
+    w, h = world.arena.width, world.arena.height
+    for slot in range(2):
+        disc = discs[np.arange(4), order[:, slot]]
+        got = obs[:, 14 + 3 * slot:17 + 3 * slot]
+        np.testing.assert_allclose(got[:, 0], (disc[:, 0] - poses[:, 0]) / w, rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(got[:, 1], (disc[:, 1] - poses[:, 1]) / h, rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(got[:, 2], disc[:, 2] / h, rtol=1e-6)
+    one = load_scenario("paper_varied").overlay(two)
+    single = BatchedBoxPushing(3, 4, scenario=one).reset(layout_seeds=0, episodes=np.arange(3))
+    nearest = BatchedBoxPushing(3, 4, scenario=pool_world()).reset(layout_seeds=0, episodes=np.arange(3))
+    np.testing.assert_array_equal(single[:, :17], nearest)
+    np.testing.assert_array_equal(single[:, 17:], 0.0)
+    assert observation_space_of(world).contains(np.append(obs[0], np.float32(0.25)))
+
+
+def test_pose_obstacles_is_refused_outside_one_or_two_and_without_the_pose():
+    with pytest.raises(ValueError, match=r"sensor\.pose_obstacles: expected an integer in \[1, 2\], got 3"):
+        load_scenario("paper").overlay({"sensor": {"observe_pose": True, "pose_obstacles": 3}})
+    with pytest.raises(ValueError, match=r"sensor\.pose_obstacles: expected 1 without sensor\.observe_pose"):
+        load_scenario("paper").overlay({"sensor": {"pose_obstacles": 2}})
+    assert "pose_obstacles" not in load_scenario("paper").overlay(POOL_SENSOR).to_dict()["sensor"]
 
 
 def test_an_agents_action_is_a_function_of_its_own_input_alone():

@@ -37,11 +37,13 @@ from agents.rollout import noisy_actions
 from sim.atomic import write_text
 from sim.batched import BatchedBoxPushing
 from sim.kernel import agent_observation_size, with_agent_index
-from sim.scenario import Scenario
+from sim.scenario import Scenario, load_scenario
 from training.config import settings_table
 from training.rundir import write_networks
 from training.sweep import train_seed_runs
 
+# The sections of a scenario that make its layouts (second_layouts may differ in these alone).
+LAYOUT_SECTIONS = ("name", "description", "obstacle", "variation", "start")
 FIRST_EPISODE = 10**6  # the training layouts' first episode index: none of the evaluation's
 DISTILL_FILE = "distill.json"  # the settings, the aggregate's size and each round's agreement
 
@@ -68,6 +70,10 @@ class DistillSettings:
     # range shows the one obstacle in more places relative to the box, never two obstacles.
     train_obstacle_x: float = 0.0
     train_obstacle_y: float = 0.0
+    # A scenario (sim/scenarios) whose layouts half of each round's boxes play, the other half
+    # the arena's training layouts: other obstacles (two, say) in the same arena, read with the
+    # recipe's sensor; "": the arena's layouts alone.
+    second_layouts: str = ""
 
     def __post_init__(self) -> None:
         for name in ("pool_min", "pool_agents", "envs", "steps", "hidden", "train_steps", "batch",
@@ -87,6 +93,12 @@ class DistillSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
                 raise ValueError(f"distill settings: {name}: expected a number of px >= 0, got {value!r}")
+        if not isinstance(self.second_layouts, str):
+            raise ValueError(f"distill settings: second_layouts: expected a scenario name, got "
+                             f"{self.second_layouts!r}")
+        if self.second_layouts and self.envs < 2:
+            raise ValueError(f"distill settings: envs: expected >= 2 with second_layouts (half of the "
+                             f"boxes play each), got {self.envs}")
         if not (isinstance(self.noise, (int, float)) and 0.0 <= self.noise <= 1.0):
             raise ValueError(f"distill settings: noise: expected a probability in [0, 1], got {self.noise!r}")
 
@@ -101,6 +113,27 @@ class DistillSettings:
         if not wider:
             return scenario
         return scenario.overlay({"variation": wider}, name=f"{scenario.name}+obstacle_range")
+
+
+    def worlds(self, scenario: Scenario) -> list[tuple[Scenario, int]]:
+        """(scenario, boxes) that each round plays per team size: the training world
+        (`training_world`) with every box, or with second_layouts half of them there and half in
+        that scenario, read with this training world's sensor; a ValueError naming the section
+        where the second scenario's task differs from the training world's."""
+        world = self.training_world(scenario)
+        if not self.second_layouts:
+            return [(world, self.envs)]
+        ours = world.to_dict()
+        second = load_scenario(self.second_layouts).overlay({"sensor": ours["sensor"]},
+                                                            name=f"{self.second_layouts}+sensor")
+        theirs = second.to_dict()
+        for section in sorted(set(ours) | set(theirs)):
+            if section not in LAYOUT_SECTIONS and ours.get(section) != theirs.get(section):
+                raise ValueError(f"distill settings: second_layouts: {self.second_layouts!r}'s {section} "
+                                 f"differs from the training scenario {world.name!r}'s (expected the same "
+                                 "arena and task in other layouts)")
+        half = self.envs // 2
+        return [(world, self.envs - half), (second, half)]
 
 
 def distill_settings(settings: dict, where: str) -> DistillSettings:
@@ -141,7 +174,8 @@ def distill_run(settings: DistillSettings, scenario: Scenario, seed: int, out: P
     """Train one distilled run into `out` (networks.pt, config.json, distill.json); returns
     distill.json's record, each round's labels, loss, agreement with the planner and success."""
     check_world(scenario, f"distill run {out}")
-    scenario = settings.training_world(scenario)  # what the rounds play, and config.json records
+    worlds = settings.worlds(scenario)
+    scenario = worlds[0][0]  # the arena's training world: what config.json records
     torch.set_num_threads(1)
     rng = np.random.default_rng([seed, 7])
     gen = torch.Generator().manual_seed(seed)
@@ -157,27 +191,28 @@ def distill_run(settings: DistillSettings, scenario: Scenario, seed: int, out: P
     for round_ in range(settings.rounds + 1):
         agree, seen, successes, episodes = 0, 0, 0, 0
         for m in settings.pool:
-            env = BatchedBoxPushing(settings.envs, m, scenario=scenario)
-            obs = env.reset(layout_seeds=seed, episodes=episode + np.arange(settings.envs))
-            episode += 10 * settings.envs * settings.steps  # room for every restart of this batch
-            planner = SearchTeam(env, noise=settings.noise, samples=settings.planner_samples,
-                                 seed=int(rng.integers(2**62)))
-            members = rng.permutation(k)[:m]
-            for _ in range(settings.steps):
-                x = team_inputs(obs, m)
-                target = planner.act(obs, env.poses)  # (B, M) the planner's part for each agent
-                if round_ == 0:
-                    control = target
-                else:
-                    control = learner_actions(shape, params.detach(), members, x)
-                    agree += int((control == target).sum())
-                    seen += control.size
-                inputs.append(x.reshape(-1, x.shape[-1]).copy())
-                labels.append(target.T.reshape(-1).copy())
-                out_step = env.step(noisy_actions(control, settings.noise, rng))
-                successes += int(out_step.success.sum())
-                episodes += int((out_step.terminated | out_step.truncated).sum())
-                obs = out_step.obs
+            for world, boxes in worlds:
+                env = BatchedBoxPushing(boxes, m, scenario=world)
+                obs = env.reset(layout_seeds=seed, episodes=episode + np.arange(boxes))
+                episode += 10 * boxes * settings.steps  # room for every restart of this batch
+                planner = SearchTeam(env, noise=settings.noise, samples=settings.planner_samples,
+                                     seed=int(rng.integers(2**62)))
+                members = rng.permutation(k)[:m]
+                for _ in range(settings.steps):
+                    x = team_inputs(obs, m)
+                    target = planner.act(obs, env.poses)  # (B, M) the planner's part for each agent
+                    if round_ == 0:
+                        control = target
+                    else:
+                        control = learner_actions(shape, params.detach(), members, x)
+                        agree += int((control == target).sum())
+                        seen += control.size
+                    inputs.append(x.reshape(-1, x.shape[-1]).copy())
+                    labels.append(target.T.reshape(-1).copy())
+                    out_step = env.step(noisy_actions(control, settings.noise, rng))
+                    successes += int(out_step.success.sum())
+                    episodes += int((out_step.terminated | out_step.truncated).sum())
+                    obs = out_step.obs
         x_all = torch.from_numpy(np.concatenate(inputs))
         y_all = torch.from_numpy(np.concatenate(labels))
         loss = fit(shape, params, optimizer, x_all, y_all, settings, gen)

@@ -394,9 +394,9 @@ def _check_pool_recipe(recipe: Recipe, arenas: list[Arena], where: str) -> None:
                          f"sizes), got {list(recipe.train_sizes)}")
     for arena in arenas:
         check_world(recipe.world(arena.train), f"{here} in arena {arena.name}")
-        if recipe.kind == "distill":
+        if recipe.kind == "distill" and recipe.runs_in(arena.name):  # another arena's layouts may not fit
             try:
-                settings.training_world(recipe.world(arena.train))
+                settings.worlds(recipe.world(arena.train))
             except ValueError as err:
                 raise ValueError(f"{here} in arena {arena.name}: {err}") from None
 
