@@ -16,6 +16,7 @@ from sim.batched import BatchedBoxPushing
 from sim.env import observation_space_of
 from sim.kernel import agent_observation_size, observation_size, pose_size
 from sim.scenario import load_scenario
+from training import distill
 from training.distill import (
     DistillSettings,
     check_world,
@@ -192,6 +193,39 @@ def test_the_training_layouts_draw_the_obstacle_from_the_range_set_and_the_run_r
     distill_grid(settings, pool_world(), [0], tmp_path, 1, log=lambda m: None)
     recorded = json.loads((tmp_path / "n3_s0" / "config.json").read_text())["config"]["scenario"]
     assert recorded["variation"]["obstacle_x"] == 100.0
+
+
+def test_second_layouts_play_half_of_each_rounds_boxes_with_the_recipes_sensor(tmp_path, monkeypatch):
+    two = {"sensor": dict(POOL_SENSOR["sensor"], pose_obstacles=2)}
+    world = pool_world().overlay(two)
+    settings = DistillSettings(pool_agents=3, rounds=1, envs=5, steps=4, hidden=8, train_steps=2,
+                               planner_samples=1, second_layouts="paper_two_varied")
+    (first, boxes), (second, half) = settings.worlds(world)
+    assert (first, boxes, half) == (world, 3, 2)
+    assert len(second.obstacles) == 2 and second.sensor == world.sensor
+    assert second.variation.obstacle_y == 20.0  # the second scenario's own layouts
+    played = []
+
+    class Recording(distill.BatchedBoxPushing):
+        def __init__(self, n_envs, n_agents, scenario):
+            played.append((n_envs, n_agents, len(scenario.obstacles)))
+            super().__init__(n_envs, n_agents, scenario=scenario)
+
+    monkeypatch.setattr(distill, "BatchedBoxPushing", Recording)
+    record = distill_run(settings, world, 0, tmp_path / "n3_s0")
+    assert played == [(3, 2, 1), (2, 2, 2), (3, 3, 1), (2, 3, 2)] * 2  # 2 rounds x sizes 2, 3 x worlds
+    assert [r["labels"] for r in record["rounds"]] == [100, 200]  # (3 + 2 boxes) x 4 steps x (2 + 3 agents)
+    assert record["settings"]["second_layouts"] == "paper_two_varied"
+
+
+def test_second_layouts_of_another_arena_or_with_one_box_are_refused_by_field():
+    with pytest.raises(ValueError, match=r"second_layouts: 'authors_2019_varied''s arena differs from the "
+                                         r"training scenario"):
+        DistillSettings(second_layouts="authors_2019_varied").worlds(pool_world())
+    with pytest.raises(ValueError, match=r"envs: expected >= 2 with second_layouts"):
+        DistillSettings(envs=1, second_layouts="paper_two_varied")
+    with pytest.raises(ValueError, match=r"second_layouts: expected a scenario name, got 3"):
+        DistillSettings(second_layouts=3)
 
 
 @pytest.mark.parametrize("settings, message", [

@@ -55,7 +55,8 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
                                                              "team_size_input", "agent_index", "sb3_ppo",
                                                              "sb3_ppo_greedy", "sb3_ppo_4x", "distill_dagger", "distill_dagger_long",
                                                              "distill_finetune", "vdn", "qmix", "mappo", "vdn_4x",
-                                                             "mappo_4x", "distill_dagger_wide", "distill_dagger_spread"]
+                                                             "mappo_4x", "distill_dagger_wide", "distill_dagger_spread",
+                                                             "distill_dagger_two"]
     distill = next(r for r in study.recipes if r.name == "distill_dagger")
     assert study.recipe_seeds(distill) == tuple(range(5)) and distill.distill().rounds == 4
     greedy = next(r for r in study.recipes if r.name == "sb3_ppo_greedy")
@@ -273,6 +274,21 @@ def test_a_recipe_with_init_from_starts_from_that_recipes_runs_in_the_same_arena
         assert torch.equal(base, tuned)
     recorded = json.loads((runs / "tuned" / "n3_s0" / "config.json").read_text())["config"]
     assert recorded["init_from"] == "../base"  # beside it: the study's runs move as one
+
+
+def test_second_layouts_are_checked_in_the_arenas_a_distill_recipe_runs_in_alone():
+    """paper_two_varied lies in the paper's arena: a distill recipe of the authors' funnel may not
+    learn from it, one declared for the paper's arena only parses beside that funnel."""
+    pose = {"sensor": {"observe_pose": True, "observe_team_size": True, "observe_agent_index": True}}
+    distilled = {"name": "d", "train_sizes": [12], "hypothesis": "h", "kind": "distill",
+                 "scenario_changes": pose, "settings": {"second_layouts": "paper_two_varied"}}
+    funnel = {"name": "funnel", "train": "authors_2019_varied", "settings": {}}
+    both = {**TINY, "arena": [TINY["arena"][0], funnel], "recipe": [distilled]}
+    with pytest.raises(ValueError, match=r"recipe d in arena funnel: distill settings: second_layouts: "
+                                         r"'paper_two_varied''s arena differs"):
+        parse_scaling(both)
+    study = parse_scaling({**both, "recipe": [{**distilled, "arenas": ["paper"]}]})
+    assert study.recipes[0].distill().second_layouts == "paper_two_varied"
 
 
 def test_a_recipe_declared_for_some_arenas_runs_in_those_only(tmp_path, monkeypatch):
