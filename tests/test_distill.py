@@ -222,6 +222,8 @@ def test_second_layouts_of_another_arena_or_with_one_box_are_refused_by_field():
     with pytest.raises(ValueError, match=r"second_layouts: 'authors_2019_varied''s arena differs from the "
                                          r"training scenario"):
         DistillSettings(second_layouts="authors_2019_varied").worlds(pool_world())
+    with pytest.raises(ValueError, match=r"second_layouts: scenario: 'nowhere' is neither a file nor"):
+        DistillSettings(second_layouts="nowhere").worlds(pool_world())
     with pytest.raises(ValueError, match=r"envs: expected >= 2 with second_layouts"):
         DistillSettings(envs=1, second_layouts="paper_two_varied")
     with pytest.raises(ValueError, match=r"second_layouts: expected a scenario name, got 3"):

@@ -114,7 +114,6 @@ class DistillSettings:
             return scenario
         return scenario.overlay({"variation": wider}, name=f"{scenario.name}+obstacle_range")
 
-
     def worlds(self, scenario: Scenario) -> list[tuple[Scenario, int]]:
         """(scenario, boxes) that each round plays per team size: the training world
         (`training_world`) with every box, or with second_layouts half of them there and half in
@@ -124,8 +123,11 @@ class DistillSettings:
         if not self.second_layouts:
             return [(world, self.envs)]
         ours = world.to_dict()
-        second = load_scenario(self.second_layouts).overlay({"sensor": ours["sensor"]},
-                                                            name=f"{self.second_layouts}+sensor")
+        try:
+            second = load_scenario(self.second_layouts).overlay({"sensor": ours["sensor"]},
+                                                                name=f"{self.second_layouts}+sensor")
+        except ValueError as err:
+            raise ValueError(f"distill settings: second_layouts: {err}") from None
         theirs = second.to_dict()
         for section in sorted(set(ours) | set(theirs)):
             if section not in LAYOUT_SECTIONS and ours.get(section) != theirs.get(section):
