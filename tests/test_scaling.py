@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from training.cli import main as cli_main
-from training.reports.scaling_report import write_scaling_report
+from training.reports.scaling_report import seed_note, write_scaling_report
 from training.studies import scaling
 from training.studies.scaling import (
     SCALING_COLUMNS,
@@ -58,7 +58,9 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
                                                              "mappo_4x", "distill_dagger_wide", "distill_dagger_spread",
                                                              "distill_dagger_two"]
     distill = next(r for r in study.recipes if r.name == "distill_dagger")
-    assert study.recipe_seeds(distill) == tuple(range(5)) and distill.distill().rounds == 4
+    assert study.recipe_seeds(distill, "paper") == tuple(range(5)) and distill.distill().rounds == 4
+    wide = next(r for r in study.recipes if r.name == "distill_dagger_wide")
+    assert [study.recipe_seeds(wide, a) for a in ("paper", "authors")] == [tuple(range(10)), tuple(range(5))]
     greedy = next(r for r in study.recipes if r.name == "sb3_ppo_greedy")
     assert greedy.runs_name == "sb3_ppo" and greedy.ppo().eval_policy == "greedy"
     assert study.run_sizes == tuple(range(2, 13)) and study.seeds == tuple(range(10))
@@ -119,6 +121,12 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
     ({"goal": {"noise": 0.3}}, r"goal.noise: expected one of the noises"),
     ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h", "settings": {"gama": 1}}]},
      r"unknown field 'gama'"),
+    ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h", "arena_seeds": {"funnel": "0-4"}}]},
+     r"recipe x: arena_seeds: expected arenas the recipe runs in, one of \['paper'\], got 'funnel'"),
+    ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h", "arena_seeds": {"paper": "4-0"}}]},
+     r"recipe x: arena_seeds: paper: seeds: expected seeds in 0\.\."),
+    ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h", "arena_seeds": "0-4"}]},
+     r"recipe x: arena_seeds: expected a table of arena = seeds, got '0-4'"),
     ({"colour": 1}, r"unknown key\(s\) \['colour'\]"),
 ])
 def test_bad_declarations_are_refused_by_name(change, message):
@@ -274,6 +282,26 @@ def test_a_recipe_with_init_from_starts_from_that_recipes_runs_in_the_same_arena
         assert torch.equal(base, tuned)
     recorded = json.loads((runs / "tuned" / "n3_s0" / "config.json").read_text())["config"]
     assert recorded["init_from"] == "../base"  # beside it: the study's runs move as one
+
+
+def test_arena_seeds_train_and_play_those_seeds_in_that_arena_alone(tmp_path, monkeypatch):
+    two = {**TINY, "arena": [TINY["arena"][0], {**TINY["arena"][0], "name": "other"}],
+           "recipe": [{"name": "r", "train_sizes": [3], "hypothesis": "h", "arena_seeds": {"other": "1"}}]}
+    study = parse_scaling(two)
+    assert [study.recipe_seeds(study.recipes[0], a.name) for a in study.arenas] == [(0, 1), (1,)]
+    assert seed_note(study) == "r 2 (other 1)"  # elsewhere the study's 2
+    assert seed_note(parse_scaling(TINY)) == "none"
+    swept = []
+
+    def fake_sweep(base, sizes, seeds, runs, **kwargs):
+        swept.append((runs.name, seeds))
+        raise StopIteration
+
+    monkeypatch.setattr(scaling, "sweep", fake_sweep)
+    for arena in study.arenas:
+        with pytest.raises(StopIteration):
+            scaling.train_recipe(study, study.recipes[0], arena, tmp_path / arena.name, 1, log=lambda m: None)
+    assert swept == [("paper", [0, 1]), ("other", [1])]
 
 
 def test_second_layouts_are_checked_in_the_arenas_a_distill_recipe_runs_in_alone():

@@ -77,7 +77,7 @@ STUDY_KEYS = (
 )
 ARENA_KEYS = ("name", "train", "held_out", "settings", "eval")
 RECIPE_KEYS = ("name", "hypothesis", "train_sizes", "settings", "scenario_changes", "kind", "status",
-               "runs_of", "seeds", "init_from", "arenas")
+               "runs_of", "seeds", "init_from", "arenas", "arena_seeds")
 RECIPE_KINDS = ("dqn", "sb3_ppo", "distill", "torchrl")
 SCALING_COLUMNS = (
     "recipe",
@@ -127,6 +127,8 @@ class Recipe:
     init_from: str = ""
     # The arenas this recipe trains and is tested in, where not all of the study's; (): all.
     arenas: tuple[str, ...] = ()
+    # (arena, seeds) where the recipe trains other seeds in an arena than `seeds` (fewer, for time).
+    arena_seeds: tuple[tuple[str, tuple[int, ...]], ...] = ()
 
     @property
     def runnable(self) -> bool:
@@ -176,9 +178,10 @@ class ScalingStudy:
     goal: dict
     amendments: tuple[Amendment, ...] = ()
 
-    def recipe_seeds(self, recipe: Recipe) -> tuple[int, ...]:
-        """The seeds `recipe` trains and is tested over: its own, else the study's."""
-        return recipe.seeds or self.seeds
+    def recipe_seeds(self, recipe: Recipe, arena: str) -> tuple[int, ...]:
+        """The seeds `recipe` trains and is tested over in `arena`: its own there (arena_seeds),
+        else its own, else the study's."""
+        return dict(recipe.arena_seeds).get(arena) or recipe.seeds or self.seeds
 
     def config(self, recipe: Recipe, arena: Arena, agents: int, where: str = ""):
         """The TrainConfig of a recipe in an arena: the arena's settings, the recipe's over them,
@@ -247,6 +250,8 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
                 tuple(parse_seeds(str(item["seeds"]))) if "seeds" in item else (),
                 str(item.get("init_from", "")),
                 _recipe_arenas(item.get("arenas"), [a.name for a in arenas], f"{where}: recipe {name}: arenas"),
+                _arena_seeds(item.get("arena_seeds"), item.get("arenas") or [a.name for a in arenas],
+                             f"{where}: recipe {name}: arena_seeds"),
             )
         )
         _check_runs_of(recipes, where)
@@ -302,6 +307,24 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
     return study
 
 
+def _arena_seeds(value: object, arenas: list[str], where: str) -> tuple[tuple[str, tuple[int, ...]], ...]:
+    """A recipe's arena_seeds table {arena: "0-4"} as sorted (arena, seeds) pairs; a ValueError
+    naming the field where an arena is not one the recipe runs in or its seeds do not parse."""
+    if value is None:
+        return ()
+    if not isinstance(value, dict) or not value:
+        raise ValueError(f"{where}: expected a table of arena = seeds, got {value!r}")
+    pairs = []
+    for arena, seeds in sorted(value.items()):
+        if arena not in arenas:
+            raise ValueError(f"{where}: expected arenas the recipe runs in, one of {arenas}, got {arena!r}")
+        try:
+            pairs.append((arena, tuple(parse_seeds(str(seeds)))))
+        except ValueError as err:
+            raise ValueError(f"{where}: {arena}: {err}") from None
+    return tuple(pairs)
+
+
 def _check_runs_of(recipes: list[Recipe], where: str) -> None:
     """The last recipe's runs_of names an earlier sb3_ppo recipe with runs of its own and the same
     train sizes, scenario changes and training settings."""
@@ -353,7 +376,8 @@ def _check_init_from(recipes: list[Recipe], where: str) -> None:
     if recipe.kind != "dqn":
         raise ValueError(f"{here}: expected a DQN recipe (kind 'dqn') to fine-tune the networks, got "
                          f"kind {recipe.kind!r}")
-    if (recipe.train_sizes, recipe.seeds, recipe.arenas) != (source.train_sizes, source.seeds, source.arenas):
+    if ((recipe.train_sizes, recipe.seeds, recipe.arenas, recipe.arena_seeds)
+            != (source.train_sizes, source.seeds, source.arenas, source.arena_seeds)):
         raise ValueError(f"{here} {source.name!r}: expected its train_sizes {list(source.train_sizes)}, "
                          f"seeds and arenas (each run starts from the same size, seed and arena there)")
 
@@ -420,7 +444,7 @@ def train_recipe(
     started, load = time.perf_counter(), os.getloadavg()[0]
     if recipe.kind == "sb3_ppo":
         trained = train_ppo_grid(recipe.ppo(), recipe.world(arena.train), list(recipe.train_sizes),
-                                 list(study.recipe_seeds(recipe)), runs, workers,
+                                 list(study.recipe_seeds(recipe, arena.name)), runs, workers,
                                  log=lambda m: log(f"scale: {arena.name}/{recipe.name}: {m}"))
         if trained:
             record_timing(runs, TRAIN_TIMING, time.perf_counter() - started, runs=trained,
@@ -429,7 +453,7 @@ def train_recipe(
     if recipe.kind in ("distill", "torchrl"):
         grid, settings = ((distill_grid, recipe.distill()) if recipe.kind == "distill"
                           else (marl_grid, recipe.marl()))
-        trained = grid(settings, recipe.world(arena.train), list(study.recipe_seeds(recipe)),
+        trained = grid(settings, recipe.world(arena.train), list(study.recipe_seeds(recipe, arena.name)),
                        runs, workers, log=lambda m: log(f"scale: {arena.name}/{recipe.name}: {m}"))
         if trained:
             record_timing(runs, TRAIN_TIMING, time.perf_counter() - started, runs=trained,
@@ -441,7 +465,7 @@ def train_recipe(
     outcomes = sweep(
         base,
         list(recipe.train_sizes),
-        list(study.recipe_seeds(recipe)),
+        list(study.recipe_seeds(recipe, arena.name)),
         runs,
         workers=workers,
         ray_address=ray_address,
@@ -468,17 +492,17 @@ def table_cells(
     path = out / "cells.json"
     if path.is_file():
         stored = [TransferCell(**{**c, "per_run": tuple(c["per_run"])}) for c in json.loads(path.read_text())]
-        if {c.networks for c in stored} == {len(study.recipe_seeds(recipe))}:
+        if {c.networks for c in stored} == {len(study.recipe_seeds(recipe, arena.name))}:
             return stored
         progress(f"{arena.name}/{recipe.name} {layout}: {path} holds other seeds than the recipe's "
-                 f"{len(study.recipe_seeds(recipe))}; playing its cells again")
+                 f"{len(study.recipe_seeds(recipe, arena.name))}; playing its cells again")
     started, load = time.perf_counter(), os.getloadavg()[0]
     options = eval_options(arena.eval, f"arena {arena.name}")
     scenario = recipe.world(arena.train if layout == TRAIN_LAYOUT else layout)
     noises = study.noises if layout == TRAIN_LAYOUT else (study.held_out_noise,)
     cells: list[TransferCell] = []
     for n in recipe.train_sizes:
-        seeds = [runs / f"n{n}_s{s}" for s in study.recipe_seeds(recipe)]
+        seeds = [runs / f"n{n}_s{s}" for s in study.recipe_seeds(recipe, arena.name)]
         for m in study.run_sizes:
             for noise in noises:
                 if recipe.kind == "sb3_ppo":  # one shared policy: no assignment of members to play
