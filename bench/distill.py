@@ -24,7 +24,7 @@ from agents.dqn import NetShape, init_params
 from agents.planners import SearchTeam
 from sim.batched import BatchedBoxPushing
 from sim.kernel import agent_observation_size
-from training.distill import fit, team_inputs
+from training.distill import fit
 from training.studies.scaling import load_scaling
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -66,9 +66,11 @@ def main() -> None:
     fit(shape, params, optimizer, x, y, timed, gen)
     fit_s = (time.perf_counter() - started) * settings.train_steps / args.fit_steps
     rounds = settings.rounds + 1
-    print(f"{args.recipe} ({platform.processor() or platform.machine()}, torch {torch.__version__}, 1 thread): "
+    machine = platform.processor() or platform.machine()
+    print(f"{args.recipe} ({machine}, torch {torch.__version__}, 1 thread): "
           f"hidden {settings.hidden}, {settings.train_steps} Adam steps a round, {rounds} rounds")
-    print(f"  planner labels: {label_s:7.1f} s a round ({labels * settings.steps // args.steps} agent labels)")
+    round_labels = labels * settings.steps // args.steps
+    print(f"  planner labels: {label_s:7.1f} s a round ({round_labels} agent labels)")
     print(f"  fit:            {fit_s:7.1f} s a round ({settings.train_steps} steps of "
           f"{settings.pool_agents} x {settings.batch}, an aggregate of {run_labels})")
     print(f"  a run: about {rounds * (label_s + fit_s) / 60:.1f} min, the fit "

@@ -89,9 +89,9 @@ def observation_space_of(scenario: Scenario) -> spaces.Box:
         low[team_at], high[team_at] = 0.0, np.inf
     if sensor.observe_pose:
         start = team_at + 1
-        obstacles = sensor.pose_obstacles
-        low[start:start + pose_size(sensor)] = [-np.inf] * 2 + [-1.0] * 2 + [-np.inf, -np.inf, 0.0] * obstacles
-        high[start:start + pose_size(sensor)] = [np.inf] * 2 + [1.0] * 2 + [np.inf] * 3 * obstacles
+        end, obstacles = start + pose_size(sensor), sensor.pose_obstacles
+        low[start:end] = [-np.inf] * 2 + [-1.0] * 2 + [-np.inf, -np.inf, 0.0] * obstacles
+        high[start:end] = [np.inf] * 2 + [1.0] * 2 + [np.inf] * 3 * obstacles
     if sensor.observe_agent_index:
         low[-1], high[-1] = 0.0, np.inf
     return spaces.Box(low=np.array(low, dtype=np.float32), high=np.array(high, dtype=np.float32),

@@ -49,18 +49,16 @@ def read_rows(path: Path) -> list[dict]:
 
 def test_the_declared_study_parses_with_its_runnable_recipes():
     study = load_scaling(ROOT / "studies/scaling.toml")
-    assert [r.name for r in study.recipes if r.runnable] == ["baseline", "parameter_sharing", "team_pool",
-                                                             "sharing_and_pool", "pool_motion",
-                                                             "sharing_motion", "sharing_pool_motion",
-                                                             "team_size_input", "agent_index", "sb3_ppo",
-                                                             "sb3_ppo_greedy", "sb3_ppo_4x", "distill_dagger", "distill_dagger_long",
-                                                             "distill_finetune", "vdn", "qmix", "mappo", "vdn_4x",
-                                                             "mappo_4x", "distill_dagger_wide", "distill_dagger_spread",
-                                                             "distill_dagger_two"]
+    assert [r.name for r in study.recipes if r.runnable] == [
+        "baseline", "parameter_sharing", "team_pool", "sharing_and_pool", "pool_motion", "sharing_motion",
+        "sharing_pool_motion", "team_size_input", "agent_index", "sb3_ppo", "sb3_ppo_greedy", "sb3_ppo_4x",
+        "distill_dagger", "distill_dagger_long", "distill_finetune", "vdn", "qmix", "mappo", "vdn_4x",
+        "mappo_4x", "distill_dagger_wide", "distill_dagger_spread", "distill_dagger_two"]
     distill = next(r for r in study.recipes if r.name == "distill_dagger")
     assert study.recipe_seeds(distill, "paper") == tuple(range(5)) and distill.distill().rounds == 4
     wide = next(r for r in study.recipes if r.name == "distill_dagger_wide")
-    assert [study.recipe_seeds(wide, a) for a in ("paper", "authors")] == [tuple(range(10)), tuple(range(5))]
+    assert [study.recipe_seeds(wide, a) for a in ("paper", "authors")] == [tuple(range(10)),
+                                                                           tuple(range(5))]
     greedy = next(r for r in study.recipes if r.name == "sb3_ppo_greedy")
     assert greedy.runs_name == "sb3_ppo" and greedy.ppo().eval_policy == "greedy"
     assert study.run_sizes == tuple(range(2, 13)) and study.seeds == tuple(range(10))

@@ -249,7 +249,8 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
                 str(item.get("runs_of", "")),
                 tuple(parse_seeds(str(item["seeds"]))) if "seeds" in item else (),
                 str(item.get("init_from", "")),
-                _recipe_arenas(item.get("arenas"), [a.name for a in arenas], f"{where}: recipe {name}: arenas"),
+                _recipe_arenas(item.get("arenas"), [a.name for a in arenas],
+                               f"{where}: recipe {name}: arenas"),
                 _arena_seeds(item.get("arena_seeds"), item.get("arenas") or [a.name for a in arenas],
                              f"{where}: recipe {name}: arena_seeds"),
             )
