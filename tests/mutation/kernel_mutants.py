@@ -49,6 +49,10 @@ def update(name: str, old: str, new: str) -> Mutant:
 
 
 MUTANTS = (
+    Mutant("the pose's second obstacle: the nearest reported again", "sim/kernel.py",
+           "if k != taken and gap < nearest:", "if gap < nearest:", ("tests/test_distill.py",)),
+    Mutant("the pose's second obstacle left at zero, as in a layout of one", "sim/kernel.py",
+           "            if best >= 0:\n", "            if best >= 0 and taken < 0:\n", ("tests/test_distill.py",)),
     kernel("summed effects: the turn of each region counted once, whatever its count",
            "turn += counts[k] * effects[k, 2]", "turn += min(counts[k], 1.0) * effects[k, 2]"),
     kernel("the push rotated to the world with the wrong sign of sin",
