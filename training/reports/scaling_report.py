@@ -83,7 +83,8 @@ def write_scaling_report(study: ScalingStudy, out: Path, results: ScalingResults
 
 
 def seed_note(study: ScalingStudy) -> str:
-    """Which recipes train fewer seeds than the study, and how many ("none")."""
+    """Which recipes train other seeds than the study, and how many, with each arena where they
+    differ again (arena_seeds); "none"."""
     own = [f"{r.name} {len(r.seeds or study.seeds)}"
            + "".join(f" ({arena} {len(seeds)})" for arena, seeds in r.arena_seeds)
            for r in study.recipes if (r.seeds or r.arena_seeds) and r.runnable]
