@@ -53,23 +53,23 @@ def main() -> None:
                 obs = env.step(planner.act(obs, env.poses)).obs
                 labels += boxes * m
     label_s = (time.perf_counter() - started) * settings.steps / args.steps
+    round_labels = labels * settings.steps // args.steps  # a whole round's, from the steps timed
+    rounds = settings.rounds + 1
     world = worlds[0][0]
     shape = NetShape(obs_size=agent_observation_size(world), hidden=settings.hidden)
     gen = torch.Generator().manual_seed(0)
     params = init_params(shape, gen, settings.pool_agents).requires_grad_(True)
     optimizer = torch.optim.Adam([params], lr=settings.lr)
-    run_labels = labels * settings.steps // args.steps * (settings.rounds + 1)  # a run's aggregate
+    run_labels = round_labels * rounds  # a run's whole aggregate
     x = torch.randn(run_labels, shape.obs_size)
     y = torch.randint(0, shape.n_actions, (run_labels,))
     timed = replace(settings, train_steps=args.fit_steps)
     started = time.perf_counter()
     fit(shape, params, optimizer, x, y, timed, gen)
     fit_s = (time.perf_counter() - started) * settings.train_steps / args.fit_steps
-    rounds = settings.rounds + 1
     machine = platform.processor() or platform.machine()
     print(f"{args.recipe} ({machine}, torch {torch.__version__}, 1 thread): "
           f"hidden {settings.hidden}, {settings.train_steps} Adam steps a round, {rounds} rounds")
-    round_labels = labels * settings.steps // args.steps
     print(f"  planner labels: {label_s:7.1f} s a round ({round_labels} agent labels)")
     print(f"  fit:            {fit_s:7.1f} s a round ({settings.train_steps} steps of "
           f"{settings.pool_agents} x {settings.batch}, an aggregate of {run_labels})")
