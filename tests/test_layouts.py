@@ -240,3 +240,24 @@ def test_held_out_layouts_are_fixed_and_outside_what_the_varied_scenarios_draw(h
         channel = sorted({y for x, y in held.arena.dots if x >= 458.0})
         assert channel == [140.0, 340.0] and held.obstacles == train.obstacles
     BatchedBoxPushing(2, 3, scenario=held).reset()  # a clear start
+
+
+@pytest.mark.parametrize("family, contains", [("paper_two_varied", False), ("paper_two_random", True)])
+def test_the_two_obstacle_families_hold_the_held_out_places_as_their_files_state(family, contains):
+    """paper_two_varied is the held-out layout's mirror family, its places outside the ranges
+    (the held-out layout unseen as a placement); paper_two_random draws either arrangement, the
+    held-out places inside its ranges (unseen as a layout only): the two recipes' declarations."""
+    train, held = load_scenario(family), load_scenario("heldout_paper_two_obstacles")
+    v = train.variation
+    inside = [abs(h.x - o.x) <= v.obstacle_x and abs(h.y - o.y) <= v.obstacle_y
+              for h, o in zip(held.obstacles, train.obstacles)]
+    assert inside == [contains, contains]
+    world = world_of(train)
+    drawn = np.stack([draw_layout(train, world, 0, e)[1] for e in range(200)])
+    line = train.goal.y  # the start-goal line
+    below_then_above = (drawn[:, 0, 1] < line) & (drawn[:, 1, 1] > line)
+    above_then_below = (drawn[:, 0, 1] > line) & (drawn[:, 1, 1] < line)
+    if contains:  # both arrangements, each in a good share of the draws
+        assert below_then_above.mean() > 0.15 and above_then_below.mean() > 0.15
+    else:  # the mirror arrangement alone
+        assert above_then_below.all() and not below_then_above.any()
