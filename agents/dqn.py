@@ -146,15 +146,44 @@ def td_loss_and_gradient(shape: NetShape, params: torch.Tensor, obs: torch.Tenso
     # mean_a dQ_a is dQ(s, a_taken) / A (one nonzero per row).
     d_q_taken = d_q_taken.unsqueeze(-1)
     d_out = torch.cat([d_q_taken, d_q - d_q_taken / shape.n_actions], dim=-1)  # [G, B, 1 + A]
+    return loss, flat_gradient(params, obs, fwd, p, d_out)
+
+
+def cross_entropy_and_gradient(shape: NetShape, params: torch.Tensor, obs: torch.Tensor,
+                               labels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The cross-entropy of the Q values as logits against labels [G, B], the mean over all G x B
+    rows (torch.nn.functional.cross_entropy of the rows stacked), and its gradient [G, P].
+
+    Behaviour cloning's loss (training.distill), by hand as the TD loss is: autograd's ReLU
+    backward (a `where` over the hidden layer) took more time than the matmuls.
+    """
+    p = shape.views(params)
+    fwd = forward(shape, params, obs, p)
+    log_p = torch.log_softmax(fwd.q, dim=-1)
+    loss = -log_p.gather(-1, labels.unsqueeze(-1)).mean()
+    chosen = (labels.unsqueeze(-1) == torch.arange(shape.n_actions)).to(fwd.q.dtype)  # one-hot [G, B, A]
+    d_q = (log_p.exp() - chosen) / labels.numel()
+    # Q = V + A - mean(A): dV = sum_a dQ_a, dA_j = dQ_j - mean_a dQ_a (both sums vanish here but
+    # for rounding: the softmax and the one-hot each sum to 1).
+    d_out = torch.cat([d_q.sum(-1, keepdim=True), d_q - d_q.mean(-1, keepdim=True)], dim=-1)
+    return loss, flat_gradient(params, obs, fwd, p, d_out)
+
+
+def flat_gradient(params: torch.Tensor, obs: torch.Tensor, fwd: Forward, p: dict[str, torch.Tensor],
+                  d_out: torch.Tensor) -> torch.Tensor:
+    """The gradient [G, P] in the flat layout from dL/d(out) [G, B, 1 + A] of the forward pass
+    `fwd` of obs under params (views p): back through the head, the ReLU and the hidden layer."""
     g_w2 = torch.bmm(fwd.hidden.transpose(1, 2), d_out)
     g_b2 = d_out.sum(1)
-    d_pre = torch.bmm(d_out, p["w2"].transpose(1, 2)).masked_fill_(fwd.pre <= 0, 0.0)  # through the ReLU
+    # Through the ReLU: zero where pre <= 0, as masked_fill_(pre <= 0, 0) to the bit, and a
+    # twentieth of its time on one thread (masked_fill_ took a third of a step).
+    d_pre = torch.ops.aten.threshold_backward(torch.bmm(d_out, p["w2"].transpose(1, 2)), fwd.pre, 0.0)
     g_w1 = torch.bmm(obs.transpose(1, 2), d_pre)
     g_b1 = d_pre.sum(1)
     # One flat row per learner, in the parameter layout. (bmm with out= a
     # strided view falls back to a slow per-matrix loop; cat does not.)
     n_g = params.shape[0]
-    return loss, torch.cat([g_w1.view(n_g, -1), g_b1, g_w2.view(n_g, -1), g_b2], dim=1)
+    return torch.cat([g_w1.view(n_g, -1), g_b1, g_w2.view(n_g, -1), g_b2], dim=1)
 
 
 def adam_step(config: DQNConfig, params: torch.Tensor, grad: torch.Tensor, exp_avg: torch.Tensor,

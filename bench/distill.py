@@ -58,7 +58,7 @@ def main() -> None:
     world = worlds[0][0]
     shape = NetShape(obs_size=agent_observation_size(world), hidden=settings.hidden)
     gen = torch.Generator().manual_seed(0)
-    params = init_params(shape, gen, settings.pool_agents).requires_grad_(True)
+    params = init_params(shape, gen, settings.pool_agents)
     optimizer = torch.optim.Adam([params], lr=settings.lr)
     run_labels = round_labels * rounds  # a run's whole aggregate
     x = torch.randn(run_labels, shape.obs_size)

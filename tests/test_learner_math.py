@@ -15,6 +15,7 @@ from agents.dqn import (
     NetShape,
     StackedDQN,
     adam_step,
+    cross_entropy_and_gradient,
     forward,
     init_params,
     td_loss_and_gradient,
@@ -75,6 +76,49 @@ def test_gradient_matches_central_finite_differences():
         step[0, i] = h
         numeric[i] = (loss_at(params + step) - loss_at(params - step)) / (2 * h)
     torch.testing.assert_close(grad[0], numeric, rtol=1e-5, atol=1e-7)
+
+
+def test_cross_entropy_gradient_equals_autograd_block_by_block():
+    """Behaviour cloning's loss (training.distill): the mean over every learner's rows of the
+    cross-entropy of Q as logits, each learner's block of its gradient from its own rows alone."""
+    gen = torch.Generator().manual_seed(2)
+    g, b = 4, 48
+    params = init_params(SHAPE, gen, g)
+    obs, labels, _ = batch(gen, g, b)
+    loss, grad = cross_entropy_and_gradient(SHAPE, params, obs, labels)
+    grad_blocks = SHAPE.views(grad)
+    modules = [DuelingQ().load_flat(params[k]) for k in range(g)]
+    q = torch.stack([module(obs[k]) for k, module in enumerate(modules)])
+    ref_loss = torch.nn.functional.cross_entropy(q.reshape(g * b, -1), labels.reshape(-1))
+    ref_loss.backward()
+    torch.testing.assert_close(loss, ref_loss.detach(), rtol=1e-6, atol=0)
+    for k, module in enumerate(modules):
+        for name, ref in module_grad_blocks(module).items():
+            assert ref.abs().max() > 0, name
+            torch.testing.assert_close(grad_blocks[name][k], ref, rtol=1e-5,
+                                       atol=1e-6 * ref.abs().max().item(), msg=f"learner {k}, block {name}")
+
+
+def test_cross_entropy_gradient_matches_central_finite_differences():
+    """Float64, two learners, every parameter of each: dL/dtheta_p as a central difference of the
+    loss over both learners' rows (a learner's rows move its own block alone)."""
+    gen = torch.Generator().manual_seed(3)
+    params = init_params(SHAPE, gen, 2).double()
+    obs, labels, _ = batch(gen, 2, 12, torch.float64)
+    _, grad = cross_entropy_and_gradient(SHAPE, params, obs, labels)
+
+    def loss_at(p: torch.Tensor) -> float:
+        q = forward(SHAPE, p, obs).q
+        return float(torch.nn.functional.cross_entropy(q.reshape(24, -1), labels.reshape(-1)))
+
+    h = 1e-6
+    numeric = torch.empty_like(params)
+    for k in range(2):
+        for i in range(SHAPE.n_params):
+            step = torch.zeros_like(params)
+            step[k, i] = h
+            numeric[k, i] = (loss_at(params + step) - loss_at(params - step)) / (2 * h)
+    torch.testing.assert_close(grad, numeric, rtol=1e-5, atol=1e-7)
 
 
 def test_stacked_sgd_equals_separate_modules_with_sgd():

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agents.dqn import NetShape, forward, greedy_actions, init_params
+from agents.dqn import NetShape, cross_entropy_and_gradient, greedy_actions, init_params
 from agents.planners import SearchTeam
 from agents.rollout import noisy_actions
 from sim.atomic import write_text
@@ -183,7 +183,7 @@ def distill_run(settings: DistillSettings, scenario: Scenario, seed: int, out: P
     gen = torch.Generator().manual_seed(seed)
     shape = NetShape(obs_size=agent_observation_size(scenario), hidden=settings.hidden)
     k = settings.pool_agents
-    params = init_params(shape, gen, k).requires_grad_(True)
+    params = init_params(shape, gen, k)
     optimizer = torch.optim.Adam([params], lr=settings.lr)
     inputs: list[np.ndarray] = []
     labels: list[np.ndarray] = []
@@ -206,7 +206,7 @@ def distill_run(settings: DistillSettings, scenario: Scenario, seed: int, out: P
                     if round_ == 0:
                         control = target
                     else:
-                        control = learner_actions(shape, params.detach(), members, x)
+                        control = learner_actions(shape, params, members, x)
                         agree += int((control == target).sum())
                         seen += control.size
                     inputs.append(x.reshape(-1, x.shape[-1]).copy())
@@ -224,7 +224,7 @@ def distill_run(settings: DistillSettings, scenario: Scenario, seed: int, out: P
                  "wall_s": round(time.perf_counter() - started, 1)}
         record["rounds"].append(entry)
     record["success"] = record["rounds"][-1]["success_per_episode"]  # the last round's, under noise
-    write_networks(out, scenario, seed, shape, params.detach(),
+    write_networks(out, scenario, seed, shape, params,
                    (settings.pool_min, settings.pool_agents))
     write_text(out / DISTILL_FILE, json.dumps(record, indent=1) + "\n")
     return record
@@ -232,18 +232,16 @@ def distill_run(settings: DistillSettings, scenario: Scenario, seed: int, out: P
 
 def fit(shape: NetShape, params: torch.Tensor, optimizer, x: torch.Tensor, y: torch.Tensor,
         settings: DistillSettings, gen: torch.Generator) -> float:
-    """`train_steps` Adam steps of every network on its own minibatches of (x, y), the
-    cross-entropy of its Q values as logits; the last step's mean loss."""
+    """`train_steps` Adam steps (torch.optim.Adam on the hand-written gradient) of every network
+    on its own minibatches of (x, y), the cross-entropy of its Q values as logits; the last step's
+    mean loss."""
     k, n = params.shape[0], len(y)
     loss = torch.tensor(0.0)
     for _ in range(settings.train_steps):
         rows = torch.randint(0, n, (k, min(settings.batch, n)), generator=gen)
-        q = forward(shape, params, x[rows]).q  # [K, batch, A]
-        loss = torch.nn.functional.cross_entropy(q.reshape(-1, q.shape[-1]), y[rows].reshape(-1))
-        optimizer.zero_grad()
-        loss.backward()
+        loss, params.grad = cross_entropy_and_gradient(shape, params, x[rows], y[rows])
         optimizer.step()
-    return float(loss.detach())
+    return float(loss)
 
 
 def distill_grid(settings: DistillSettings, scenario: Scenario, seeds: list[int], runs: Path, workers: int,
