@@ -58,7 +58,12 @@ fine substeps for the step (1.6 times the substeps of the graded ones,
 30 % off the benchmark); more uniform substeps everywhere (a corner moving
 6 px in a 1/60 s substep needs about 12 times as many to stay under
 0.5 px); `space.iterations`, `collision_slop` and `collision_bias` (they
-act after the contact is found, not before).
+act after the contact is found, not before). Open (25 Dec): CI's 1000-example search
+(tests/test_pymunk.py's long search, random each run) once found a substep 1.31 px deep, the box
+at (537, 40, 93 deg) and agents on regions 0 and 4: one substep between two clear ones, the box
+moving 0.1 px and 0.17 deg in it. `clearance` there falls from +0.05 to -1.32 px within 0.05 deg
+of turn, so it may be how `clearance` measures a corner at a wall's end rather than tunnelling;
+not yet explained, and the long search passed on its next run.
 
 Gliding (the same bits, 4.5 times the throughput). A box whose free path
 reaches nothing meets no contact, so pymunk does nothing to it but, per

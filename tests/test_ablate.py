@@ -13,6 +13,7 @@ import csv
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -176,7 +177,10 @@ def test_killed_midway_it_resumes_without_retraining_finished_runs(tiny, tmp_pat
     kept = {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in first.parent.iterdir()}
     done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert "1 runs already finished, skipped" in done.stdout
+    # The kill lands once the first run has its networks; under load the second may finish
+    # before it does. Either way the finished runs are skipped, not trained again.
+    finished = re.search(r"baseline: (\d+) runs already finished, skipped", done.stdout)
+    assert finished and int(finished.group(1)) >= 1, done.stdout
     assert {p: (p.stat().st_mtime_ns, p.read_bytes()) for p in kept} == kept
     strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in read_rows(out / "ablations.csv")]
     assert strip == [{k: v for k, v in r.items() if k != "wall_s"}
