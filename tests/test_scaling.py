@@ -54,7 +54,7 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
         "sharing_pool_motion", "team_size_input", "agent_index", "sb3_ppo", "sb3_ppo_greedy", "sb3_ppo_4x",
         "distill_dagger", "distill_dagger_long", "distill_finetune", "vdn", "qmix", "mappo", "vdn_4x",
         "mappo_4x", "distill_dagger_wide", "distill_dagger_spread", "distill_dagger_two",
-        "distill_dagger_two_random", "distill_dagger_two_random_lr"]
+        "distill_dagger_two_random", "distill_dagger_two_random_lr", "distill_dagger_two_random_more"]
     distill = next(r for r in study.recipes if r.name == "distill_dagger")
     assert study.recipe_seeds(distill, "paper") == tuple(range(5)) and distill.distill().rounds == 4
     wide = next(r for r in study.recipes if r.name == "distill_dagger_wide")
