@@ -389,20 +389,18 @@ def body_rects(geo, effects_regions, counts, rects):
 
 @njit(cache=True, error_model="numpy")
 def overlap_depth(half_x, half_y, x0, y0, x1, y1):
-    """[px] how far the centred rectangle reaches past the line through (x0, y0), (x1, y1) on the
-    side away from its centre: the depth of a wall it crosses (exact for a wall it spans; for a
-    wall that ends inside it, more than the depth)."""
+    """[px] the depth of the segment (x0, y0) -> (x1, y1) in the centred rectangle it enters:
+    the shortest move that separates them, the least overlap of their projections on the three
+    axes that can separate a rectangle and a segment (the rectangle's two and the segment's
+    normal; the separating axis theorem). A wall that ends inside the rectangle is as deep as
+    its end, not as the rectangle's reach past its line."""
     dx, dy = x1 - x0, y1 - y0
     length = math.sqrt(dx * dx + dy * dy)
     nx, ny = -dy / length, dx / length
-    centre_side = -(x0 * nx + y0 * ny)  # signed distance of the centre (0, 0) from the line
-    if centre_side > 0.0:
-        nx, ny = -nx, -ny  # the normal points away from the centre
-    depth = 0.0
-    for sx in (-1.0, 1.0):
-        for sy in (-1.0, 1.0):
-            depth = max(depth, (sx * half_x - x0) * nx + (sy * half_y - y0) * ny)
-    return depth
+    across = abs(x0 * nx + y0 * ny)  # the segment's line from the centre
+    depth = half_x * abs(nx) + half_y * abs(ny) - across
+    depth = min(depth, half_x - min(x0, x1), max(x0, x1) + half_x)
+    return min(depth, half_y - min(y0, y1), max(y0, y1) + half_y)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -459,17 +457,18 @@ def gaps_at(walls, circles, dots, rects, n_rects, reach, need, x, y, theta, c, s
             on = rx * ux + ry * uy
             half_across = rects[j, 2] * abs(c * nx + s * ny) + rects[j, 3] * abs(c * ny - s * nx)
             half_on = rects[j, 2] * abs(c * ux + s * uy) + rects[j, 3] * abs(c * uy - s * ux)
+            cx, cy = rects[j, 0], rects[j, 1]
+            q0x, q0y = c * ax + s * ay - cx, c * ay - s * ax - cy
+            q1x, q1y = c * bx + s * by - cx, c * by - s * bx - cy
             if on - half_on >= 0.0 and on + half_on <= length:
-                # The rectangle lies within the wall's span: its gap is that to the wall's line,
-                # negative by the depth it reaches across it.
+                # The rectangle lies within the wall's span: its gap is that to the wall's line.
                 d = abs(across) - half_across
             else:
-                cx, cy = rects[j, 0], rects[j, 1]
-                q0x, q0y = c * ax + s * ay - cx, c * ay - s * ax - cy
-                q1x, q1y = c * bx + s * by - cx, c * by - s * bx - cy
                 d = segment_rect_distance(rects[j, 2], rects[j, 3], q0x, q0y, q1x, q1y)
-                if d == 0.0:
-                    d = -overlap_depth(rects[j, 2], rects[j, 3], q0x, q0y, q1x, q1y)
+            if d <= 0.0:
+                # Overlapping: negative by the depth, which only the sign of decides contact
+                # (the clamp keeps a touch that rounding makes shallower than 0 a contact).
+                d = -max(overlap_depth(rects[j, 2], rects[j, 3], q0x, q0y, q1x, q1y), 0.0)
             wall_gap = min(wall_gap, d)
     return obstacle_gap, wall_gap
 

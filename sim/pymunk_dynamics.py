@@ -49,21 +49,24 @@ first found (>= pymunk_substeps) for which no point moves more than
 `pymunk_max_move` [0.5 px] in a substep. The travel of the schedule is
 summed as pymunk integrates and the push velocities scaled to match, so a
 graded step in free space still moves the box as the table (the damping
-per second, hence the rest fraction, is the same). Over 3,000 random poses
-near the obstacle and the walls x 4 steps of up to 12 agents the overlap is
-at most 0.61 px at any substep (0.29 px at the end of a step; the excess
-over 0.5 px arises while in contact); the benchmark (4 random agents) grades
+per second, hence the rest fraction, is the same). From 3,000 random starts
+near the obstacle and the walls x 4 steps of 1-12 agents the overlap is at
+most 0.46 px at any substep (0.26 px at the end of a step), and from 3,000
+beside the floor's open end, where the floor ends inside the box's extent,
+0.55 px (0.27 px; the excess over 0.5 px arises while in contact;
+`bench/overlap.py`). The benchmark (4 random agents) grades
 about 14 % of its steps and runs about 10 % more substeps. Rejected: uniform
 fine substeps for the step (1.6 times the substeps of the graded ones,
 30 % off the benchmark); more uniform substeps everywhere (a corner moving
 6 px in a 1/60 s substep needs about 12 times as many to stay under
 0.5 px); `space.iterations`, `collision_slop` and `collision_bias` (they
-act after the contact is found, not before). Open (25 Dec): CI's 1000-example search
-(tests/test_pymunk.py's long search, random each run) once found a substep 1.31 px deep, the box
-at (537, 40, 93 deg) and agents on regions 0 and 4: one substep between two clear ones, the box
-moving 0.1 px and 0.17 deg in it. `clearance` there falls from +0.05 to -1.32 px within 0.05 deg
-of turn, so it may be how `clearance` measures a corner at a wall's end rather than tunnelling;
-not yet explained, and the long search passed on its next run.
+act after the contact is found, not before). The 1.31 px "overlap" that
+CI's long search once found beside the floor's end (box at (537, 40,
+93 deg)) was how `clearance` measured it, not tunnelling: it took a wall
+that ends inside the box as deep as the box reaches past the wall's line
+(at (552.8, 34.6, 84.55 deg) 2.37 px, where the floor's end is 0.02 px
+in); it now takes the separating-axis depth, and the same 3,000 starts
+beside the floor's end by the old measure reach 8.4 px.
 
 Gliding (the same bits, 4.5 times the throughput). A box whose free path
 reaches nothing meets no contact, so pymunk does nothing to it but, per

@@ -86,6 +86,18 @@ def test_each_wall_is_a_contact(pose, wall):
     assert step_contacts(others, pose, [0] * 6) == (False, False)
 
 
+def test_a_wall_ending_inside_the_box_is_as_deep_as_its_end():
+    # Past x = 600 the arena is open: the floor (0, 0) -> (600, 0) ends inside the box's extent
+    # here. Turning the box through 84.58 deg brings its corner past the floor's end onto it:
+    # the gap goes through 0 continuously (the depth is the floor's end's, a few hundredths of
+    # a px, not the 2.4 px the corner reaches below the floor's line beyond its end).
+    poses = np.array([[552.8283470507113, 34.61268036068301, theta] for theta in np.linspace(84.5, 84.65, 16)])
+    got = clearance(PAPER, poses)
+    assert got[0] < 0 < got[-1]
+    assert np.abs(np.diff(got)).max() < 0.02
+    np.testing.assert_allclose(got, oracle.gaps(PAPER, poses)[1], rtol=0, atol=1e-9)
+
+
 def test_missing_wall_is_never_touched():
     no_left = PAPER.overlay({"arena": {"walls": [WALLS["top"], WALLS["bottom"]]}})
     assert step_contacts(no_left, (20.0, 240.0, 0.0), [0] * 6) == (False, False)

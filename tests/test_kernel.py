@@ -60,12 +60,10 @@ def test_static_clearance_is_the_clamp_and_separating_axis_oracle(name):
     obstacle, wall = oracle.gaps(scenario, poses)
     want = np.minimum(obstacle, wall)
     assert ((got <= 0) == (want <= 0)).all()  # the same contacts, touching included
-    free = want > 0
-    np.testing.assert_allclose(got[free], want[free], rtol=0, atol=1e-9)  # the gap itself
-    # An overlap with an obstacle alone: minus the depth, the same in both.
-    disc = ~free & (wall > 0)
-    np.testing.assert_allclose(got[disc], want[disc], rtol=0, atol=1e-9)
-    assert 0.2 < (~free).mean() < 0.8  # both outcomes, in numbers
+    # The gap where clear, minus the penetration depth where not: walls that end inside the
+    # box included (their depth is the end's, not the box's reach past the wall's line).
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    assert 0.2 < (want <= 0).mean() < 0.8  # both outcomes, in numbers
 
 
 @settings(max_examples=300, deadline=None)
