@@ -457,13 +457,17 @@ def gaps_at(walls, circles, dots, rects, n_rects, reach, need, x, y, theta, c, s
             on = rx * ux + ry * uy
             half_across = rects[j, 2] * abs(c * nx + s * ny) + rects[j, 3] * abs(c * ny - s * nx)
             half_on = rects[j, 2] * abs(c * ux + s * uy) + rects[j, 3] * abs(c * uy - s * ux)
-            cx, cy = rects[j, 0], rects[j, 1]
-            q0x, q0y = c * ax + s * ay - cx, c * ay - s * ax - cy
-            q1x, q1y = c * bx + s * by - cx, c * by - s * bx - cy
-            if on - half_on >= 0.0 and on + half_on <= length:
+            in_span = on - half_on >= 0.0 and on + half_on <= length
+            if in_span:
                 # The rectangle lies within the wall's span: its gap is that to the wall's line.
                 d = abs(across) - half_across
-            else:
+                if d > 0.0:
+                    wall_gap = min(wall_gap, d)
+                    continue
+            cx, cy = rects[j, 0], rects[j, 1]  # the segment in the rectangle's frame
+            q0x, q0y = c * ax + s * ay - cx, c * ay - s * ax - cy
+            q1x, q1y = c * bx + s * by - cx, c * by - s * bx - cy
+            if not in_span:
                 d = segment_rect_distance(rects[j, 2], rects[j, 3], q0x, q0y, q1x, q1y)
             if d <= 0.0:
                 # Overlapping: negative by the depth, which only the sign of decides contact
