@@ -98,12 +98,24 @@ def greedy_actions(shape: NetShape, params: torch.Tensor, obs: torch.Tensor,
                    views: dict[str, torch.Tensor] | None = None) -> torch.Tensor:
     """argmax_a Q(s, a) [G, B] of each of G networks for its obs [G, B, D] (ties: lowest action).
 
-    The one greedy rule of the project: the trainer's epsilon-greedy actions,
-    the greedy team policies and the transfer evaluation all call it (a run
+    The one greedy rule of the project: the trainer's epsilon-greedy actions
+    and the greedy team policies call it, the transfer evaluation takes the
+    same argmax of the q_values it also samples from (a run
     trained with update_kernel "numba" acts by the kernel's forward pass, the
     same rule to rounding: agents.numba_update.greedy).
     """
     return q_values(shape, params, obs, views).argmax(-1)
+
+
+def sampled_actions(q: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
+    """Actions [...] drawn from the softmax over the last axis of Q [..., A]: a distilled
+    network's outputs are the logits of the planner's choice (training.distill's cross-entropy),
+    so an agent plays the planner's distribution of choices, not its most likely one. One uniform
+    of `rng` per action drawn, inverted through the softmax's cumulative sum in float64 (the same
+    draws, the same actions)."""
+    cumulative = torch.softmax(q.double(), -1).cumsum(-1)
+    uniform = torch.from_numpy(rng.random(cumulative.shape[:-1]))
+    return (cumulative < uniform.unsqueeze(-1)).sum(-1).clamp(max=q.shape[-1] - 1)
 
 
 def td_targets(shape: NetShape, target_params: torch.Tensor, rewards: torch.Tensor,

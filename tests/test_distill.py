@@ -4,13 +4,15 @@ an agent's action is a function of its own input alone."""
 from __future__ import annotations
 
 import json
+import shutil
+import types
 import math
 
 import numpy as np
 import pytest
 import torch
 
-from agents.dqn import NetShape, init_params
+from agents.dqn import NetShape, init_params, sampled_actions
 from agents.policy import load_networks
 from sim.batched import BatchedBoxPushing
 from sim.env import observation_space_of
@@ -26,7 +28,8 @@ from training.distill import (
     learner_actions,
     team_inputs,
 )
-from training.studies.transfer import evaluate_cell
+from training.studies import transfer
+from training.studies.transfer import EvalOptions, evaluate_cell
 
 POOL_SENSOR = {"sensor": {"observe_pose": True, "observe_team_size": True, "observe_agent_index": True}}
 
@@ -299,6 +302,57 @@ def test_one_agent_acts_on_its_own_observation_as_the_team_does(tiny_run):
         nets.act(0, obs["agent_0"][:-1])
     with pytest.raises(ValueError, match=r"members: expected a team size in 2..3"):
         GreedyTeam(nets, [0])
+
+
+def test_sampled_actions_follow_the_softmax_of_the_outputs():
+    q = torch.tensor([[2.0, 1.0, 0.0, -1.0, 0.5, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0, 30.0]])
+    draws = sampled_actions(q.expand(100_000, -1, -1), np.random.default_rng(0))  # [100000, 2]
+    frequencies = np.bincount(draws[:, 0].numpy(), minlength=6) / 100_000
+    np.testing.assert_allclose(frequencies, torch.softmax(q[0].double(), -1).numpy(), atol=0.004)
+    assert (draws[:, 1] == 5).all()  # a certain choice is the greedy one
+    again = sampled_actions(q.expand(100_000, -1, -1), np.random.default_rng(0))
+    assert torch.equal(draws, again)
+
+
+def certain_copy(run, directory):
+    """A copy of `run` whose output layer is 10^4 times larger: the same greedy actions, and a
+    softmax that puts all its mass on them."""
+    shutil.copytree(run, directory)
+    data = torch.load(run / "networks.pt", weights_only=True)
+    head = (data["hidden"] + 1) * (data["n_actions"] + 1)  # W2 and b2, the last of the flat params
+    data["params"][:, -head:] *= 1e4
+    torch.save(data, directory / "networks.pt")
+    return directory
+
+
+def first_actions(monkeypatch, run, run_agents, options):
+    """(episodes, run_agents) actions of an evaluation team on its first observations: the team
+    that play_transfer builds, handed the start of every episode instead of played."""
+    seen = {}
+
+    def first_step(env, team, **kwargs):
+        seen["actions"] = team(env.reset(layout_seeds=0, episodes=np.arange(env.n_envs)), None)
+        return types.SimpleNamespace(success=np.zeros(env.n_envs, dtype=bool))
+
+    monkeypatch.setattr(transfer, "run_episodes", first_step)
+    evaluate_cell([run], run_agents, 0.0, "kinematic", 200, options=options)
+    return seen["actions"]
+
+
+def test_a_sampling_team_draws_each_members_action_from_its_own_network_on_its_own_input(
+        tiny_run, tmp_path, monkeypatch):
+    """The sampled team's wiring is the greedy team's: where each network's softmax is certain
+    the two act alike, member by member; where it is not, the draws leave the greedy choice
+    about as often as the softmax says; and the same cell draws the same actions."""
+    sampled = EvalOptions(actions="sampled")
+    certain = certain_copy(tiny_run / "n3_s0", tmp_path / "certain")
+    for m in (2, 3):
+        greedy = first_actions(monkeypatch, certain, m, EvalOptions())
+        np.testing.assert_array_equal(first_actions(monkeypatch, certain, m, sampled), greedy)
+    loose = first_actions(monkeypatch, tiny_run / "n3_s0", 3, sampled)
+    greedy = first_actions(monkeypatch, tiny_run / "n3_s0", 3, EvalOptions())
+    assert 0.2 < (loose != greedy).mean() < 0.95  # near-uniform logits of an untrained-ish net
+    np.testing.assert_array_equal(first_actions(monkeypatch, tiny_run / "n3_s0", 3, sampled), loose)
 
 
 def test_render_plays_any_size_of_the_pool_and_refuses_others(tiny_run, tmp_path, monkeypatch, capsys):

@@ -40,6 +40,9 @@ TINY = {
 
 
 PPO = {"name": "x", "train_sizes": [3], "hypothesis": "h", "kind": "sb3_ppo"}
+DISTILL = {"name": "x", "train_sizes": [12], "hypothesis": "h", "kind": "distill",
+           "scenario_changes": {"sensor": {"observe_pose": True, "observe_team_size": True,
+                                           "observe_agent_index": True}}}
 
 
 def read_rows(path: Path) -> list[dict]:
@@ -54,7 +57,8 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
         "sharing_pool_motion", "team_size_input", "agent_index", "sb3_ppo", "sb3_ppo_greedy", "sb3_ppo_4x",
         "distill_dagger", "distill_dagger_long", "distill_finetune", "vdn", "qmix", "mappo", "vdn_4x",
         "mappo_4x", "distill_dagger_wide", "distill_dagger_spread", "distill_dagger_two",
-        "distill_dagger_two_random", "distill_dagger_two_random_lr", "distill_dagger_two_random_more"]
+        "distill_dagger_two_random", "distill_dagger_two_random_lr", "distill_dagger_two_random_more",
+        "distill_dagger_two_random_more_sampled"]
     distill = next(r for r in study.recipes if r.name == "distill_dagger")
     assert study.recipe_seeds(distill, "paper") == tuple(range(5)) and distill.distill().rounds == 4
     wide = next(r for r in study.recipes if r.name == "distill_dagger_wide")
@@ -82,17 +86,23 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
     ({"recipe": [PPO, {**PPO, "name": "y", "runs_of": "z"}]},
      r"recipe y: runs_of: expected an earlier recipe, one of \['x'\], got 'z'"),
     ({"recipe": [PPO, {**PPO, "name": "y", "runs_of": "x", "settings": {"box_steps": 2 * 64 * 128}}]},
-     r"recipe y: runs_of 'x': expected the same train_sizes, scenario_changes and training settings"),
+     r"recipe y: runs_of 'x': expected the same train_sizes, seeds, arenas, scenario_changes and training"),
     ({"recipe": [PPO, {**PPO, "name": "y", "runs_of": "x", "settings": {"eval_policy": "greedy"},
                        "train_sizes": [4]}]}, r"recipe y: runs_of 'x': expected the same train_sizes"),
     ({"recipe": [{"name": "x", "train_sizes": [3], "hypothesis": "h"},
                  {"name": "y", "train_sizes": [3], "hypothesis": "h", "runs_of": "x"}]},
-     r"recipe y: runs_of: expected sb3_ppo recipes"),
+     r"recipe y: runs_of: expected two sb3_ppo or two distill recipes \(got 'dqn' and 'dqn'\)"),
+    ({"recipe": [DISTILL, {**DISTILL, "name": "y", "runs_of": "x", "settings": {"rounds": 4}}]},
+     r"recipe y: runs_of 'x': expected the same train_sizes, seeds, arenas, scenario_changes and training"),
+    ({"recipe": [DISTILL, {**DISTILL, "name": "y", "runs_of": "x", "seeds": "0-2"}]},
+     r"recipe y: runs_of 'x': expected the same train_sizes, seeds"),
+    ({"recipe": [DISTILL, {**DISTILL, "name": "y", "runs_of": "x", "eval": {"actions": "softmax"}}]},
+     r"recipe y in arena paper: eval: eval.actions: expected one of \('greedy', 'sampled'\), got 'softmax'"),
     ({"recipe": [PPO, {**PPO, "name": "y", "runs_of": "x"}, {**PPO, "name": "z", "runs_of": "y"}]},
      r"recipe z: runs_of: 'y' plays 'x''s runs; name 'x'"),
     ({"recipe": [PPO, {**PPO, "name": "y", "runs_of": "x",
                        "scenario_changes": {"sensor": {"observe_motion": True}}}]},
-     r"recipe y: runs_of 'x': expected the same train_sizes, scenario_changes"),
+     r"recipe y: runs_of 'x': expected the same train_sizes, seeds, arenas, scenario_changes"),
     ({"recipe": [{"name": "y", "train_sizes": [3], "hypothesis": "h", "init_from": "x"},
                  {"name": "x", "train_sizes": [3], "hypothesis": "h"}]},
      r"recipe y: init_from: expected an earlier recipe with networks, one of \[\], got 'x'"),

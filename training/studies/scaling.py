@@ -21,7 +21,9 @@ bootstrap (training.studies.transfer.estimate_cells). DIR holds:
 A recipe with `status = "not_implemented"` is listed with its hypothesis and no numbers. A recipe
 of `kind = "sb3_ppo"` trains SB3's PPO with one policy shared by the agents (training.ppo, the
 interop extra) and is tested by the same cells; `runs_of = "RECIPE"` plays an earlier sb3_ppo
-recipe's runs (the same training settings) its own way, e.g. greedily instead of sampled.
+or distill recipe's runs (the same training settings) its own way: an sb3_ppo policy greedily
+instead of sampled, distilled networks by a recipe's `eval` (EvalOptions laid over the arena's,
+e.g. `{ actions = "sampled" }`: each agent draws from the softmax of its network's outputs).
 """
 
 from __future__ import annotations
@@ -77,7 +79,7 @@ STUDY_KEYS = (
 )
 ARENA_KEYS = ("name", "train", "held_out", "settings", "eval")
 RECIPE_KEYS = ("name", "hypothesis", "train_sizes", "settings", "scenario_changes", "kind", "status",
-               "runs_of", "seeds", "init_from", "arenas", "arena_seeds")
+               "runs_of", "seeds", "init_from", "arenas", "arena_seeds", "eval")
 RECIPE_KINDS = ("dqn", "sb3_ppo", "distill", "torchrl")
 SCALING_COLUMNS = (
     "recipe",
@@ -129,6 +131,9 @@ class Recipe:
     arenas: tuple[str, ...] = ()
     # (arena, seeds) where the recipe trains other seeds in an arena than `seeds` (fewer, for time).
     arena_seeds: tuple[tuple[str, tuple[int, ...]], ...] = ()
+    # EvalOptions laid over each arena's `eval` where this recipe's cells are played (e.g. a
+    # distill recipe that plays another's runs with sampled actions); {}: the arena's.
+    eval: dict = field(default_factory=dict)
 
     @property
     def runnable(self) -> bool:
@@ -253,8 +258,11 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
                                f"{where}: recipe {name}: arenas"),
                 _arena_seeds(item.get("arena_seeds"), item.get("arenas") or [a.name for a in arenas],
                              f"{where}: recipe {name}: arena_seeds"),
+                dict(item.get("eval", {})),
             )
         )
+        for arena in arenas:
+            eval_options({**arena.eval, **recipes[-1].eval}, f"{where}: recipe {name} in arena {arena.name}")
         _check_runs_of(recipes, where)
         _check_init_from(recipes, where)
         for scenario in [a["train"] for a in data.get("arena", []) if recipes[-1].runnable]:
@@ -327,8 +335,8 @@ def _arena_seeds(value: object, arenas: list[str], where: str) -> tuple[tuple[st
 
 
 def _check_runs_of(recipes: list[Recipe], where: str) -> None:
-    """The last recipe's runs_of names an earlier sb3_ppo recipe with runs of its own and the same
-    train sizes, scenario changes and training settings."""
+    """The last recipe's runs_of names an earlier recipe of its kind (sb3_ppo or distill) with runs
+    of its own and the same train sizes, seeds, arenas, scenario changes and training settings."""
     recipe = recipes[-1]
     if not recipe.runs_of:
         return
@@ -338,19 +346,22 @@ def _check_runs_of(recipes: list[Recipe], where: str) -> None:
     if source is None:
         raise ValueError(f"{here}: expected an earlier recipe, one of {sorted(earlier)}, "
                          f"got {recipe.runs_of!r}")
-    if recipe.kind != "sb3_ppo" or source.kind != "sb3_ppo":
-        raise ValueError(f"{here}: expected sb3_ppo recipes (a DQN recipe's evaluation has no settings "
-                         "of its own)")
+    if recipe.kind not in ("sb3_ppo", "distill") or source.kind != recipe.kind:
+        raise ValueError(f"{here}: expected two sb3_ppo or two distill recipes (got {recipe.kind!r} and "
+                         f"{source.kind!r}); a DQN or torchrl recipe's runs are played by their own recipe")
     if source.runs_of:
         raise ValueError(f"{here}: {source.name!r} plays {source.runs_of!r}'s runs; name {source.runs_of!r}")
     try:
-        trained = (source.train_sizes, source.scenario_changes, source.ppo().training())
-        mine = (recipe.train_sizes, recipe.scenario_changes, recipe.ppo().training())
+        settings = (lambda r: r.ppo().training()) if recipe.kind == "sb3_ppo" else (lambda r: r.distill())
+        trained = (source.train_sizes, source.seeds, source.arenas, source.arena_seeds, source.scenario_changes,
+                   settings(source))
+        mine = (recipe.train_sizes, recipe.seeds, recipe.arenas, recipe.arena_seeds, recipe.scenario_changes,
+                settings(recipe))
     except ValueError as err:
         raise ValueError(f"{where}: {err}") from None
     if mine != trained:
-        raise ValueError(f"{here} {recipe.runs_of!r}: expected the same train_sizes, scenario_changes and "
-                         "training settings as that recipe")
+        raise ValueError(f"{here} {recipe.runs_of!r}: expected the same train_sizes, seeds, arenas, "
+                         "scenario_changes and training settings as that recipe")
 
 
 def _recipe_arenas(value: object, names: list[str], where: str) -> tuple[str, ...]:
@@ -498,7 +509,7 @@ def table_cells(
         progress(f"{arena.name}/{recipe.name} {layout}: {path} holds other seeds than the recipe's "
                  f"{len(study.recipe_seeds(recipe, arena.name))}; playing its cells again")
     started, load = time.perf_counter(), os.getloadavg()[0]
-    options = eval_options(arena.eval, f"arena {arena.name}")
+    options = eval_options({**arena.eval, **recipe.eval}, f"recipe {recipe.name} in arena {arena.name}")
     scenario = recipe.world(arena.train if layout == TRAIN_LAYOUT else layout)
     noises = study.noises if layout == TRAIN_LAYOUT else (study.held_out_noise,)
     cells: list[TransferCell] = []

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from agents.dqn import NetShape, greedy_actions, init_params
+from agents.dqn import NetShape, init_params, q_values, sampled_actions
 from agents.policy import Networks, load_networks
 from agents.rollout import run_episodes
 from agents.teams import assign_networks
@@ -87,6 +87,9 @@ class EvalOptions:
     # own: each member runs the network assigned to it; same: every member runs one trained
     # network (a homogeneous team), picked as the assignment is.
     members: str = "own"
+    # greedy: each member takes its network's largest output [paper]; sampled: it draws its action
+    # from their softmax (agents.dqn.sampled_actions: a distilled network's outputs are logits).
+    actions: str = "greedy"
     # Steps after which an evaluation episode ends, failed (the authors test with 200); None: the
     # scenario's own episode.max_steps (500 [paper]). Laid over the scenario (`capped`).
     max_steps: int | None = None
@@ -102,7 +105,8 @@ class EvalOptions:
 
 
 EVAL_CHOICES = {"noise": ("uniform", "non_greedy"), "assignment": ("per_episode", "per_seed", "cyclic"),
-                "extra_members": ("copy", "fresh", "explore"), "members": ("own", "same")}
+                "extra_members": ("copy", "fresh", "explore"), "members": ("own", "same"),
+                "actions": ("greedy", "sampled")}
 
 
 def cyclic_networks(n_trained: int, run_agents: int) -> np.ndarray:
@@ -209,8 +213,8 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
         envs = envs[rows]
 
     def team(obs: np.ndarray, poses: np.ndarray) -> np.ndarray:
-        # The greedy action (rows, k) of each of the k networks of each row's run,
-        # one batched pass per run, then each member's action from its own network.
+        # The action (rows, k) of each of the k networks of each row's run (greedy, or drawn as
+        # options.actions says), one batched pass per run, then each member's from its own network.
         run_of = envs // episodes
         local = network_of[envs] - (run_of * k)[:, None]
         if agent_index:  # member j reads its index j: each member's network on its own input
@@ -219,17 +223,19 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
                 sel = np.flatnonzero(run_of == r)
                 for j in range(run_agents):
                     xr = torch.from_numpy(with_agent_index(obs[sel], np.full(sel.size, j)))
-                    every = greedy_actions(shape, stacked[r * k:(r + 1) * k],
-                                           xr.unsqueeze(0).expand(k, -1, -1))
-                    actions[sel, j] = every.T.numpy()[np.arange(sel.size), local[sel, j]]
+                    q = q_values(shape, stacked[r * k:(r + 1) * k], xr.unsqueeze(0).expand(k, -1, -1))
+                    mine = q[local[sel, j], np.arange(sel.size)]  # [rows, A]: member j's network
+                    actions[sel, j] = (mine.argmax(-1) if options.actions == "greedy"
+                                       else sampled_actions(mine, rng)).numpy()
         else:
             x = torch.from_numpy(obs)
-            greedy = np.empty((len(envs), k), dtype=np.int64)
+            actions = np.empty((len(envs), run_agents), dtype=np.int64)
             for r in np.unique(run_of):
                 sel = np.flatnonzero(run_of == r)
-                xr = x[sel].unsqueeze(0).expand(k, -1, -1)
-                greedy[sel] = greedy_actions(shape, stacked[r * k:(r + 1) * k], xr).T.numpy()
-            actions = np.take_along_axis(greedy, local, axis=1)
+                q = q_values(shape, stacked[r * k:(r + 1) * k], x[sel].unsqueeze(0).expand(k, -1, -1))
+                mine = q.transpose(0, 1)[np.arange(sel.size)[:, None], local[sel]]  # [rows, M, A]
+                actions[sel] = (mine.argmax(-1) if options.actions == "greedy"
+                                else sampled_actions(mine, rng)).numpy()
         if options.extra_members == "explore" and run_agents > n_trained:
             actions[:, n_trained:] = rng.integers(0, N_ACTIONS, size=(len(envs), run_agents - n_trained))
         return non_greedy_noise(actions, noise, rng) if options.noise == "non_greedy" else actions
