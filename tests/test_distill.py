@@ -4,9 +4,9 @@ an agent's action is a function of its own input alone."""
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import types
-import math
 
 import numpy as np
 import pytest
