@@ -286,6 +286,20 @@ def test_the_command_line_refuses_a_size_outside_the_pool_in_one_line(tiny_run, 
                     "were trained on, got 4"], done.stderr
 
 
+def test_evaluate_plays_sampled_actions_says_so_and_refuses_other_rules(tiny_run, tmp_path, capsys):
+    from training.cli import main
+
+    assert main(["evaluate", str(tiny_run), "--run-agents", "3", "--episodes", "4", "--noise", "0.1",
+                 "--actions", "sampled", "--out", str(tmp_path / "s")]) == 0
+    assert "actions drawn from the softmax" in (tmp_path / "s" / "transfer_summary.md").read_text()
+    capsys.readouterr()
+    assert main(["evaluate", str(tiny_run), "--run-agents", "3", "--actions", "softmax",
+                 "--out", str(tmp_path / "t")]) == 2
+    assert capsys.readouterr().err.strip() == ("boxpush evaluate: --actions: expected one of greedy, sampled, "
+                                               "got 'softmax'")
+    assert not (tmp_path / "t").exists()
+
+
 def test_one_agent_acts_on_its_own_observation_as_the_team_does(tiny_run):
     """Networks.act (the PettingZoo view's agent) gives the action GreedyTeam gives that member."""
     from agents.policy import GreedyTeam

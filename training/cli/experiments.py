@@ -138,6 +138,10 @@ def add_evaluate_parser(commands: argparse._SubParsersAction) -> None:
                         help="the members past N of a team of M > N: copy, trained networks as the "
                              "assignment gives them (default); fresh, untrained networks from the runs' "
                              "own init; explore, a uniformly random action every step")
+    parser.add_argument("--actions", default="greedy",
+                        help="how a member picks its action from its network's outputs: greedy, the "
+                             "largest (default); sampled, a draw from their softmax (for distilled "
+                             "networks, whose outputs are the logits of the planner's choice)")
     parser.add_argument("--max-steps", type=int, default=None, metavar="STEPS",
                         help="end each episode after STEPS steps, a failure (the authors: 200); "
                              "default: the scenario's episode.max_steps (500)")
@@ -173,7 +177,7 @@ def evaluate_main(args: argparse.Namespace) -> int:
     if not 0 <= args.seed <= MAX_SEED:
         raise ValueError(f"--seed: expected an integer in 0..{MAX_SEED}, got {args.seed}")
     check_max_steps(args.max_steps)
-    for flag in ("assignment", "extra_members"):
+    for flag in ("assignment", "extra_members", "actions"):
         if getattr(args, flag) not in EVAL_CHOICES[flag]:
             raise ValueError(f"--{flag.replace('_', '-')}: expected one of {', '.join(EVAL_CHOICES[flag])}, "
                              f"got {getattr(args, flag)!r}")
@@ -184,7 +188,7 @@ def evaluate_main(args: argparse.Namespace) -> int:
                                check_writable_dir(args.out, "--out"), args.seed, args.max_steps), flush=True)
         return 0
     options = EvalOptions(assignment=args.assignment, max_steps=args.max_steps,
-                          extra_members=args.extra_members)
+                          extra_members=args.extra_members, actions=args.actions)
     plan = Evaluation(sizes, noises, args.physics, args.episodes, args.seed, options,
                       parse_selection(args.select), args.select, args.scenario)
     out = check_writable_dir(args.out, "--out")

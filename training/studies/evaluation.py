@@ -119,7 +119,9 @@ def evaluate_sweep(sweep_dir: str | Path, out: Path, plan: Evaluation, force: bo
     protocol = (f"{plan.episodes} episodes per seed and cell on {plan.physics}, assignment "
                 f"{options.assignment}, extra members {options.extra_members}, episodes capped at {cap} "
                 f"steps, evaluation seed {plan.seed}"
-                + ("" if scenario is None else f", scenario {scenario.name}") + ".")
+                + ("" if scenario is None else f", scenario {scenario.name}")
+                + ("" if options.actions == "greedy" else ", actions drawn from the softmax of the outputs")
+                + ".")
     seeds = {n: [int(RUN_NAME.match(path.name)[2]) for path in paths] for n, paths in runs.items()}
     written = write_evaluation(cells, out, load_paper_results(), top, protocol, seeds)
     for stale in sorted(set(held_tops) - {path.name for path in written}):
@@ -130,7 +132,8 @@ def evaluate_sweep(sweep_dir: str | Path, out: Path, plan: Evaluation, force: bo
                   episodes=plan.episodes, sweep_dir=str(sweep_dir), assignment=options.assignment,
                   extra_members=options.extra_members,
                   max_steps=options.max_steps, select=plan.select,
-                  **({} if scenario is None else {"scenario": scenario.name}))
+                  **({} if scenario is None else {"scenario": scenario.name}),
+                  **({} if options.actions == "greedy" else {"actions": options.actions}))
     return (f"evaluate: {len(cells)} cells x {plan.episodes} episodes x up to "
             f"{max(len(v) for v in runs.values())} networks on {plan.physics} in {wall:.0f} s "
             f"-> {out / 'transfer.csv'}" + ("" if top is None else f", {out / top_file(top)}"))
