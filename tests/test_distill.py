@@ -295,8 +295,8 @@ def test_evaluate_plays_sampled_actions_says_so_and_refuses_other_rules(tiny_run
     capsys.readouterr()
     assert main(["evaluate", str(tiny_run), "--run-agents", "3", "--actions", "softmax",
                  "--out", str(tmp_path / "t")]) == 2
-    assert capsys.readouterr().err.strip() == ("boxpush evaluate: --actions: expected one of greedy, sampled, "
-                                               "got 'softmax'")
+    refused = capsys.readouterr().err.strip()
+    assert refused == "boxpush evaluate: --actions: expected one of greedy, sampled, got 'softmax'"
     assert not (tmp_path / "t").exists()
 
 
