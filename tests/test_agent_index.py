@@ -82,13 +82,13 @@ def test_a_transfer_test_gives_member_j_the_index_j_whatever_network_it_holds(tm
                          dqn=DQNConfig(buffer_size=500, learning_starts=5))
     train_runs(config, [2], tmp_path, progress=False)
     seen = []
-    original = transfer.greedy_actions
+    original = transfer.q_values
 
     def watch(shape, params, x, views=None):
         seen.append(np.unique(x[..., -1].numpy() * 12))
         return original(shape, params, x, views)
 
-    monkeypatch.setattr(transfer, "greedy_actions", watch)
+    monkeypatch.setattr(transfer, "q_values", watch)
     evaluate_cell([run_dir(tmp_path, 3, 2)], 5, 0.1, "kinematic", 4, scenario=INDEXED)
     assert len(seen) % 5 == 0 and seen  # one pass per member position and step
     for step in range(0, len(seen), 5):

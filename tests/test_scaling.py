@@ -122,6 +122,8 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
      r"recipe x: arena paper's eval.noise 'non_greedy': an sb3_ppo recipe is played with noise 'uniform'"),
     ({"recipe": [PPO], "arena": [{**TINY["arena"][0], "eval": {"extra_members": "explore"}}]},
      r"recipe x: arena paper's eval.extra_members 'explore'"),
+    ({"recipe": [{**PPO, "eval": {"actions": "sampled"}}]},
+     r"recipe x: arena paper's eval.actions 'sampled': an sb3_ppo recipe is played with actions 'greedy'"),
     ({"recipe": [{**PPO, "settings": {"box_steps": 1000}}]},
      r"recipe x: settings: sb3_ppo.box_steps: expected a multiple of boxes x n_steps \(64 x 128: whole "
      r"rollouts\), got 1000"),

@@ -405,8 +405,10 @@ def _check_ppo(recipe: Recipe, arenas: list[Arena], where: str) -> None:
     except ValueError as err:
         raise ValueError(f"{where}: {err}") from None
     for arena in arenas:
-        options = eval_options(arena.eval, f"{where}: arena {arena.name}")
-        for name, allowed in (("noise", "uniform"), ("extra_members", "copy"), ("members", "own")):
+        options = eval_options({**arena.eval, **recipe.eval}, f"{where}: arena {arena.name}")
+        # actions: the policy's own eval_policy (sampled or greedy) picks them, not EvalOptions.
+        for name, allowed in (("noise", "uniform"), ("extra_members", "copy"), ("members", "own"),
+                              ("actions", "greedy")):
             if getattr(options, name) != allowed:
                 raise ValueError(f"{here}: arena {arena.name}'s eval.{name} {getattr(options, name)!r}: "
                                  f"an sb3_ppo recipe is played with {name} {allowed!r} only")
