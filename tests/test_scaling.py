@@ -58,7 +58,7 @@ def test_the_declared_study_parses_with_its_runnable_recipes():
         "distill_dagger", "distill_dagger_long", "distill_finetune", "vdn", "qmix", "mappo", "vdn_4x",
         "mappo_4x", "distill_dagger_wide", "distill_dagger_spread", "distill_dagger_two",
         "distill_dagger_two_random", "distill_dagger_two_random_lr", "distill_dagger_two_random_more",
-        "distill_dagger_two_random_more_sampled"]
+        "distill_dagger_two_random_more_sampled", "distill_dagger_wide_sampled"]
     distill = next(r for r in study.recipes if r.name == "distill_dagger")
     assert study.recipe_seeds(distill, "paper") == tuple(range(5)) and distill.distill().rounds == 4
     wide = next(r for r in study.recipes if r.name == "distill_dagger_wide")
