@@ -356,8 +356,8 @@ def first_actions(monkeypatch, run, run_agents, options):
 def test_a_sampling_team_draws_each_members_action_from_its_own_network_on_its_own_input(
         tiny_run, tmp_path, monkeypatch):
     """The sampled team's wiring is the greedy team's: where each network's softmax is certain
-    the two act alike, member by member; where it is not, the draws leave the greedy choice
-    about as often as the softmax says; and the same cell draws the same actions."""
+    the two act alike, member by member; where it is not (a barely trained network), the draws
+    often leave the greedy choice; and the same cell draws the same actions."""
     sampled = EvalOptions(actions="sampled")
     certain = certain_copy(tiny_run / "n3_s0", tmp_path / "certain")
     for m in (2, 3):

@@ -213,8 +213,8 @@ def play_transfer(nets: list[Networks], run_agents: int, noise: float, physics: 
         envs = envs[rows]
 
     def team(obs: np.ndarray, poses: np.ndarray) -> np.ndarray:
-        # The action (rows, k) of each of the k networks of each row's run (greedy, or drawn as
-        # options.actions says), one batched pass per run, then each member's from its own network.
+        # The outputs of each of the k networks of each row's run, one batched pass per run; each
+        # member's action from its own network's, greedy or drawn as options.actions says.
         run_of = envs // episodes
         local = network_of[envs] - (run_of * k)[:, None]
         if agent_index:  # member j reads its index j: each member's network on its own input
