@@ -345,3 +345,21 @@ def test_a_recipe_declared_for_some_arenas_runs_in_those_only(tmp_path, monkeypa
     with pytest.raises(StopIteration):
         scaling.run_scaling(study, tmp_path, log=lambda m: None)
     assert trained == ["other"]
+
+
+def test_a_recipes_eval_is_laid_over_its_arenas_where_its_cells_are_played(tmp_path, monkeypatch):
+    study = parse_scaling({**TINY, "arena": [{**TINY["arena"][0], "eval": {"assignment": "per_seed"}}],
+                           "recipe": [DISTILL, {**DISTILL, "name": "y", "runs_of": "x",
+                                                "eval": {"actions": "sampled"}}]})
+    played = []
+
+    def record(runs, run_agents, noise, physics, episodes, options, scenario):
+        played.append(options)
+        return TransferCell(12, run_agents, noise, physics, 0.5, 0.4, 0.6, episodes, len(runs), (0.5, 0.5))
+
+    monkeypatch.setattr("training.studies.scaling.evaluate_cell", record)
+    for recipe, actions in zip(study.recipes, ("greedy", "sampled")):
+        played.clear()
+        scaling.table_cells(study, recipe, study.arenas[0], tmp_path / "runs", "train",
+                            tmp_path / recipe.name, lambda m: None)
+        assert played and {(o.actions, o.assignment) for o in played} == {(actions, "per_seed")}

@@ -139,6 +139,11 @@ class Recipe:
     def runnable(self) -> bool:
         return self.status == "declared"
 
+    def eval_in(self, arena: Arena, where: str):
+        """The EvalOptions this recipe's cells are played with in `arena`: its `eval` over the
+        arena's; a ValueError naming `where` and the option."""
+        return eval_options({**arena.eval, **self.eval}, where)
+
     def runs_in(self, arena: str) -> bool:
         """Whether this recipe runs in `arena` (declared, and one of its arenas)."""
         return self.runnable and (not self.arenas or arena in self.arenas)
@@ -262,7 +267,7 @@ def parse_scaling(data: dict, where: str = "study") -> ScalingStudy:
             )
         )
         for arena in arenas:
-            eval_options({**arena.eval, **recipes[-1].eval}, f"{where}: recipe {name} in arena {arena.name}")
+            recipes[-1].eval_in(arena, f"{where}: recipe {name} in arena {arena.name}")
         _check_runs_of(recipes, where)
         _check_init_from(recipes, where)
         for scenario in [a["train"] for a in data.get("arena", []) if recipes[-1].runnable]:
@@ -352,11 +357,11 @@ def _check_runs_of(recipes: list[Recipe], where: str) -> None:
     if source.runs_of:
         raise ValueError(f"{here}: {source.name!r} plays {source.runs_of!r}'s runs; name {source.runs_of!r}")
     try:
-        settings = (lambda r: r.ppo().training()) if recipe.kind == "sb3_ppo" else (lambda r: r.distill())
-        trained = (source.train_sizes, source.seeds, source.arenas, source.arena_seeds, source.scenario_changes,
-                   settings(source))
-        mine = (recipe.train_sizes, recipe.seeds, recipe.arenas, recipe.arena_seeds, recipe.scenario_changes,
-                settings(recipe))
+        def trained_as(r: Recipe) -> tuple:
+            settings = r.ppo().training() if r.kind == "sb3_ppo" else r.distill()
+            return r.train_sizes, r.seeds, r.arenas, r.arena_seeds, r.scenario_changes, settings
+
+        trained, mine = trained_as(source), trained_as(recipe)
     except ValueError as err:
         raise ValueError(f"{where}: {err}") from None
     if mine != trained:
@@ -405,7 +410,7 @@ def _check_ppo(recipe: Recipe, arenas: list[Arena], where: str) -> None:
     except ValueError as err:
         raise ValueError(f"{where}: {err}") from None
     for arena in arenas:
-        options = eval_options({**arena.eval, **recipe.eval}, f"{where}: arena {arena.name}")
+        options = recipe.eval_in(arena, f"{where}: arena {arena.name}")
         # actions: the policy's own eval_policy (sampled or greedy) picks them, not EvalOptions.
         for name, allowed in (("noise", "uniform"), ("extra_members", "copy"), ("members", "own"),
                               ("actions", "greedy")):
@@ -511,7 +516,7 @@ def table_cells(
         progress(f"{arena.name}/{recipe.name} {layout}: {path} holds other seeds than the recipe's "
                  f"{len(study.recipe_seeds(recipe, arena.name))}; playing its cells again")
     started, load = time.perf_counter(), os.getloadavg()[0]
-    options = eval_options({**arena.eval, **recipe.eval}, f"recipe {recipe.name} in arena {arena.name}")
+    options = recipe.eval_in(arena, f"recipe {recipe.name} in arena {arena.name}")
     scenario = recipe.world(arena.train if layout == TRAIN_LAYOUT else layout)
     noises = study.noises if layout == TRAIN_LAYOUT else (study.held_out_noise,)
     cells: list[TransferCell] = []
